@@ -1,0 +1,119 @@
+//! Sparse Cholesky on faer, with the symbolic / numeric split.
+//!
+//! [`SparseCholesky::analyze`] runs once per problem: it takes the pattern of `H` and a
+//! fill-reducing permutation and computes the elimination tree, the supernodes and the size of the
+//! factor. [`SparseCholesky::factorize`] then refactorises new numeric values on that pattern into
+//! buffers allocated once.
+//!
+//! A rank-deficient `H` never aborts the factorisation: faer's dynamic regularisation replaces
+//! every pivot below `ε` (relative to the largest diagonal) by a large `δ`, which decouples the
+//! offending direction so the solve leaves it unchanged while every constrained direction is
+//! solved exactly. Callers detect that it happened from the residual of the solve.
+
+use crate::SolverError;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+
+/// Pivots below this fraction of the largest diagonal entry count as zero.
+pub const PIVOT_EPSILON: f64 = 1e-13;
+
+pub struct SparseCholesky {
+    pattern: SymbolicSparseColMat<usize>,
+    symbolic: SymbolicCholesky<usize>,
+    l_values: Vec<f64>,
+    mem: MemBuffer,
+    par: Par,
+    factorized: bool,
+}
+
+impl std::fmt::Debug for SparseCholesky {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SparseCholesky(n = {}, nnz(L) = {})", self.pattern.nrows(), self.l_values.len())
+    }
+}
+
+impl SparseCholesky {
+    /// Symbolic analysis of the lower-triangle pattern `(col_ptr, row_idx)` (sorted rows) under the
+    /// permutation `(forward, inverse)`.
+    pub fn analyze(
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        perm: (Vec<usize>, Vec<usize>),
+        par: Par,
+    ) -> Result<Self, SolverError> {
+        let n = col_ptr.len() - 1;
+        let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
+        let p = PermRef::new_checked(&perm.0, &perm.1, n);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern.as_ref(),
+            Side::Lower,
+            SymmetricOrdering::Custom(p),
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| SolverError::Factorization(format!("symbolic analysis: {e:?}")))?;
+        let req = StackReq::any_of(&[
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+            symbolic.solve_in_place_scratch::<f64>(1, par),
+        ]);
+        Ok(SparseCholesky {
+            l_values: vec![0.0; symbolic.len_val()],
+            pattern,
+            symbolic,
+            mem: MemBuffer::new(req),
+            par,
+            factorized: false,
+        })
+    }
+    /// Non-zeros of the factor `L`.
+    pub fn factor_nnz(&self) -> usize {
+        self.l_values.len()
+    }
+    /// Is the factorisation supernodal (rather than simplicial)?
+    pub fn is_supernodal(&self) -> bool {
+        matches!(
+            self.symbolic.raw(),
+            faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_)
+        )
+    }
+    /// Numeric `L Lᵀ = H` for the lower-triangle values `h` (on the analysed pattern). Pivots
+    /// below `ε · max_diag` are regularised rather than failing.
+    pub fn factorize(&mut self, h: &[f64], max_diag: f64) -> Result<(), SolverError> {
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(SolverError::NonFinite);
+        }
+        let scale = if max_diag > 0.0 { max_diag } else { 1.0 };
+        let reg = LltRegularization {
+            dynamic_regularization_delta: scale * 1e12,
+            dynamic_regularization_epsilon: scale * PIVOT_EPSILON,
+        };
+        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
+        self.factorized = false;
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                a,
+                Side::Lower,
+                reg,
+                self.par,
+                MemStack::new(&mut self.mem),
+                Default::default(),
+            )
+            .map_err(|e| SolverError::Factorization(format!("{e:?}")))?;
+        self.factorized = true;
+        Ok(())
+    }
+    /// Solve `H x = rhs` in place with the last factorisation.
+    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        assert!(self.factorized, "solve before a successful factorize");
+        let n = rhs.len();
+        let llt = LltRef::new(&self.symbolic, &self.l_values);
+        let mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        llt.solve_in_place_with_conj(Conj::No, mat, self.par, MemStack::new(&mut self.mem));
+    }
+}

@@ -1,0 +1,62 @@
+//! Gauss-Newton: `δ = −H⁻¹ g` at every linearisation.
+//!
+//! Fast near the solution, unprotected far from it. A step that raises the error is not taken: the
+//! optimizer keeps the previous estimate and stops with [`StopReason::ErrorIncreased`].
+
+use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
+use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
+use flatsam_factors::{FactorGraph, Values};
+
+/// Parameters of [`GaussNewton`].
+#[derive(Clone, Debug, Default)]
+#[non_exhaustive]
+pub struct GaussNewtonParams {
+    pub common: NonlinearParams,
+}
+
+pub struct GaussNewton<'g> {
+    engine: Engine<'g>,
+}
+
+impl<'g> GaussNewton<'g> {
+    pub fn new(graph: &'g FactorGraph, initial: Values, params: GaussNewtonParams) -> Result<Self, SolverError> {
+        Ok(GaussNewton {
+            engine: Engine::new(graph, initial, params.common)?,
+        })
+    }
+    pub fn into_values(self) -> Values {
+        self.engine.values
+    }
+}
+
+impl Optimizer for GaussNewton<'_> {
+    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
+        if let Some(r) = stopped_record(&self.engine, 0.0) {
+            return Ok(r);
+        }
+        let e = &mut self.engine;
+        let old = e.system.linearize(e.graph, &e.values)?;
+        e.system.factorize(0.0)?;
+        let delta = e.system.solve();
+        e.note_step(&delta);
+        let candidate = e.system.retract(&e.values, &delta)?;
+        let new = e.system.evaluate(e.graph, &candidate)?;
+        let stop = if new > old || !new.is_finite() {
+            e.error = old;
+            Some(StopReason::ErrorIncreased)
+        } else {
+            e.values = candidate;
+            e.error = new;
+            None
+        };
+        let stop = e.finish_iteration(old, stop);
+        Ok(IterationRecord {
+            iteration: e.iterations,
+            error: e.error,
+            parameter: 0.0,
+            inner_steps: 1,
+            stop,
+        })
+    }
+    impl_optimizer_accessors!();
+}

@@ -1,0 +1,108 @@
+//! Levenberg-Marquardt: Gauss-Newton with adaptive damping.
+//!
+//! Each iteration solves `(H + λ D) δ = −g`, `D = diag(H)` (clamped below), and accepts the step
+//! when the error drops. The gain ratio `ϱ = (F(x) − F(x ⊕ δ)) / (L(0) − L(δ))` against the model's
+//! predicted decrease `L(0) − L(δ) = ½ (λ δᵀ D δ − gᵀ δ)` steers `λ` (Nielsen's rule): on
+//! success `λ ← λ · max(⅓, 1 − (2ϱ − 1)³)`, on failure `λ ← λ ν`, `ν ← 2ν`. Rejected steps only
+//! refactorise; the linearisation is reused.
+
+use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
+use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
+use flatsam_factors::{FactorGraph, Values};
+
+/// Parameters of [`LevenbergMarquardt`].
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct LevenbergMarquardtParams {
+    pub common: NonlinearParams,
+    pub lambda_initial: f64,
+    pub lambda_max: f64,
+    pub lambda_min: f64,
+}
+
+impl Default for LevenbergMarquardtParams {
+    fn default() -> Self {
+        LevenbergMarquardtParams {
+            common: NonlinearParams::default(),
+            lambda_initial: 1e-5,
+            lambda_max: 1e10,
+            lambda_min: 1e-12,
+        }
+    }
+}
+
+pub struct LevenbergMarquardt<'g> {
+    engine: Engine<'g>,
+    lambda: f64,
+    nu: f64,
+    lambda_max: f64,
+    lambda_min: f64,
+}
+
+impl<'g> LevenbergMarquardt<'g> {
+    pub fn new(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: LevenbergMarquardtParams,
+    ) -> Result<Self, SolverError> {
+        Ok(LevenbergMarquardt {
+            engine: Engine::new(graph, initial, params.common)?,
+            lambda: params.lambda_initial,
+            nu: 2.0,
+            lambda_max: params.lambda_max,
+            lambda_min: params.lambda_min,
+        })
+    }
+    pub fn lambda(&self) -> f64 {
+        self.lambda
+    }
+    pub fn into_values(self) -> Values {
+        self.engine.values
+    }
+}
+
+impl Optimizer for LevenbergMarquardt<'_> {
+    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
+        if let Some(r) = stopped_record(&self.engine, self.lambda) {
+            return Ok(r);
+        }
+        let e = &mut self.engine;
+        let old = e.system.linearize(e.graph, &e.values)?;
+        let mut inner = 0;
+        let stop = loop {
+            inner += 1;
+            e.system.factorize(self.lambda)?;
+            let delta = e.system.solve();
+            let g_dot: f64 = e.system.gradient().iter().zip(&delta).map(|(g, d)| g * d).sum();
+            let predicted = 0.5 * (self.lambda * e.system.damping_norm(&delta) - g_dot);
+            let candidate = e.system.retract(&e.values, &delta)?;
+            let new = e.system.evaluate(e.graph, &candidate)?;
+            if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
+                let rho = if predicted > 0.0 { (old - new) / predicted } else { 1.0 };
+                self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(self.lambda_min);
+                self.nu = 2.0;
+                if self.lambda <= 1e-3 {
+                    e.note_step(&delta);
+                }
+                e.values = candidate;
+                e.error = new;
+                break None;
+            }
+            self.lambda *= self.nu;
+            self.nu *= 2.0;
+            if self.lambda > self.lambda_max {
+                e.error = old;
+                break Some(StopReason::DampingLimit);
+            }
+        };
+        let stop = e.finish_iteration(old, stop);
+        Ok(IterationRecord {
+            iteration: e.iterations,
+            error: e.error,
+            parameter: self.lambda,
+            inner_steps: inner,
+            stop,
+        })
+    }
+    impl_optimizer_accessors!();
+}

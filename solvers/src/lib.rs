@@ -1,0 +1,48 @@
+//! # flatsam-solvers — the numerics
+//!
+//! Sparse nonlinear least squares on the model of `flatsam-factors`.
+//!
+//! ## From nonlinear to linear
+//!
+//! At an estimate `x`, every factor is linearised ([`flatsam_factors::Factor::linearize`]) into
+//! whitened blocks, giving the local model `F(x ⊕ δ) ≈ ½ ‖J δ + b‖²`. Its minimiser solves the
+//! normal equations `H δ = −g`, `H = JᵀJ`, `g = Jᵀb`. This crate
+//!
+//! 1. lays the estimated variables out in one tangent vector ([`Layout`]);
+//! 2. computes the block pattern of `H` once and, for each factor, where its products land
+//!    ([`HessianPattern`]); every iteration refills the values in place;
+//! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, or custom), analyses the
+//!    factorisation symbolically once, and refactorises numerically each iteration with faer's
+//!    sparse Cholesky, supernodal where it pays ([`SparseCholesky`]);
+//! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ diag(H)`),
+//!    [`Dogleg`] (trust region), all behind [`Optimizer`] with `iterate()` / `optimize()` and a
+//!    [`SolveReport`].
+//!
+//! A singular `H` (a variable or direction nothing constrains) does not abort: tiny pivots are
+//! regularised so the step leaves those directions unchanged, and the report names the variables.
+//!
+//! [`Marginals`] gives covariances of chosen variables from the same factorisation.
+
+pub mod cholesky;
+pub mod dogleg;
+pub mod error;
+pub mod gauss_newton;
+pub mod hessian;
+pub mod layout;
+pub mod levenberg_marquardt;
+pub mod marginals;
+pub mod optimizer;
+pub mod ordering;
+pub mod system;
+
+pub use cholesky::SparseCholesky;
+pub use dogleg::{Dogleg, DoglegParams};
+pub use error::SolverError;
+pub use gauss_newton::{GaussNewton, GaussNewtonParams};
+pub use hessian::HessianPattern;
+pub use layout::Layout;
+pub use levenberg_marquardt::{LevenbergMarquardt, LevenbergMarquardtParams};
+pub use marginals::Marginals;
+pub use optimizer::{check_convergence, IterationRecord, NonlinearParams, Optimizer, SolveReport, StopReason};
+pub use ordering::Ordering;
+pub use system::{LinearSystem, Timings};

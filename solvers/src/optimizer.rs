@@ -1,0 +1,264 @@
+//! What the nonlinear optimizers share: parameters, stopping rule, reports.
+
+use crate::{LinearSystem, Ordering, SolverError, Timings};
+use flatsam_factors::{FactorGraph, Key, Values};
+use std::collections::BTreeSet;
+use std::fmt;
+
+/// Parameters common to every optimizer.
+///
+/// The stopping rule is GTSAM's: stop when the error falls to `error_tolerance`, or when one
+/// iteration lowers it by less than `relative_tolerance · error` or by less than
+/// `absolute_tolerance`, or after `max_iterations`.
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct NonlinearParams {
+    pub max_iterations: usize,
+    pub relative_tolerance: f64,
+    pub absolute_tolerance: f64,
+    pub error_tolerance: f64,
+    pub ordering: Ordering,
+    /// Variables held at their initial value.
+    pub fixed: BTreeSet<Key>,
+    /// Threads used to linearise large graphs (results do not depend on it).
+    pub threads: usize,
+}
+
+impl Default for NonlinearParams {
+    fn default() -> Self {
+        NonlinearParams {
+            max_iterations: 100,
+            relative_tolerance: 1e-5,
+            absolute_tolerance: 1e-5,
+            error_tolerance: 0.0,
+            ordering: Ordering::Amd,
+            fixed: BTreeSet::new(),
+            threads: 1,
+        }
+    }
+}
+
+/// Why an optimizer stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum StopReason {
+    /// The error fell to the error tolerance.
+    ErrorTolerance,
+    /// The last iteration's decrease was below the relative tolerance.
+    RelativeDecrease,
+    /// The last iteration's decrease was below the absolute tolerance.
+    AbsoluteDecrease,
+    /// The iteration limit was reached.
+    MaxIterations,
+    /// A Gauss-Newton step raised the error; the previous estimate was kept.
+    ErrorIncreased,
+    /// Levenberg-Marquardt damping grew past its limit without finding a decrease.
+    DampingLimit,
+    /// The dogleg trust region shrank to nothing without finding a decrease.
+    TrustRegionCollapsed,
+    /// Nothing to estimate (every variable fixed, or no factors).
+    NothingToEstimate,
+}
+
+impl StopReason {
+    /// Did the optimizer stop because it converged (rather than by a limit or a failure)?
+    pub fn converged(&self) -> bool {
+        matches!(
+            self,
+            StopReason::ErrorTolerance
+                | StopReason::RelativeDecrease
+                | StopReason::AbsoluteDecrease
+                | StopReason::NothingToEstimate
+        )
+    }
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            StopReason::ErrorTolerance => "error_tolerance",
+            StopReason::RelativeDecrease => "relative_decrease",
+            StopReason::AbsoluteDecrease => "absolute_decrease",
+            StopReason::MaxIterations => "max_iterations",
+            StopReason::ErrorIncreased => "error_increased",
+            StopReason::DampingLimit => "damping_limit",
+            StopReason::TrustRegionCollapsed => "trust_region_collapsed",
+            StopReason::NothingToEstimate => "nothing_to_estimate",
+        }
+    }
+}
+
+impl fmt::Display for StopReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// GTSAM's convergence test between two successive errors.
+pub fn check_convergence(p: &NonlinearParams, old: f64, new: f64) -> Option<StopReason> {
+    if new <= p.error_tolerance {
+        return Some(StopReason::ErrorTolerance);
+    }
+    let abs = old - new;
+    if old > 0.0 && abs / old <= p.relative_tolerance {
+        return Some(StopReason::RelativeDecrease);
+    }
+    if abs <= p.absolute_tolerance {
+        return Some(StopReason::AbsoluteDecrease);
+    }
+    None
+}
+
+/// One iteration's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IterationRecord {
+    /// 1-based iteration number.
+    pub iteration: usize,
+    /// Error after the iteration.
+    pub error: f64,
+    /// Levenberg-Marquardt λ or dogleg radius after the iteration (0 for Gauss-Newton).
+    pub parameter: f64,
+    /// Candidate steps tried (rejected ones included).
+    pub inner_steps: usize,
+    /// Set when this was the last iteration.
+    pub stop: Option<StopReason>,
+}
+
+/// The account of a solve.
+#[derive(Clone, Debug)]
+pub struct SolveReport {
+    pub iterations: usize,
+    pub initial_error: f64,
+    pub final_error: f64,
+    /// Error before the first and after every iteration.
+    pub errors: Vec<f64>,
+    pub stop_reason: StopReason,
+    pub timings: Timings,
+    /// Estimated variables and their total tangent dimension.
+    pub variables: usize,
+    pub dimension: usize,
+    /// Non-zeros of `H` (lower triangle) and of its Cholesky factor.
+    pub hessian_nnz: usize,
+    pub factor_nnz: usize,
+    /// `H` was singular along some direction the gradient touched (the step left it unchanged).
+    pub rank_deficient: bool,
+    /// Variables with a direction no factor constrains.
+    pub unconstrained: Vec<Key>,
+}
+
+/// The state every optimizer carries.
+pub(crate) struct Engine<'g> {
+    pub graph: &'g FactorGraph,
+    pub params: NonlinearParams,
+    pub system: LinearSystem,
+    pub values: Values,
+    pub error: f64,
+    pub errors: Vec<f64>,
+    pub iterations: usize,
+    pub stop: Option<StopReason>,
+    pub rank_deficient: bool,
+}
+
+impl<'g> Engine<'g> {
+    pub fn new(graph: &'g FactorGraph, values: Values, params: NonlinearParams) -> Result<Self, SolverError> {
+        let mut system = LinearSystem::new(graph, &values, &params.fixed, &params.ordering, params.threads)?;
+        let error = system.evaluate(graph, &values)?;
+        let stop = if system.layout().is_empty() {
+            Some(StopReason::NothingToEstimate)
+        } else if params.max_iterations == 0 {
+            Some(StopReason::MaxIterations)
+        } else {
+            None
+        };
+        Ok(Engine {
+            graph,
+            params,
+            system,
+            values,
+            error,
+            errors: vec![error],
+            iterations: 0,
+            stop,
+            rank_deficient: false,
+        })
+    }
+    /// Record an accepted (or final) error and decide whether to stop.
+    pub fn finish_iteration(&mut self, old: f64, stop: Option<StopReason>) -> Option<StopReason> {
+        self.iterations += 1;
+        self.errors.push(self.error);
+        let stop = stop
+            .or_else(|| check_convergence(&self.params, old, self.error))
+            .or_else(|| (self.iterations >= self.params.max_iterations).then_some(StopReason::MaxIterations));
+        self.stop = stop;
+        stop
+    }
+    pub fn note_step(&mut self, delta: &[f64]) {
+        if !self.rank_deficient && self.system.step_residual(delta) > 1e-6 {
+            self.rank_deficient = true;
+        }
+    }
+    pub fn report(&self) -> SolveReport {
+        SolveReport {
+            iterations: self.iterations,
+            initial_error: self.errors[0],
+            final_error: self.error,
+            errors: self.errors.clone(),
+            stop_reason: self.stop.unwrap_or(StopReason::MaxIterations),
+            timings: self.system.timings,
+            variables: self.system.layout().len(),
+            dimension: self.system.layout().dim(),
+            hessian_nnz: self.system.pattern().nnz(),
+            factor_nnz: self.system.factor_nnz(),
+            rank_deficient: self.rank_deficient,
+            unconstrained: if self.iterations > 0 {
+                self.system.unconstrained_variables()
+            } else {
+                Vec::new()
+            },
+        }
+    }
+}
+
+/// The interface of every nonlinear optimizer.
+pub trait Optimizer {
+    /// One iteration (one linearisation); `Ok(record)` with `record.stop` set on the last one.
+    /// Calling it after the optimizer stopped returns the same stop again without work.
+    fn iterate(&mut self) -> Result<IterationRecord, SolverError>;
+    /// The current estimate.
+    fn values(&self) -> &Values;
+    /// The current error.
+    fn error(&self) -> f64;
+    /// The report so far.
+    fn report(&self) -> SolveReport;
+    /// Iterate until a stopping rule fires.
+    fn optimize(&mut self) -> Result<SolveReport, SolverError> {
+        loop {
+            if self.iterate()?.stop.is_some() {
+                return Ok(self.report());
+            }
+        }
+    }
+}
+
+macro_rules! impl_optimizer_accessors {
+    () => {
+        fn values(&self) -> &flatsam_factors::Values {
+            &self.engine.values
+        }
+        fn error(&self) -> f64 {
+            self.engine.error
+        }
+        fn report(&self) -> crate::SolveReport {
+            self.engine.report()
+        }
+    };
+}
+pub(crate) use impl_optimizer_accessors;
+
+/// The record returned when the optimizer has already stopped.
+pub(crate) fn stopped_record(e: &Engine<'_>, parameter: f64) -> Option<IterationRecord> {
+    e.stop.map(|stop| IterationRecord {
+        iteration: e.iterations,
+        error: e.error,
+        parameter,
+        inner_steps: 0,
+        stop: Some(stop),
+    })
+}

@@ -1,0 +1,232 @@
+//! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
+
+use crate::hessian::linearize_all;
+use crate::ordering::expand_block_order;
+use crate::{HessianPattern, Layout, Ordering, SolverError, SparseCholesky};
+use faer::Par;
+use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+/// Wall time spent in each stage, summed over a solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// Layout, pattern, ordering and symbolic factorisation (once).
+    pub setup: Duration,
+    /// Evaluating residuals and Jacobians.
+    pub linearize: Duration,
+    /// Filling `H` and `g`.
+    pub assemble: Duration,
+    /// Numeric factorisations.
+    pub factorize: Duration,
+    /// Triangular solves.
+    pub solve: Duration,
+    /// Evaluating the error of candidate steps.
+    pub evaluate: Duration,
+}
+
+impl Timings {
+    pub fn total(&self) -> Duration {
+        self.setup + self.linearize + self.assemble + self.factorize + self.solve + self.evaluate
+    }
+}
+
+/// Lower bound of the Levenberg-Marquardt scaling `D = diag(H)`.
+const MIN_DIAGONAL: f64 = 1e-6;
+
+/// The normal equations of a graph on a fixed pattern, refilled at each linearisation point.
+pub struct LinearSystem {
+    layout: Layout,
+    pattern: HessianPattern,
+    chol: SparseCholesky,
+    lins: Vec<LinearizedFactor>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    diag_pos: Vec<usize>,
+    diag: Vec<f64>,
+    threads: usize,
+    pub timings: Timings,
+}
+
+impl std::fmt::Debug for LinearSystem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "LinearSystem(dim = {}, nnz(H) = {})", self.layout.dim(), self.pattern.nnz())
+    }
+}
+
+impl LinearSystem {
+    /// Analyse `graph` once: which variables are estimated, the pattern of `H`, the elimination
+    /// ordering and the symbolic factorisation.
+    pub fn new(
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+        ordering: &Ordering,
+        threads: usize,
+    ) -> Result<Self, SolverError> {
+        let t0 = Instant::now();
+        let layout = Layout::new(graph, values, fixed)?;
+        let pattern = HessianPattern::new(graph, &layout);
+        let order = ordering.block_order(&layout, &pattern)?;
+        let perm = expand_block_order(&order, &layout);
+        let chol = SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), perm, Par::Seq)?;
+        let n = layout.dim();
+        let diag_pos = pattern.diagonal_positions();
+        let nnz = pattern.nnz();
+        Ok(LinearSystem {
+            layout,
+            pattern,
+            chol,
+            lins: Vec::new(),
+            h: vec![0.0; nnz],
+            g: vec![0.0; n],
+            diag_pos,
+            diag: vec![0.0; n],
+            threads: threads.max(1),
+            timings: Timings {
+                setup: t0.elapsed(),
+                ..Default::default()
+            },
+        })
+    }
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+    pub fn pattern(&self) -> &HessianPattern {
+        &self.pattern
+    }
+    /// Non-zeros of the Cholesky factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.chol.factor_nnz()
+    }
+    pub fn gradient(&self) -> &[f64] {
+        &self.g
+    }
+    /// Lower-triangle values of `H` (undamped after [`LinearSystem::linearize`]).
+    pub fn hessian_values(&self) -> &[f64] {
+        &self.h
+    }
+
+    /// Linearise every factor at `values` and assemble `H`, `g`. Returns the error at `values`.
+    pub fn linearize(&mut self, graph: &FactorGraph, values: &Values) -> Result<f64, SolverError> {
+        let t0 = Instant::now();
+        let err = linearize_all(graph, values, &mut self.lins, self.threads)?;
+        let t1 = Instant::now();
+        self.h.iter_mut().for_each(|v| *v = 0.0);
+        self.g.iter_mut().for_each(|v| *v = 0.0);
+        for (i, lin) in self.lins.iter().enumerate() {
+            self.pattern.scatter(i, lin, &mut self.h, &mut self.g);
+        }
+        for (d, &p) in self.diag.iter_mut().zip(&self.diag_pos) {
+            *d = self.h[p];
+        }
+        let t2 = Instant::now();
+        self.timings.linearize += t1 - t0;
+        self.timings.assemble += t2 - t1;
+        if !err.is_finite() {
+            return Err(SolverError::NonFinite);
+        }
+        Ok(err)
+    }
+
+    /// Factorise `H + λ D` with `D = diag(H)` clamped below (`λ = 0`: plain Gauss-Newton).
+    pub fn factorize(&mut self, lambda: f64) -> Result<(), SolverError> {
+        let t0 = Instant::now();
+        let mut max_diag = 0.0f64;
+        for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
+            let damped = d + lambda * d.max(MIN_DIAGONAL);
+            self.h[p] = damped;
+            max_diag = max_diag.max(damped.abs());
+        }
+        let r = self.chol.factorize(&self.h, max_diag);
+        // keep `h` undamped for products and diagnostics
+        for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
+            self.h[p] = d;
+        }
+        self.timings.factorize += t0.elapsed();
+        r
+    }
+
+    /// The damping term `D` of [`LinearSystem::factorize`] applied to `x`: `Σ D_i x_i²`.
+    pub fn damping_norm(&self, x: &[f64]) -> f64 {
+        self.diag
+            .iter()
+            .zip(x)
+            .map(|(d, v)| d.max(MIN_DIAGONAL) * v * v)
+            .sum()
+    }
+
+    /// Solve `(H + λD) δ = −g` with the last factorisation.
+    pub fn solve(&mut self) -> Vec<f64> {
+        let t0 = Instant::now();
+        let mut d: Vec<f64> = self.g.iter().map(|v| -v).collect();
+        self.chol.solve_in_place(&mut d);
+        self.timings.solve += t0.elapsed();
+        d
+    }
+
+    /// Solve `(H + λD) x = rhs` in place.
+    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        let t0 = Instant::now();
+        self.chol.solve_in_place(rhs);
+        self.timings.solve += t0.elapsed();
+    }
+
+    /// `H x` (undamped).
+    pub fn multiply(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; x.len()];
+        self.pattern.multiply(&self.h, x, &mut y);
+        y
+    }
+
+    /// The relative residual `‖H δ + g‖ / ‖g‖` of a Gauss-Newton step: near zero unless `H` is
+    /// singular along a direction the gradient has weight on.
+    pub fn step_residual(&self, delta: &[f64]) -> f64 {
+        let hd = self.multiply(delta);
+        let num: f64 = hd.iter().zip(&self.g).map(|(a, b)| (a + b) * (a + b)).sum();
+        let den: f64 = self.g.iter().map(|b| b * b).sum();
+        if den == 0.0 {
+            0.0
+        } else {
+            (num / den).sqrt()
+        }
+    }
+
+    /// Variables whose own block of `H` is singular: nothing constrains some direction of them
+    /// (a landmark seen once by a bearing-only factor, a variable whose factors are all robustly
+    /// rejected…). Cross-variable singularities, such as an unanchored component, are the gauge
+    /// rule's business.
+    pub fn unconstrained_variables(&self) -> Vec<Key> {
+        let max_diag = self.diag.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        (0..self.layout.len())
+            .filter(|&b| {
+                let m = self.pattern.diagonal_block(&self.h, b);
+                let ev = m.symmetric_eigenvalues();
+                let min = ev.iter().cloned().fold(f64::INFINITY, f64::min);
+                min <= 1e-12 * max_diag
+            })
+            .map(|b| self.layout.keys()[b])
+            .collect()
+    }
+
+    /// `values ⊕ δ` as new values.
+    pub fn retract(&self, values: &Values, delta: &[f64]) -> Result<Values, SolverError> {
+        let mut v = values.clone();
+        v.retract_slices(self.layout.key_offsets(), delta)
+            .map_err(|source| SolverError::Factor { index: usize::MAX, source })?;
+        Ok(v)
+    }
+
+    /// Error of `graph` at `values`, timed as evaluation.
+    pub fn evaluate(&mut self, graph: &FactorGraph, values: &Values) -> Result<f64, SolverError> {
+        let t0 = Instant::now();
+        let mut e = 0.0;
+        for (index, f) in graph.factors().iter().enumerate() {
+            e += f
+                .error(values)
+                .map_err(|source| SolverError::Factor { index, source })?;
+        }
+        self.timings.evaluate += t0.elapsed();
+        Ok(e)
+    }
+}

@@ -1,6 +1,6 @@
 //! Levenberg-Marquardt: Gauss-Newton with adaptive damping.
 //!
-//! Each iteration solves `(H + λ D) δ = −g`, `D = diag(H)` (clamped below), and accepts the step
+//! Each iteration solves `(H + λ D) δ = −g`, `D = I` or `diag(H)` ([`Damping`]), and accepts the step
 //! when the error drops. The gain ratio `ϱ = (F(x) − F(x ⊕ δ)) / (L(0) − L(δ))` against the model's
 //! predicted decrease `L(0) − L(δ) = ½ (λ δᵀ D δ − gᵀ δ)` steers `λ` (Nielsen's rule): on
 //! success `λ ← λ · max(⅓, 1 − (2ϱ − 1)³)`, on failure `λ ← λ ν`, `ν ← 2ν`. Rejected steps only
@@ -10,11 +10,23 @@ use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
+/// The damping matrix `D` of `(H + λ D) δ = −g`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Damping {
+    /// `D = I` (GTSAM's default). Leaves the weak, long-wavelength modes of large pose graphs
+    /// undamped, so LM converges as fast as Gauss-Newton when Gauss-Newton would.
+    #[default]
+    Identity,
+    /// `D = diag(H)`, clamped below (Marquardt): invariant to the scale of each variable.
+    Diagonal,
+}
+
 /// Parameters of [`LevenbergMarquardt`].
 #[derive(Clone, Debug)]
 #[non_exhaustive]
 pub struct LevenbergMarquardtParams {
     pub common: NonlinearParams,
+    pub damping: Damping,
     pub lambda_initial: f64,
     pub lambda_max: f64,
     pub lambda_min: f64,
@@ -24,6 +36,7 @@ impl Default for LevenbergMarquardtParams {
     fn default() -> Self {
         LevenbergMarquardtParams {
             common: NonlinearParams::default(),
+            damping: Damping::Identity,
             lambda_initial: 1e-5,
             lambda_max: 1e10,
             lambda_min: 1e-12,
@@ -37,6 +50,7 @@ pub struct LevenbergMarquardt<'g> {
     nu: f64,
     lambda_max: f64,
     lambda_min: f64,
+    damping: Damping,
 }
 
 impl<'g> LevenbergMarquardt<'g> {
@@ -51,6 +65,7 @@ impl<'g> LevenbergMarquardt<'g> {
             nu: 2.0,
             lambda_max: params.lambda_max,
             lambda_min: params.lambda_min,
+            damping: params.damping,
         })
     }
     pub fn lambda(&self) -> f64 {
@@ -71,10 +86,16 @@ impl Optimizer for LevenbergMarquardt<'_> {
         let mut inner = 0;
         let stop = loop {
             inner += 1;
-            e.system.factorize(self.lambda)?;
+            let diagonal = self.damping == Damping::Diagonal;
+            e.system.factorize_damped(self.lambda, diagonal)?;
             let delta = e.system.solve();
             let g_dot: f64 = e.system.gradient().iter().zip(&delta).map(|(g, d)| g * d).sum();
-            let predicted = 0.5 * (self.lambda * e.system.damping_norm(&delta) - g_dot);
+            let d_norm = if diagonal {
+                e.system.damping_norm(&delta)
+            } else {
+                delta.iter().map(|v| v * v).sum()
+            };
+            let predicted = 0.5 * (self.lambda * d_norm - g_dot);
             let candidate = e.system.retract(&e.values, &delta)?;
             let new = e.system.evaluate(e.graph, &candidate)?;
             if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {

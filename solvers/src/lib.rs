@@ -14,7 +14,7 @@
 //! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, or custom), analyses the
 //!    factorisation symbolically once, and refactorises numerically each iteration with faer's
 //!    sparse Cholesky, supernodal where it pays ([`SparseCholesky`]);
-//! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ diag(H)`),
+//! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ I` or `λ diag(H)`),
 //!    [`Dogleg`] (trust region), all behind [`Optimizer`] with `iterate()` / `optimize()` and a
 //!    [`SolveReport`].
 //!
@@ -41,7 +41,7 @@ pub use error::SolverError;
 pub use gauss_newton::{GaussNewton, GaussNewtonParams};
 pub use hessian::HessianPattern;
 pub use layout::Layout;
-pub use levenberg_marquardt::{LevenbergMarquardt, LevenbergMarquardtParams};
+pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};
 pub use marginals::Marginals;
 pub use optimizer::{check_convergence, IterationRecord, NonlinearParams, Optimizer, SolveReport, StopReason};
 pub use ordering::Ordering;

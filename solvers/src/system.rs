@@ -129,12 +129,17 @@ impl LinearSystem {
         Ok(err)
     }
 
-    /// Factorise `H + λ D` with `D = diag(H)` clamped below (`λ = 0`: plain Gauss-Newton).
+    /// Factorise `H` (Gauss-Newton).
     pub fn factorize(&mut self, lambda: f64) -> Result<(), SolverError> {
+        self.factorize_damped(lambda, false)
+    }
+
+    /// Factorise `H + λ D` with `D = I`, or `D = diag(H)` clamped below when `diagonal`.
+    pub fn factorize_damped(&mut self, lambda: f64, diagonal: bool) -> Result<(), SolverError> {
         let t0 = Instant::now();
         let mut max_diag = 0.0f64;
         for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
-            let damped = d + lambda * d.max(MIN_DIAGONAL);
+            let damped = if diagonal { d + lambda * d.max(MIN_DIAGONAL) } else { d + lambda };
             self.h[p] = damped;
             max_diag = max_diag.max(damped.abs());
         }

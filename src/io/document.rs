@@ -1,0 +1,73 @@
+//! The graph document: vertices, edges and fixed ids exactly as a file stated them.
+
+use flatsam_factors::nalgebra::{Matrix2, Matrix3};
+use flatsam_factors::{Point2, Pose2};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// What an edge measures.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EdgeKind {
+    /// Relative pose `from⁻¹ · to`, with its information over `(x, y, θ)`.
+    Pose { measured: Pose2, information: Matrix3<f64> },
+    /// Position of landmark `to` in the frame of pose `from`, with its information.
+    Point { measured: Point2, information: Matrix2<f64> },
+}
+
+/// One edge, with the line it came from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Edge {
+    pub from: u64,
+    pub to: u64,
+    pub kind: EdgeKind,
+    pub line: usize,
+}
+
+/// A graph file's contents. Pose and point ids share one id space, as in g2o.
+#[derive(Clone, Debug, Default)]
+pub struct GraphFile {
+    /// The file's name, for messages.
+    pub name: String,
+    /// Pose vertices as given (`VERTEX_SE2` / `VERTEX2`).
+    pub poses: BTreeMap<u64, Pose2>,
+    /// Point vertices as given (`VERTEX_XY`).
+    pub points: BTreeMap<u64, Point2>,
+    /// Edges in file order.
+    pub edges: Vec<Edge>,
+    /// Ids declared fixed (`FIX`).
+    pub fixed: BTreeSet<u64>,
+    /// Lines skipped per unknown tag (with `skip_unknown`).
+    pub skipped: BTreeMap<String, usize>,
+}
+
+impl GraphFile {
+    /// Every pose id: declared, or implied by a pose edge (files without vertex lines).
+    pub fn pose_ids(&self) -> BTreeSet<u64> {
+        let mut ids: BTreeSet<u64> = self.poses.keys().copied().collect();
+        for e in &self.edges {
+            ids.insert(e.from);
+            if matches!(e.kind, EdgeKind::Pose { .. }) {
+                ids.insert(e.to);
+            }
+        }
+        ids
+    }
+    /// Every point id: declared or implied by a point edge.
+    pub fn point_ids(&self) -> BTreeSet<u64> {
+        let mut ids: BTreeSet<u64> = self.points.keys().copied().collect();
+        for e in &self.edges {
+            if matches!(e.kind, EdgeKind::Point { .. }) {
+                ids.insert(e.to);
+            }
+        }
+        ids
+    }
+    pub fn pose_edge_count(&self) -> usize {
+        self.edges
+            .iter()
+            .filter(|e| matches!(e.kind, EdgeKind::Pose { .. }))
+            .count()
+    }
+    pub fn point_edge_count(&self) -> usize {
+        self.edges.len() - self.pose_edge_count()
+    }
+}

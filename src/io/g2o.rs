@@ -1,0 +1,398 @@
+//! g2o and TORO graph files.
+//!
+//! | tag | fields | information order |
+//! |---|---|---|
+//! | `VERTEX_SE2` / `VERTEX2` | `id x y θ` | |
+//! | `VERTEX_XY` | `id x y` | |
+//! | `EDGE_SE2` | `i j dx dy dθ` + 6 | upper triangle `I11 I12 I13 I22 I23 I33` over `(x, y, θ)` |
+//! | `EDGE2` (TORO) | `i j dx dy dθ` + 6 | `xx xy yy tt xt yt` |
+//! | `EDGE_SE2_XY` | `pose point dx dy` + 3 | `I11 I12 I22` |
+//! | `FIX` | `id…` | |
+//!
+//! Comments (`#` to the end of the line), blank lines and repeated whitespace are ignored. Edges may
+//! run backwards (`from > to`) and may repeat; both are kept as written. A file without vertex lines
+//! implies its vertices from its edges. Every problem is reported as `file:line: what is wrong`.
+
+use super::document::{Edge, EdgeKind, GraphFile};
+use super::IoError;
+use crate::keys::{point_key, pose_key};
+use flatsam_factors::nalgebra::{Matrix2, Matrix3};
+use flatsam_factors::{Point2, Pose2, Values};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+/// Ids must fit a [`flatsam_factors::Key`] index.
+const MAX_ID: u64 = (1 << 56) - 1;
+
+/// Options for reading graph files.
+#[derive(Clone, Debug, Default)]
+#[non_exhaustive]
+pub struct ReadOptions {
+    /// Skip lines with unknown tags (counted per tag) instead of failing.
+    pub skip_unknown: bool,
+}
+
+/// Output formats.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    G2o,
+    Toro,
+}
+
+impl Format {
+    /// TORO for `.graph` and `.toro`, g2o otherwise.
+    pub fn from_path(p: &Path) -> Format {
+        match p.extension().and_then(|e| e.to_str()) {
+            Some("graph") | Some("toro") => Format::Toro,
+            _ => Format::G2o,
+        }
+    }
+}
+
+/// Read a g2o or TORO file.
+pub fn read_graph(path: &Path, opts: &ReadOptions) -> Result<GraphFile, IoError> {
+    let bytes = std::fs::read(path).map_err(|source| IoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let name = path.display().to_string();
+    let text = std::str::from_utf8(&bytes).map_err(|e| {
+        let line = 1 + bytes[..e.valid_up_to()].iter().filter(|b| **b == b'\n').count();
+        IoError::Parse {
+            file: name.clone(),
+            line,
+            message: "not UTF-8 text".into(),
+        }
+    })?;
+    parse_graph(text, &name, opts)
+}
+
+struct Fields<'a> {
+    it: std::str::SplitAsciiWhitespace<'a>,
+    tag: &'a str,
+    n: usize,
+}
+
+impl<'a> Fields<'a> {
+    fn next(&mut self, what: &str) -> Result<&'a str, String> {
+        self.n += 1;
+        self.it
+            .next()
+            .ok_or_else(|| format!("{}: missing field {} ({what})", self.tag, self.n))
+    }
+    fn id(&mut self, what: &str) -> Result<u64, String> {
+        let s = self.next(what)?;
+        let v: u64 = s
+            .parse()
+            .map_err(|_| format!("{}: {what} '{s}' is not a non-negative integer id", self.tag))?;
+        if v > MAX_ID {
+            return Err(format!("{}: {what} {v} is too large (ids must be below 2^56)", self.tag));
+        }
+        Ok(v)
+    }
+    fn num(&mut self, what: &str) -> Result<f64, String> {
+        let s = self.next(what)?;
+        let v: f64 = s
+            .parse()
+            .map_err(|_| format!("{}: {what} '{s}' is not a number", self.tag))?;
+        if !v.is_finite() {
+            return Err(format!("{}: {what} is {s}, not a finite number", self.tag));
+        }
+        Ok(v)
+    }
+    fn nums<const N: usize>(&mut self, what: &str) -> Result<[f64; N], String> {
+        let mut out = [0.0; N];
+        for v in &mut out {
+            *v = self.num(what)?;
+        }
+        Ok(out)
+    }
+    fn end(mut self) -> Result<(), String> {
+        match self.it.next() {
+            None => Ok(()),
+            Some(s) => Err(format!("{}: unexpected extra field '{s}'", self.tag)),
+        }
+    }
+}
+
+fn check_information3(m: &Matrix3<f64>, tag: &str) -> Result<(), String> {
+    if m.cholesky().is_none() {
+        return Err(format!("{tag}: information matrix is not positive definite"));
+    }
+    Ok(())
+}
+
+fn check_information2(m: &Matrix2<f64>, tag: &str) -> Result<(), String> {
+    if m.cholesky().is_none() {
+        return Err(format!("{tag}: information matrix is not positive definite"));
+    }
+    Ok(())
+}
+
+/// Parse g2o / TORO text; `name` is used in messages.
+pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFile, IoError> {
+    let err = |line: usize, message: String| IoError::Parse {
+        file: name.to_string(),
+        line,
+        message,
+    };
+    let mut doc = GraphFile {
+        name: name.to_string(),
+        ..Default::default()
+    };
+    // where each vertex was declared, and each FIX line
+    let mut declared: BTreeMap<u64, usize> = BTreeMap::new();
+    let mut fix_lines: Vec<(u64, usize)> = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
+        let content = match raw.find('#') {
+            Some(p) => &raw[..p],
+            None => raw,
+        };
+        let mut it = content.split_ascii_whitespace();
+        let Some(tag) = it.next() else { continue };
+        let mut f = Fields { it, tag, n: 0 };
+        let res: Result<(), String> = (|| {
+            match tag {
+                "VERTEX_SE2" | "VERTEX2" => {
+                    let id = f.id("id")?;
+                    let [x, y, th] = f.nums::<3>("pose")?;
+                    f.end()?;
+                    if let Some(prev) = declared.insert(id, line_no) {
+                        return Err(format!("{tag}: duplicate vertex id {id} (first declared at line {prev})"));
+                    }
+                    doc.poses.insert(id, Pose2::new(x, y, th));
+                }
+                "VERTEX_XY" => {
+                    let id = f.id("id")?;
+                    let [x, y] = f.nums::<2>("position")?;
+                    f.end()?;
+                    if let Some(prev) = declared.insert(id, line_no) {
+                        return Err(format!("{tag}: duplicate vertex id {id} (first declared at line {prev})"));
+                    }
+                    doc.points.insert(id, Point2::new(x, y));
+                }
+                "EDGE_SE2" | "EDGE2" => {
+                    let from = f.id("from id")?;
+                    let to = f.id("to id")?;
+                    let [dx, dy, dth] = f.nums::<3>("measurement")?;
+                    let v = f.nums::<6>("information")?;
+                    f.end()?;
+                    let information = if tag == "EDGE_SE2" {
+                        Matrix3::new(v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5])
+                    } else {
+                        // TORO: xx xy yy tt xt yt
+                        Matrix3::new(v[0], v[1], v[4], v[1], v[2], v[5], v[4], v[5], v[3])
+                    };
+                    check_information3(&information, tag)?;
+                    if from == to {
+                        return Err(format!("{tag}: edge from vertex {from} to itself"));
+                    }
+                    doc.edges.push(Edge {
+                        from,
+                        to,
+                        kind: EdgeKind::Pose {
+                            measured: Pose2::new(dx, dy, dth),
+                            information,
+                        },
+                        line: line_no,
+                    });
+                }
+                "EDGE_SE2_XY" => {
+                    let from = f.id("pose id")?;
+                    let to = f.id("point id")?;
+                    let [dx, dy] = f.nums::<2>("measurement")?;
+                    let v = f.nums::<3>("information")?;
+                    f.end()?;
+                    let information = Matrix2::new(v[0], v[1], v[1], v[2]);
+                    check_information2(&information, tag)?;
+                    if from == to {
+                        return Err(format!("{tag}: edge from vertex {from} to itself"));
+                    }
+                    doc.edges.push(Edge {
+                        from,
+                        to,
+                        kind: EdgeKind::Point {
+                            measured: Point2::new(dx, dy),
+                            information,
+                        },
+                        line: line_no,
+                    });
+                }
+                "FIX" => {
+                    let first = f.id("id")?;
+                    fix_lines.push((first, line_no));
+                    for s in f.it.by_ref() {
+                        let id: u64 = s
+                            .parse()
+                            .map_err(|_| format!("FIX: id '{s}' is not a non-negative integer id"))?;
+                        fix_lines.push((id, line_no));
+                    }
+                }
+                _ => {
+                    if opts.skip_unknown {
+                        *doc.skipped.entry(tag.to_string()).or_insert(0) += 1;
+                    } else {
+                        return Err(format!("unknown tag '{tag}' (use --skip-unknown to skip such lines)"));
+                    }
+                }
+            }
+            Ok(())
+        })();
+        res.map_err(|m| err(line_no, m))?;
+    }
+    if doc.edges.is_empty() && doc.poses.is_empty() && doc.points.is_empty() {
+        return Err(IoError::Invalid {
+            file: name.to_string(),
+            message: "no vertices or edges".into(),
+        });
+    }
+    check_references(&doc, &err)?;
+    for (id, line) in fix_lines {
+        if !doc.poses.contains_key(&id) && !doc.points.contains_key(&id) && !doc.pose_ids().contains(&id) {
+            return Err(err(line, format!("FIX: unknown vertex {id}")));
+        }
+        doc.fixed.insert(id);
+    }
+    Ok(doc)
+}
+
+/// Every edge must connect vertices of the right type: declared ones if the file declares any.
+fn check_references(doc: &GraphFile, err: &dyn Fn(usize, String) -> IoError) -> Result<(), IoError> {
+    let declared = !doc.poses.is_empty() || !doc.points.is_empty();
+    // For vertex-less files, the type of every id is implied by its first use.
+    let mut implied: BTreeMap<u64, (bool, usize)> = BTreeMap::new();
+    for e in &doc.edges {
+        let (tag, to_is_pose) = match e.kind {
+            EdgeKind::Pose { .. } => ("EDGE_SE2", true),
+            EdgeKind::Point { .. } => ("EDGE_SE2_XY", false),
+        };
+        for (id, is_pose) in [(e.from, true), (e.to, to_is_pose)] {
+            let want = if is_pose { "pose" } else { "point" };
+            if declared {
+                let ok = if is_pose {
+                    doc.poses.contains_key(&id)
+                } else {
+                    doc.points.contains_key(&id)
+                };
+                if !ok {
+                    let other = if is_pose {
+                        doc.points.contains_key(&id)
+                    } else {
+                        doc.poses.contains_key(&id)
+                    };
+                    let msg = if other {
+                        format!("{tag}: vertex {id} is not a {want}")
+                    } else {
+                        format!("{tag}: edge refers to unknown vertex {id}")
+                    };
+                    return Err(err(e.line, msg));
+                }
+            } else if let Some(&(p, first)) = implied.get(&id) {
+                if p != is_pose {
+                    return Err(err(
+                        e.line,
+                        format!("{tag}: vertex {id} is used as a {want} here but not at line {first}"),
+                    ));
+                }
+            } else {
+                implied.insert(id, (is_pose, e.line));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn pose_of(values: &Values, id: u64) -> std::io::Result<Pose2> {
+    values
+        .get::<Pose2>(pose_key(id))
+        .copied()
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
+}
+
+/// Write a g2o file: every vertex with its value in `values`, the `FIX` ids, and the edges as read.
+pub fn write_g2o(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io::Result<()> {
+    for id in doc.pose_ids() {
+        let p = pose_of(values, id)?;
+        writeln!(w, "VERTEX_SE2 {id} {} {} {}", p.x(), p.y(), p.theta())?;
+    }
+    for id in doc.point_ids() {
+        let p = values
+            .get::<Point2>(point_key(id))
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))?;
+        writeln!(w, "VERTEX_XY {id} {} {}", p.x, p.y)?;
+    }
+    if !doc.fixed.is_empty() {
+        write!(w, "FIX")?;
+        for id in &doc.fixed {
+            write!(w, " {id}")?;
+        }
+        writeln!(w)?;
+    }
+    for e in &doc.edges {
+        match &e.kind {
+            EdgeKind::Pose { measured: z, information: m } => writeln!(
+                w,
+                "EDGE_SE2 {} {} {} {} {} {} {} {} {} {} {}",
+                e.from,
+                e.to,
+                z.x(),
+                z.y(),
+                z.theta(),
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(0, 2)],
+                m[(1, 1)],
+                m[(1, 2)],
+                m[(2, 2)]
+            )?,
+            EdgeKind::Point { measured: z, information: m } => writeln!(
+                w,
+                "EDGE_SE2_XY {} {} {} {} {} {} {}",
+                e.from,
+                e.to,
+                z.x,
+                z.y,
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(1, 1)]
+            )?,
+        }
+    }
+    Ok(())
+}
+
+/// Write a TORO file (`VERTEX2`, `EDGE2`). TORO has no point landmarks: an error if there are any.
+pub fn write_toro(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io::Result<()> {
+    if doc.point_edge_count() > 0 || !doc.points.is_empty() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "TORO files cannot hold point landmarks (VERTEX_XY / EDGE_SE2_XY)",
+        ));
+    }
+    for id in doc.pose_ids() {
+        let p = pose_of(values, id)?;
+        writeln!(w, "VERTEX2 {id} {} {} {}", p.x(), p.y(), p.theta())?;
+    }
+    for e in &doc.edges {
+        if let EdgeKind::Pose { measured: z, information: m } = &e.kind {
+            writeln!(
+                w,
+                "EDGE2 {} {} {} {} {} {} {} {} {} {} {}",
+                e.from,
+                e.to,
+                z.x(),
+                z.y(),
+                z.theta(),
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(1, 1)],
+                m[(2, 2)],
+                m[(0, 2)],
+                m[(1, 2)]
+            )?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,292 @@
+//! From a graph document to an optimisation problem: factors, initial values and gauge.
+//!
+//! - **Initialisation.** Vertices from the file when it has them; otherwise (or on request) a
+//!   breadth-first spanning tree over the pose edges from the first pose of each connected
+//!   component, composing measurements (`x_j = x_i · z` forwards, `x_i = x_j · z⁻¹` backwards).
+//!   Points without a vertex start at their first observation.
+//! - **Gauge.** A pose graph is invariant to a rigid motion of each connected component. A
+//!   component with a `FIX` vertex is anchored by it; any other component has its first pose (its
+//!   smallest id) held fixed, and the problem's notes say so.
+
+use crate::io::{EdgeKind, GraphFile};
+use crate::keys::{point_key, pose_key};
+use flatsam_factors::nalgebra::DMatrix;
+use flatsam_factors::pose_point::pose_point;
+use flatsam_factors::{BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+
+/// How to obtain the initial estimate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Init {
+    /// The file's vertices if it has any, else the spanning tree.
+    #[default]
+    Auto,
+    /// The file's vertices (an error if it has none).
+    Vertices,
+    /// Breadth-first spanning tree over the edges.
+    Tree,
+}
+
+impl Init {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Init::Auto => "auto",
+            Init::Vertices => "vertices",
+            Init::Tree => "tree",
+        }
+    }
+}
+
+/// Options for [`build_problem`].
+#[derive(Clone, Debug, Default)]
+#[non_exhaustive]
+pub struct ProblemOptions {
+    pub chart: Chart,
+    pub init: Init,
+}
+
+/// A connected component of the graph.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Component {
+    pub poses: usize,
+    pub points: usize,
+    /// The vertex ids holding its gauge.
+    pub anchors: Vec<u64>,
+    /// True when the anchor was chosen by the gauge rule rather than by `FIX`.
+    pub auto_anchor: bool,
+}
+
+/// An optimisation problem built from a file.
+#[derive(Debug)]
+pub struct Problem {
+    pub graph: FactorGraph,
+    pub values: Values,
+    pub fixed: BTreeSet<Key>,
+    pub components: Vec<Component>,
+    /// The initialisation used: `vertices` or `tree`.
+    pub init: Init,
+    /// Human-readable notes about choices made (gauge, initialisation).
+    pub notes: Vec<String>,
+}
+
+/// Errors building a problem.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ProblemError {
+    #[error("{file}:{line}: {source}")]
+    Edge {
+        file: String,
+        line: usize,
+        #[source]
+        source: FactorError,
+    },
+    #[error("{0}: the file has no vertices to initialise from")]
+    NoVertices(String),
+}
+
+struct UnionFind(Vec<usize>);
+
+impl UnionFind {
+    fn find(&mut self, mut i: usize) -> usize {
+        while self.0[i] != i {
+            self.0[i] = self.0[self.0[i]];
+            i = self.0[i];
+        }
+        i
+    }
+    fn union(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            // keep the smaller index as root: deterministic
+            let (lo, hi) = (ra.min(rb), ra.max(rb));
+            self.0[hi] = lo;
+        }
+    }
+}
+
+/// Build the factor graph, initial values and gauge for `doc`.
+pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, ProblemError> {
+    let pose_ids = doc.pose_ids();
+    let point_ids = doc.point_ids();
+    // one index space over poses then points, both sorted
+    let mut index: BTreeMap<(bool, u64), usize> = BTreeMap::new();
+    let mut verts: Vec<(bool, u64)> = Vec::new();
+    for &id in &pose_ids {
+        index.insert((true, id), verts.len());
+        verts.push((true, id));
+    }
+    for &id in &point_ids {
+        index.insert((false, id), verts.len());
+        verts.push((false, id));
+    }
+    let mut uf = UnionFind((0..verts.len()).collect());
+    let mut graph = FactorGraph::new();
+    let edge_err = |line: usize, source: FactorError| ProblemError::Edge {
+        file: doc.name.clone(),
+        line,
+        source,
+    };
+    for e in &doc.edges {
+        let a = index[&(true, e.from)];
+        match &e.kind {
+            EdgeKind::Pose { measured, information } => {
+                let b = index[&(true, e.to)];
+                uf.union(a, b);
+                let noise = NoiseModel::from_information(DMatrix::from_column_slice(3, 3, information.as_slice()))
+                    .map_err(|s| edge_err(e.line, s))?;
+                let f = BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
+                    .map_err(|s| edge_err(e.line, s))?
+                    .with_chart(opts.chart);
+                graph.add(f);
+            }
+            EdgeKind::Point { measured, information } => {
+                let b = index[&(false, e.to)];
+                uf.union(a, b);
+                let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, information.as_slice()))
+                    .map_err(|s| edge_err(e.line, s))?;
+                graph.add(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(|s| edge_err(e.line, s))?);
+            }
+        }
+    }
+
+    let mut notes = Vec::new();
+    let has_vertices = !doc.poses.is_empty() || !doc.points.is_empty();
+    let init = match opts.init {
+        Init::Auto if has_vertices => Init::Vertices,
+        Init::Auto => Init::Tree,
+        Init::Vertices if !has_vertices => return Err(ProblemError::NoVertices(doc.name.clone())),
+        other => other,
+    };
+    let mut values = Values::new();
+    match init {
+        Init::Vertices => {
+            for (&id, p) in &doc.poses {
+                values.set(pose_key(id), *p);
+            }
+            for (&id, p) in &doc.points {
+                values.set(point_key(id), *p);
+            }
+        }
+        _ => {
+            spanning_tree(doc, &pose_ids, &mut values);
+            notes.push("initialised by a breadth-first spanning tree over the edges".to_string());
+        }
+    }
+    // points not yet initialised: first observation from an initialised pose
+    for e in &doc.edges {
+        if let EdgeKind::Point { measured, .. } = &e.kind {
+            if !values.contains(point_key(e.to)) {
+                if let Ok(x) = values.get::<Pose2>(pose_key(e.from)) {
+                    let p: Point2 = x.transform_from(measured);
+                    values.set(point_key(e.to), p);
+                }
+            }
+        }
+    }
+    // anything still missing (isolated vertices) sits at the origin
+    for &id in &pose_ids {
+        if !values.contains(pose_key(id)) {
+            values.set(pose_key(id), Pose2::identity());
+        }
+    }
+    for &id in &point_ids {
+        if !values.contains(point_key(id)) {
+            values.set(point_key(id), Point2::zeros());
+        }
+    }
+
+    // components and gauge
+    let mut members: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for i in 0..verts.len() {
+        let r = uf.find(i);
+        members.entry(r).or_default().push(i);
+    }
+    let mut fixed = BTreeSet::new();
+    let mut components = Vec::new();
+    let several = members.len() > 1;
+    for (ci, m) in members.values().enumerate() {
+        let poses = m.iter().filter(|&&i| verts[i].0).count();
+        let points = m.len() - poses;
+        let key_of = |i: usize| {
+            let (is_pose, id) = verts[i];
+            if is_pose {
+                pose_key(id)
+            } else {
+                point_key(id)
+            }
+        };
+        let anchors: Vec<u64> = m.iter().map(|&i| verts[i].1).filter(|id| doc.fixed.contains(id)).collect();
+        let auto_anchor = anchors.is_empty();
+        let anchors = if auto_anchor {
+            // members are sorted: poses first, by id
+            let first = m[0];
+            let comp = if several { format!(" of component {}", ci + 1) } else { String::new() };
+            notes.push(format!(
+                "gauge: nothing is fixed, holding {} {} fixed (first vertex{comp}, {poses} poses, {points} points)",
+                if verts[first].0 { "pose" } else { "point" },
+                verts[first].1,
+            ));
+            fixed.insert(key_of(first));
+            vec![verts[first].1]
+        } else {
+            for &i in m {
+                if doc.fixed.contains(&verts[i].1) {
+                    fixed.insert(key_of(i));
+                }
+            }
+            anchors
+        };
+        components.push(Component {
+            poses,
+            points,
+            anchors,
+            auto_anchor,
+        });
+    }
+    if several {
+        notes.push(format!(
+            "the graph has {} disconnected components, each anchored on its own",
+            components.len()
+        ));
+    }
+    Ok(Problem {
+        graph,
+        values,
+        fixed,
+        components,
+        init,
+        notes,
+    })
+}
+
+/// Breadth-first spanning tree over the pose edges, from the smallest unvisited id each time.
+fn spanning_tree(doc: &GraphFile, pose_ids: &BTreeSet<u64>, values: &mut Values) {
+    let mut adj: BTreeMap<u64, Vec<(u64, Pose2)>> = BTreeMap::new();
+    for e in &doc.edges {
+        if let EdgeKind::Pose { measured, .. } = &e.kind {
+            adj.entry(e.from).or_default().push((e.to, *measured));
+            adj.entry(e.to).or_default().push((e.from, measured.inverse()));
+        }
+    }
+    let mut pose: BTreeMap<u64, Pose2> = BTreeMap::new();
+    for &root in pose_ids {
+        if pose.contains_key(&root) {
+            continue;
+        }
+        pose.insert(root, Pose2::identity());
+        let mut queue = VecDeque::from([root]);
+        while let Some(i) = queue.pop_front() {
+            let xi = pose[&i];
+            for (j, z) in adj.get(&i).map(|v| v.as_slice()).unwrap_or(&[]) {
+                if !pose.contains_key(j) {
+                    pose.insert(*j, xi.compose(z));
+                    queue.push_back(*j);
+                }
+            }
+        }
+    }
+    for (id, p) in pose {
+        values.set(pose_key(id), p);
+    }
+}

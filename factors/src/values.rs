@@ -104,6 +104,35 @@ impl Values {
         v.retract_in_place(delta);
         Ok(())
     }
+    /// `self[k] ← base[k] ⊕ δ_k` for each `(key, offset)` in `layout`, reusing this set's storage
+    /// (no allocation when `self` already holds the same variables as `base`).
+    pub fn assign_retracted(
+        &mut self,
+        base: &Values,
+        layout: impl IntoIterator<Item = (Key, usize)>,
+        delta: &[f64],
+    ) -> Result<(), FactorError> {
+        for (key, off) in layout {
+            let b = base.map.get(&key).ok_or(FactorError::MissingVariable(key))?;
+            let d = b.dim();
+            let slice = delta
+                .get(off..off + d)
+                .ok_or(FactorError::DimensionMismatch {
+                    expected: off + d,
+                    got: delta.len(),
+                })?;
+            let done = match self.map.get_mut(&key) {
+                Some(v) => v.assign_retracted(b.as_ref(), slice),
+                None => false,
+            };
+            if !done {
+                let mut v = b.clone_box();
+                v.retract_in_place(slice);
+                self.map.insert(key, v);
+            }
+        }
+        Ok(())
+    }
     /// Retract many variables: `delta[offset..offset + dim]` for each `(key, offset)`.
     pub fn retract_slices<'a>(
         &mut self,

@@ -34,6 +34,8 @@ pub trait DynVariable: Debug + Send + Sync {
     fn dim(&self) -> usize;
     fn type_name(&self) -> &'static str;
     fn retract_in_place(&mut self, delta: &[f64]);
+    /// `self ← base ⊕ δ` without allocating; `false` if `base` is of another type.
+    fn assign_retracted(&mut self, base: &dyn DynVariable, delta: &[f64]) -> bool;
     fn clone_box(&self) -> Box<dyn DynVariable>;
     fn as_any(&self) -> &dyn Any;
     fn as_any_mut(&mut self) -> &mut dyn Any;
@@ -50,6 +52,15 @@ impl<V: Variable> DynVariable for V {
     }
     fn retract_in_place(&mut self, delta: &[f64]) {
         *self = self.retract(delta);
+    }
+    fn assign_retracted(&mut self, base: &dyn DynVariable, delta: &[f64]) -> bool {
+        match base.as_any().downcast_ref::<V>() {
+            Some(b) => {
+                *self = b.retract(delta);
+                true
+            }
+            None => false,
+        }
     }
     fn clone_box(&self) -> Box<dyn DynVariable> {
         Box::new(self.clone())

@@ -1,7 +1,7 @@
 //! Sparse Cholesky on faer, with the symbolic / numeric split.
 //!
-//! [`SparseCholesky::analyze`] runs once per problem: it takes the pattern of `H` and a
-//! fill-reducing permutation and computes the elimination tree, the supernodes and the size of the
+//! [`SparseCholesky::analyze`] runs once per problem: it takes the pattern of `H`, already laid out
+//! in a fill-reducing order, and computes the elimination tree, the supernodes and the size of the
 //! factor. [`SparseCholesky::factorize`] then refactorises new numeric values on that pattern into
 //! buffers allocated once.
 //!
@@ -13,7 +13,6 @@
 use crate::SolverError;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
@@ -39,21 +38,18 @@ impl std::fmt::Debug for SparseCholesky {
 }
 
 impl SparseCholesky {
-    /// Symbolic analysis of the lower-triangle pattern `(col_ptr, row_idx)` (sorted rows) under the
-    /// permutation `(forward, inverse)`.
-    pub fn analyze(
-        col_ptr: &[usize],
-        row_idx: &[usize],
-        perm: (Vec<usize>, Vec<usize>),
-        par: Par,
-    ) -> Result<Self, SolverError> {
+    /// Symbolic analysis of the lower-triangle pattern `(col_ptr, row_idx)` (sorted rows), already
+    /// in elimination order (see [`crate::Ordering`]).
+    pub fn analyze(col_ptr: &[usize], row_idx: &[usize], par: Par) -> Result<Self, SolverError> {
         let n = col_ptr.len() - 1;
         let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
-        let p = PermRef::new_checked(&perm.0, &perm.1, n);
+        // Without a permutation faer's symbolic analysis reads the upper triangle; the numeric
+        // step then takes the lower triangle as it is, with no copy.
+        let upper = transpose_pattern(n, col_ptr, row_idx);
         let symbolic = factorize_symbolic_cholesky(
-            pattern.as_ref(),
-            Side::Lower,
-            SymmetricOrdering::Custom(p),
+            upper.as_ref(),
+            Side::Upper,
+            SymmetricOrdering::Identity,
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| SolverError::Factorization(format!("symbolic analysis: {e:?}")))?;
@@ -116,4 +112,24 @@ impl SparseCholesky {
         let mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
         llt.solve_in_place_with_conj(Conj::No, mat, self.par, MemStack::new(&mut self.mem));
     }
+}
+
+/// The upper-triangle pattern of a symmetric matrix given by its lower triangle.
+fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> SymbolicSparseColMat<usize> {
+    let mut count = vec![0usize; n + 1];
+    for &r in row_idx {
+        count[r + 1] += 1;
+    }
+    for i in 0..n {
+        count[i + 1] += count[i];
+    }
+    let mut fill = count[..n].to_vec();
+    let mut idx = vec![0usize; row_idx.len()];
+    for c in 0..n {
+        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+            idx[fill[r]] = c;
+            fill[r] += 1;
+        }
+    }
+    SymbolicSparseColMat::new_checked(n, n, count, None, idx)
 }

@@ -98,8 +98,7 @@ impl Optimizer for Dogleg<'_> {
             let step = blend(&sd, &gn, self.radius);
             let hs = e.system.multiply(&step);
             let predicted = -dot(&g, &step) - 0.5 * dot(&step, &hs);
-            let candidate = e.system.retract(&e.values, &step)?;
-            let new = e.system.evaluate(e.graph, &candidate)?;
+            let new = e.evaluate_step(&step)?;
             let norm = dot(&step, &step).sqrt();
             let rho = if predicted > 0.0 { (old - new) / predicted } else { -1.0 };
             if rho > 0.75 {
@@ -108,8 +107,7 @@ impl Optimizer for Dogleg<'_> {
                 self.radius = 0.5 * norm.min(self.radius);
             }
             if new.is_finite() && new <= old && (rho > 0.0 || new < old) {
-                e.values = candidate;
-                e.error = new;
+                e.accept(new);
                 break None;
             }
             if self.radius < self.radius_min {

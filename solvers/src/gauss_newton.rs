@@ -39,14 +39,12 @@ impl Optimizer for GaussNewton<'_> {
         e.system.factorize(0.0)?;
         let delta = e.system.solve();
         e.note_step(&delta);
-        let candidate = e.system.retract(&e.values, &delta)?;
-        let new = e.system.evaluate(e.graph, &candidate)?;
+        let new = e.evaluate_step(&delta)?;
         let stop = if new > old || !new.is_finite() {
             e.error = old;
             Some(StopReason::ErrorIncreased)
         } else {
-            e.values = candidate;
-            e.error = new;
+            e.accept(new);
             None
         };
         let stop = e.finish_iteration(old, stop);

@@ -13,19 +13,20 @@ use flatsam_factors::{FactorGraph, LinearizedFactor};
 /// The fixed sparsity structure of the lower triangle of `H`.
 #[derive(Clone, Debug)]
 pub struct HessianPattern {
-    /// Block CSC: for block column `j`, rows `block_rows[block_col_ptr[j]..block_col_ptr[j+1]]`,
-    /// the first being `j` itself.
-    block_col_ptr: Vec<usize>,
-    block_rows: Vec<usize>,
-    /// For every block entry, the offset of its rows below the diagonal block within its columns.
+    /// For every block entry (block CSC of the lower triangle, diagonal block first in each
+    /// block column), the offset of its rows below the diagonal block within its columns.
     block_below_off: Vec<usize>,
     /// Scalar CSC of the lower triangle.
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    /// Per factor: block index of each key (`usize::MAX` for a fixed variable).
-    factor_blocks: Vec<Vec<usize>>,
-    /// Per factor: the block entry of each estimated pair `(a ≤ b)` in key-pair order.
-    factor_entries: Vec<Vec<usize>>,
+    /// Per factor `f`: block index of each key (`usize::MAX` for a fixed variable), at
+    /// `factor_blocks[block_start[f]..block_start[f + 1]]`.
+    factor_blocks: Vec<usize>,
+    block_start: Vec<usize>,
+    /// Per factor: the block entry of each estimated pair `(a ≤ b)` in key-pair order, at
+    /// `factor_entries[entry_start[f]..entry_start[f + 1]]`.
+    factor_entries: Vec<usize>,
+    entry_start: Vec<usize>,
     /// Block offsets and dims (copied from the layout).
     offsets: Vec<usize>,
     dims: Vec<usize>,
@@ -36,14 +37,15 @@ const FIXED: usize = usize::MAX;
 impl HessianPattern {
     pub fn new(graph: &FactorGraph, layout: &Layout) -> Self {
         let nb = layout.len();
-        let mut factor_blocks = Vec::with_capacity(graph.len());
+        let mut factor_blocks = Vec::with_capacity(2 * graph.len());
+        let mut block_start = Vec::with_capacity(graph.len() + 1);
+        block_start.push(0);
         let mut pairs: Vec<(usize, usize)> = (0..nb).map(|j| (j, j)).collect();
         for f in graph.iter() {
-            let blocks: Vec<usize> = f
-                .keys()
-                .iter()
-                .map(|k| layout.block(*k).unwrap_or(FIXED))
-                .collect();
+            let s = factor_blocks.len();
+            factor_blocks.extend(f.keys().iter().map(|k| layout.block(*k).unwrap_or(FIXED)));
+            block_start.push(factor_blocks.len());
+            let blocks = &factor_blocks[s..];
             for (a, &ba) in blocks.iter().enumerate() {
                 if ba == FIXED {
                     continue;
@@ -54,7 +56,6 @@ impl HessianPattern {
                     }
                 }
             }
-            factor_blocks.push(blocks);
         }
         // (col, row) sorted: column-major order of the lower triangle.
         pairs.sort_unstable();
@@ -95,31 +96,31 @@ impl HessianPattern {
             let (s, e) = (block_col_ptr[c], block_col_ptr[c + 1]);
             s + block_rows[s..e].binary_search(&r).expect("pair inserted above")
         };
-        let factor_entries = factor_blocks
-            .iter()
-            .map(|blocks| {
-                let mut v = Vec::new();
-                for (a, &ba) in blocks.iter().enumerate() {
-                    if ba == FIXED {
-                        continue;
-                    }
-                    for &bb in &blocks[a..] {
-                        if bb != FIXED {
-                            v.push(find(ba.max(bb), ba.min(bb)));
-                        }
+        let mut factor_entries = Vec::with_capacity(3 * graph.len());
+        let mut entry_start = Vec::with_capacity(graph.len() + 1);
+        entry_start.push(0);
+        for w in block_start.windows(2) {
+            let blocks = &factor_blocks[w[0]..w[1]];
+            for (a, &ba) in blocks.iter().enumerate() {
+                if ba == FIXED {
+                    continue;
+                }
+                for &bb in &blocks[a..] {
+                    if bb != FIXED {
+                        factor_entries.push(find(ba.max(bb), ba.min(bb)));
                     }
                 }
-                v
-            })
-            .collect();
+            }
+            entry_start.push(factor_entries.len());
+        }
         HessianPattern {
-            block_col_ptr,
-            block_rows,
             block_below_off,
             col_ptr,
             row_idx,
             factor_blocks,
+            block_start,
             factor_entries,
+            entry_start,
             offsets,
             dims,
         }
@@ -142,35 +143,6 @@ impl HessianPattern {
     pub fn num_blocks(&self) -> usize {
         self.dims.len()
     }
-    /// Block adjacency (both triangles, no diagonal) in CSC form, for fill-reducing orderings.
-    pub fn block_adjacency(&self) -> (Vec<usize>, Vec<usize>) {
-        let nb = self.num_blocks();
-        let mut deg = vec![0usize; nb];
-        for j in 0..nb {
-            for &r in &self.block_rows[self.block_col_ptr[j] + 1..self.block_col_ptr[j + 1]] {
-                deg[j] += 1;
-                deg[r] += 1;
-            }
-        }
-        let mut ptr = vec![0; nb + 1];
-        for j in 0..nb {
-            ptr[j + 1] = ptr[j] + deg[j];
-        }
-        let mut fill = ptr[..nb].to_vec();
-        let mut idx = vec![0; ptr[nb]];
-        for j in 0..nb {
-            for &r in &self.block_rows[self.block_col_ptr[j] + 1..self.block_col_ptr[j + 1]] {
-                idx[fill[j]] = r;
-                fill[j] += 1;
-                idx[fill[r]] = j;
-                fill[r] += 1;
-            }
-        }
-        for j in 0..nb {
-            idx[ptr[j]..ptr[j + 1]].sort_unstable();
-        }
-        (ptr, idx)
-    }
     /// Position of each scalar diagonal entry in the value array.
     pub fn diagonal_positions(&self) -> Vec<usize> {
         self.col_ptr[..self.dim()].to_vec()
@@ -179,66 +151,46 @@ impl HessianPattern {
     /// Add factor `fi`'s contribution to `h` (lower-triangle values) and `g`.
     #[inline]
     pub fn scatter(&self, fi: usize, lin: &LinearizedFactor, h: &mut [f64], g: &mut [f64]) {
-        let blocks = &self.factor_blocks[fi];
-        let entries = &self.factor_entries[fi];
+        let blocks = &self.factor_blocks[self.block_start[fi]..self.block_start[fi + 1]];
+        let entries = &self.factor_entries[self.entry_start[fi]..self.entry_start[fi + 1]];
+        let b = lin.residual.as_slice();
+        let m = b.len();
+        let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(p, q)| p * q).sum() };
         let mut e = 0;
-        let m = lin.residual.len();
         for (a, &ba) in blocks.iter().enumerate() {
             if ba == FIXED {
                 continue;
             }
-            let ja = &lin.jacobians[a];
-            // gradient
+            let ja = lin.jacobians[a].as_slice();
             let oa = self.offsets[ba];
-            for r in 0..self.dims[ba] {
-                let col = ja.column(r);
-                let mut acc = 0.0;
-                for i in 0..m {
-                    acc += col[i] * lin.residual[i];
-                }
-                g[oa + r] += acc;
+            for (r, gr) in g[oa..oa + self.dims[ba]].iter_mut().enumerate() {
+                *gr += dot(&ja[r * m..(r + 1) * m], b);
             }
             for (boff, &bb) in blocks[a..].iter().enumerate() {
                 if bb == FIXED {
                     continue;
                 }
-                let jb = &lin.jacobians[a + boff];
+                let jb = lin.jacobians[a + boff].as_slice();
                 let entry = entries[e];
                 e += 1;
-                // lower: row block ≥ column block
-                let (rb, cb, jr, jc) = if ba >= bb {
-                    (ba, bb, ja, jb)
-                } else {
-                    (bb, ba, jb, ja)
-                };
-                let dc = self.dims[cb];
-                let dr = self.dims[rb];
-                let oc = self.offsets[cb];
+                // lower triangle: row block ≥ column block
+                let (rb, cb, jr, jc) = if ba >= bb { (ba, bb, ja, jb) } else { (bb, ba, jb, ja) };
+                let (dr, dc, oc) = (self.dims[rb], self.dims[cb], self.offsets[cb]);
                 if rb == cb {
                     for t in 0..dc {
-                        let start = self.col_ptr[oc + t];
-                        let ct = jc.column(t);
+                        let start = self.col_ptr[oc + t] - t;
+                        let ct = &jc[t * m..(t + 1) * m];
                         for r in t..dr {
-                            let cr = jr.column(r);
-                            let mut acc = 0.0;
-                            for i in 0..m {
-                                acc += cr[i] * ct[i];
-                            }
-                            h[start + r - t] += acc;
+                            h[start + r] += dot(&jr[r * m..(r + 1) * m], ct);
                         }
                     }
                 } else {
                     let below = self.block_below_off[entry];
                     for t in 0..dc {
                         let start = self.col_ptr[oc + t] + (dc - t) + below;
-                        let ct = jc.column(t);
-                        for r in 0..dr {
-                            let cr = jr.column(r);
-                            let mut acc = 0.0;
-                            for i in 0..m {
-                                acc += cr[i] * ct[i];
-                            }
-                            h[start + r] += acc;
+                        let ct = &jc[t * m..(t + 1) * m];
+                        for (r, hv) in h[start..start + dr].iter_mut().enumerate() {
+                            *hv += dot(&jr[r * m..(r + 1) * m], ct);
                         }
                     }
                 }
@@ -276,6 +228,34 @@ impl HessianPattern {
     }
 }
 
+/// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in
+/// CSC form, for fill-reducing orderings.
+pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec<usize>) {
+    let nb = layout.len();
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    for f in graph.iter() {
+        let blocks: Vec<usize> = f.keys().iter().filter_map(|k| layout.block(*k)).collect();
+        for (a, &ba) in blocks.iter().enumerate() {
+            for &bb in &blocks[a + 1..] {
+                if ba != bb {
+                    pairs.push((ba, bb));
+                    pairs.push((bb, ba));
+                }
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs.dedup();
+    let mut ptr = vec![0; nb + 1];
+    for &(c, _) in &pairs {
+        ptr[c + 1] += 1;
+    }
+    for j in 0..nb {
+        ptr[j + 1] += ptr[j];
+    }
+    (ptr, pairs.into_iter().map(|(_, r)| r).collect())
+}
+
 /// Linearise every factor of `graph` at `values` into `lins` (buffers reused), in parallel over
 /// `threads` scoped threads when the graph is large. Returns the total error.
 pub fn linearize_all(
@@ -286,8 +266,7 @@ pub fn linearize_all(
 ) -> Result<f64, crate::SolverError> {
     lins.resize_with(graph.len(), LinearizedFactor::default);
     let factors = graph.factors();
-    let run = |start: usize, chunk: &mut [LinearizedFactor]| -> Result<f64, crate::SolverError> {
-        let mut err = 0.0;
+    let run = |start: usize, chunk: &mut [LinearizedFactor]| -> Result<(), crate::SolverError> {
         for (i, lin) in chunk.iter_mut().enumerate() {
             factors[start + i]
                 .linearize(values, lin)
@@ -295,27 +274,35 @@ pub fn linearize_all(
                     index: start + i,
                     source,
                 })?;
-            err += lin.error;
         }
-        Ok(err)
+        Ok(())
     };
-    if threads <= 1 || graph.len() < 4096 {
-        return run(0, lins);
+    parallel_chunks(lins, threads, run)?;
+    // summed in factor order: the same result whatever the thread count
+    Ok(lins.iter().map(|l| l.error).sum())
+}
+
+/// Run `f(start, chunk)` over `threads` contiguous chunks of `items` (inline when small).
+pub(crate) fn parallel_chunks<T: Send, E: Send>(
+    items: &mut [T],
+    threads: usize,
+    f: impl Fn(usize, &mut [T]) -> Result<(), E> + Sync,
+) -> Result<(), E> {
+    if threads <= 1 || items.len() < 4096 {
+        return f(0, items);
     }
-    let chunk = graph.len().div_ceil(threads);
+    let chunk = items.len().div_ceil(threads);
     std::thread::scope(|s| {
-        let handles: Vec<_> = lins
+        let handles: Vec<_> = items
             .chunks_mut(chunk)
             .enumerate()
             .map(|(c, part)| {
-                let run = &run;
-                s.spawn(move || run(c * chunk, part))
+                let f = &f;
+                s.spawn(move || f(c * chunk, part))
             })
             .collect();
-        let mut total = 0.0;
-        for h in handles {
-            total += h.join().expect("linearisation thread panicked")?;
-        }
-        Ok(total)
+        handles
+            .into_iter()
+            .try_for_each(|h| h.join().expect("worker thread panicked"))
     })
 }

@@ -27,17 +27,25 @@ impl Layout {
         let keys: Vec<Key> = used.into_iter().filter(|k| !fixed.contains(k)).collect();
         Ok(Self::from_keys(keys, values))
     }
+    /// The same variables laid out in the order `order` (block indices of `self`): the tangent
+    /// vector then follows the elimination order, so the factorisation needs no permutation.
+    pub fn permuted(&self, order: &[usize]) -> Self {
+        let keys: Vec<Key> = order.iter().map(|&b| self.keys[b]).collect();
+        let dims: Vec<usize> = order.iter().map(|&b| self.dims[b]).collect();
+        Self::from_parts(keys, dims)
+    }
     fn from_keys(keys: Vec<Key>, values: &Values) -> Self {
+        let dims = keys.iter().map(|&k| values.dim(k).unwrap_or(0)).collect();
+        Self::from_parts(keys, dims)
+    }
+    fn from_parts(keys: Vec<Key>, dims: Vec<usize>) -> Self {
         let mut offsets = Vec::with_capacity(keys.len());
-        let mut dims = Vec::with_capacity(keys.len());
         let mut index = BTreeMap::new();
         let mut dim = 0;
         for (i, &k) in keys.iter().enumerate() {
-            let d = values.dim(k).unwrap_or(0);
             offsets.push(dim);
-            dims.push(d);
             index.insert(k, i);
-            dim += d;
+            dim += dims[i];
         }
         Layout {
             keys,

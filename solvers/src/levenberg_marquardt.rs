@@ -96,8 +96,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 delta.iter().map(|v| v * v).sum()
             };
             let predicted = 0.5 * (self.lambda * d_norm - g_dot);
-            let candidate = e.system.retract(&e.values, &delta)?;
-            let new = e.system.evaluate(e.graph, &candidate)?;
+            let new = e.evaluate_step(&delta)?;
             if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
                 let rho = if predicted > 0.0 { (old - new) / predicted } else { 1.0 };
                 self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(self.lambda_min);
@@ -105,8 +104,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 if self.lambda <= 1e-3 {
                     e.note_step(&delta);
                 }
-                e.values = candidate;
-                e.error = new;
+                e.accept(new);
                 break None;
             }
             self.lambda *= self.nu;

@@ -33,7 +33,7 @@ impl Default for NonlinearParams {
             error_tolerance: 0.0,
             ordering: Ordering::Amd,
             fixed: BTreeSet::new(),
-            threads: 1,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
     }
 }
@@ -149,6 +149,8 @@ pub(crate) struct Engine<'g> {
     pub params: NonlinearParams,
     pub system: LinearSystem,
     pub values: Values,
+    /// Scratch for candidate steps (same variables as `values`).
+    candidate: Values,
     pub error: f64,
     pub errors: Vec<f64>,
     pub iterations: usize,
@@ -171,6 +173,7 @@ impl<'g> Engine<'g> {
             graph,
             params,
             system,
+            candidate: values.clone(),
             values,
             error,
             errors: vec![error],
@@ -189,10 +192,24 @@ impl<'g> Engine<'g> {
         self.stop = stop;
         stop
     }
+    /// On the first iteration, check whether the step solved the normal equations: if not, `H` is
+    /// singular along a direction the gradient touches.
     pub fn note_step(&mut self, delta: &[f64]) {
-        if !self.rank_deficient && self.system.step_residual(delta) > 1e-6 {
+        if self.iterations == 0 && self.system.step_residual(delta) > 1e-6 {
             self.rank_deficient = true;
         }
+    }
+    /// The error at `values ⊕ δ`, kept as the candidate.
+    pub fn evaluate_step(&mut self, delta: &[f64]) -> Result<f64, SolverError> {
+        self.candidate
+            .assign_retracted(&self.values, self.system.layout().key_offsets(), delta)
+            .map_err(|source| SolverError::Factor { index: usize::MAX, source })?;
+        self.system.evaluate(self.graph, &self.candidate)
+    }
+    /// Take the last evaluated candidate as the estimate.
+    pub fn accept(&mut self, error: f64) {
+        std::mem::swap(&mut self.values, &mut self.candidate);
+        self.error = error;
     }
     pub fn report(&self) -> SolveReport {
         SolveReport {

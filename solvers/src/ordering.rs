@@ -6,7 +6,7 @@
 //! (good for supernodes), then expanded to the scalar permutation the factorisation uses.
 //! Every ordering is deterministic.
 
-use crate::{HessianPattern, Layout, SolverError};
+use crate::{Layout, SolverError};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::amd;
 use faer::sparse::SymbolicSparseColMatRef;
@@ -26,8 +26,8 @@ pub enum Ordering {
 }
 
 impl Ordering {
-    /// The elimination order of the layout's blocks.
-    pub fn block_order(&self, layout: &Layout, pattern: &HessianPattern) -> Result<Vec<usize>, SolverError> {
+    /// The elimination order of the layout's blocks, given the block adjacency of `graph`.
+    pub fn block_order(&self, layout: &Layout, graph: &flatsam_factors::FactorGraph) -> Result<Vec<usize>, SolverError> {
         let nb = layout.len();
         match self {
             Ordering::Natural => Ok((0..nb).collect()),
@@ -55,7 +55,7 @@ impl Ordering {
                 if nb == 0 {
                     return Ok(Vec::new());
                 }
-                let (ptr, idx) = pattern.block_adjacency();
+                let (ptr, idx) = crate::hessian::block_adjacency(graph, layout);
                 let sym = SymbolicSparseColMatRef::new_checked(nb, nb, &ptr, None, &idx);
                 let mut perm = vec![0usize; nb];
                 let mut perm_inv = vec![0usize; nb];
@@ -72,20 +72,4 @@ impl Ordering {
             }
         }
     }
-}
-
-/// Expand a block order to a scalar permutation `(forward, inverse)`: `forward[i]` is the original
-/// index of the `i`-th eliminated coordinate.
-pub fn expand_block_order(order: &[usize], layout: &Layout) -> (Vec<usize>, Vec<usize>) {
-    let n = layout.dim();
-    let mut fwd = Vec::with_capacity(n);
-    for &b in order {
-        let o = layout.offsets()[b];
-        fwd.extend(o..o + layout.dims()[b]);
-    }
-    let mut inv = vec![0; n];
-    for (i, &f) in fwd.iter().enumerate() {
-        inv[f] = i;
-    }
-    (fwd, inv)
 }

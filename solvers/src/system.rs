@@ -1,7 +1,6 @@
 //! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
 
 use crate::hessian::linearize_all;
-use crate::ordering::expand_block_order;
 use crate::{HessianPattern, Layout, Ordering, SolverError, SparseCholesky};
 use faer::Par;
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
@@ -44,6 +43,7 @@ pub struct LinearSystem {
     g: Vec<f64>,
     diag_pos: Vec<usize>,
     diag: Vec<f64>,
+    errors: Vec<f64>,
     threads: usize,
     pub timings: Timings,
 }
@@ -65,11 +65,12 @@ impl LinearSystem {
         threads: usize,
     ) -> Result<Self, SolverError> {
         let t0 = Instant::now();
-        let layout = Layout::new(graph, values, fixed)?;
+        let natural = Layout::new(graph, values, fixed)?;
+        let order = ordering.block_order(&natural, graph)?;
+        // lay the tangent vector out in elimination order: no permutation at factorisation time
+        let layout = natural.permuted(&order);
         let pattern = HessianPattern::new(graph, &layout);
-        let order = ordering.block_order(&layout, &pattern)?;
-        let perm = expand_block_order(&order, &layout);
-        let chol = SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), perm, Par::Seq)?;
+        let chol = SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), Par::Seq)?;
         let n = layout.dim();
         let diag_pos = pattern.diagonal_positions();
         let nnz = pattern.nnz();
@@ -82,6 +83,7 @@ impl LinearSystem {
             g: vec![0.0; n],
             diag_pos,
             diag: vec![0.0; n],
+            errors: Vec::new(),
             threads: threads.max(1),
             timings: Timings {
                 setup: t0.elapsed(),
@@ -214,23 +216,21 @@ impl LinearSystem {
             .collect()
     }
 
-    /// `values ⊕ δ` as new values.
-    pub fn retract(&self, values: &Values, delta: &[f64]) -> Result<Values, SolverError> {
-        let mut v = values.clone();
-        v.retract_slices(self.layout.key_offsets(), delta)
-            .map_err(|source| SolverError::Factor { index: usize::MAX, source })?;
-        Ok(v)
-    }
-
     /// Error of `graph` at `values`, timed as evaluation.
     pub fn evaluate(&mut self, graph: &FactorGraph, values: &Values) -> Result<f64, SolverError> {
         let t0 = Instant::now();
-        let mut e = 0.0;
-        for (index, f) in graph.factors().iter().enumerate() {
-            e += f
-                .error(values)
-                .map_err(|source| SolverError::Factor { index, source })?;
-        }
+        let factors = graph.factors();
+        self.errors.resize(factors.len(), 0.0);
+        crate::hessian::parallel_chunks(&mut self.errors, self.threads, |start, out| {
+            for (i, e) in out.iter_mut().enumerate() {
+                *e = factors[start + i]
+                    .error(values)
+                    .map_err(|source| SolverError::Factor { index: start + i, source })?;
+            }
+            Ok(())
+        })?;
+        // summed in factor order: the same result whatever the thread count
+        let e = self.errors.iter().sum();
         self.timings.evaluate += t0.elapsed();
         Ok(e)
     }

@@ -2,6 +2,9 @@
 //!
 //! Fast near the solution, unprotected far from it. A step that raises the error is not taken: the
 //! optimizer keeps the previous estimate and stops with [`StopReason::ErrorIncreased`].
+//! Levenberg-Marquardt never sees a singular system (its damping keeps `H + λI` positive
+//! definite); Gauss-Newton and dogleg probe the first factorisation and report a singular `H` in
+//! [`crate::SolveReport::rank_deficient`].
 
 use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
@@ -40,9 +43,13 @@ impl Optimizer for GaussNewton<'_> {
         let delta = e.system.solve();
         e.note_step(&delta);
         let new = e.evaluate_step(&delta)?;
-        let stop = if new > old || !new.is_finite() {
+        let stop = if !new.is_finite() || new > old * (1.0 + 1e-10) {
             e.error = old;
             Some(StopReason::ErrorIncreased)
+        } else if new > old {
+            // no progress within round-off: keep the estimate; the convergence test stops
+            e.error = old;
+            None
         } else {
             e.accept(new);
             None

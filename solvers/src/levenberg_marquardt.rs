@@ -101,9 +101,6 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 let rho = if predicted > 0.0 { (old - new) / predicted } else { 1.0 };
                 self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(self.lambda_min);
                 self.nu = 2.0;
-                if self.lambda <= 1e-3 {
-                    e.note_step(&delta);
-                }
                 e.accept(new);
                 break None;
             }

@@ -156,12 +156,19 @@ pub(crate) struct Engine<'g> {
     pub iterations: usize,
     pub stop: Option<StopReason>,
     pub rank_deficient: bool,
+    /// Variables in the values that no factor touches (and are not fixed).
+    untouched: Vec<Key>,
 }
 
 impl<'g> Engine<'g> {
     pub fn new(graph: &'g FactorGraph, values: Values, params: NonlinearParams) -> Result<Self, SolverError> {
         let mut system = LinearSystem::new(graph, &values, &params.fixed, &params.ordering, params.threads)?;
         let error = system.evaluate(graph, &values)?;
+        let used = graph.keys();
+        let untouched = values
+            .keys()
+            .filter(|k| !used.contains(k) && !params.fixed.contains(k))
+            .collect();
         let stop = if system.layout().is_empty() {
             Some(StopReason::NothingToEstimate)
         } else if params.max_iterations == 0 {
@@ -180,6 +187,7 @@ impl<'g> Engine<'g> {
             iterations: 0,
             stop,
             rank_deficient: false,
+            untouched,
         })
     }
     /// Record an accepted (or final) error and decide whether to stop.
@@ -192,10 +200,9 @@ impl<'g> Engine<'g> {
         self.stop = stop;
         stop
     }
-    /// On the first iteration, check whether the step solved the normal equations: if not, `H` is
-    /// singular along a direction the gradient touches.
+    /// On the first iteration, after an undamped factorisation, check whether `H` is singular.
     pub fn note_step(&mut self, delta: &[f64]) {
-        if self.iterations == 0 && self.system.step_residual(delta) > 1e-6 {
+        if self.iterations == 0 && (self.system.step_residual(delta) > 1e-6 || self.system.is_singular()) {
             self.rank_deficient = true;
         }
     }
@@ -224,10 +231,13 @@ impl<'g> Engine<'g> {
             hessian_nnz: self.system.pattern().nnz(),
             factor_nnz: self.system.factor_nnz(),
             rank_deficient: self.rank_deficient,
-            unconstrained: if self.iterations > 0 {
-                self.system.unconstrained_variables()
-            } else {
-                Vec::new()
+            unconstrained: {
+                let mut u = self.untouched.clone();
+                if self.iterations > 0 {
+                    u.extend(self.system.unconstrained_variables());
+                }
+                u.sort();
+                u
             },
         }
     }

@@ -199,6 +199,21 @@ impl LinearSystem {
         }
     }
 
+    /// Probe the last factorisation for regularised pivots: solve `H x = H v` for a fixed
+    /// pseudo-random `v`. A full-rank `H` returns `x = v`; a singular one (a gauge freedom, an
+    /// unobserved direction) returns `x` differing from `v` along the null space, since those
+    /// directions were decoupled. Only meaningful after an undamped factorisation.
+    pub fn is_singular(&mut self) -> bool {
+        let n = self.layout.dim();
+        // deterministic, well-spread probe vector
+        let v: Vec<f64> = (0..n).map(|i| ((i as f64 + 1.0) * 0.618_033_988_749_895).fract() - 0.5).collect();
+        let mut x = self.multiply(&v);
+        self.solve_in_place(&mut x);
+        let num: f64 = x.iter().zip(&v).map(|(a, b)| (a - b) * (a - b)).sum();
+        let den: f64 = v.iter().map(|b| b * b).sum();
+        num > 1e-8 * den
+    }
+
     /// Variables whose own block of `H` is singular: nothing constrains some direction of them
     /// (a landmark seen once by a bearing-only factor, a variable whose factors are all robustly
     /// rejected…). Cross-variable singularities, such as an unanchored component, are the gauge

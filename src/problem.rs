@@ -53,7 +53,8 @@ pub struct Component {
     pub points: usize,
     /// The vertex ids holding its gauge.
     pub anchors: Vec<u64>,
-    /// True when the anchor was chosen by the gauge rule rather than by `FIX`.
+    /// True when the anchor was chosen by the gauge rule rather than by `FIX` (an isolated vertex
+    /// without edges gets no anchor: it is left for the solver to report as unconstrained).
     pub auto_anchor: bool,
 }
 
@@ -121,6 +122,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         verts.push((false, id));
     }
     let mut uf = UnionFind((0..verts.len()).collect());
+    let mut has_edge = vec![false; verts.len()];
     let mut graph = FactorGraph::new();
     let edge_err = |line: usize, source: FactorError| ProblemError::Edge {
         file: doc.name.clone(),
@@ -133,6 +135,8 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             EdgeKind::Pose { measured, information } => {
                 let b = index[&(true, e.to)];
                 uf.union(a, b);
+                has_edge[a] = true;
+                has_edge[b] = true;
                 let noise = NoiseModel::from_information(DMatrix::from_column_slice(3, 3, information.as_slice()))
                     .map_err(|s| edge_err(e.line, s))?;
                 let f = BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
@@ -143,6 +147,8 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             EdgeKind::Point { measured, information } => {
                 let b = index[&(false, e.to)];
                 uf.union(a, b);
+                has_edge[a] = true;
+                has_edge[b] = true;
                 let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, information.as_slice()))
                     .map_err(|s| edge_err(e.line, s))?;
                 graph.add(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(|s| edge_err(e.line, s))?);
@@ -218,7 +224,16 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         };
         let anchors: Vec<u64> = m.iter().map(|&i| verts[i].1).filter(|id| doc.fixed.contains(id)).collect();
         let auto_anchor = anchors.is_empty();
-        let anchors = if auto_anchor {
+        let isolated = m.len() == 1 && !has_edge[m[0]];
+        let anchors = if isolated && auto_anchor {
+            // nothing observes it: leave it free, so the solver reports it unconstrained
+            notes.push(format!(
+                "{} {} has no edges",
+                if verts[m[0]].0 { "pose" } else { "point" },
+                verts[m[0]].1
+            ));
+            Vec::new()
+        } else if auto_anchor {
             // members are sorted: poses first, by id
             let first = m[0];
             let comp = if several { format!(" of component {}", ci + 1) } else { String::new() };

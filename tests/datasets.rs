@@ -1,0 +1,160 @@
+//! End to end on bundled real datasets, against GTSAM 4.3.0's results.
+
+mod common;
+use common::{data, gtsam_error, temp_dir};
+use flatsam::io::{parse_graph, read_graph, write_atomically, write_g2o, write_toro, ReadOptions};
+use flatsam::prelude::*;
+use flatsam::solve::optimize;
+
+fn solve(name: &str, method: Method) -> (GraphFile, Problem, Values, SolveReport) {
+    let doc = read_graph(&data(name), &ReadOptions::default()).unwrap();
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    let (values, report) = optimize(&problem, method, NonlinearParams::default(), |_| {}).unwrap();
+    (doc, problem, values, report)
+}
+
+fn assert_rel(got: f64, want: f64, tol: f64, what: &str) {
+    assert!(((got - want) / want).abs() <= tol, "{what}: {got} vs reference {want}");
+}
+
+#[test]
+fn intel_matches_gtsam() {
+    let (_, _, _, r) = solve("intel.g2o", Method::LevenbergMarquardt);
+    assert_rel(r.final_error, gtsam_error("intel", "lm"), 1e-6, "intel lm");
+    assert!(r.stop_reason.converged());
+    let (_, _, _, r) = solve("intel.g2o", Method::GaussNewton);
+    assert_rel(r.final_error, gtsam_error("intel", "gn"), 1e-6, "intel gn");
+    let (_, _, _, r) = solve("intel.g2o", Method::Dogleg);
+    assert_rel(r.final_error, gtsam_error("intel", "dogleg"), 1e-6, "intel dogleg");
+}
+
+#[test]
+fn ring_matches_gtsam() {
+    let (_, _, _, r) = solve("ring.g2o", Method::LevenbergMarquardt);
+    assert_rel(r.final_error, gtsam_error("ring", "lm-qr"), 1e-6, "ring lm");
+}
+
+#[test]
+fn vertexless_csail_initialises_from_a_spanning_tree() {
+    let (doc, problem, _, r) = solve("CSAIL.g2o", Method::LevenbergMarquardt);
+    assert!(doc.poses.is_empty());
+    assert_eq!(problem.init, Init::Tree);
+    assert_rel(r.final_error, gtsam_error("CSAIL", "lm"), 1e-6, "CSAIL lm");
+    // the spanning tree meets every tree edge exactly: its initial error is far below the
+    // odometry-chain start GTSAM's reference used (1.07e6)
+    assert!(r.initial_error < 1.0e6);
+}
+
+#[test]
+fn mit_no_worse_than_gtsam_lm() {
+    let (_, _, _, r) = solve("MIT.g2o", Method::LevenbergMarquardt);
+    let gtsam = gtsam_error("MIT", "lm");
+    assert!(r.final_error <= gtsam * (1.0 + 1e-6), "MIT: {} vs GTSAM LM {gtsam}", r.final_error);
+    // Gauss-Newton on MIT: GTSAM throws; flatsam solves or stops cleanly, never worse than it began
+    let (_, _, _, r) = solve("MIT.g2o", Method::GaussNewton);
+    assert!(r.final_error <= r.initial_error);
+}
+
+#[test]
+fn pose_landmark_graph() {
+    let (doc, _, values, r) = solve("simulation-pose-landmark.g2o", Method::LevenbergMarquardt);
+    assert!(doc.point_edge_count() > 0);
+    assert!(r.stop_reason.converged());
+    assert!(r.final_error < 0.2 * r.initial_error, "{} -> {}", r.initial_error, r.final_error);
+    // Gauss-Newton and dogleg reach the same minimum
+    for m in [Method::GaussNewton, Method::Dogleg] {
+        let (_, _, _, other) = solve("simulation-pose-landmark.g2o", m);
+        assert_rel(other.final_error, r.final_error, 1e-6, m.as_str());
+    }
+    // the optimum's gradient vanishes: no single landmark can be moved to lower the error
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    let base = problem.graph.error(&values).unwrap();
+    for (k, _) in values.iter_typed::<Point2>().take(5) {
+        for d in [[1e-4, 0.0], [0.0, -1e-4]] {
+            let mut v = values.clone();
+            v.retract_key(k, &d).unwrap();
+            assert!(problem.graph.error(&v).unwrap() >= base - 1e-9);
+        }
+    }
+}
+
+#[test]
+fn g2o_write_then_read_round_trip() {
+    let (doc, problem, values, _) = solve("intel.g2o", Method::LevenbergMarquardt);
+    let dir = temp_dir("roundtrip");
+    let out = dir.join("intel-solved.g2o");
+    write_atomically(&out, |w| write_g2o(w, &doc, &values)).unwrap();
+    let back = read_graph(&out, &ReadOptions::default()).unwrap();
+    assert_eq!(back.edges.len(), doc.edges.len());
+    for (a, b) in back.edges.iter().zip(&doc.edges) {
+        assert_eq!((a.from, a.to), (b.from, b.to));
+    }
+    let reread = build_problem(&back, &ProblemOptions::default()).unwrap();
+    let e1 = problem.graph.error(&values).unwrap();
+    let e2 = reread.graph.error(&reread.values).unwrap();
+    assert!((e1 - e2).abs() <= 1e-9 * e1, "{e1} vs {e2}");
+    // TORO round trip keeps the information order straight
+    let toro = dir.join("intel.graph");
+    write_atomically(&toro, |w| write_toro(w, &doc, &values)).unwrap();
+    let t = read_graph(&toro, &ReadOptions::default()).unwrap();
+    let tp = build_problem(&t, &ProblemOptions::default()).unwrap();
+    let e3 = tp.graph.error(&tp.values).unwrap();
+    assert!((e1 - e3).abs() <= 1e-9 * e1, "{e1} vs {e3}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn toro_file_converges() {
+    let (doc, _, _, r) = solve("CSAIL_carlone.graph", Method::LevenbergMarquardt);
+    assert_eq!(doc.poses.len(), 1045);
+    assert!(r.stop_reason.converged(), "{}", r.stop_reason);
+    assert!(r.final_error < r.initial_error);
+}
+
+#[test]
+fn gauge_rule_anchors_each_component() {
+    // two chains that share nothing, no FIX: each gets its first pose held
+    let text = "EDGE_SE2 0 1 1 0 0.1 10 0 0 10 0 10\nEDGE_SE2 1 2 1 0 0.1 10 0 0 10 0 10\n\
+                EDGE_SE2 0 2 2.1 0.2 0.2 10 0 0 10 0 10\n\
+                EDGE_SE2 10 11 0 1 0 10 0 0 10 0 10\nEDGE_SE2 11 12 0 1 0 10 0 0 10 0 10\n\
+                EDGE_SE2 10 12 0.1 2.1 0 10 0 0 10 0 10\n";
+    let doc = parse_graph(text, "two.g2o", &ReadOptions::default()).unwrap();
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    assert_eq!(problem.components.len(), 2);
+    let fixed: Vec<Key> = problem.fixed.iter().copied().collect();
+    assert_eq!(fixed, vec![Key::pose(0), Key::pose(10)]);
+    assert!(problem.notes.iter().any(|n| n.contains("2 disconnected components")));
+    let (values, report) = optimize(&problem, Method::GaussNewton, NonlinearParams::default(), |_| {}).unwrap();
+    assert!(!report.rank_deficient, "the gauge rule leaves nothing singular");
+    assert_eq!(*values.get::<Pose2>(Key::pose(10)).unwrap(), *problem.values.get::<Pose2>(Key::pose(10)).unwrap());
+    // with FIX, that vertex anchors its component instead
+    let doc = parse_graph(&format!("{text}FIX 2\n"), "fix.g2o", &ReadOptions::default()).unwrap();
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    let fixed: Vec<Key> = problem.fixed.iter().copied().collect();
+    assert_eq!(fixed, vec![Key::pose(2), Key::pose(10)]);
+}
+
+#[test]
+fn unconstrained_landmark_is_reported() {
+    // landmark 5 is declared but never observed
+    let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_XY 4 2 1\nVERTEX_XY 5 3 3\n\
+                EDGE_SE2 0 1 1 0 0 10 0 0 10 0 10\nEDGE_SE2_XY 0 4 2 1 10 0 10\nEDGE_SE2_XY 1 4 1 1 10 0 10\n";
+    let doc = parse_graph(text, "lm.g2o", &ReadOptions::default()).unwrap();
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    let (_, report) = optimize(&problem, Method::LevenbergMarquardt, NonlinearParams::default(), |_| {}).unwrap();
+    assert_eq!(report.unconstrained, vec![Key::landmark(5)]);
+    assert!(report.final_error < 1e-12);
+}
+
+#[test]
+fn backward_and_duplicate_edges_are_kept() {
+    let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 1 0 -1 0 0 10 0 0 10 0 10\n\
+                EDGE_SE2 0 1 1.1 0 0 10 0 0 10 0 10\nEDGE_SE2 0 1 1.1 0 0 10 0 0 10 0 10\n";
+    let doc = parse_graph(text, "b.g2o", &ReadOptions::default()).unwrap();
+    let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
+    assert_eq!(problem.graph.len(), 3);
+    let (values, _) = optimize(&problem, Method::GaussNewton, NonlinearParams::default(), |_| {}).unwrap();
+    // weighted mean of 1.0 (once) and 1.1 (twice)
+    let x1 = values.get::<Pose2>(Key::pose(1)).unwrap().x();
+    assert!((x1 - 3.2 / 3.0).abs() < 1e-9, "{x1}");
+}

@@ -1,7 +1,9 @@
 //! The `flatsam` command line.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use flatsam::io::{read_graph, write_atomically, write_g2o, write_toro, EdgeKind, Format, GraphFile, ReadOptions};
+use flatsam::io::{
+    read_graph, write_atomically, write_g2o, write_toro, EdgeKind, Format, GraphFile, ReadOptions,
+};
 use flatsam::problem::{build_problem, Init, Problem, ProblemOptions};
 use flatsam::solve::{optimize, Method};
 use flatsam_factors::nalgebra::Matrix3;
@@ -14,7 +16,11 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 #[derive(Parser)]
-#[command(name = "flatsam", version, about = "Planar (SE(2)) factor-graph optimisation for laser SLAM")]
+#[command(
+    name = "flatsam",
+    version,
+    about = "Planar (SE(2)) factor-graph optimisation for laser SLAM"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -128,7 +134,11 @@ fn read(path: &Path, skip_unknown: bool) -> Result<GraphFile, flatsam::io::IoErr
     read_graph(path, &opts)
 }
 
-fn write_graph(path: &Path, doc: &GraphFile, values: &flatsam_factors::Values) -> Result<(), flatsam::io::IoError> {
+fn write_graph(
+    path: &Path,
+    doc: &GraphFile,
+    values: &flatsam_factors::Values,
+) -> Result<(), flatsam::io::IoError> {
     match Format::from_path(path) {
         Format::G2o => write_atomically(path, |w| write_g2o(w, doc, values)),
         Format::Toro => write_atomically(path, |w| write_toro(w, doc, values)),
@@ -241,7 +251,9 @@ fn solve(a: SolveArgs) -> CliResult {
         });
         println!("{out}");
     } else {
-        print_report(&a, &doc, &problem, method, chart, &report, load, solve_time, write_time);
+        print_report(
+            &a, &doc, &problem, method, chart, &report, load, solve_time, write_time,
+        );
     }
     Ok(())
 }
@@ -275,14 +287,26 @@ fn print_report(
     let fixed: Vec<String> = problem.fixed.iter().map(|k| k.to_string()).collect();
     println!("fixed       {}", fixed.join(" "));
     println!("optimizer   {} (chart {chart})", method.as_str());
-    println!("initial     error {:.10e}   chi2 {:.10e}", r.initial_error, 2.0 * r.initial_error);
-    println!("final       error {:.10e}   chi2 {:.10e}", r.final_error, 2.0 * r.final_error);
+    println!(
+        "initial     error {:.10e}   chi2 {:.10e}",
+        r.initial_error,
+        2.0 * r.initial_error
+    );
+    println!(
+        "final       error {:.10e}   chi2 {:.10e}",
+        r.final_error,
+        2.0 * r.final_error
+    );
     println!("iterations  {} (stop: {})", r.iterations, r.stop_reason);
     if r.rank_deficient || !r.unconstrained.is_empty() {
         let u: Vec<String> = r.unconstrained.iter().map(|k| k.to_string()).collect();
         println!(
             "warning     the system is rank deficient; unconstrained variables: {}",
-            if u.is_empty() { "(a direction spanning several variables)".to_string() } else { u.join(" ") }
+            if u.is_empty() {
+                "(a direction spanning several variables)".to_string()
+            } else {
+                u.join(" ")
+            }
         );
     }
     let t = &r.timings;
@@ -314,7 +338,9 @@ fn info(a: InfoArgs) -> CliResult {
             backward += 1;
         }
         let is_pose = matches!(e.kind, EdgeKind::Pose { .. });
-        *pairs.entry((e.from.min(e.to), e.from.max(e.to), is_pose)).or_default() += 1;
+        *pairs
+            .entry((e.from.min(e.to), e.from.max(e.to), is_pose))
+            .or_default() += 1;
         let cond = match &e.kind {
             EdgeKind::Pose { information, .. } => condition(information),
             EdgeKind::Point { information, .. } => {
@@ -327,10 +353,13 @@ fn info(a: InfoArgs) -> CliResult {
         }
     }
     let duplicates: usize = pairs.values().filter(|&&n| n > 1).map(|n| n - 1).sum();
-    let worst = ill.iter().cloned().fold(None, |acc: Option<(usize, f64)>, x| match acc {
-        Some(a) if a.1 >= x.1 => Some(a),
-        _ => Some(x),
-    });
+    let worst = ill
+        .iter()
+        .cloned()
+        .fold(None, |acc: Option<(usize, f64)>, x| match acc {
+            Some(a) if a.1 >= x.1 => Some(a),
+            _ => Some(x),
+        });
     if a.json {
         println!(
             "{}",
@@ -354,9 +383,21 @@ fn info(a: InfoArgs) -> CliResult {
         return Ok(());
     }
     println!("input            {}", a.input.display());
-    println!("vertices         {} VERTEX_SE2, {} VERTEX_XY", doc.poses.len(), doc.points.len());
-    println!("poses / points   {} / {}", doc.pose_ids().len(), doc.point_ids().len());
-    println!("edges            {} EDGE_SE2, {} EDGE_SE2_XY", doc.pose_edge_count(), doc.point_edge_count());
+    println!(
+        "vertices         {} VERTEX_SE2, {} VERTEX_XY",
+        doc.poses.len(),
+        doc.points.len()
+    );
+    println!(
+        "poses / points   {} / {}",
+        doc.pose_ids().len(),
+        doc.point_ids().len()
+    );
+    println!(
+        "edges            {} EDGE_SE2, {} EDGE_SE2_XY",
+        doc.pose_edge_count(),
+        doc.point_edge_count()
+    );
     if !doc.fixed.is_empty() {
         println!("fixed            {:?}", doc.fixed);
     }

@@ -12,7 +12,9 @@ use crate::io::{EdgeKind, GraphFile};
 use crate::keys::{point_key, pose_key};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::pose_point::pose_point;
-use flatsam_factors::{BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values};
+use flatsam_factors::{
+    BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values,
+};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 /// How to obtain the initial estimate.
@@ -132,26 +134,43 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     for e in &doc.edges {
         let a = index[&(true, e.from)];
         match &e.kind {
-            EdgeKind::Pose { measured, information } => {
+            EdgeKind::Pose {
+                measured,
+                information,
+            } => {
                 let b = index[&(true, e.to)];
                 uf.union(a, b);
                 has_edge[a] = true;
                 has_edge[b] = true;
-                let noise = NoiseModel::from_information(DMatrix::from_column_slice(3, 3, information.as_slice()))
-                    .map_err(|s| edge_err(e.line, s))?;
+                let noise = NoiseModel::from_information(DMatrix::from_column_slice(
+                    3,
+                    3,
+                    information.as_slice(),
+                ))
+                .map_err(|s| edge_err(e.line, s))?;
                 let f = BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
                     .map_err(|s| edge_err(e.line, s))?
                     .with_chart(opts.chart);
                 graph.add(f);
             }
-            EdgeKind::Point { measured, information } => {
+            EdgeKind::Point {
+                measured,
+                information,
+            } => {
                 let b = index[&(false, e.to)];
                 uf.union(a, b);
                 has_edge[a] = true;
                 has_edge[b] = true;
-                let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, information.as_slice()))
-                    .map_err(|s| edge_err(e.line, s))?;
-                graph.add(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(|s| edge_err(e.line, s))?);
+                let noise = NoiseModel::from_information(DMatrix::from_column_slice(
+                    2,
+                    2,
+                    information.as_slice(),
+                ))
+                .map_err(|s| edge_err(e.line, s))?;
+                graph.add(
+                    pose_point(pose_key(e.from), point_key(e.to), *measured, noise)
+                        .map_err(|s| edge_err(e.line, s))?,
+                );
             }
         }
     }
@@ -222,7 +241,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                 point_key(id)
             }
         };
-        let anchors: Vec<u64> = m.iter().map(|&i| verts[i].1).filter(|id| doc.fixed.contains(id)).collect();
+        let anchors: Vec<u64> = m
+            .iter()
+            .map(|&i| verts[i].1)
+            .filter(|id| doc.fixed.contains(id))
+            .collect();
         let auto_anchor = anchors.is_empty();
         let isolated = m.len() == 1 && !has_edge[m[0]];
         let anchors = if isolated && auto_anchor {
@@ -236,7 +259,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         } else if auto_anchor {
             // members are sorted: poses first, by id
             let first = m[0];
-            let comp = if several { format!(" of component {}", ci + 1) } else { String::new() };
+            let comp = if several {
+                format!(" of component {}", ci + 1)
+            } else {
+                String::new()
+            };
             notes.push(format!(
                 "gauge: nothing is fixed, holding {} {} fixed (first vertex{comp}, {poses} poses, {points} points)",
                 if verts[first].0 { "pose" } else { "point" },
@@ -281,7 +308,9 @@ fn spanning_tree(doc: &GraphFile, pose_ids: &BTreeSet<u64>, values: &mut Values)
     for e in &doc.edges {
         if let EdgeKind::Pose { measured, .. } = &e.kind {
             adj.entry(e.from).or_default().push((e.to, *measured));
-            adj.entry(e.to).or_default().push((e.from, measured.inverse()));
+            adj.entry(e.to)
+                .or_default()
+                .push((e.from, measured.inverse()));
         }
     }
     let mut pose: BTreeMap<u64, Pose2> = BTreeMap::new();

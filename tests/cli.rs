@@ -5,7 +5,10 @@ use common::{data, gtsam_error, temp_dir};
 use std::process::Command;
 
 fn flatsam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_flatsam")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_flatsam"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -13,7 +16,13 @@ fn solve_json_reports_both_conventions() {
     let dir = temp_dir("cli-solve");
     let out = dir.join("ring-solved.g2o");
     let input = data("ring.g2o");
-    let o = flatsam(&["solve", input.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json"]);
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let e = v["final_error"].as_f64().unwrap();
@@ -24,7 +33,13 @@ fn solve_json_reports_both_conventions() {
     // progress lines on stderr
     assert!(String::from_utf8_lossy(&o.stderr).contains("iteration   1"));
     // the written file solves to the same error with no iteration left to do
-    let o = flatsam(&["solve", out.to_str().unwrap(), "--json", "--max-iterations", "0"]);
+    let o = flatsam(&[
+        "solve",
+        out.to_str().unwrap(),
+        "--json",
+        "--max-iterations",
+        "0",
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((v["initial_error"].as_f64().unwrap() - e).abs() < 1e-9 * e);
     std::fs::remove_dir_all(dir).unwrap();
@@ -34,7 +49,14 @@ fn solve_json_reports_both_conventions() {
 fn g2o_chart_reproduces_g2o_chi2() {
     // On a consistent graph both charts have the same minimum.
     let input = data("intel.g2o");
-    let o = flatsam(&["solve", input.to_str().unwrap(), "--chart", "g2o", "--json", "-q"]);
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "--chart",
+        "g2o",
+        "--json",
+        "-q",
+    ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["chart"], "g2o");
     let e = v["final_error"].as_f64().unwrap();
@@ -44,12 +66,18 @@ fn g2o_chart_reproduces_g2o_chi2() {
 #[test]
 fn bad_input_fails_cleanly_and_writes_nothing() {
     let dir = temp_dir("cli-bad");
-    let bad = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/malformed/not_positive_definite.g2o");
+    let bad = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/malformed/not_positive_definite.g2o");
     let out = dir.join("out.g2o");
     let o = flatsam(&["solve", bad.to_str().unwrap(), "-o", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("not_positive_definite.g2o:3: EDGE_SE2: information matrix is not positive definite"), "{err}");
+    assert!(
+        err.contains(
+            "not_positive_definite.g2o:3: EDGE_SE2: information matrix is not positive definite"
+        ),
+        "{err}"
+    );
     assert!(!out.exists());
     // an existing output is never half-overwritten: writing into a missing directory fails, and a
     // good output stays as it was when a later run fails
@@ -59,9 +87,19 @@ fn bad_input_fails_cleanly_and_writes_nothing() {
     assert_eq!(std::fs::read_to_string(&out).unwrap(), "keep me\n");
     let ring = data("ring.g2o");
     let nowhere = dir.join("no/such/dir/out.g2o");
-    let o = flatsam(&["solve", ring.to_str().unwrap(), "-o", nowhere.to_str().unwrap(), "-q"]);
+    let o = flatsam(&[
+        "solve",
+        ring.to_str().unwrap(),
+        "-o",
+        nowhere.to_str().unwrap(),
+        "-q",
+    ]);
     assert!(!o.status.success());
-    assert!(std::fs::read_dir(&dir).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-")));
+    assert!(std::fs::read_dir(&dir).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains(".tmp-")));
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -79,9 +117,19 @@ fn info_counts_and_convert_round_trip() {
     let dir = temp_dir("cli-convert");
     let toro = dir.join("csail.graph");
     let back = dir.join("csail.g2o");
-    assert!(flatsam(&["convert", input.to_str().unwrap(), toro.to_str().unwrap()]).status.success());
-    assert!(std::fs::read_to_string(&toro).unwrap().starts_with("VERTEX2 "));
-    assert!(flatsam(&["convert", toro.to_str().unwrap(), back.to_str().unwrap()]).status.success());
+    assert!(
+        flatsam(&["convert", input.to_str().unwrap(), toro.to_str().unwrap()])
+            .status
+            .success()
+    );
+    assert!(std::fs::read_to_string(&toro)
+        .unwrap()
+        .starts_with("VERTEX2 "));
+    assert!(
+        flatsam(&["convert", toro.to_str().unwrap(), back.to_str().unwrap()])
+            .status
+            .success()
+    );
     let solve = |p: &std::path::Path| {
         let o = flatsam(&["solve", p.to_str().unwrap(), "--json", "-q"]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -94,7 +142,12 @@ fn info_counts_and_convert_round_trip() {
 
 #[test]
 fn every_command_has_help() {
-    for cmd in [&["--help"][..], &["solve", "--help"], &["info", "--help"], &["convert", "--help"]] {
+    for cmd in [
+        &["--help"][..],
+        &["solve", "--help"],
+        &["info", "--help"],
+        &["convert", "--help"],
+    ] {
         let o = flatsam(cmd);
         assert!(o.status.success());
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));

@@ -17,7 +17,10 @@ fn robust_loop_closure_rejects_an_outlier() {
     let solve = |kernel: Option<RobustKernel>| {
         let mut g = FactorGraph::new();
         for i in 0..n {
-            g.add(BetweenFactor::new(Key::pose(i), Key::pose((i + 1) % n), step, odo.clone()).unwrap());
+            g.add(
+                BetweenFactor::new(Key::pose(i), Key::pose((i + 1) % n), step, odo.clone())
+                    .unwrap(),
+            );
         }
         // a wrong loop closure claiming poses 0 and 15 coincide
         let noise = match kernel {
@@ -35,7 +38,16 @@ fn robust_loop_closure_rejects_an_outlier() {
     let plain = solve(None);
     let dcs = solve(Some(RobustKernel::Dcs(1.0)));
     let cauchy = solve(Some(RobustKernel::Cauchy(1.0)));
-    assert!((plain.t - truth.t).norm() > 1.0, "the outlier drags a plain solve: {plain:?}");
-    assert!((dcs.t - truth.t).norm() < 0.05, "DCS keeps the ring: {dcs:?} vs {truth:?}");
-    assert!((cauchy.t - truth.t).norm() < 0.5, "Cauchy mostly keeps the ring: {cauchy:?}");
+    assert!(
+        (plain.t - truth.t).norm() > 1.0,
+        "the outlier drags a plain solve: {plain:?}"
+    );
+    assert!(
+        (dcs.t - truth.t).norm() < 0.05,
+        "DCS keeps the ring: {dcs:?} vs {truth:?}"
+    );
+    assert!(
+        (cauchy.t - truth.t).norm() < 0.5,
+        "Cauchy mostly keeps the ring: {cauchy:?}"
+    );
 }

@@ -30,7 +30,13 @@ impl Residual2 for BiasedRange {
     type A = Pose2;
     type B = Bias;
     const DIM: usize = 1;
-    fn residual(&self, x: &Pose2, b: &Bias, jx: Option<&mut DMatrix<f64>>, jb: Option<&mut DMatrix<f64>>) -> DVector<f64> {
+    fn residual(
+        &self,
+        x: &Pose2,
+        b: &Bias,
+        jx: Option<&mut DMatrix<f64>>,
+        jb: Option<&mut DMatrix<f64>>,
+    ) -> DVector<f64> {
         let d = self.beacon - x.t;
         let r = d.norm();
         if let Some(j) = jx {
@@ -47,18 +53,39 @@ impl Residual2 for BiasedRange {
 #[test]
 fn custom_variable_is_estimated() {
     check_variable_laws(&Bias(0.3), &[0.1], 1e-12).unwrap();
-    let beacons = [Point2::new(5.0, 0.0), Point2::new(0.0, 5.0), Point2::new(-4.0, -3.0), Point2::new(3.0, 3.0)];
+    let beacons = [
+        Point2::new(5.0, 0.0),
+        Point2::new(0.0, 5.0),
+        Point2::new(-4.0, -3.0),
+        Point2::new(3.0, 3.0),
+    ];
     let truth = Pose2::new(0.5, -0.5, 0.2);
     let bias = 0.25;
     let mut graph = FactorGraph::new();
     for b in beacons {
         let z = (b - truth.t).norm() + bias;
-        graph.add(Factor2::new(Key::pose(0), Key::symbol('b', 0), NoiseModel::isotropic(1, 0.01).unwrap(), BiasedRange { beacon: b, z }).unwrap());
+        graph.add(
+            Factor2::new(
+                Key::pose(0),
+                Key::symbol('b', 0),
+                NoiseModel::isotropic(1, 0.01).unwrap(),
+                BiasedRange { beacon: b, z },
+            )
+            .unwrap(),
+        );
     }
     // heading is unobservable from ranges: pin it with a loose prior
-    graph.add(PriorFactor::new(Key::pose(0), Pose2::new(0.0, 0.0, 0.2), NoiseModel::from_sigmas(&[100.0, 100.0, 0.01]).unwrap()).unwrap());
+    graph.add(
+        PriorFactor::new(
+            Key::pose(0),
+            Pose2::new(0.0, 0.0, 0.2),
+            NoiseModel::from_sigmas(&[100.0, 100.0, 0.01]).unwrap(),
+        )
+        .unwrap(),
+    );
     let mut init = Values::new();
-    init.insert(Key::pose(0), Pose2::new(0.0, 0.0, 0.0)).unwrap();
+    init.insert(Key::pose(0), Pose2::new(0.0, 0.0, 0.0))
+        .unwrap();
     init.insert(Key::symbol('b', 0), Bias(0.0)).unwrap();
     check_factor_jacobians(graph.get(0).unwrap(), &init, 1e-6).unwrap();
     let mut opt = GaussNewton::new(&graph, init, GaussNewtonParams::default()).unwrap();

@@ -14,7 +14,10 @@ fn solve(name: &str, method: Method) -> (GraphFile, Problem, Values, SolveReport
 }
 
 fn assert_rel(got: f64, want: f64, tol: f64, what: &str) {
-    assert!(((got - want) / want).abs() <= tol, "{what}: {got} vs reference {want}");
+    assert!(
+        ((got - want) / want).abs() <= tol,
+        "{what}: {got} vs reference {want}"
+    );
 }
 
 #[test]
@@ -25,7 +28,12 @@ fn intel_matches_gtsam() {
     let (_, _, _, r) = solve("intel.g2o", Method::GaussNewton);
     assert_rel(r.final_error, gtsam_error("intel", "gn"), 1e-6, "intel gn");
     let (_, _, _, r) = solve("intel.g2o", Method::Dogleg);
-    assert_rel(r.final_error, gtsam_error("intel", "dogleg"), 1e-6, "intel dogleg");
+    assert_rel(
+        r.final_error,
+        gtsam_error("intel", "dogleg"),
+        1e-6,
+        "intel dogleg",
+    );
 }
 
 #[test]
@@ -49,7 +57,11 @@ fn vertexless_csail_initialises_from_a_spanning_tree() {
 fn mit_no_worse_than_gtsam_lm() {
     let (_, _, _, r) = solve("MIT.g2o", Method::LevenbergMarquardt);
     let gtsam = gtsam_error("MIT", "lm");
-    assert!(r.final_error <= gtsam * (1.0 + 1e-6), "MIT: {} vs GTSAM LM {gtsam}", r.final_error);
+    assert!(
+        r.final_error <= gtsam * (1.0 + 1e-6),
+        "MIT: {} vs GTSAM LM {gtsam}",
+        r.final_error
+    );
     // Gauss-Newton on MIT: GTSAM throws; flatsam solves or stops cleanly, never worse than it began
     let (_, _, _, r) = solve("MIT.g2o", Method::GaussNewton);
     assert!(r.final_error <= r.initial_error);
@@ -60,7 +72,12 @@ fn pose_landmark_graph() {
     let (doc, _, values, r) = solve("simulation-pose-landmark.g2o", Method::LevenbergMarquardt);
     assert!(doc.point_edge_count() > 0);
     assert!(r.stop_reason.converged());
-    assert!(r.final_error < 0.2 * r.initial_error, "{} -> {}", r.initial_error, r.final_error);
+    assert!(
+        r.final_error < 0.2 * r.initial_error,
+        "{} -> {}",
+        r.initial_error,
+        r.final_error
+    );
     // Gauss-Newton and dogleg reach the same minimum
     for m in [Method::GaussNewton, Method::Dogleg] {
         let (_, _, _, other) = solve("simulation-pose-landmark.g2o", m);
@@ -123,12 +140,32 @@ fn gauge_rule_anchors_each_component() {
     assert_eq!(problem.components.len(), 2);
     let fixed: Vec<Key> = problem.fixed.iter().copied().collect();
     assert_eq!(fixed, vec![Key::pose(0), Key::pose(10)]);
-    assert!(problem.notes.iter().any(|n| n.contains("2 disconnected components")));
-    let (values, report) = optimize(&problem, Method::GaussNewton, NonlinearParams::default(), |_| {}).unwrap();
-    assert!(!report.rank_deficient, "the gauge rule leaves nothing singular");
-    assert_eq!(*values.get::<Pose2>(Key::pose(10)).unwrap(), *problem.values.get::<Pose2>(Key::pose(10)).unwrap());
+    assert!(problem
+        .notes
+        .iter()
+        .any(|n| n.contains("2 disconnected components")));
+    let (values, report) = optimize(
+        &problem,
+        Method::GaussNewton,
+        NonlinearParams::default(),
+        |_| {},
+    )
+    .unwrap();
+    assert!(
+        !report.rank_deficient,
+        "the gauge rule leaves nothing singular"
+    );
+    assert_eq!(
+        *values.get::<Pose2>(Key::pose(10)).unwrap(),
+        *problem.values.get::<Pose2>(Key::pose(10)).unwrap()
+    );
     // with FIX, that vertex anchors its component instead
-    let doc = parse_graph(&format!("{text}FIX 2\n"), "fix.g2o", &ReadOptions::default()).unwrap();
+    let doc = parse_graph(
+        &format!("{text}FIX 2\n"),
+        "fix.g2o",
+        &ReadOptions::default(),
+    )
+    .unwrap();
     let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
     let fixed: Vec<Key> = problem.fixed.iter().copied().collect();
     assert_eq!(fixed, vec![Key::pose(2), Key::pose(10)]);
@@ -141,7 +178,13 @@ fn unconstrained_landmark_is_reported() {
                 EDGE_SE2 0 1 1 0 0 10 0 0 10 0 10\nEDGE_SE2_XY 0 4 2 1 10 0 10\nEDGE_SE2_XY 1 4 1 1 10 0 10\n";
     let doc = parse_graph(text, "lm.g2o", &ReadOptions::default()).unwrap();
     let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
-    let (_, report) = optimize(&problem, Method::LevenbergMarquardt, NonlinearParams::default(), |_| {}).unwrap();
+    let (_, report) = optimize(
+        &problem,
+        Method::LevenbergMarquardt,
+        NonlinearParams::default(),
+        |_| {},
+    )
+    .unwrap();
     assert_eq!(report.unconstrained, vec![Key::landmark(5)]);
     assert!(report.final_error < 1e-12);
 }
@@ -153,7 +196,13 @@ fn backward_and_duplicate_edges_are_kept() {
     let doc = parse_graph(text, "b.g2o", &ReadOptions::default()).unwrap();
     let problem = build_problem(&doc, &ProblemOptions::default()).unwrap();
     assert_eq!(problem.graph.len(), 3);
-    let (values, _) = optimize(&problem, Method::GaussNewton, NonlinearParams::default(), |_| {}).unwrap();
+    let (values, _) = optimize(
+        &problem,
+        Method::GaussNewton,
+        NonlinearParams::default(),
+        |_| {},
+    )
+    .unwrap();
     // weighted mean of 1.0 (once) and 1.1 (twice)
     let x1 = values.get::<Pose2>(Key::pose(1)).unwrap().x();
     assert!((x1 - 3.2 / 3.0).abs() < 1e-9, "{x1}");

@@ -9,7 +9,10 @@ fn malformed_corpus() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/malformed");
     let expected = std::fs::read_to_string(dir.join("expected.txt")).unwrap();
     let mut checked = 0;
-    for line in expected.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
+    for line in expected
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+    {
         let (file, want) = line.split_once('\t').unwrap();
         let path = dir.join(file);
         let err = match read_graph(&path, &ReadOptions::default()) {
@@ -27,7 +30,13 @@ fn malformed_corpus() {
     // and the corpus has no file without an expectation
     let files = std::fs::read_dir(&dir)
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "g2o"))
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "g2o")
+        })
         .count();
     assert_eq!(files, checked);
 }

@@ -42,7 +42,8 @@ impl LinearizedFactor {
     pub fn reset(&mut self, keys: &[Key], dim: usize, var_dims: &[usize]) {
         self.keys.clear();
         self.keys.extend_from_slice(keys);
-        self.jacobians.resize_with(var_dims.len(), || DMatrix::zeros(0, 0));
+        self.jacobians
+            .resize_with(var_dims.len(), || DMatrix::zeros(0, 0));
         for (j, &d) in self.jacobians.iter_mut().zip(var_dims) {
             if j.nrows() != dim || j.ncols() != d {
                 *j = DMatrix::zeros(dim, d);

@@ -86,10 +86,11 @@ impl NoiseModel {
     pub fn from_information(info: DMatrix<f64>) -> Result<Self, FactorError> {
         check_square(&info)?;
         check_finite(info.as_slice(), "information matrix")?;
-        let chol = nalgebra::Cholesky::new(symmetrize(info)).ok_or(FactorError::NotPositiveDefinite)?;
+        let chol =
+            nalgebra::Cholesky::new(symmetrize(info)).ok_or(FactorError::NotPositiveDefinite)?;
         // Λ = L Lᵀ, so R = Lᵀ is upper triangular with Rᵀ R = Λ.
         let r = chol.l().transpose();
-        if r.diagonal().iter().any(|d| !(*d > 0.0)) {
+        if r.diagonal().iter().any(|d| d.is_nan() || *d <= 0.0) {
             return Err(FactorError::NotPositiveDefinite);
         }
         Ok(NoiseModel {
@@ -102,7 +103,8 @@ impl NoiseModel {
     pub fn from_covariance(cov: DMatrix<f64>) -> Result<Self, FactorError> {
         check_square(&cov)?;
         check_finite(cov.as_slice(), "covariance matrix")?;
-        let chol = nalgebra::Cholesky::new(symmetrize(cov)).ok_or(FactorError::NotPositiveDefinite)?;
+        let chol =
+            nalgebra::Cholesky::new(symmetrize(cov)).ok_or(FactorError::NotPositiveDefinite)?;
         let info = chol.inverse();
         Self::from_information(info)
     }

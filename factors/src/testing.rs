@@ -23,26 +23,42 @@ pub fn numerical_jacobian(f: impl Fn(&[f64]) -> DVector<f64>, n: usize, h: f64) 
 }
 
 /// `Err` if `a` and `b` differ by more than `tol` (absolute, plus `tol` relative to the largest entry).
-pub fn compare_matrices(what: &str, a: &DMatrix<f64>, b: &DMatrix<f64>, tol: f64) -> Result<(), String> {
+pub fn compare_matrices(
+    what: &str,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    tol: f64,
+) -> Result<(), String> {
     if a.shape() != b.shape() {
         return Err(format!("{what}: shapes {:?} vs {:?}", a.shape(), b.shape()));
     }
     let scale = 1.0 + a.amax().max(b.amax());
     let diff = (a - b).amax();
     if diff > tol * scale || !diff.is_finite() {
-        return Err(format!("{what}: max difference {diff:e} (tolerance {tol:e})\nanalytic {a}numerical {b}"));
+        return Err(format!(
+            "{what}: max difference {diff:e} (tolerance {tol:e})\nanalytic {a}numerical {b}"
+        ));
     }
     Ok(())
 }
 
 /// Compare a factor's analytic Jacobians with central differences of its whitened residual, each
 /// variable perturbed through its own retraction.
-pub fn check_factor_jacobians(factor: &dyn Factor, values: &Values, tol: f64) -> Result<(), String> {
+pub fn check_factor_jacobians(
+    factor: &dyn Factor,
+    values: &Values,
+    tol: f64,
+) -> Result<(), String> {
     let mut lin = LinearizedFactor::default();
-    factor.linearize(values, &mut lin).map_err(|e| e.to_string())?;
+    factor
+        .linearize(values, &mut lin)
+        .map_err(|e| e.to_string())?;
     let e = factor.error(values).map_err(|e| e.to_string())?;
     if (e - lin.error).abs() > 1e-9 * (1.0 + e.abs()) {
-        return Err(format!("error() = {e} but linearize() reports {}", lin.error));
+        return Err(format!(
+            "error() = {e} but linearize() reports {}",
+            lin.error
+        ));
     }
     for (i, &key) in factor.keys().iter().enumerate() {
         let dim = values.dim(key).ok_or(format!("missing variable {key}"))?;
@@ -51,7 +67,9 @@ pub fn check_factor_jacobians(factor: &dyn Factor, values: &Values, tol: f64) ->
                 let mut v = values.clone();
                 v.retract_key(key, d).expect("dimension checked");
                 let mut l = LinearizedFactor::default();
-                factor.linearize(&v, &mut l).expect("linearized at the base point");
+                factor
+                    .linearize(&v, &mut l)
+                    .expect("linearized at the base point");
                 l.residual
             },
             dim,
@@ -80,13 +98,22 @@ pub fn check_group_jacobian<G: LieGroup, H: LieGroup>(
     compare_matrices(what, analytic, &num, tol)
 }
 
+/// `d > tol`, and NaN counts as exceeding.
+fn exceeds(d: f64, tol: f64) -> bool {
+    d.is_nan() || d > tol
+}
+
 fn group_distance<G: LieGroup>(a: &G, b: &G) -> f64 {
     a.between(b).log().amax()
 }
 
 /// Group axioms and the exponential map on samples: identity, inverse, associativity,
 /// `between = inverse ∘ compose`, `Exp(Log(g)) = g` and `Log(Exp(v)) = v`.
-pub fn check_lie_group_laws<G: LieGroup>(samples: &[G], tangent: &[f64], tol: f64) -> Result<(), String> {
+pub fn check_lie_group_laws<G: LieGroup>(
+    samples: &[G],
+    tangent: &[f64],
+    tol: f64,
+) -> Result<(), String> {
     let id = G::identity();
     for (i, a) in samples.iter().enumerate() {
         let checks = [
@@ -94,29 +121,36 @@ pub fn check_lie_group_laws<G: LieGroup>(samples: &[G], tangent: &[f64], tol: f6
             ("e·a = a", group_distance(&id.compose(a), a)),
             ("a·a⁻¹ = e", group_distance(&a.compose(&a.inverse()), &id)),
             ("a⁻¹·a = e", group_distance(&a.inverse().compose(a), &id)),
-            ("Exp(Log(a)) = a", group_distance(&G::exp(a.log().as_slice()), a)),
+            (
+                "Exp(Log(a)) = a",
+                group_distance(&G::exp(a.log().as_slice()), a),
+            ),
         ];
         for (law, d) in checks {
-            if !(d <= tol) {
+            if exceeds(d, tol) {
                 return Err(format!("sample {i}: {law} fails by {d:e}"));
             }
         }
         for (j, b) in samples.iter().enumerate() {
             let d = group_distance(&a.between(b), &a.inverse().compose(b));
-            if !(d <= tol) {
-                return Err(format!("samples {i},{j}: between ≠ inverse·compose by {d:e}"));
+            if exceeds(d, tol) {
+                return Err(format!(
+                    "samples {i},{j}: between ≠ inverse·compose by {d:e}"
+                ));
             }
             for c in samples {
                 let d = group_distance(&a.compose(b).compose(c), &a.compose(&b.compose(c)));
-                if !(d <= tol) {
-                    return Err(format!("samples {i},{j}: compose is not associative ({d:e})"));
+                if exceeds(d, tol) {
+                    return Err(format!(
+                        "samples {i},{j}: compose is not associative ({d:e})"
+                    ));
                 }
             }
         }
     }
     let v = DVector::from_column_slice(tangent);
     let back = G::exp(tangent).log();
-    if !((back - v).amax() <= tol) {
+    if exceeds((back - v).amax(), tol) {
         return Err("Log(Exp(v)) ≠ v".into());
     }
     Ok(())
@@ -127,12 +161,12 @@ pub fn check_lie_group_laws<G: LieGroup>(samples: &[G], tangent: &[f64], tol: f6
 pub fn check_variable_laws<V: Variable>(x: &V, delta: &[f64], tol: f64) -> Result<(), String> {
     let zero = vec![0.0; V::DIM];
     let d0 = x.local(&x.retract(&zero));
-    if !(d0.amax() <= tol) {
+    if exceeds(d0.amax(), tol) {
         return Err(format!("local(x, x ⊕ 0) = {d0}"));
     }
     let d = x.local(&x.retract(delta));
     let want = DVector::from_column_slice(delta);
-    if !((&d - &want).amax() <= tol) {
+    if exceeds((&d - &want).amax(), tol) {
         return Err(format!("local(x, x ⊕ δ) = {d}, want {want}"));
     }
     let y = x.retract(delta);

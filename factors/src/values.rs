@@ -50,11 +50,13 @@ impl Values {
             .map
             .get(&key)
             .ok_or(FactorError::MissingVariable(key))?;
-        v.as_any().downcast_ref::<V>().ok_or(FactorError::WrongType {
-            key,
-            expected: V::NAME,
-            found: v.type_name(),
-        })
+        v.as_any()
+            .downcast_ref::<V>()
+            .ok_or(FactorError::WrongType {
+                key,
+                expected: V::NAME,
+                found: v.type_name(),
+            })
     }
     pub fn get_mut<V: Variable>(&mut self, key: Key) -> Result<&mut V, FactorError> {
         let v = self
@@ -113,7 +115,10 @@ impl Values {
         delta: &[f64],
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
-            let b = base.map.get(&key).ok_or(FactorError::MissingVariable(key))?;
+            let b = base
+                .map
+                .get(&key)
+                .ok_or(FactorError::MissingVariable(key))?;
             let d = b.dim();
             let slice = delta
                 .get(off..off + d)
@@ -134,10 +139,10 @@ impl Values {
         Ok(())
     }
     /// Retract many variables: `delta[offset..offset + dim]` for each `(key, offset)`.
-    pub fn retract_slices<'a>(
+    pub fn retract_slices(
         &mut self,
         layout: impl IntoIterator<Item = (Key, usize)>,
-        delta: &'a [f64],
+        delta: &[f64],
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
             let v = self

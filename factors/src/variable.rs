@@ -21,11 +21,7 @@ pub trait Variable: Clone + Debug + Send + Sync + 'static {
     /// `∂ local(self, other ⊕ δ) / ∂δ` at `δ = 0` (`DIM × DIM`). The default differentiates
     /// numerically; override it with the analytic form where one is known.
     fn local_jacobian(&self, other: &Self) -> DMatrix<f64> {
-        crate::testing::numerical_jacobian(
-            |d| self.local(&other.retract(d)),
-            Self::DIM,
-            1e-6,
-        )
+        crate::testing::numerical_jacobian(|d| self.local(&other.retract(d)), Self::DIM, 1e-6)
     }
 }
 

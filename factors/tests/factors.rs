@@ -6,13 +6,17 @@ use flatsam_factors::pose_line::pose_line;
 use flatsam_factors::pose_point::{pose_point, range_bearing};
 use flatsam_factors::testing::check_factor_jacobians;
 use flatsam_factors::{
-    BetweenFactor, Chart, Factor, FactorError, Key, Line2, LinearPrior, LinearizedFactor, NoiseModel, Point2,
-    Pose2, PriorFactor, RobustKernel, Values,
+    BetweenFactor, Chart, Factor, FactorError, Key, Line2, LinearPrior, LinearizedFactor,
+    NoiseModel, Point2, Pose2, PriorFactor, RobustKernel, Values,
 };
 
 fn info3() -> NoiseModel {
-    NoiseModel::from_information(DMatrix::from_row_slice(3, 3, &[40.0, 2.0, 1.0, 2.0, 30.0, -3.0, 1.0, -3.0, 90.0]))
-        .unwrap()
+    NoiseModel::from_information(DMatrix::from_row_slice(
+        3,
+        3,
+        &[40.0, 2.0, 1.0, 2.0, 30.0, -3.0, 1.0, -3.0, 90.0],
+    ))
+    .unwrap()
 }
 
 fn values() -> Values {
@@ -29,7 +33,9 @@ fn between_both_charts() {
     let v = values();
     for chart in [Chart::Log, Chart::G2o] {
         for z in [Pose2::new(1.0, 0.3, 0.2), Pose2::new(-0.5, 2.0, -3.0)] {
-            let f = BetweenFactor::new(Key::pose(0), Key::pose(1), z, info3()).unwrap().with_chart(chart);
+            let f = BetweenFactor::new(Key::pose(0), Key::pose(1), z, info3())
+                .unwrap()
+                .with_chart(chart);
             check_factor_jacobians(&f, &v, 1e-6).unwrap();
         }
     }
@@ -38,7 +44,10 @@ fn between_both_charts() {
 #[test]
 fn between_zero_at_measurement() {
     let v = values();
-    let (a, b) = (v.get::<Pose2>(Key::pose(0)).unwrap(), v.get::<Pose2>(Key::pose(1)).unwrap());
+    let (a, b) = (
+        v.get::<Pose2>(Key::pose(0)).unwrap(),
+        v.get::<Pose2>(Key::pose(1)).unwrap(),
+    );
     let f = BetweenFactor::new(Key::pose(0), Key::pose(1), a.between(b), info3()).unwrap();
     assert!(f.error(&v).unwrap() < 1e-20);
 }
@@ -48,10 +57,20 @@ fn priors() {
     let v = values();
     let f = PriorFactor::new(Key::pose(1), Pose2::new(1.0, 1.0, -2.8), info3()).unwrap();
     check_factor_jacobians(&f, &v, 1e-6).unwrap();
-    let f = PriorFactor::new(Key::landmark(0), Point2::new(3.0, 3.5), NoiseModel::isotropic(2, 0.1).unwrap()).unwrap();
+    let f = PriorFactor::new(
+        Key::landmark(0),
+        Point2::new(3.0, 3.5),
+        NoiseModel::isotropic(2, 0.1).unwrap(),
+    )
+    .unwrap();
     check_factor_jacobians(&f, &v, 1e-6).unwrap();
     // the generic numerical local Jacobian (Line2 has no analytic override)
-    let f = PriorFactor::new(Key::line(0), Line2::new(-2.4, 4.2), NoiseModel::from_sigmas(&[0.1, 0.2]).unwrap()).unwrap();
+    let f = PriorFactor::new(
+        Key::line(0),
+        Line2::new(-2.4, 4.2),
+        NoiseModel::from_sigmas(&[0.1, 0.2]).unwrap(),
+    )
+    .unwrap();
     check_factor_jacobians(&f, &v, 1e-5).unwrap();
     assert!(matches!(
         PriorFactor::new(Key::pose(0), Pose2::identity(), NoiseModel::unit(2)),
@@ -62,8 +81,15 @@ fn priors() {
 #[test]
 fn pose_point_and_range_bearing() {
     let v = values();
-    let n2 = NoiseModel::from_information(DMatrix::from_row_slice(2, 2, &[10.0, 1.0, 1.0, 20.0])).unwrap();
-    let f = pose_point(Key::pose(0), Key::landmark(0), Point2::new(3.0, 2.0), n2.clone()).unwrap();
+    let n2 = NoiseModel::from_information(DMatrix::from_row_slice(2, 2, &[10.0, 1.0, 1.0, 20.0]))
+        .unwrap();
+    let f = pose_point(
+        Key::pose(0),
+        Key::landmark(0),
+        Point2::new(3.0, 2.0),
+        n2.clone(),
+    )
+    .unwrap();
     check_factor_jacobians(&f, &v, 1e-6).unwrap();
     let f = range_bearing(Key::pose(1), Key::landmark(0), 0.3, 2.5, n2).unwrap();
     check_factor_jacobians(&f, &v, 1e-6).unwrap();
@@ -76,7 +102,13 @@ fn pose_line_both_orientations() {
     let line = *v.get::<Line2>(Key::line(0)).unwrap();
     for x in [Key::pose(0), Key::pose(1)] {
         let seen = line.transform_to(v.get::<Pose2>(x).unwrap());
-        let f = pose_line(x, Key::line(0), Line2::new(seen.alpha() + 0.05, seen.rho() + 0.1), noise.clone()).unwrap();
+        let f = pose_line(
+            x,
+            Key::line(0),
+            Line2::new(seen.alpha() + 0.05, seen.rho() + 0.1),
+            noise.clone(),
+        )
+        .unwrap();
         check_factor_jacobians(&f, &v, 1e-6).unwrap();
         // the exact measurement gives zero error
         let f = pose_line(x, Key::line(0), seen, noise.clone()).unwrap();
@@ -103,11 +135,17 @@ fn robust_kernels_reweight_and_keep_jacobians_consistent() {
         // loss is the integral of e·w(e)
         let x = 2.5;
         let n = 20000;
-        let integral: f64 = (0..n).map(|i| {
-            let t = (i as f64 + 0.5) * x / n as f64;
-            t * k.weight(t) * x / n as f64
-        }).sum();
-        assert!((integral - k.loss(x)).abs() < 1e-6, "{k:?}: ∫ e w(e) = {integral}, loss {}", k.loss(x));
+        let integral: f64 = (0..n)
+            .map(|i| {
+                let t = (i as f64 + 0.5) * x / n as f64;
+                t * k.weight(t) * x / n as f64
+            })
+            .sum();
+        assert!(
+            (integral - k.loss(x)).abs() < 1e-6,
+            "{k:?}: ∫ e w(e) = {integral}, loss {}",
+            k.loss(x)
+        );
         let mut lin = LinearizedFactor::default();
         f.linearize(&v, &mut lin).unwrap();
         assert!((lin.error - e).abs() < 1e-12);
@@ -127,28 +165,46 @@ fn noise_models() {
     n.whiten(w.as_mut_slice());
     assert!((w.norm_squared() - (e.transpose() * &info * &e)[(0, 0)]).abs() < 1e-10);
     let d = NoiseModel::from_sigmas(&[0.5, 2.0]).unwrap();
-    assert!((d.information() - DMatrix::from_diagonal(&DVector::from_column_slice(&[4.0, 0.25]))).amax() < 1e-12);
+    assert!(
+        (d.information() - DMatrix::from_diagonal(&DVector::from_column_slice(&[4.0, 0.25])))
+            .amax()
+            < 1e-12
+    );
     let bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-    assert_eq!(NoiseModel::from_information(bad).unwrap_err(), FactorError::NotPositiveDefinite);
+    assert_eq!(
+        NoiseModel::from_information(bad).unwrap_err(),
+        FactorError::NotPositiveDefinite
+    );
     assert!(NoiseModel::from_sigmas(&[1.0, 0.0]).is_err());
     assert!(NoiseModel::from_sigmas(&[1.0, f64::NAN]).is_err());
     assert!(NoiseModel::isotropic(2, -1.0).is_err());
-    let sqrt = NoiseModel::from_sqrt_information(DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 3.0])).unwrap();
-    assert!((sqrt.information() - DMatrix::from_row_slice(2, 2, &[4.0, 2.0, 2.0, 10.0])).amax() < 1e-12);
+    let sqrt =
+        NoiseModel::from_sqrt_information(DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 3.0]))
+            .unwrap();
+    assert!(
+        (sqrt.information() - DMatrix::from_row_slice(2, 2, &[4.0, 2.0, 2.0, 10.0])).amax() < 1e-12
+    );
 }
 
 #[test]
 fn linear_prior_reproduces_its_quadratic() {
     let v = values();
-    let h = DMatrix::from_row_slice(5, 5, &[
-        4.0, 1.0, 0.0, 0.5, 0.0,
-        1.0, 3.0, 0.2, 0.0, 0.1,
-        0.0, 0.2, 2.0, 0.0, 0.0,
-        0.5, 0.0, 0.0, 5.0, 1.0,
-        0.0, 0.1, 0.0, 1.0, 6.0,
-    ]);
+    let h = DMatrix::from_row_slice(
+        5,
+        5,
+        &[
+            4.0, 1.0, 0.0, 0.5, 0.0, 1.0, 3.0, 0.2, 0.0, 0.1, 0.0, 0.2, 2.0, 0.0, 0.0, 0.5, 0.0,
+            0.0, 5.0, 1.0, 0.0, 0.1, 0.0, 1.0, 6.0,
+        ],
+    );
     let g = DVector::from_column_slice(&[0.1, -0.2, 0.3, 0.0, 0.5]);
-    let p = LinearPrior::from_information(vec![Key::pose(0), Key::landmark(0)], &v, h.clone(), g.clone()).unwrap();
+    let p = LinearPrior::from_information(
+        vec![Key::pose(0), Key::landmark(0)],
+        &v,
+        h.clone(),
+        g.clone(),
+    )
+    .unwrap();
     assert!((p.information() - &h).amax() < 1e-10);
     // moving the variables by δ changes the cost by gᵀδ + ½ δᵀHδ
     let delta = [0.01, -0.02, 0.03, 0.05, -0.01];
@@ -166,15 +222,27 @@ fn linear_prior_reproduces_its_quadratic() {
 #[test]
 fn values_are_typed_and_ordered() {
     let mut v = values();
-    assert!(matches!(v.get::<Point2>(Key::pose(0)), Err(FactorError::WrongType { .. })));
-    assert!(matches!(v.get::<Pose2>(Key::pose(9)), Err(FactorError::MissingVariable(_))));
-    assert!(matches!(v.insert(Key::pose(0), Pose2::identity()), Err(FactorError::DuplicateVariable(_))));
+    assert!(matches!(
+        v.get::<Point2>(Key::pose(0)),
+        Err(FactorError::WrongType { .. })
+    ));
+    assert!(matches!(
+        v.get::<Pose2>(Key::pose(9)),
+        Err(FactorError::MissingVariable(_))
+    ));
+    assert!(matches!(
+        v.insert(Key::pose(0), Pose2::identity()),
+        Err(FactorError::DuplicateVariable(_))
+    ));
     let keys: Vec<Key> = v.keys().collect();
     let mut sorted = keys.clone();
     sorted.sort();
     assert_eq!(keys, sorted);
     v.retract_key(Key::landmark(0), &[1.0, 1.0]).unwrap();
-    assert_eq!(*v.get::<Point2>(Key::landmark(0)).unwrap(), Point2::new(5.0, 4.0));
+    assert_eq!(
+        *v.get::<Point2>(Key::landmark(0)).unwrap(),
+        Point2::new(5.0, 4.0)
+    );
     assert_eq!(Key::pose(12).to_string(), "x12");
     assert_eq!(Key::landmark(3).chr(), 'l');
 }

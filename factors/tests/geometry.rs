@@ -3,7 +3,8 @@
 
 use flatsam_factors::nalgebra::{DMatrix, Vector2, Vector3};
 use flatsam_factors::testing::{
-    check_group_jacobian, check_lie_group_laws, check_variable_laws, compare_matrices, numerical_jacobian,
+    check_group_jacobian, check_lie_group_laws, check_variable_laws, compare_matrices,
+    numerical_jacobian,
 };
 use flatsam_factors::{wrap_angle, Line2, Point2, Pose2, Rot2, Variable};
 use std::f64::consts::PI;
@@ -18,14 +19,19 @@ fn poses() -> Vec<Pose2> {
     ]
 }
 
-fn dm<const R: usize, const C: usize>(m: &flatsam_factors::nalgebra::SMatrix<f64, R, C>) -> DMatrix<f64> {
+fn dm<const R: usize, const C: usize>(
+    m: &flatsam_factors::nalgebra::SMatrix<f64, R, C>,
+) -> DMatrix<f64> {
     DMatrix::from_column_slice(R, C, m.as_slice())
 }
 
 #[test]
 fn group_laws() {
     check_lie_group_laws(&poses(), &[0.3, -0.2, 1.1], 1e-12).unwrap();
-    let rots: Vec<Rot2> = [0.0, 0.5, -3.0, 3.1].iter().map(|a| Rot2::from_angle(*a)).collect();
+    let rots: Vec<Rot2> = [0.0, 0.5, -3.0, 3.1]
+        .iter()
+        .map(|a| Rot2::from_angle(*a))
+        .collect();
     check_lie_group_laws(&rots, &[0.7], 1e-12).unwrap();
     let pts = vec![Point2::new(1.0, 2.0), Point2::new(-3.0, 0.5)];
     check_lie_group_laws(&pts, &[0.1, 0.2], 1e-12).unwrap();
@@ -128,14 +134,22 @@ fn rot2_actions() {
     let p = Point2::new(1.0, 2.0);
     let (_, jr, _) = r.rotate_with_jacobians(&p);
     let num = numerical_jacobian(
-        |d| flatsam_factors::nalgebra::DVector::from_column_slice(r.retract(d[0]).rotate(&p).as_slice()),
+        |d| {
+            flatsam_factors::nalgebra::DVector::from_column_slice(
+                r.retract(d[0]).rotate(&p).as_slice(),
+            )
+        },
         1,
         1e-6,
     );
     compare_matrices("rotate", &dm(&jr), &num, 1e-6).unwrap();
     let (_, jr, _) = r.unrotate_with_jacobians(&p);
     let num = numerical_jacobian(
-        |d| flatsam_factors::nalgebra::DVector::from_column_slice(r.retract(d[0]).unrotate(&p).as_slice()),
+        |d| {
+            flatsam_factors::nalgebra::DVector::from_column_slice(
+                r.retract(d[0]).unrotate(&p).as_slice(),
+            )
+        },
         1,
         1e-6,
     );

@@ -14,7 +14,8 @@ use crate::SolverError;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
@@ -33,7 +34,12 @@ pub struct SparseCholesky {
 
 impl std::fmt::Debug for SparseCholesky {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "SparseCholesky(n = {}, nnz(L) = {})", self.pattern.nrows(), self.l_values.len())
+        write!(
+            f,
+            "SparseCholesky(n = {}, nnz(L) = {})",
+            self.pattern.nrows(),
+            self.l_values.len()
+        )
     }
 }
 
@@ -42,7 +48,8 @@ impl SparseCholesky {
     /// in elimination order (see [`crate::Ordering`]).
     pub fn analyze(col_ptr: &[usize], row_idx: &[usize], par: Par) -> Result<Self, SolverError> {
         let n = col_ptr.len() - 1;
-        let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
+        let pattern =
+            SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
         // Without a permutation faer's symbolic analysis reads the upper triangle; the numeric
         // step then takes the lower triangle as it is, with no copy.
         let upper = transpose_pattern(n, col_ptr, row_idx);
@@ -115,7 +122,11 @@ impl SparseCholesky {
 }
 
 /// The upper-triangle pattern of a symmetric matrix given by its lower triangle.
-fn transpose_pattern(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> SymbolicSparseColMat<usize> {
+fn transpose_pattern(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> SymbolicSparseColMat<usize> {
     let mut count = vec![0usize; n + 1];
     for &r in row_idx {
         count[r + 1] += 1;

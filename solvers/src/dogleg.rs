@@ -38,7 +38,11 @@ pub struct Dogleg<'g> {
 }
 
 impl<'g> Dogleg<'g> {
-    pub fn new(graph: &'g FactorGraph, initial: Values, params: DoglegParams) -> Result<Self, SolverError> {
+    pub fn new(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: DoglegParams,
+    ) -> Result<Self, SolverError> {
         Ok(Dogleg {
             engine: Engine::new(graph, initial, params.common)?,
             radius: params.radius_initial,
@@ -100,7 +104,11 @@ impl Optimizer for Dogleg<'_> {
             let predicted = -dot(&g, &step) - 0.5 * dot(&step, &hs);
             let new = e.evaluate_step(&step)?;
             let norm = dot(&step, &step).sqrt();
-            let rho = if predicted > 0.0 { (old - new) / predicted } else { -1.0 };
+            let rho = if predicted > 0.0 {
+                (old - new) / predicted
+            } else {
+                -1.0
+            };
             if rho > 0.75 {
                 self.radius = self.radius.max(3.0 * norm);
             } else if rho < 0.25 {

@@ -22,7 +22,11 @@ pub struct GaussNewton<'g> {
 }
 
 impl<'g> GaussNewton<'g> {
-    pub fn new(graph: &'g FactorGraph, initial: Values, params: GaussNewtonParams) -> Result<Self, SolverError> {
+    pub fn new(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: GaussNewtonParams,
+    ) -> Result<Self, SolverError> {
         Ok(GaussNewton {
             engine: Engine::new(graph, initial, params.common)?,
         })

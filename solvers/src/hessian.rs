@@ -94,7 +94,9 @@ impl HessianPattern {
         }
         let find = |r: usize, c: usize| -> usize {
             let (s, e) = (block_col_ptr[c], block_col_ptr[c + 1]);
-            s + block_rows[s..e].binary_search(&r).expect("pair inserted above")
+            s + block_rows[s..e]
+                .binary_search(&r)
+                .expect("pair inserted above")
         };
         let mut factor_entries = Vec::with_capacity(3 * graph.len());
         let mut entry_start = Vec::with_capacity(graph.len() + 1);
@@ -174,7 +176,11 @@ impl HessianPattern {
                 let entry = entries[e];
                 e += 1;
                 // lower triangle: row block ≥ column block
-                let (rb, cb, jr, jc) = if ba >= bb { (ba, bb, ja, jb) } else { (bb, ba, jb, ja) };
+                let (rb, cb, jr, jc) = if ba >= bb {
+                    (ba, bb, ja, jb)
+                } else {
+                    (bb, ba, jb, ja)
+                };
                 let (dr, dc, oc) = (self.dims[rb], self.dims[cb], self.offsets[cb]);
                 if rb == cb {
                     for t in 0..dc {
@@ -202,11 +208,11 @@ impl HessianPattern {
     pub fn multiply(&self, h: &[f64], x: &[f64], y: &mut [f64]) {
         y.iter_mut().for_each(|v| *v = 0.0);
         for c in 0..self.dim() {
-            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
-                let r = self.row_idx[p];
-                y[r] += h[p] * x[c];
+            let range = self.col_ptr[c]..self.col_ptr[c + 1];
+            for (&r, &v) in self.row_idx[range.clone()].iter().zip(&h[range]) {
+                y[r] += v * x[c];
                 if r != c {
-                    y[c] += h[p] * x[r];
+                    y[c] += v * x[r];
                 }
             }
         }

@@ -17,7 +17,11 @@ pub struct Layout {
 
 impl Layout {
     /// Every variable in `values` that some factor of `graph` touches, except `fixed`.
-    pub fn new(graph: &FactorGraph, values: &Values, fixed: &BTreeSet<Key>) -> Result<Self, SolverError> {
+    pub fn new(
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+    ) -> Result<Self, SolverError> {
         let used = graph.keys();
         for k in &used {
             if !values.contains(*k) {

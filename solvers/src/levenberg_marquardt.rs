@@ -89,7 +89,13 @@ impl Optimizer for LevenbergMarquardt<'_> {
             let diagonal = self.damping == Damping::Diagonal;
             e.system.factorize_damped(self.lambda, diagonal)?;
             let delta = e.system.solve();
-            let g_dot: f64 = e.system.gradient().iter().zip(&delta).map(|(g, d)| g * d).sum();
+            let g_dot: f64 = e
+                .system
+                .gradient()
+                .iter()
+                .zip(&delta)
+                .map(|(g, d)| g * d)
+                .sum();
             let d_norm = if diagonal {
                 e.system.damping_norm(&delta)
             } else {
@@ -98,8 +104,13 @@ impl Optimizer for LevenbergMarquardt<'_> {
             let predicted = 0.5 * (self.lambda * d_norm - g_dot);
             let new = e.evaluate_step(&delta)?;
             if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
-                let rho = if predicted > 0.0 { (old - new) / predicted } else { 1.0 };
-                self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3))).max(self.lambda_min);
+                let rho = if predicted > 0.0 {
+                    (old - new) / predicted
+                } else {
+                    1.0
+                };
+                self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3)))
+                    .max(self.lambda_min);
                 self.nu = 2.0;
                 e.accept(new);
                 break None;

@@ -43,6 +43,8 @@ pub use hessian::HessianPattern;
 pub use layout::Layout;
 pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};
 pub use marginals::Marginals;
-pub use optimizer::{check_convergence, IterationRecord, NonlinearParams, Optimizer, SolveReport, StopReason};
+pub use optimizer::{
+    check_convergence, IterationRecord, NonlinearParams, Optimizer, SolveReport, StopReason,
+};
 pub use ordering::Ordering;
 pub use system::{LinearSystem, Timings};

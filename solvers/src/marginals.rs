@@ -17,7 +17,11 @@ pub struct Marginals {
 impl Marginals {
     /// Linearise `graph` at `values` and factorise, with `fixed` variables held constant (a fixed
     /// variable has no covariance; hold the gauge this way or by a prior).
-    pub fn new(graph: &FactorGraph, values: &Values, fixed: &BTreeSet<Key>) -> Result<Self, SolverError> {
+    pub fn new(
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+    ) -> Result<Self, SolverError> {
         let mut system = LinearSystem::new(graph, values, fixed, &Ordering::Amd, 1)?;
         system.linearize(graph, values)?;
         system.factorize(0.0)?;
@@ -51,7 +55,10 @@ impl Marginals {
         Ok((&out + out.transpose()) * 0.5)
     }
     /// The information matrix of the joint marginal, `Σ_S⁻¹`.
-    pub fn joint_marginal_information(&mut self, keys: &[Key]) -> Result<DMatrix<f64>, SolverError> {
+    pub fn joint_marginal_information(
+        &mut self,
+        keys: &[Key],
+    ) -> Result<DMatrix<f64>, SolverError> {
         let c = self.joint_marginal_covariance(keys)?;
         c.try_inverse()
             .ok_or_else(|| SolverError::Factorization("marginal covariance is singular".into()))

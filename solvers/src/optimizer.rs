@@ -161,8 +161,18 @@ pub(crate) struct Engine<'g> {
 }
 
 impl<'g> Engine<'g> {
-    pub fn new(graph: &'g FactorGraph, values: Values, params: NonlinearParams) -> Result<Self, SolverError> {
-        let mut system = LinearSystem::new(graph, &values, &params.fixed, &params.ordering, params.threads)?;
+    pub fn new(
+        graph: &'g FactorGraph,
+        values: Values,
+        params: NonlinearParams,
+    ) -> Result<Self, SolverError> {
+        let mut system = LinearSystem::new(
+            graph,
+            &values,
+            &params.fixed,
+            &params.ordering,
+            params.threads,
+        )?;
         let error = system.evaluate(graph, &values)?;
         let used = graph.keys();
         let untouched = values
@@ -196,13 +206,17 @@ impl<'g> Engine<'g> {
         self.errors.push(self.error);
         let stop = stop
             .or_else(|| check_convergence(&self.params, old, self.error))
-            .or_else(|| (self.iterations >= self.params.max_iterations).then_some(StopReason::MaxIterations));
+            .or_else(|| {
+                (self.iterations >= self.params.max_iterations).then_some(StopReason::MaxIterations)
+            });
         self.stop = stop;
         stop
     }
     /// On the first iteration, after an undamped factorisation, check whether `H` is singular.
     pub fn note_step(&mut self, delta: &[f64]) {
-        if self.iterations == 0 && (self.system.step_residual(delta) > 1e-6 || self.system.is_singular()) {
+        if self.iterations == 0
+            && (self.system.step_residual(delta) > 1e-6 || self.system.is_singular())
+        {
             self.rank_deficient = true;
         }
     }
@@ -210,7 +224,10 @@ impl<'g> Engine<'g> {
     pub fn evaluate_step(&mut self, delta: &[f64]) -> Result<f64, SolverError> {
         self.candidate
             .assign_retracted(&self.values, self.system.layout().key_offsets(), delta)
-            .map_err(|source| SolverError::Factor { index: usize::MAX, source })?;
+            .map_err(|source| SolverError::Factor {
+                index: usize::MAX,
+                source,
+            })?;
         self.system.evaluate(self.graph, &self.candidate)
     }
     /// Take the last evaluated candidate as the estimate.

@@ -27,7 +27,11 @@ pub enum Ordering {
 
 impl Ordering {
     /// The elimination order of the layout's blocks, given the block adjacency of `graph`.
-    pub fn block_order(&self, layout: &Layout, graph: &flatsam_factors::FactorGraph) -> Result<Vec<usize>, SolverError> {
+    pub fn block_order(
+        &self,
+        layout: &Layout,
+        graph: &flatsam_factors::FactorGraph,
+    ) -> Result<Vec<usize>, SolverError> {
         let nb = layout.len();
         match self {
             Ordering::Natural => Ok((0..nb).collect()),
@@ -35,9 +39,9 @@ impl Ordering {
                 let mut seen = vec![false; nb];
                 let mut order = Vec::with_capacity(nb);
                 for k in keys {
-                    let b = layout
-                        .block(*k)
-                        .ok_or_else(|| SolverError::Ordering(format!("{k} is not an estimated variable")))?;
+                    let b = layout.block(*k).ok_or_else(|| {
+                        SolverError::Ordering(format!("{k} is not an estimated variable"))
+                    })?;
                     if std::mem::replace(&mut seen[b], true) {
                         return Err(SolverError::Ordering(format!("{k} appears twice")));
                     }

@@ -50,7 +50,12 @@ pub struct LinearSystem {
 
 impl std::fmt::Debug for LinearSystem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "LinearSystem(dim = {}, nnz(H) = {})", self.layout.dim(), self.pattern.nnz())
+        write!(
+            f,
+            "LinearSystem(dim = {}, nnz(H) = {})",
+            self.layout.dim(),
+            self.pattern.nnz()
+        )
     }
 }
 
@@ -141,7 +146,11 @@ impl LinearSystem {
         let t0 = Instant::now();
         let mut max_diag = 0.0f64;
         for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
-            let damped = if diagonal { d + lambda * d.max(MIN_DIAGONAL) } else { d + lambda };
+            let damped = if diagonal {
+                d + lambda * d.max(MIN_DIAGONAL)
+            } else {
+                d + lambda
+            };
             self.h[p] = damped;
             max_diag = max_diag.max(damped.abs());
         }
@@ -206,7 +215,9 @@ impl LinearSystem {
     pub fn is_singular(&mut self) -> bool {
         let n = self.layout.dim();
         // deterministic, well-spread probe vector
-        let v: Vec<f64> = (0..n).map(|i| ((i as f64 + 1.0) * 0.618_033_988_749_895).fract() - 0.5).collect();
+        let v: Vec<f64> = (0..n)
+            .map(|i| ((i as f64 + 1.0) * 0.618_033_988_749_895).fract() - 0.5)
+            .collect();
         let mut x = self.multiply(&v);
         self.solve_in_place(&mut x);
         let num: f64 = x.iter().zip(&v).map(|(a, b)| (a - b) * (a - b)).sum();
@@ -219,7 +230,12 @@ impl LinearSystem {
     /// rejected…). Cross-variable singularities, such as an unanchored component, are the gauge
     /// rule's business.
     pub fn unconstrained_variables(&self) -> Vec<Key> {
-        let max_diag = self.diag.iter().cloned().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        let max_diag = self
+            .diag
+            .iter()
+            .cloned()
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
         (0..self.layout.len())
             .filter(|&b| {
                 let m = self.pattern.diagonal_block(&self.h, b);
@@ -240,7 +256,10 @@ impl LinearSystem {
             for (i, e) in out.iter_mut().enumerate() {
                 *e = factors[start + i]
                     .error(values)
-                    .map_err(|source| SolverError::Factor { index: start + i, source })?;
+                    .map_err(|source| SolverError::Factor {
+                        index: start + i,
+                        source,
+                    })?;
             }
             Ok(())
         })?;

@@ -2,23 +2,37 @@
 //! exact), rank deficiency, marginals against the dense inverse, and orderings.
 
 use flatsam_factors::nalgebra::{DMatrix, DVector, Vector3};
-use flatsam_factors::{BetweenFactor, FactorGraph, Key, NoiseModel, Point2, Pose2, PriorFactor, Values};
+use flatsam_factors::{
+    BetweenFactor, FactorGraph, Key, NoiseModel, Point2, Pose2, PriorFactor, Values,
+};
 use flatsam_solvers::{
-    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams,
-    LinearSystem, Marginals, NonlinearParams, Optimizer, Ordering, StopReason,
+    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, LevenbergMarquardt,
+    LevenbergMarquardtParams, LinearSystem, Marginals, NonlinearParams, Optimizer, Ordering,
+    StopReason,
 };
 use std::collections::BTreeSet;
+
+/// One scalar equation on the x-coordinates: coefficients, right-hand side, sigma.
+type Row = (Vec<(usize, f64)>, f64, f64);
 
 /// Points on a line with relative measurements (a linear problem): the optimum is the weighted
 /// least-squares solution, computed densely here as the reference.
 fn chain(n: usize) -> (FactorGraph, Values, DVector<f64>) {
     let mut g = FactorGraph::new();
     let mut v = Values::new();
-    let mut rows: Vec<(Vec<(usize, f64)>, f64, f64)> = Vec::new(); // (coeffs on x-coordinates, rhs, sigma)
-    g.add(PriorFactor::new(Key::landmark(0), Point2::new(0.0, 0.0), NoiseModel::isotropic(2, 0.1).unwrap()).unwrap());
+    let mut rows: Vec<Row> = Vec::new();
+    g.add(
+        PriorFactor::new(
+            Key::landmark(0),
+            Point2::new(0.0, 0.0),
+            NoiseModel::isotropic(2, 0.1).unwrap(),
+        )
+        .unwrap(),
+    );
     rows.push((vec![(0, 1.0)], 0.0, 0.1));
     for i in 0..n {
-        v.insert(Key::landmark(i as u64), Point2::new(i as f64 * 0.7, 1.0)).unwrap();
+        v.insert(Key::landmark(i as u64), Point2::new(i as f64 * 0.7, 1.0))
+            .unwrap();
     }
     let mut add = |g: &mut FactorGraph, i: usize, j: usize, d: f64, s: f64| {
         g.add(
@@ -46,7 +60,10 @@ fn chain(n: usize) -> (FactorGraph, Values, DVector<f64>) {
         }
         b[r] = rhs / s;
     }
-    let x = (a.transpose() * &a).lu().solve(&(a.transpose() * b)).unwrap();
+    let x = (a.transpose() * &a)
+        .lu()
+        .solve(&(a.transpose() * b))
+        .unwrap();
     (g, v, x)
 }
 
@@ -164,7 +181,15 @@ fn rank_deficiency_is_reported_not_fatal() {
     let mut v = Values::new();
     v.insert(Key::pose(0), Pose2::new(0.1, 0.2, 0.0)).unwrap();
     v.insert(Key::pose(1), Pose2::new(1.5, 0.0, 0.3)).unwrap();
-    g.add(BetweenFactor::new(Key::pose(0), Key::pose(1), Pose2::new(1.0, 0.0, 0.0), NoiseModel::unit(3)).unwrap());
+    g.add(
+        BetweenFactor::new(
+            Key::pose(0),
+            Key::pose(1),
+            Pose2::new(1.0, 0.0, 0.0),
+            NoiseModel::unit(3),
+        )
+        .unwrap(),
+    );
     let mut opt = GaussNewton::new(&g, v, GaussNewtonParams::default()).unwrap();
     let report = opt.optimize().unwrap();
     assert!(report.final_error < 1e-12, "error {}", report.final_error);
@@ -206,7 +231,15 @@ fn unconstrained_variables_are_named() {
     v.insert(Key::pose(0), Pose2::identity()).unwrap();
     v.insert(Key::landmark(0), Point2::new(3.0, 0.1)).unwrap();
     g.add(PriorFactor::new(Key::pose(0), Pose2::identity(), NoiseModel::unit(3)).unwrap());
-    g.add(flatsam_factors::Factor2::new(Key::pose(0), Key::landmark(0), NoiseModel::unit(1), Range(2.0)).unwrap());
+    g.add(
+        flatsam_factors::Factor2::new(
+            Key::pose(0),
+            Key::landmark(0),
+            NoiseModel::unit(1),
+            Range(2.0),
+        )
+        .unwrap(),
+    );
     let mut opt = LevenbergMarquardt::new(&g, v, LevenbergMarquardtParams::default()).unwrap();
     let report = opt.optimize().unwrap();
     assert_eq!(report.unconstrained, vec![Key::landmark(0)]);
@@ -217,7 +250,11 @@ fn unconstrained_variables_are_named() {
     v2.insert(Key::landmark(5), Point2::new(1.0, 1.0)).unwrap();
     let mut gn = GaussNewton::new(&g, v2, GaussNewtonParams::default()).unwrap();
     let rep = gn.optimize().unwrap();
-    assert!(rep.unconstrained.contains(&Key::landmark(5)), "{:?}", rep.unconstrained);
+    assert!(
+        rep.unconstrained.contains(&Key::landmark(5)),
+        "{:?}",
+        rep.unconstrained
+    );
 }
 
 #[test]
@@ -228,7 +265,10 @@ fn fixed_variables_do_not_move_and_zero_iterations_do_nothing() {
     let before = *v.get::<Point2>(Key::landmark(4)).unwrap();
     let mut lm = LevenbergMarquardt::new(&g, v.clone(), p).unwrap();
     lm.optimize().unwrap();
-    assert_eq!(*lm.values().get::<Point2>(Key::landmark(4)).unwrap(), before);
+    assert_eq!(
+        *lm.values().get::<Point2>(Key::landmark(4)).unwrap(),
+        before
+    );
     let mut p = GaussNewtonParams::default();
     p.common.max_iterations = 0;
     let mut gn = GaussNewton::new(&g, v.clone(), p).unwrap();
@@ -245,18 +285,33 @@ fn thread_count_does_not_change_results() {
     let mut v = Values::new();
     let n = 5000u64;
     for i in 0..n {
-        v.insert(Key::pose(i), Pose2::new(i as f64 * 1.1, 0.05 * (i % 7) as f64, 0.01 * (i % 5) as f64)).unwrap();
+        v.insert(
+            Key::pose(i),
+            Pose2::new(i as f64 * 1.1, 0.05 * (i % 7) as f64, 0.01 * (i % 5) as f64),
+        )
+        .unwrap();
     }
     g.add(PriorFactor::new(Key::pose(0), Pose2::identity(), NoiseModel::unit(3)).unwrap());
     for i in 0..n - 1 {
-        g.add(BetweenFactor::new(Key::pose(i), Key::pose(i + 1), Pose2::new(1.0, 0.0, 0.001), NoiseModel::unit(3)).unwrap());
+        g.add(
+            BetweenFactor::new(
+                Key::pose(i),
+                Key::pose(i + 1),
+                Pose2::new(1.0, 0.0, 0.001),
+                NoiseModel::unit(3),
+            )
+            .unwrap(),
+        );
     }
     let run = |threads: usize| {
         let mut p = GaussNewtonParams::default();
         p.common.threads = threads;
         let mut opt = GaussNewton::new(&g, v.clone(), p).unwrap();
         let r = opt.optimize().unwrap();
-        (r.final_error, *opt.values().get::<Pose2>(Key::pose(n - 1)).unwrap())
+        (
+            r.final_error,
+            *opt.values().get::<Pose2>(Key::pose(n - 1)).unwrap(),
+        )
     };
     let (e1, p1) = run(1);
     let (e2, p2) = run(2);

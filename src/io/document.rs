@@ -8,9 +8,15 @@ use std::collections::{BTreeMap, BTreeSet};
 #[derive(Clone, Debug, PartialEq)]
 pub enum EdgeKind {
     /// Relative pose `from⁻¹ · to`, with its information over `(x, y, θ)`.
-    Pose { measured: Pose2, information: Matrix3<f64> },
+    Pose {
+        measured: Pose2,
+        information: Matrix3<f64>,
+    },
     /// Position of landmark `to` in the frame of pose `from`, with its information.
-    Point { measured: Point2, information: Matrix2<f64> },
+    Point {
+        measured: Point2,
+        information: Matrix2<f64>,
+    },
 }
 
 /// One edge, with the line it came from.

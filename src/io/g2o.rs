@@ -58,7 +58,10 @@ pub fn read_graph(path: &Path, opts: &ReadOptions) -> Result<GraphFile, IoError>
     })?;
     let name = path.display().to_string();
     let text = std::str::from_utf8(&bytes).map_err(|e| {
-        let line = 1 + bytes[..e.valid_up_to()].iter().filter(|b| **b == b'\n').count();
+        let line = 1 + bytes[..e.valid_up_to()]
+            .iter()
+            .filter(|b| **b == b'\n')
+            .count();
         IoError::Parse {
             file: name.clone(),
             line,
@@ -83,11 +86,17 @@ impl<'a> Fields<'a> {
     }
     fn id(&mut self, what: &str) -> Result<u64, String> {
         let s = self.next(what)?;
-        let v: u64 = s
-            .parse()
-            .map_err(|_| format!("{}: {what} '{s}' is not a non-negative integer id", self.tag))?;
+        let v: u64 = s.parse().map_err(|_| {
+            format!(
+                "{}: {what} '{s}' is not a non-negative integer id",
+                self.tag
+            )
+        })?;
         if v > MAX_ID {
-            return Err(format!("{}: {what} {v} is too large (ids must be below 2^56)", self.tag));
+            return Err(format!(
+                "{}: {what} {v} is too large (ids must be below 2^56)",
+                self.tag
+            ));
         }
         Ok(v)
     }
@@ -118,14 +127,18 @@ impl<'a> Fields<'a> {
 
 fn check_information3(m: &Matrix3<f64>, tag: &str) -> Result<(), String> {
     if m.cholesky().is_none() {
-        return Err(format!("{tag}: information matrix is not positive definite"));
+        return Err(format!(
+            "{tag}: information matrix is not positive definite"
+        ));
     }
     Ok(())
 }
 
 fn check_information2(m: &Matrix2<f64>, tag: &str) -> Result<(), String> {
     if m.cholesky().is_none() {
-        return Err(format!("{tag}: information matrix is not positive definite"));
+        return Err(format!(
+            "{tag}: information matrix is not positive definite"
+        ));
     }
     Ok(())
 }
@@ -160,7 +173,9 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let [x, y, th] = f.nums::<3>("pose")?;
                     f.end()?;
                     if let Some(prev) = declared.insert(id, line_no) {
-                        return Err(format!("{tag}: duplicate vertex id {id} (first declared at line {prev})"));
+                        return Err(format!(
+                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
+                        ));
                     }
                     doc.poses.insert(id, Pose2::new(x, y, th));
                 }
@@ -169,7 +184,9 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let [x, y] = f.nums::<2>("position")?;
                     f.end()?;
                     if let Some(prev) = declared.insert(id, line_no) {
-                        return Err(format!("{tag}: duplicate vertex id {id} (first declared at line {prev})"));
+                        return Err(format!(
+                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
+                        ));
                     }
                     doc.points.insert(id, Point2::new(x, y));
                 }
@@ -224,9 +241,9 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let first = f.id("id")?;
                     fix_lines.push((first, line_no));
                     for s in f.it.by_ref() {
-                        let id: u64 = s
-                            .parse()
-                            .map_err(|_| format!("FIX: id '{s}' is not a non-negative integer id"))?;
+                        let id: u64 = s.parse().map_err(|_| {
+                            format!("FIX: id '{s}' is not a non-negative integer id")
+                        })?;
                         fix_lines.push((id, line_no));
                     }
                 }
@@ -234,7 +251,9 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     if opts.skip_unknown {
                         *doc.skipped.entry(tag.to_string()).or_insert(0) += 1;
                     } else {
-                        return Err(format!("unknown tag '{tag}' (use --skip-unknown to skip such lines)"));
+                        return Err(format!(
+                            "unknown tag '{tag}' (use --skip-unknown to skip such lines)"
+                        ));
                     }
                 }
             }
@@ -250,7 +269,10 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
     }
     check_references(&doc, &err)?;
     for (id, line) in fix_lines {
-        if !doc.poses.contains_key(&id) && !doc.points.contains_key(&id) && !doc.pose_ids().contains(&id) {
+        if !doc.poses.contains_key(&id)
+            && !doc.points.contains_key(&id)
+            && !doc.pose_ids().contains(&id)
+        {
             return Err(err(line, format!("FIX: unknown vertex {id}")));
         }
         doc.fixed.insert(id);
@@ -259,7 +281,10 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
 }
 
 /// Every edge must connect vertices of the right type: declared ones if the file declares any.
-fn check_references(doc: &GraphFile, err: &dyn Fn(usize, String) -> IoError) -> Result<(), IoError> {
+fn check_references(
+    doc: &GraphFile,
+    err: &dyn Fn(usize, String) -> IoError,
+) -> Result<(), IoError> {
     let declared = !doc.poses.is_empty() || !doc.points.is_empty();
     // For vertex-less files, the type of every id is implied by its first use.
     let mut implied: BTreeMap<u64, (bool, usize)> = BTreeMap::new();
@@ -293,7 +318,9 @@ fn check_references(doc: &GraphFile, err: &dyn Fn(usize, String) -> IoError) -> 
                 if p != is_pose {
                     return Err(err(
                         e.line,
-                        format!("{tag}: vertex {id} is used as a {want} here but not at line {first}"),
+                        format!(
+                            "{tag}: vertex {id} is used as a {want} here but not at line {first}"
+                        ),
                     ));
                 }
             } else {
@@ -332,7 +359,10 @@ pub fn write_g2o(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io
     }
     for e in &doc.edges {
         match &e.kind {
-            EdgeKind::Pose { measured: z, information: m } => writeln!(
+            EdgeKind::Pose {
+                measured: z,
+                information: m,
+            } => writeln!(
                 w,
                 "EDGE_SE2 {} {} {} {} {} {} {} {} {} {} {}",
                 e.from,
@@ -347,7 +377,10 @@ pub fn write_g2o(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io
                 m[(1, 2)],
                 m[(2, 2)]
             )?,
-            EdgeKind::Point { measured: z, information: m } => writeln!(
+            EdgeKind::Point {
+                measured: z,
+                information: m,
+            } => writeln!(
                 w,
                 "EDGE_SE2_XY {} {} {} {} {} {} {}",
                 e.from,
@@ -376,7 +409,11 @@ pub fn write_toro(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::i
         writeln!(w, "VERTEX2 {id} {} {} {}", p.x(), p.y(), p.theta())?;
     }
     for e in &doc.edges {
-        if let EdgeKind::Pose { measured: z, information: m } = &e.kind {
+        if let EdgeKind::Pose {
+            measured: z,
+            information: m,
+        } = &e.kind
+        {
             writeln!(
                 w,
                 "EDGE2 {} {} {} {} {} {} {} {} {} {} {}",

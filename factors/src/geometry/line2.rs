@@ -30,7 +30,7 @@ impl Line2 {
     pub fn through(p: &Point2, q: &Point2) -> Option<Self> {
         let d = q - p;
         let n = d.norm();
-        if !(n > 0.0) {
+        if n.is_nan() || n <= 0.0 {
             return None;
         }
         let normal = Vector2::new(-d.y, d.x) / n;

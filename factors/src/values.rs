@@ -1,12 +1,17 @@
 //! Values: the current estimate of every variable, by key.
 
 use crate::{DynVariable, FactorError, Key, Variable};
-use std::collections::BTreeMap;
 
 /// A typed map from [`Key`] to variable, iterated in key order (deterministic).
+///
+/// Storage is a key-sorted array searched by bisection: lookups, the operation every factor
+/// evaluation performs, touch a compact key array rather than a tree. Inserting keys in increasing
+/// order appends in O(1); an insertion elsewhere shifts the tail, so bulk-load unordered variables
+/// with [`Values::extend`], which sorts once.
 #[derive(Clone, Debug, Default)]
 pub struct Values {
-    map: BTreeMap<Key, Box<dyn DynVariable>>,
+    keys: Vec<Key>,
+    vars: Vec<Box<dyn DynVariable>>,
 }
 
 impl Values {
@@ -14,42 +19,74 @@ impl Values {
         Self::default()
     }
     pub fn len(&self) -> usize {
-        self.map.len()
+        self.keys.len()
     }
     pub fn is_empty(&self) -> bool {
-        self.map.is_empty()
+        self.keys.is_empty()
+    }
+    #[inline]
+    fn find(&self, key: Key) -> Result<usize, usize> {
+        match self.keys.last() {
+            Some(last) if *last < key => Err(self.keys.len()),
+            None => Err(0),
+            _ => self.keys.binary_search(&key),
+        }
     }
     /// Insert a new variable; an error if the key is taken.
     pub fn insert<V: Variable>(&mut self, key: Key, v: V) -> Result<(), FactorError> {
         self.insert_boxed(key, Box::new(v))
     }
     pub fn insert_boxed(&mut self, key: Key, v: Box<dyn DynVariable>) -> Result<(), FactorError> {
-        use std::collections::btree_map::Entry;
-        match self.map.entry(key) {
-            Entry::Occupied(_) => Err(FactorError::DuplicateVariable(key)),
-            Entry::Vacant(e) => {
-                e.insert(v);
+        match self.find(key) {
+            Ok(_) => Err(FactorError::DuplicateVariable(key)),
+            Err(i) => {
+                self.keys.insert(i, key);
+                self.vars.insert(i, v);
                 Ok(())
             }
         }
     }
     /// Insert or replace.
     pub fn set<V: Variable>(&mut self, key: Key, v: V) {
-        self.map.insert(key, Box::new(v));
+        self.set_boxed(key, Box::new(v));
+    }
+    pub fn set_boxed(&mut self, key: Key, v: Box<dyn DynVariable>) {
+        match self.find(key) {
+            Ok(i) => self.vars[i] = v,
+            Err(i) => {
+                self.keys.insert(i, key);
+                self.vars.insert(i, v);
+            }
+        }
+    }
+    /// Insert or replace many variables at once, in any order (the last of repeated keys wins).
+    pub fn extend(&mut self, items: impl IntoIterator<Item = (Key, Box<dyn DynVariable>)>) {
+        let mut all: Vec<(Key, Box<dyn DynVariable>)> =
+            self.keys.drain(..).zip(self.vars.drain(..)).collect();
+        all.extend(items);
+        // stable: among equal keys the later one comes last
+        all.sort_by_key(|(k, _)| *k);
+        for (k, v) in all {
+            if self.keys.last() == Some(&k) {
+                *self.vars.last_mut().expect("parallel arrays") = v;
+            } else {
+                self.keys.push(k);
+                self.vars.push(v);
+            }
+        }
     }
     pub fn remove(&mut self, key: Key) -> Option<Box<dyn DynVariable>> {
-        self.map.remove(&key)
+        let i = self.find(key).ok()?;
+        self.keys.remove(i);
+        Some(self.vars.remove(i))
     }
     pub fn contains(&self, key: Key) -> bool {
-        self.map.contains_key(&key)
+        self.find(key).is_ok()
     }
     /// The variable at `key` as a `V`.
     #[inline]
     pub fn get<V: Variable>(&self, key: Key) -> Result<&V, FactorError> {
-        let v = self
-            .map
-            .get(&key)
-            .ok_or(FactorError::MissingVariable(key))?;
+        let v = self.get_dyn(key).ok_or(FactorError::MissingVariable(key))?;
         v.as_any()
             .downcast_ref::<V>()
             .ok_or(FactorError::WrongType {
@@ -59,10 +96,10 @@ impl Values {
             })
     }
     pub fn get_mut<V: Variable>(&mut self, key: Key) -> Result<&mut V, FactorError> {
-        let v = self
-            .map
-            .get_mut(&key)
-            .ok_or(FactorError::MissingVariable(key))?;
+        let i = self
+            .find(key)
+            .map_err(|_| FactorError::MissingVariable(key))?;
+        let v = &mut self.vars[i];
         let found = v.type_name();
         v.as_any_mut()
             .downcast_mut::<V>()
@@ -72,31 +109,37 @@ impl Values {
                 found,
             })
     }
+    #[inline]
     pub fn get_dyn(&self, key: Key) -> Option<&dyn DynVariable> {
-        self.map.get(&key).map(|b| b.as_ref())
+        self.find(key).ok().map(|i| self.vars[i].as_ref())
     }
     /// Tangent dimension of the variable at `key`.
     pub fn dim(&self, key: Key) -> Option<usize> {
-        self.map.get(&key).map(|v| v.dim())
+        self.get_dyn(key).map(|v| v.dim())
     }
     pub fn keys(&self) -> impl Iterator<Item = Key> + '_ {
-        self.map.keys().copied()
+        self.keys.iter().copied()
     }
     pub fn iter(&self) -> impl Iterator<Item = (Key, &dyn DynVariable)> {
-        self.map.iter().map(|(k, v)| (*k, v.as_ref()))
+        self.keys
+            .iter()
+            .copied()
+            .zip(self.vars.iter().map(|v| v.as_ref()))
     }
     /// All variables of type `V`, in key order.
     pub fn iter_typed<V: Variable>(&self) -> impl Iterator<Item = (Key, &V)> {
-        self.map
-            .iter()
-            .filter_map(|(k, v)| v.as_any().downcast_ref::<V>().map(|x| (*k, x)))
+        self.iter()
+            .filter_map(|(k, v)| v.as_any().downcast_ref::<V>().map(|x| (k, x)))
+    }
+    fn slot_mut(&mut self, key: Key) -> Result<&mut Box<dyn DynVariable>, FactorError> {
+        let i = self
+            .find(key)
+            .map_err(|_| FactorError::MissingVariable(key))?;
+        Ok(&mut self.vars[i])
     }
     /// `x ⊕ δ` for one variable in place.
     pub fn retract_key(&mut self, key: Key, delta: &[f64]) -> Result<(), FactorError> {
-        let v = self
-            .map
-            .get_mut(&key)
-            .ok_or(FactorError::MissingVariable(key))?;
+        let v = self.slot_mut(key)?;
         if v.dim() != delta.len() {
             return Err(FactorError::DimensionMismatch {
                 expected: v.dim(),
@@ -115,10 +158,7 @@ impl Values {
         delta: &[f64],
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
-            let b = base
-                .map
-                .get(&key)
-                .ok_or(FactorError::MissingVariable(key))?;
+            let b = base.get_dyn(key).ok_or(FactorError::MissingVariable(key))?;
             let d = b.dim();
             let slice = delta
                 .get(off..off + d)
@@ -126,14 +166,14 @@ impl Values {
                     expected: off + d,
                     got: delta.len(),
                 })?;
-            let done = match self.map.get_mut(&key) {
-                Some(v) => v.assign_retracted(b.as_ref(), slice),
-                None => false,
+            let done = match self.find(key) {
+                Ok(i) => self.vars[i].assign_retracted(b, slice),
+                Err(_) => false,
             };
             if !done {
                 let mut v = b.clone_box();
                 v.retract_in_place(slice);
-                self.map.insert(key, v);
+                self.set_boxed(key, v);
             }
         }
         Ok(())
@@ -145,10 +185,7 @@ impl Values {
         delta: &[f64],
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
-            let v = self
-                .map
-                .get_mut(&key)
-                .ok_or(FactorError::MissingVariable(key))?;
+            let v = self.slot_mut(key)?;
             let d = v.dim();
             let slice = delta
                 .get(off..off + d)

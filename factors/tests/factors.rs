@@ -244,5 +244,22 @@ fn values_are_typed_and_ordered() {
         Point2::new(5.0, 4.0)
     );
     assert_eq!(Key::pose(12).to_string(), "x12");
+    // unordered bulk insertion sorts once; the last of repeated keys wins
+    let mut w = Values::new();
+    w.extend([
+        (
+            Key::pose(5),
+            Box::new(Pose2::identity()) as Box<dyn flatsam_factors::DynVariable>,
+        ),
+        (Key::pose(1), Box::new(Pose2::new(1.0, 0.0, 0.0))),
+        (Key::pose(5), Box::new(Pose2::new(5.0, 0.0, 0.0))),
+    ]);
+    w.set(Key::pose(3), Pose2::new(3.0, 0.0, 0.0));
+    assert_eq!(
+        w.keys().collect::<Vec<_>>(),
+        vec![Key::pose(1), Key::pose(3), Key::pose(5)]
+    );
+    assert_eq!(w.get::<Pose2>(Key::pose(5)).unwrap().x(), 5.0);
+    assert!(w.remove(Key::pose(3)).is_some() && !w.contains(Key::pose(3)));
     assert_eq!(Key::landmark(3).chr(), 'l');
 }

@@ -40,7 +40,7 @@ impl HessianPattern {
         let mut factor_blocks = Vec::with_capacity(2 * graph.len());
         let mut block_start = Vec::with_capacity(graph.len() + 1);
         block_start.push(0);
-        let mut pairs: Vec<(usize, usize)> = (0..nb).map(|j| (j, j)).collect();
+        let mut pairs: Vec<u64> = (0..nb).map(|j| pack(j, j)).collect();
         for f in graph.iter() {
             let s = factor_blocks.len();
             factor_blocks.extend(f.keys().iter().map(|k| layout.block(*k).unwrap_or(FIXED)));
@@ -52,7 +52,7 @@ impl HessianPattern {
                 }
                 for &bb in &blocks[a..] {
                     if bb != FIXED {
-                        pairs.push((ba.min(bb), ba.max(bb)));
+                        pairs.push(pack(ba.min(bb), ba.max(bb)));
                     }
                 }
             }
@@ -62,7 +62,8 @@ impl HessianPattern {
         pairs.dedup();
         let mut block_col_ptr = vec![0; nb + 1];
         let mut block_rows = Vec::with_capacity(pairs.len());
-        for &(c, r) in &pairs {
+        for &p in &pairs {
+            let (c, r) = unpack(p);
             block_col_ptr[c + 1] += 1;
             block_rows.push(r);
         }
@@ -234,18 +235,31 @@ impl HessianPattern {
     }
 }
 
+#[inline]
+fn pack(col: usize, row: usize) -> u64 {
+    ((col as u64) << 32) | row as u64
+}
+
+#[inline]
+fn unpack(p: u64) -> (usize, usize) {
+    ((p >> 32) as usize, (p & 0xffff_ffff) as usize)
+}
+
 /// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in
 /// CSC form, for fill-reducing orderings.
 pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec<usize>) {
     let nb = layout.len();
-    let mut pairs: Vec<(usize, usize)> = Vec::new();
+    // (column, row) packed in one u64 so the sort compares integers
+    let mut pairs: Vec<u64> = Vec::with_capacity(2 * graph.len());
+    let mut blocks = Vec::new();
     for f in graph.iter() {
-        let blocks: Vec<usize> = f.keys().iter().filter_map(|k| layout.block(*k)).collect();
+        blocks.clear();
+        blocks.extend(f.keys().iter().filter_map(|k| layout.block(*k)));
         for (a, &ba) in blocks.iter().enumerate() {
             for &bb in &blocks[a + 1..] {
                 if ba != bb {
-                    pairs.push((ba, bb));
-                    pairs.push((bb, ba));
+                    pairs.push(pack(ba, bb));
+                    pairs.push(pack(bb, ba));
                 }
             }
         }
@@ -253,13 +267,13 @@ pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec
     pairs.sort_unstable();
     pairs.dedup();
     let mut ptr = vec![0; nb + 1];
-    for &(c, _) in &pairs {
-        ptr[c + 1] += 1;
+    for &p in &pairs {
+        ptr[unpack(p).0 + 1] += 1;
     }
     for j in 0..nb {
         ptr[j + 1] += ptr[j];
     }
-    (ptr, pairs.into_iter().map(|(_, r)| r).collect())
+    (ptr, pairs.into_iter().map(|p| unpack(p).1).collect())
 }
 
 /// Linearise every factor of `graph` at `values` into `lins` (buffers reused), in parallel over

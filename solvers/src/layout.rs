@@ -2,7 +2,7 @@
 
 use crate::SolverError;
 use flatsam_factors::{FactorGraph, Key, Values};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 
 /// The estimated variables in key order, each with its offset in the stacked tangent vector `δ`.
 /// Variables in `fixed` are held constant: they keep their value and get no column.
@@ -11,7 +11,8 @@ pub struct Layout {
     keys: Vec<Key>,
     offsets: Vec<usize>,
     dims: Vec<usize>,
-    index: BTreeMap<Key, usize>,
+    /// `(key, block)` sorted by key, for lookups by bisection.
+    index: Vec<(Key, usize)>,
     dim: usize,
 }
 
@@ -22,13 +23,16 @@ impl Layout {
         values: &Values,
         fixed: &BTreeSet<Key>,
     ) -> Result<Self, SolverError> {
-        let used = graph.keys();
-        for k in &used {
-            if !values.contains(*k) {
-                return Err(SolverError::MissingVariable(*k));
-            }
+        let mut keys: Vec<Key> = graph
+            .iter()
+            .flat_map(|f| f.keys().iter().copied())
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        if let Some(k) = keys.iter().find(|k| !values.contains(**k)) {
+            return Err(SolverError::MissingVariable(*k));
         }
-        let keys: Vec<Key> = used.into_iter().filter(|k| !fixed.contains(k)).collect();
+        keys.retain(|k| !fixed.contains(k));
         Ok(Self::from_keys(keys, values))
     }
     /// The same variables laid out in the order `order` (block indices of `self`): the tangent
@@ -44,13 +48,13 @@ impl Layout {
     }
     fn from_parts(keys: Vec<Key>, dims: Vec<usize>) -> Self {
         let mut offsets = Vec::with_capacity(keys.len());
-        let mut index = BTreeMap::new();
         let mut dim = 0;
-        for (i, &k) in keys.iter().enumerate() {
+        for d in &dims {
             offsets.push(dim);
-            index.insert(k, i);
-            dim += dims[i];
+            dim += d;
         }
+        let mut index: Vec<(Key, usize)> = keys.iter().copied().zip(0..).collect();
+        index.sort_unstable();
         Layout {
             keys,
             offsets,
@@ -82,7 +86,10 @@ impl Layout {
     /// Block index of a key, if estimated.
     #[inline]
     pub fn block(&self, k: Key) -> Option<usize> {
-        self.index.get(&k).copied()
+        self.index
+            .binary_search_by_key(&k, |(key, _)| *key)
+            .ok()
+            .map(|i| self.index[i].1)
     }
     /// `(key, offset)` pairs, for [`Values::retract_slices`].
     pub fn key_offsets(&self) -> impl Iterator<Item = (Key, usize)> + '_ {

@@ -28,6 +28,7 @@ pub use flatsam_solvers as solvers;
 
 pub mod io;
 pub mod keys;
+pub mod online;
 pub mod problem;
 pub mod solve;
 

@@ -4,7 +4,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 use flatsam::io::{
     read_graph, write_atomically, write_g2o, write_toro, EdgeKind, Format, GraphFile, ReadOptions,
 };
-use flatsam::problem::{build_problem, Init, Problem, ProblemOptions};
+use flatsam::problem::{build_problem, planar_pose_graph, Init, Problem, ProblemOptions};
+use flatsam_factors::Pose2;
+use flatsam_solvers::certify::{solve_global, verify, Certificate, CertifyParams, GlobalParams, GlobalSolution};
 use flatsam::solve::{optimize, Method};
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::Chart;
@@ -34,6 +36,8 @@ enum Command {
     Info(InfoArgs),
     /// Convert between g2o and TORO (the format follows each file's extension: .graph is TORO).
     Convert(ConvertArgs),
+    /// Tell whether a pose-graph solution is the global optimum of the relaxed cost.
+    Certify(CertifyArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -57,6 +61,10 @@ enum InitArg {
     Auto,
     Vertices,
     Tree,
+    /// Chordal relaxation (pose graphs).
+    Chordal,
+    /// LAGO (pose graphs).
+    Lago,
 }
 
 #[derive(clap::Args)]
@@ -91,6 +99,71 @@ struct SolveArgs {
     /// No per-iteration progress on stderr.
     #[arg(short, long)]
     quiet: bool,
+    /// Global solve first (Riemannian staircase on the relaxation, certified), then refine.
+    #[arg(long)]
+    global: bool,
+    /// Replay the graph online, pose by pose, through a fixed-lag window and a global pose graph.
+    #[arg(long)]
+    online: bool,
+    /// With --online: the window's lag, in poses.
+    #[arg(long, default_value_t = 100, requires = "online")]
+    window: usize,
+    /// With --online: re-solve the global graph at most every N poses (when a loop closure is pending).
+    #[arg(long, default_value_t = 100, requires = "online")]
+    global_every: usize,
+}
+
+fn solve_online(a: &SolveArgs, doc: &GraphFile, problem: &Problem, chart: Chart) -> CliResult {
+    let mut opts = flatsam::online::OnlineOptions::default();
+    opts.window = a.window;
+    opts.global_every = a.global_every;
+    opts.chart = chart;
+    let run = flatsam::online::replay(doc, problem, &opts)?;
+    if let Some(out) = &a.output {
+        write_graph(out, doc, &run.estimate)?;
+    }
+    let r = &run.report;
+    if a.json {
+        let lat = |l: &flatsam::online::Latency| json!({"count": l.count, "mean": l.mean, "p50": l.p50, "p99": l.p99, "max": l.max, "total": l.total});
+        let p = &r.max_prior;
+        println!(
+            "{}",
+            json!({
+                "input": a.input.display().to_string(), "mode": "online", "window": r.window,
+                "poses": r.poses, "edges": r.edges, "latency_seconds": lat(&r.latency),
+                "loop_closures_window": r.loop_closures_window, "loop_closures_global": r.loop_closures_global,
+                "late_point_edges": r.late_point_edges, "global_solve_seconds": lat(&r.global),
+                "final_error": r.final_error, "marginalized": r.marginalized,
+                "max_prior": {"variables": p.variables, "dimension": p.dimension, "nonzeros": p.nonzeros, "fill": p.fill, "dense": p.dense},
+                "dense_updates": r.dense_updates, "total_seconds": r.total_seconds,
+                "output": a.output.as_ref().map(|p| p.display().to_string()),
+            })
+        );
+    } else {
+        println!("input       {}", a.input.display());
+        for l in r.lines() {
+            println!("{l}");
+        }
+        if let Some(o) = &a.output {
+            println!("wrote       {}", o.display());
+        }
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+struct CertifyArgs {
+    /// The pose graph.
+    input: PathBuf,
+    /// A solution to verify (a g2o file with the vertices); default: the input's own vertices.
+    solution: Option<PathBuf>,
+    /// Certified when the duality gap is at most this fraction of the relaxed cost.
+    #[arg(long, default_value_t = 1e-6)]
+    gap_tol: f64,
+    #[arg(long)]
+    skip_unknown: bool,
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -116,6 +189,7 @@ fn main() -> ExitCode {
         Command::Solve(a) => solve(a),
         Command::Info(a) => info(a),
         Command::Convert(a) => convert(a),
+        Command::Certify(a) => certify(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -161,9 +235,14 @@ fn solve(a: SolveArgs) -> CliResult {
         InitArg::Auto => Init::Auto,
         InitArg::Vertices => Init::Vertices,
         InitArg::Tree => Init::Tree,
+        InitArg::Chordal => Init::Chordal,
+        InitArg::Lago => Init::Lago,
     };
     let problem = build_problem(&doc, &popts)?;
     let load = t0.elapsed();
+    if a.online {
+        return solve_online(&a, &doc, &problem, popts.chart);
+    }
     let method = match a.optimizer {
         OptimizerArg::Lm => Method::LevenbergMarquardt,
         OptimizerArg::Gn => Method::GaussNewton,
@@ -179,6 +258,28 @@ fn solve(a: SolveArgs) -> CliResult {
         }
     }
     let t1 = Instant::now();
+    let mut problem = problem;
+    let global = if a.global {
+        let g = planar_pose_graph(&doc)?;
+        let sol = solve_global(&g, &problem.values, &GlobalParams::default())?;
+        for (k, p) in sol.poses.iter_typed::<Pose2>() {
+            problem.values.set(k, *p);
+        }
+        if !a.quiet && !a.json {
+            eprintln!(
+                "global: rank {}, relaxed cost {:.10e}, {} (gap {:.3e}), {:.1} ms (verification {:.1} ms)",
+                sol.rank,
+                sol.certificate.relaxed_cost,
+                if sol.certificate.certified { "certified" } else { "not certified" },
+                sol.certificate.duality_gap,
+                sol.time.as_secs_f64() * 1e3,
+                sol.verify_time.as_secs_f64() * 1e3
+            );
+        }
+        Some(sol)
+    } else {
+        None
+    };
     let quiet = a.quiet;
     let (values, report) = optimize(&problem, method, params, |r| {
         if !quiet {
@@ -248,6 +349,7 @@ fn solve(a: SolveArgs) -> CliResult {
                 "evaluate": secs(t.evaluate),
             },
             "output": a.output.as_ref().map(|p| p.display().to_string()),
+            "global": global.as_ref().map(|g| global_json(g)),
         });
         println!("{out}");
     } else {
@@ -418,6 +520,86 @@ fn info(a: InfoArgs) -> CliResult {
         ),
         None => println!("ill-conditioned  0 information matrices with condition > 1e6"),
     }
+    Ok(())
+}
+
+fn certificate_json(c: &Certificate) -> serde_json::Value {
+    json!({
+        "certified": c.certified,
+        "relaxed_cost": c.relaxed_cost,
+        "dual_value": c.dual_value,
+        "lower_bound": c.lower_bound,
+        "duality_gap": c.duality_gap,
+        "relative_gap": c.duality_gap / c.relaxed_cost.abs().max(f64::MIN_POSITIVE),
+        "min_eigenvalue": c.min_eigenvalue,
+        "rank": c.rank,
+        "seconds": c.time.as_secs_f64(),
+    })
+}
+
+fn global_json(g: &GlobalSolution) -> serde_json::Value {
+    json!({
+        "rank": g.rank,
+        "costs": g.costs,
+        "iterations": g.iterations,
+        "seconds": g.time.as_secs_f64(),
+        "verify_seconds": g.verify_time.as_secs_f64(),
+        "certificate": certificate_json(&g.certificate),
+    })
+}
+
+fn certify(a: CertifyArgs) -> CliResult {
+    let doc = read(&a.input, a.skip_unknown)?;
+    let g = planar_pose_graph(&doc)?;
+    let t0 = Instant::now();
+    let candidate = match &a.solution {
+        Some(p) => {
+            let sol = read(p, a.skip_unknown)?;
+            let mut v = flatsam_factors::Values::new();
+            for k in g.keys() {
+                let pose = sol.poses.get(&k.index()).ok_or_else(|| {
+                    format!("{}: no vertex for pose {} of {}", p.display(), k.index(), a.input.display())
+                })?;
+                v.set(*k, *pose);
+            }
+            v
+        }
+        None => build_problem(&doc, &ProblemOptions::default())?.values,
+    };
+    let mut params = CertifyParams::default();
+    params.relative_gap_tolerance = a.gap_tol;
+    let c = verify(&g, &candidate, &params)?;
+    let elapsed = t0.elapsed();
+    if a.json {
+        let mut j = certificate_json(&c);
+        j["input"] = json!(a.input.display().to_string());
+        j["solution"] = json!(a.solution.as_ref().map(|p| p.display().to_string()));
+        j["poses"] = json!(g.len());
+        j["edges"] = json!(g.edges().len());
+        j["total_seconds"] = json!(elapsed.as_secs_f64());
+        println!("{j}");
+        return Ok(());
+    }
+    println!("input          {} ({} poses, {} edges)", a.input.display(), g.len(), g.edges().len());
+    if let Some(p) = &a.solution {
+        println!("solution       {}", p.display());
+    }
+    println!("relaxed cost   {:.10e} (translations optimal for the candidate's rotations)", c.relaxed_cost);
+    println!("lower bound    {:.10e}", c.lower_bound);
+    println!("duality gap    {:.3e} (relative {:.3e})", c.duality_gap, c.duality_gap / c.relaxed_cost.abs().max(f64::MIN_POSITIVE));
+    println!("min eigenvalue {:.3e} of the certificate matrix", c.min_eigenvalue);
+    if c.certified {
+        println!("result         certified: globally optimal for the relaxed cost");
+    } else {
+        println!("result         not certified");
+        if let Some(ev) = &c.eigenvector {
+            let mut idx: Vec<usize> = (0..ev.len()).collect();
+            idx.sort_by(|&i, &j| ev[j].norm().total_cmp(&ev[i].norm()));
+            let top: Vec<String> = idx.iter().take(5).map(|&i| format!("{} ({:.2})", g.keys()[i], ev[i].norm())).collect();
+            println!("               the negative-curvature direction moves mostly {}", top.join(", "));
+        }
+    }
+    println!("time           {:.1} ms", elapsed.as_secs_f64() * 1e3);
     Ok(())
 }
 

@@ -15,6 +15,7 @@ use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
     BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values,
 };
+use flatsam_solvers::certify::{chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 /// How to obtain the initial estimate.
@@ -28,6 +29,12 @@ pub enum Init {
     Vertices,
     /// Breadth-first spanning tree over the edges.
     Tree,
+    /// Chordal relaxation: orientations by linear least squares on rotation columns, then
+    /// positions (pose graphs only).
+    Chordal,
+    /// LAGO: orientations by linear least squares on angles with the wraps resolved along a
+    /// spanning tree, then positions (pose graphs only).
+    Lago,
 }
 
 impl Init {
@@ -36,6 +43,8 @@ impl Init {
             Init::Auto => "auto",
             Init::Vertices => "vertices",
             Init::Tree => "tree",
+            Init::Chordal => "chordal",
+            Init::Lago => "lago",
         }
     }
 }
@@ -86,6 +95,12 @@ pub enum ProblemError {
     },
     #[error("{0}: the file has no vertices to initialise from")]
     NoVertices(String),
+    #[error("{file}: {source}")]
+    Solver {
+        file: String,
+        #[source]
+        source: flatsam_solvers::SolverError,
+    },
 }
 
 struct UnionFind(Vec<usize>);
@@ -193,6 +208,20 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                 values.set(point_key(id), *p);
             }
         }
+        Init::Chordal | Init::Lago => {
+            let g = planar_pose_graph(doc)?;
+            let anchor = g.keys().first().and_then(|k| doc.poses.get(&k.index())).copied().unwrap_or_default();
+            let v = if init == Init::Chordal {
+                chordal_initialization(&g, &anchor)
+            } else {
+                lago_initialization(&g, &anchor)
+            }
+            .map_err(|source| ProblemError::Solver { file: doc.name.clone(), source })?;
+            for (k, p) in v.iter_typed::<Pose2>() {
+                values.set(k, *p);
+            }
+            notes.push(format!("initialised by {} over the pose edges", init.as_str()));
+        }
         _ => {
             spanning_tree(doc, &pose_ids, &mut values);
             notes.push("initialised by a breadth-first spanning tree over the edges".to_string());
@@ -299,6 +328,27 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         components,
         init,
         notes,
+    })
+}
+
+/// The pose edges of `doc` as a planar pose graph for initialisation and certification.
+pub fn planar_pose_graph(doc: &GraphFile) -> Result<PlanarPoseGraph, ProblemError> {
+    let edges = doc
+        .edges
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EdgeKind::Pose { measured, information } => Some(PlanarEdge {
+                i: pose_key(e.from),
+                j: pose_key(e.to),
+                measured: *measured,
+                information: *information,
+            }),
+            EdgeKind::Point { .. } => None,
+        })
+        .collect();
+    PlanarPoseGraph::new(edges).map_err(|source| ProblemError::Solver {
+        file: doc.name.clone(),
+        source,
     })
 }
 

@@ -1,6 +1,10 @@
 #!/usr/bin/env python3
 """Side-by-side batch benchmark: flatsam vs GTSAM 4.3.0 on 2D (SE(2)) pose graphs.
 
+Point landmarks are supported too: VERTEX_XY vertices and EDGE_SE2_XY edges
+(residual R_i^T (l_j - t_i) - z, a CustomFactor with analytic Jacobians).
+Pose id i is GTSAM key symbol('x', i), point id j is symbol('l', j), as in flatsam.
+
 For every dataset both sides start from the same initial values: flatsam writes
 its initial guess (``flatsam solve IN --max-iterations 0 -o INIT.g2o``) and both
 sides then solve INIT.g2o.  Files without VERTEX_SE2 lines are initialised by
@@ -8,7 +12,7 @@ flatsam (spanning tree), so reading INIT.g2o is what keeps the start identical.
 
 The error reported for both sides is GTSAM's convention: 0.5 * sum of squared
 whitened residuals of the EDGE_SE2 factors, with the BetweenFactor<Pose2>
-residual Logmap(z^-1 * xi^-1 * xj).  The gauge prior that GTSAM needs on the
+residual Logmap(z^-1 * xi^-1 * xj), plus those of the EDGE_SE2_XY factors.  The gauge prior that GTSAM needs on the
 first pose is not part of the reported error.
 
 Run through run.sh (which installs the venv and builds flatsam), or directly
@@ -64,15 +68,25 @@ class Edge:
 
 
 @dataclass
+class PointEdge:
+    i: int  # pose id
+    j: int  # point id
+    meas: tuple[float, float]  # the point in the pose's frame
+    info: np.ndarray  # 2x2, order (x, y)
+
+
+@dataclass
 class PoseGraph:
     vertices: dict[int, tuple[float, float, float]] = field(default_factory=dict)  # insertion = file order
     edges: list[Edge] = field(default_factory=list)
+    points: dict[int, tuple[float, float]] = field(default_factory=dict)  # VERTEX_XY, file order
+    point_edges: list[PointEdge] = field(default_factory=list)  # EDGE_SE2_XY
     fixed: list[int] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)
 
 
 def read_g2o(path: Path) -> PoseGraph:
-    """Minimal reader for VERTEX_SE2 / EDGE_SE2 / FIX lines.
+    """Minimal reader for VERTEX_SE2 / EDGE_SE2 / VERTEX_XY / EDGE_SE2_XY / FIX lines.
 
     Written here rather than using gtsam.readG2o so that nothing is dropped or
     reordered: duplicate edges and edges with from > to are kept as they are.
@@ -99,6 +113,18 @@ def read_g2o(path: Path) -> PoseGraph:
                     i11, i12, i13, i22, i23, i33 = (float(t) for t in tok[6:12])
                     info = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
                     g.edges.append(Edge(i, j, (dx, dy, dth), info))
+                elif tag == "VERTEX_XY":
+                    vid = int(tok[1])
+                    if vid in g.points:
+                        raise ValueError(f"duplicate point vertex {vid}")
+                    g.points[vid] = (float(tok[2]), float(tok[3]))
+                elif tag == "EDGE_SE2_XY":
+                    if len(tok) < 8:
+                        raise ValueError("EDGE_SE2_XY needs 2 ids, 2 measurement and 3 information values")
+                    i, j = int(tok[1]), int(tok[2])
+                    dx, dy = float(tok[3]), float(tok[4])
+                    i11, i12, i22 = (float(t) for t in tok[5:8])
+                    g.point_edges.append(PointEdge(i, j, (dx, dy), np.array([[i11, i12], [i12, i22]])))
                 elif tag == "FIX":
                     g.fixed.extend(int(t) for t in tok[1:])
                 else:
@@ -138,40 +164,108 @@ def odometry_chain(g: PoseGraph) -> dict[int, tuple[float, float, float]]:
 # ------------------------------------------------------------------------- GTSAM
 
 
+def pose_key(i: int) -> int:
+    """GTSAM key of pose id i: symbol('x', i), the same naming as flatsam's x_i."""
+    return gtsam.symbol("x", i)
+
+
+def point_key(j: int) -> int:
+    """GTSAM key of point id j: symbol('l', j), so point ids never collide with pose ids."""
+    return gtsam.symbol("l", j)
+
+
+def pose_point_residual(pose: gtsam.Pose2, point: np.ndarray, z: np.ndarray, H=None) -> np.ndarray:
+    """EDGE_SE2_XY residual R^T (l - t) - z, the point seen in the pose's frame minus the measurement.
+
+    When H is a list, H[0] (2x3) and H[1] (2x2) get the Jacobians with respect to
+    GTSAM's Pose2 retraction pose * Expmap(v), v = (vx, vy, omega) (checked at run time in
+    check_conventions), and the Point2 retraction l + d.  With q = R^T (l - t), to first
+    order q(pose * Exp(v)) = q - (vx, vy) + omega * (qy, -qx), and dq/dl = R^T.
+    """
+    c, s = math.cos(pose.theta()), math.sin(pose.theta())
+    dx, dy = float(point[0]) - pose.x(), float(point[1]) - pose.y()
+    qx, qy = c * dx + s * dy, -s * dx + c * dy
+    if H is not None:
+        H[0] = np.array([[-1.0, 0.0, qy], [0.0, -1.0, -qx]])
+        H[1] = np.array([[c, s], [-s, c]])
+    return np.array([qx - z[0], qy - z[1]])
+
+
+def pose_point_factor(i: int, j: int, meas, info: np.ndarray) -> gtsam.CustomFactor:
+    """GTSAM factor for one EDGE_SE2_XY (this wheel has no PoseToPointFactor2D)."""
+    z = np.array(meas, dtype=float)
+
+    def error_func(this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        keys = this.keys()
+        return pose_point_residual(values.atPose2(keys[0]), values.atPoint2(keys[1]), z, H)
+
+    noise = gtsam.noiseModel.Gaussian.Information(info)
+    return gtsam.CustomFactor(noise, [pose_key(i), point_key(j)], error_func)
+
+
+def points_from_observations(g: PoseGraph, vertices: dict) -> dict[int, tuple[float, float]]:
+    """--gtsam-only: the file's VERTEX_XY, and for points without one, the first observation."""
+    out = dict(g.points)
+    for e in g.point_edges:
+        if e.j not in out and e.i in vertices:
+            p = gtsam.Pose2(*vertices[e.i]).transformFrom(np.array(e.meas, dtype=float))
+            out[e.j] = (float(p[0]), float(p[1]))
+    return out
+
+
 @dataclass
 class Problem:
     name: str
     poses: int
     edges: int
     init_source: str
-    graph: gtsam.NonlinearFactorGraph  # between factors + gauge prior (what is optimised)
-    between: gtsam.NonlinearFactorGraph  # between factors only (what is reported)
+    graph: gtsam.NonlinearFactorGraph  # between + pose-point factors + gauge prior (what is optimised)
+    between: gtsam.NonlinearFactorGraph  # between + pose-point factors only (what is reported)
     initial: gtsam.Values
     gauge_ids: list[int]
+    points: int = 0
+    point_edges: int = 0
 
 
-def build_problem(name: str, g: PoseGraph, vertices: dict, init_source: str) -> Problem:
-    missing = {e.i for e in g.edges} | {e.j for e in g.edges}
+def build_problem(name: str, g: PoseGraph, vertices: dict, init_source: str,
+                  points: dict | None = None) -> Problem:
+    points = g.points if points is None else points
+    missing = {e.i for e in g.edges} | {e.j for e in g.edges} | {e.i for e in g.point_edges}
     missing -= vertices.keys()
     if missing:
         raise ValueError(f"{name}: edges reference {len(missing)} vertices without an initial value, "
                          f"e.g. {sorted(missing)[:5]}")
+    missing = {e.j for e in g.point_edges} - points.keys()
+    if missing:
+        raise ValueError(f"{name}: EDGE_SE2_XY edges reference {len(missing)} points without an initial value, "
+                         f"e.g. {sorted(missing)[:5]}")
     between = gtsam.NonlinearFactorGraph()
     for e in g.edges:
         noise = gtsam.noiseModel.Gaussian.Information(e.info)
-        between.add(gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.meas), noise))
+        between.add(gtsam.BetweenFactorPose2(pose_key(e.i), pose_key(e.j), gtsam.Pose2(*e.meas), noise))
+    for e in g.point_edges:
+        between.add(pose_point_factor(e.i, e.j, e.meas, e.info))
     graph = gtsam.NonlinearFactorGraph()
     graph.push_back(between)
     # Gauge: a tight prior (sigma 1e-6) on the FIX vertices if the file names any,
-    # else on the first vertex in file order.  Excluded from the reported error.
+    # else on the first pose vertex in file order.  Excluded from the reported error.
     gauge_ids = list(dict.fromkeys(g.fixed)) or [next(iter(vertices))]
-    gauge_noise = gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)
     for vid in gauge_ids:
-        graph.add(gtsam.PriorFactorPose2(vid, gtsam.Pose2(*vertices[vid]), gauge_noise))
+        if vid in vertices:
+            graph.add(gtsam.PriorFactorPose2(pose_key(vid), gtsam.Pose2(*vertices[vid]),
+                                             gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA)))
+        elif vid in points:
+            graph.add(gtsam.PriorFactorPoint2(point_key(vid), np.array(points[vid], dtype=float),
+                                              gtsam.noiseModel.Isotropic.Sigma(2, GAUGE_SIGMA)))
+        else:
+            raise ValueError(f"{name}: FIX names unknown vertex {vid}")
     initial = gtsam.Values()
     for vid, (x, y, th) in vertices.items():
-        initial.insert(vid, gtsam.Pose2(x, y, th))
-    return Problem(name, len(vertices), len(g.edges), init_source, graph, between, initial, gauge_ids)
+        initial.insert(pose_key(vid), gtsam.Pose2(x, y, th))
+    for vid, (x, y) in points.items():
+        initial.insert(point_key(vid), np.array([x, y], dtype=float))
+    return Problem(name, len(vertices), len(g.edges), init_source, graph, between, initial, gauge_ids,
+                   points=len(points), point_edges=len(g.point_edges))
 
 
 _GTSAM_CLASSES = {
@@ -289,7 +383,9 @@ def reevaluate(p: Problem, out: Path) -> float | None:
         g = read_g2o(out)
         values = gtsam.Values()
         for vid, (x, y, th) in g.vertices.items():
-            values.insert(vid, gtsam.Pose2(x, y, th))
+            values.insert(pose_key(vid), gtsam.Pose2(x, y, th))
+        for vid, (x, y) in g.points.items():
+            values.insert(point_key(vid), np.array([x, y], dtype=float))
         return p.between.error(values)
     except Exception:  # noqa: BLE001 - missing vertices, unreadable file: just no cross-check
         return None
@@ -323,7 +419,26 @@ def check_conventions() -> dict:
     vals.insert(1, xj)
     f = gtsam.BetweenFactorPose2(0, 1, z, gtsam.noiseModel.Unit.Create(3))
     d_res = float(np.abs(f.unwhitenedError(vals) - gtsam.Pose2.Logmap(z.between(xi.between(xj)))).max())
+    # EDGE_SE2_XY factor: residual vs Pose2.transformTo, and the analytic Jacobians vs central
+    # differences through pose.retract(v) and point + d.
+    d_pp_res = d_pp_jac = 0.0
+    eps = 1e-6
+    for _ in range(200):
+        pose = gtsam.Pose2(*rng.normal(size=3))
+        pt, zz = rng.normal(size=2) * 3, rng.normal(size=2)
+        H = [None, None]
+        r = pose_point_residual(pose, pt, zz, H)
+        d_pp_res = max(d_pp_res, float(np.abs(r - (pose.transformTo(pt) - zz)).max()))
+        num0 = np.column_stack([(pose_point_residual(pose.retract(eps * e), pt, zz)
+                                 - pose_point_residual(pose.retract(-eps * e), pt, zz)) / (2 * eps)
+                                for e in np.eye(3)])
+        num1 = np.column_stack([(pose_point_residual(pose, pt + eps * e, zz)
+                                 - pose_point_residual(pose, pt - eps * e, zz)) / (2 * eps)
+                                for e in np.eye(2)])
+        d_pp_jac = max(d_pp_jac, float(np.abs(H[0] - num0).max()), float(np.abs(H[1] - num1).max()))
     return {
+        "pose_point_residual_max_abs_diff_vs_transformTo": d_pp_res,
+        "pose_point_jacobians_max_abs_diff_vs_numeric": d_pp_jac,
         "gtsam_pose2_retract": retraction,
         "max_abs_diff_retract_vs_expmap": d_exp,
         "max_abs_diff_retract_vs_pose2_of_v": d_naive,
@@ -437,6 +552,7 @@ def main(argv=None) -> int:
                     vertices, init_source = g.vertices, "vertices"
                 else:
                     vertices, init_source = odometry_chain(g), "odometry_chain"
+                points = points_from_observations(g, vertices)
             else:
                 init_path = work / f"{name}.init.g2o"
                 try:
@@ -447,17 +563,25 @@ def main(argv=None) -> int:
                     continue
                 g = read_g2o(init_path)
                 vertices, init_source = g.vertices, "flatsam INIT.g2o"
+                points = g.points
                 if len(g.edges) != len(original.edges):
                     print(f"[{name}] WARNING: INIT.g2o has {len(g.edges)} edges, input has {len(original.edges)}",
                           file=sys.stderr)
+                if len(g.point_edges) != len(original.point_edges):
+                    print(f"[{name}] WARNING: INIT.g2o has {len(g.point_edges)} EDGE_SE2_XY edges, input has "
+                          f"{len(original.point_edges)}", file=sys.stderr)
+                if original.points and len(g.points) != len(original.points):
+                    print(f"[{name}] WARNING: INIT.g2o has {len(g.points)} VERTEX_XY, input has "
+                          f"{len(original.points)}", file=sys.stderr)
                 if original.vertices and len(g.vertices) != len(original.vertices):
                     print(f"[{name}] WARNING: INIT.g2o has {len(g.vertices)} vertices, input has "
                           f"{len(original.vertices)}", file=sys.stderr)
             if g.skipped:
                 print(f"[{name}] ignored lines: {g.skipped}", file=sys.stderr)
-            p = build_problem(name, g, vertices, init_source)
+            p = build_problem(name, g, vertices, init_source, points)
             initial_error = p.between.error(p.initial)
-            print(f"[{name}] {p.poses} poses, {p.edges} edges, init from {init_source}, "
+            landmarks = f" + {p.points} points, {p.point_edges} EDGE_SE2_XY" if p.points or p.point_edges else ""
+            print(f"[{name}] {p.poses} poses, {p.edges} edges{landmarks}, init from {init_source}, "
                   f"initial error {initial_error:.10g}", file=sys.stderr)
 
             runners = {m: GtsamRunner(p, m, args.force_qr) for m in methods}
@@ -478,6 +602,7 @@ def main(argv=None) -> int:
                 fl_ok = [r for r in raw[m]["flatsam"] if "failed" not in r]
                 row = {
                     "dataset": name, "poses": p.poses, "edges": p.edges, "method": m,
+                    "points": p.points, "point_edges": p.point_edges,
                     "init": init_source, "initial_error": initial_error, "gauge_ids": p.gauge_ids,
                     "gtsam": gs, "gtsam_qr": runners[m].qr,
                     "gtsam_cholesky_error": runners[m].cholesky_error, "gtsam_failed": runners[m].failed,
@@ -512,6 +637,13 @@ def main(argv=None) -> int:
     return 1 if failures else 0
 
 
+def size_cells(row) -> str:
+    """The poses and edges cells; landmark files show e.g. `3297 + 576 pts | 3296 + 14309 xy`."""
+    if not row.get("points") and not row.get("point_edges"):
+        return f"{row['poses']} | {row['edges']}"
+    return f"{row['poses']} + {row['points']} pts | {row['edges']} + {row['point_edges']} xy"
+
+
 def method_label(row) -> str:
     return row["method"] + (" (qr)" if row["gtsam_qr"] else "")
 
@@ -520,7 +652,9 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
     conv = meta["conventions"]
     print(f"\nGTSAM {meta['gtsam_version']} (Python wheel) vs flatsam; stopping rule: relative and absolute "
           f"error decrease < {REL_TOL:g} or {MAX_ITERATIONS} iterations; medians of {args.repeats} runs, "
-          f"sides alternated. Errors: 0.5*sum of squared whitened between-factor residuals, gauge prior excluded.\n")
+          f"sides alternated. Errors: 0.5*sum of squared whitened between-factor residuals"
+          f"{' (and EDGE_SE2_XY residuals)' if any(r.get('point_edges') for r in results) else ''}"
+          f", gauge prior excluded.\n")
     if args.gtsam_only:
         print("| dataset | poses | edges | init | method | initial error | GTSAM final error | GTSAM iters "
               "| stop | GTSAM median optimize (ms) | reference error | rel. diff |")
@@ -535,7 +669,7 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
                 + (f" ({ref_key})" if ref_key and ref_key != key else "")
             err = gs.get("final_error")
             rel = "-" if ref_err is None or err is None else f"{(err - ref_err) / ref_err:+.1e}"
-            print(f"| {r['dataset']} | {r['poses']} | {r['edges']} | {r['init']} | {method_label(r)} "
+            print(f"| {r['dataset']} | {size_cells(r)} | {r['init']} | {method_label(r)} "
                   f"| {fmt_err(r['initial_error'])} | {fmt_err(err) if err is not None else 'FAILED'} "
                   f"| {gs.get('iterations', '-')} | {gs.get('stop_reason', '-')} | {fmt_ms(gs.get('median_seconds'))} "
                   f"| {ref_txt} | {rel} |")
@@ -555,7 +689,7 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
                 check = "n/a (GTSAM failed)"
             else:
                 check = "ok" if fe <= ge * (1 + ERROR_SLACK) else "WORSE"
-            print(f"| {r['dataset']} | {r['poses']} | {r['edges']} | {method_label(r)} "
+            print(f"| {r['dataset']} | {size_cells(r)} | {method_label(r)} "
                   f"| {fmt_err(ge) if ge is not None else 'FAILED'} | {gs.get('iterations', '-')} "
                   f"| {fmt_err(fe) if fe is not None else 'FAILED'} | {fs.get('iterations', '-')} "
                   f"| {fmt_ms(gt)} | {fmt_ms(ft)} | {ratio} | {fmt_ms(r['flatsam_process_median_seconds'])} | {check} |")
@@ -594,7 +728,13 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
           f"{conv['max_abs_diff_retract_vs_pose2_of_v']:.2f}). Its between-factor residual is "
           f"{'Logmap(z^-1 * xi^-1 * xj)' if conv['between_residual_is_logmap'] else 'NOT Logmap(z^-1 xi^-1 xj)'}.")
     print("- Gauge: GTSAM gets a PriorFactorPose2 (sigma 1e-6) on the first vertex (or the FIX vertices); "
-          "the reported GTSAM error is that of the between factors alone.")
+          "the reported GTSAM error is that of the between (and EDGE_SE2_XY) factors alone.")
+    if any(r.get("point_edges") for r in results):
+        print(f"- Landmarks: EDGE_SE2_XY is a gtsam.CustomFactor (this wheel has no PoseToPointFactor2D) with residual "
+              f"R^T (l - t) - z and analytic Jacobians for pose * Expmap(v) and l + d (vs Pose2.transformTo: max abs "
+              f"diff {conv['pose_point_residual_max_abs_diff_vs_transformTo']:.1e}; Jacobians vs central differences "
+              f"through Pose2.retract: {conv['pose_point_jacobians_max_abs_diff_vs_numeric']:.1e}). Keys: pose i is "
+              f"symbol('x', i), point j is symbol('l', j). Its error is part of every reported error.")
     print("- GTSAM times are optimizer.optimize() only; the optimizer is constructed beforehand (its constructor "
           "evaluates the initial error). flatsam optimize time is its own solve_seconds; whole process is the "
           "wall time of the `flatsam solve --json` command (load, solve, write).")

@@ -111,6 +111,36 @@ impl SparseCholesky {
         self.factorized = true;
         Ok(())
     }
+    /// Numeric factorisation with no regularisation: `Ok(false)` when `h` is not numerically
+    /// positive definite (a pivot was not positive), which is itself the answer a positive
+    /// semidefiniteness test needs.
+    pub fn try_factorize_strict(&mut self, h: &[f64]) -> Result<bool, SolverError> {
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(SolverError::NonFinite);
+        }
+        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
+        self.factorized = false;
+        let reg = LltRegularization {
+            dynamic_regularization_delta: 0.0,
+            dynamic_regularization_epsilon: 0.0,
+        };
+        match self.symbolic.factorize_numeric_llt(
+            &mut self.l_values,
+            a,
+            Side::Lower,
+            reg,
+            self.par,
+            MemStack::new(&mut self.mem),
+            Default::default(),
+        ) {
+            Ok(_) => {
+                self.factorized = true;
+                Ok(true)
+            }
+            // the only failure of the numeric step: a non-positive pivot
+            Err(_) => Ok(false),
+        }
+    }
     /// Solve `H x = rhs` in place with the last factorisation.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         assert!(self.factorized, "solve before a successful factorize");

@@ -19,6 +19,8 @@ pub enum SolverError {
     Factorization(String),
     #[error("non-finite value in the linear system (a factor returned NaN or inf)")]
     NonFinite,
+    #[error("certification: {0}")]
+    Certification(String),
     #[error("variable {0} is not being estimated (fixed or absent)")]
     NotEstimated(Key),
 }

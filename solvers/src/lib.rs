@@ -23,6 +23,7 @@
 //!
 //! [`Marginals`] gives covariances of chosen variables from the same factorisation.
 
+pub mod certify;
 pub mod cholesky;
 pub mod dogleg;
 pub mod error;
@@ -34,6 +35,7 @@ pub mod marginals;
 pub mod optimizer;
 pub mod ordering;
 pub mod system;
+pub mod window;
 
 pub use cholesky::SparseCholesky;
 pub use dogleg::{Dogleg, DoglegParams};
@@ -48,3 +50,7 @@ pub use optimizer::{
 };
 pub use ordering::Ordering;
 pub use system::{LinearSystem, Timings};
+pub use window::{
+    GlobalCorrection, GlobalJob, GlobalSolution, Lag, Placement, PriorStats, UpdateReport, Window,
+    WindowError, WindowOptimizer, WindowParams, WindowStats,
+};

@@ -163,6 +163,28 @@ impl LinearSystem {
         r
     }
 
+    /// Factorise `H + diag(shift)` (`shift` in layout coordinates) without regularisation:
+    /// `Ok(false)` if it is not positive definite.
+    pub fn factorize_shifted(&mut self, shift: &[f64]) -> Result<bool, SolverError> {
+        if shift.len() != self.diag.len() {
+            return Err(SolverError::Factorization(format!(
+                "shift has {} entries for a system of dimension {}",
+                shift.len(),
+                self.diag.len()
+            )));
+        }
+        let t0 = Instant::now();
+        for ((&p, &d), s) in self.diag_pos.iter().zip(&self.diag).zip(shift) {
+            self.h[p] = d + s;
+        }
+        let r = self.chol.try_factorize_strict(&self.h);
+        for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
+            self.h[p] = d;
+        }
+        self.timings.factorize += t0.elapsed();
+        r
+    }
+
     /// The damping term `D` of [`LinearSystem::factorize`] applied to `x`: `Σ D_i x_i²`.
     pub fn damping_norm(&self, x: &[f64]) -> f64 {
         self.diag

@@ -1,0 +1,148 @@
+//! One window update: optimise the active variables, then marginalise those that left.
+
+use super::marginalize::marginalize;
+use super::{Entry, Lag, UpdateReport, Window, WindowError, WindowOptimizer};
+use crate::{
+    GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer,
+};
+use flatsam_factors::{Factor, Key, Pose2};
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::time::Instant;
+
+impl Window {
+    /// Run at most `common.max_iterations` iterations on the active variables, then marginalise
+    /// the variables beyond the lag into the prior.
+    pub fn update(&mut self) -> Result<UpdateReport, WindowError> {
+        let t0 = Instant::now();
+        let graph = self.graph();
+        let init = self.values.clone();
+        let (values, report) = match self.params.optimizer {
+            WindowOptimizer::GaussNewton => {
+                let mut p = GaussNewtonParams::default();
+                p.common = self.params.common.clone();
+                let mut o = GaussNewton::new(&graph, init, p)?;
+                let r = o.optimize()?;
+                (o.into_values(), r)
+            }
+            WindowOptimizer::LevenbergMarquardt => {
+                let mut p = LevenbergMarquardtParams::default();
+                p.common = self.params.common.clone();
+                let mut o = LevenbergMarquardt::new(&graph, init, p)?;
+                let r = o.optimize()?;
+                (o.into_values(), r)
+            }
+        };
+        drop(graph);
+        self.values = values;
+        let t1 = Instant::now();
+        let marginalized = self.marginalize_old()?;
+        let t2 = Instant::now();
+        self.stats.updates += 1;
+        self.stats.marginalized += marginalized.len();
+        if self.prior_stats.dimension > self.stats.max_prior.dimension {
+            self.stats.max_prior = self.prior_stats.clone();
+        }
+        if self.prior_stats.dense {
+            self.stats.dense_updates += 1;
+        }
+        Ok(UpdateReport {
+            iterations: report.iterations,
+            initial_error: report.initial_error,
+            error: report.final_error,
+            stop_reason: report.stop_reason,
+            marginalized,
+            prior: self.prior_stats.clone(),
+            active_states: self.states.len(),
+            active_landmarks: self.landmarks.len(),
+            active_factors: self.factors.len(),
+            optimize_time: t1 - t0,
+            marginalize_time: t2 - t1,
+        })
+    }
+
+    /// The states beyond the lag, and the landmarks no remaining active state observes.
+    fn leaving(&mut self) -> BTreeSet<Key> {
+        let mut states = Vec::new();
+        match self.params.lag {
+            Lag::Poses(n) => {
+                while self.states.len() > n {
+                    states.extend(self.states.pop_front());
+                }
+            }
+            Lag::Seconds(s) => {
+                let newest = self.states.back().map_or(f64::NEG_INFINITY, |x| x.1);
+                while self.states.front().is_some_and(|x| x.1 < newest - s) {
+                    states.extend(self.states.pop_front());
+                }
+            }
+        }
+        let mut m: BTreeSet<Key> = states.iter().map(|x| x.0).collect();
+        if let Some(&(k, _)) = states.last() {
+            if let Ok(p) = self.values.get::<Pose2>(k) {
+                self.global.reference = Some((k, *p));
+            }
+        }
+        // landmarks among the neighbours of the leaving states
+        let mut candidates = BTreeSet::new();
+        for k in &m {
+            for id in self.adjacency.get(k).into_iter().flatten() {
+                for key in self.factors[id].factor.keys() {
+                    if self.landmarks.contains(key) {
+                        candidates.insert(*key);
+                    }
+                }
+            }
+        }
+        let is_kept_state =
+            |k: &Key| !m.contains(k) && !self.landmarks.contains(k) && self.values.contains(*k);
+        let leaving_landmarks: Vec<Key> = candidates
+            .into_iter()
+            .filter(|l| {
+                !self.adjacency.get(l).into_iter().flatten().any(|id| {
+                    self.factors[id].factor.keys().iter().any(is_kept_state)
+                })
+            })
+            .collect();
+        m.extend(leaving_landmarks);
+        m
+    }
+
+    /// Marginalise what left; returns the keys, sorted.
+    fn marginalize_old(&mut self) -> Result<Vec<Key>, WindowError> {
+        let m = self.leaving();
+        if m.is_empty() {
+            return Ok(Vec::new());
+        }
+        let ids: BTreeSet<u64> = m
+            .iter()
+            .flat_map(|k| self.adjacency.get(k).into_iter().flatten().copied())
+            .collect();
+        let removed: Vec<Entry> = ids.iter().filter_map(|&id| self.remove_entry(id)).collect();
+        let factors: Vec<&dyn Factor> = removed.iter().map(|e| e.factor.as_ref()).collect();
+        let (prior, stats) = marginalize(
+            &m,
+            &factors,
+            self.prior.as_deref(),
+            &self.values,
+            &self.params.common.fixed,
+            self.params.dense_prior_variables,
+        )?;
+        self.prior = prior.map(Arc::new);
+        self.prior_stats = stats;
+        for &k in &m {
+            if let Some(v) = self.values.remove(k) {
+                self.global.values.set_boxed(k, v);
+            }
+            self.landmarks.remove(&k);
+            self.adjacency.remove(&k);
+            self.left.insert(k);
+        }
+        self.boundary
+            .extend(removed.into_iter().map(|e| e.late.unwrap_or(e.factor)));
+        let values = &self.values;
+        self.boundary
+            .retain(|f| f.keys().iter().any(|k| values.contains(*k)));
+        Ok(m.into_iter().collect())
+    }
+}

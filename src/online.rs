@@ -1,0 +1,348 @@
+//! Online replay of a graph file through the fixed-lag [`Window`] and its global pose graph.
+//!
+//! The poses arrive in id order. Each new pose comes with every edge whose two ends then exist
+//! (its odometry, loop closures to earlier poses, observations of points; a point enters at its
+//! first observation). The new pose starts at the current estimate of the pose an arriving edge
+//! connects it to (the previous one when it can), composed with that edge's measurement; a pose
+//! without such an edge keeps its offset in the file from the previous pose.
+//!
+//! One *update* (what the latency counts) is: add the pose and its edges, [`Window::update`], read
+//! the pose's estimate. Every `global_every` poses, when some loop closure went to the global graph
+//! since its last solve, the global graph is re-solved and fed back ([`Window::solve_global`]),
+//! outside the timed update; once more at the end. The final error is over every edge of the file
+//! (GTSAM's `½ Σ ‖whitened residual‖²`), on [`Window::estimate`].
+
+use crate::io::{EdgeKind, GraphFile};
+use crate::keys::{point_key, pose_key};
+use crate::problem::Problem;
+use flatsam_factors::nalgebra::DMatrix;
+use flatsam_factors::pose_point::pose_point;
+use flatsam_factors::{BetweenFactor, Chart, Factor, FactorError, NoiseModel, Pose2, Values};
+use flatsam_solvers::{
+    Lag, Placement, PriorStats, SolverError, Window, WindowError, WindowOptimizer, WindowParams,
+};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// Options of [`replay`].
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct OnlineOptions {
+    /// The lag, in poses.
+    pub window: usize,
+    /// Re-solve the global graph at most every this many poses (when a loop closure is pending).
+    pub global_every: usize,
+    /// Iterations per update.
+    pub iterations: usize,
+    pub optimizer: WindowOptimizer,
+    pub anchor_late_factors: bool,
+    pub chart: Chart,
+}
+
+impl Default for OnlineOptions {
+    fn default() -> Self {
+        OnlineOptions {
+            window: 100,
+            global_every: 100,
+            iterations: 3,
+            optimizer: WindowOptimizer::default(),
+            anchor_late_factors: true,
+            chart: Chart::Log,
+        }
+    }
+}
+
+/// Mean and order statistics of durations, in seconds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Latency {
+    pub count: usize,
+    pub mean: f64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub total: f64,
+}
+
+impl Latency {
+    pub fn from_durations(d: &[Duration]) -> Self {
+        let mut s: Vec<f64> = d.iter().map(|x| x.as_secs_f64()).collect();
+        if s.is_empty() {
+            return Latency::default();
+        }
+        s.sort_by(f64::total_cmp);
+        // nearest rank
+        let rank = |p: f64| s[((p * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1];
+        let total: f64 = s.iter().sum();
+        Latency {
+            count: s.len(),
+            mean: total / s.len() as f64,
+            p50: rank(0.5),
+            p99: rank(0.99),
+            max: s[s.len() - 1],
+            total,
+        }
+    }
+}
+
+/// The account of a replay.
+#[derive(Clone, Debug, Default)]
+pub struct OnlineReport {
+    pub poses: usize,
+    pub edges: usize,
+    pub window: usize,
+    /// Per-update latency (add, update, read the new pose).
+    pub latency: Latency,
+    /// Pose-pose edges between poses that are not consecutive, by where they went.
+    pub loop_closures_window: usize,
+    pub loop_closures_global: usize,
+    /// Point observations that went to the global graph (their point had left the window).
+    pub late_point_edges: usize,
+    /// Global solves and their times (outside the updates).
+    pub global: Latency,
+    pub final_error: f64,
+    pub max_prior: PriorStats,
+    /// Updates after which the prior was dense.
+    pub dense_updates: usize,
+    pub marginalized: usize,
+    pub total_seconds: f64,
+}
+
+/// What a replay ends with.
+pub struct OnlineRun {
+    pub window: Window,
+    /// The whole trajectory (and points), one value per vertex of the file.
+    pub estimate: Values,
+    pub report: OnlineReport,
+}
+
+/// Errors of a replay.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OnlineError {
+    #[error("{file}:{line}: {source}")]
+    Edge {
+        file: String,
+        line: usize,
+        #[source]
+        source: FactorError,
+    },
+    #[error(transparent)]
+    Window(#[from] WindowError),
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+    #[error(transparent)]
+    Factor(#[from] FactorError),
+    #[error("--window must be at least 1")]
+    EmptyWindow,
+}
+
+/// Replay `doc` (with `problem` built from it: initial values, gauge, the batch graph for the
+/// final error) through a window.
+pub fn replay(
+    doc: &GraphFile,
+    problem: &Problem,
+    opts: &OnlineOptions,
+) -> Result<OnlineRun, OnlineError> {
+    if opts.window == 0 {
+        return Err(OnlineError::EmptyWindow);
+    }
+    let t_start = Instant::now();
+    let mut params = WindowParams::with_lag(Lag::Poses(opts.window));
+    params.optimizer = opts.optimizer;
+    params.common.max_iterations = opts.iterations;
+    params.common.fixed = problem.fixed.clone();
+    params.anchor_late_factors = opts.anchor_late_factors;
+    let mut w = Window::new(params)?;
+
+    let ids: Vec<u64> = doc.pose_ids().into_iter().collect();
+    let pos: BTreeMap<u64, usize> = ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    // edges by the position of the pose at which both ends exist
+    let mut arriving: Vec<Vec<usize>> = vec![Vec::new(); ids.len()];
+    for (ei, e) in doc.edges.iter().enumerate() {
+        let at = match e.kind {
+            EdgeKind::Pose { .. } => pos[&e.from].max(pos[&e.to]),
+            EdgeKind::Point { .. } => pos[&e.from],
+        };
+        arriving[at].push(ei);
+    }
+    let mut report = OnlineReport {
+        poses: ids.len(),
+        edges: doc.edges.len(),
+        window: opts.window,
+        ..Default::default()
+    };
+    let mut latencies = Vec::with_capacity(ids.len());
+    let mut global_times = Vec::new();
+    let mut since_global = 0;
+    for (i, &id) in ids.iter().enumerate() {
+        let factors: Vec<(usize, Box<dyn Factor>)> = arriving[i]
+            .iter()
+            .map(|&ei| Ok((ei, edge_factor(doc, ei, opts.chart)?)))
+            .collect::<Result<_, OnlineError>>()?;
+        let t0 = Instant::now();
+        let guess = initial_guess(doc, problem, &w, &ids, &pos, i, &arriving[i])?;
+        w.add_pose(pose_key(id), guess, None)?;
+        for (ei, f) in factors {
+            let e = &doc.edges[ei];
+            if let EdgeKind::Point { measured, .. } = &e.kind {
+                let l = point_key(e.to);
+                if !w.is_active(l) && w.value::<flatsam_factors::Point2>(l).is_err() {
+                    let x = *w.value::<Pose2>(pose_key(e.from))?;
+                    w.add_landmark(l, x.transform_from(measured))?;
+                }
+            }
+            let placement = w.add_boxed_factor(f)?;
+            match (&e.kind, placement) {
+                (EdgeKind::Pose { .. }, _) if pos[&e.from].abs_diff(pos[&e.to]) == 1 => {}
+                (EdgeKind::Pose { .. }, Placement::Window) => report.loop_closures_window += 1,
+                (EdgeKind::Pose { .. }, Placement::Global { .. }) => {
+                    report.loop_closures_global += 1
+                }
+                (EdgeKind::Point { .. }, Placement::Global { .. }) => report.late_point_edges += 1,
+                _ => {}
+            }
+        }
+        w.update()?;
+        let _ = w.value::<Pose2>(pose_key(id))?;
+        latencies.push(t0.elapsed());
+        since_global += 1;
+        if w.pending_late_factors() > 0 && since_global >= opts.global_every {
+            let c = w.solve_global()?;
+            global_times.push(c.elapsed);
+            since_global = 0;
+        }
+    }
+    if w.pending_late_factors() > 0 {
+        let c = w.solve_global()?;
+        global_times.push(c.elapsed);
+        w.update()?;
+    }
+    let mut estimate = w.estimate();
+    // vertices no edge reached keep their initial value
+    for (k, v) in problem.values.iter() {
+        if !estimate.contains(k) {
+            estimate.set_boxed(k, v.clone_box());
+        }
+    }
+    report.latency = Latency::from_durations(&latencies);
+    report.global = Latency::from_durations(&global_times);
+    report.final_error = problem.graph.error(&estimate)?;
+    report.max_prior = w.stats().max_prior.clone();
+    report.dense_updates = w.stats().dense_updates;
+    report.marginalized = w.stats().marginalized;
+    report.total_seconds = t_start.elapsed().as_secs_f64();
+    Ok(OnlineRun {
+        window: w,
+        estimate,
+        report,
+    })
+}
+
+fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Factor>, OnlineError> {
+    let e = &doc.edges[ei];
+    let err = |source| OnlineError::Edge {
+        file: doc.name.clone(),
+        line: e.line,
+        source,
+    };
+    Ok(match &e.kind {
+        EdgeKind::Pose {
+            measured,
+            information,
+        } => {
+            let noise =
+                NoiseModel::from_information(DMatrix::from_column_slice(3, 3, information.as_slice()))
+                    .map_err(err)?;
+            Box::new(
+                BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
+                    .map_err(err)?
+                    .with_chart(chart),
+            )
+        }
+        EdgeKind::Point {
+            measured,
+            information,
+        } => {
+            let noise =
+                NoiseModel::from_information(DMatrix::from_column_slice(2, 2, information.as_slice()))
+                    .map_err(err)?;
+            Box::new(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(err)?)
+        }
+    })
+}
+
+/// The new pose through an arriving pose edge (from the previous pose if there is one), else its
+/// offset in the initial values from the previous pose.
+fn initial_guess(
+    doc: &GraphFile,
+    problem: &Problem,
+    w: &Window,
+    ids: &[u64],
+    pos: &BTreeMap<u64, usize>,
+    i: usize,
+    arriving: &[usize],
+) -> Result<Pose2, OnlineError> {
+    let id = ids[i];
+    let initial = |id: u64| problem.values.get::<Pose2>(pose_key(id)).copied();
+    if i == 0 {
+        return Ok(initial(id)?);
+    }
+    let mut best: Option<(usize, Pose2)> = None;
+    for &ei in arriving {
+        let e = &doc.edges[ei];
+        if let EdgeKind::Pose { measured, .. } = &e.kind {
+            let (other, z) = if e.to == id && e.from != id {
+                (e.from, *measured)
+            } else if e.from == id && e.to != id {
+                (e.to, measured.inverse())
+            } else {
+                continue;
+            };
+            let p = pos[&other];
+            if best.is_none_or(|(bp, _)| p > bp) {
+                best = Some((p, w.value::<Pose2>(pose_key(other))?.compose(&z)));
+            }
+        }
+    }
+    if let Some((_, x)) = best {
+        return Ok(x);
+    }
+    let prev = ids[i - 1];
+    let rel = initial(prev)?.between(&initial(id)?);
+    Ok(w.value::<Pose2>(pose_key(prev))?.compose(&rel))
+}
+
+impl OnlineReport {
+    /// The report as text lines.
+    pub fn lines(&self) -> Vec<String> {
+        let ms = |s: f64| s * 1e3;
+        let mut v = vec![
+            format!("online      window {} poses; {} poses, {} edges", self.window, self.poses, self.edges),
+            format!(
+                "latency     per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms ({} updates)",
+                ms(self.latency.mean), ms(self.latency.p50), ms(self.latency.p99), ms(self.latency.max), self.latency.count
+            ),
+            format!(
+                "loops       {} loop closures handled in the window, {} by the global graph (+{} late point edges)",
+                self.loop_closures_window, self.loop_closures_global, self.late_point_edges
+            ),
+            format!(
+                "global      {} solves: mean {:.1} ms, max {:.1} ms, total {:.1} ms (outside the updates)",
+                self.global.count, ms(self.global.mean), ms(self.global.max), ms(self.global.total)
+            ),
+            format!(
+                "prior       largest: {} variables, dimension {}, {} non-zeros (fill {:.2}); dense after {} updates",
+                self.max_prior.variables, self.max_prior.dimension, self.max_prior.nonzeros, self.max_prior.fill, self.dense_updates
+            ),
+            format!("final       error {:.10e} over all edges (whole trajectory)", self.final_error),
+            format!("time        total {:.1} ms", ms(self.total_seconds)),
+        ];
+        if self.dense_updates > 0 {
+            v.push(format!(
+                "warning     the marginal prior grew dense ({} variables at most); it was not sparsified",
+                self.max_prior.variables
+            ));
+        }
+        v
+    }
+}

@@ -553,6 +553,8 @@ def main(argv=None) -> int:
                 else:
                     vertices, init_source = odometry_chain(g), "odometry_chain"
                 points = points_from_observations(g, vertices)
+                if len(points) > len(g.points):
+                    init_source += " (points: first observation)"
             else:
                 init_path = work / f"{name}.init.g2o"
                 try:
@@ -683,6 +685,8 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
             ge, fe = gs.get("final_error"), fs.get("final_error")
             gt, ft = gs.get("median_seconds"), fs.get("median_seconds")
             ratio = f"{ft / gt:.2f}" if gt and ft is not None else "-"
+            if r.get("point_edges") and ratio != "-":
+                ratio += "*"  # GTSAM time dominated by the Python CustomFactor (see the notes)
             if fe is None:
                 check = "FAILED"
             elif ge is None:
@@ -727,14 +731,19 @@ def print_report(results: list[dict], meta: dict, args, reference: dict) -> None
           f"poses, max abs diff {conv['max_abs_diff_retract_vs_expmap']:.1e}; vs pose * Pose2(v): "
           f"{conv['max_abs_diff_retract_vs_pose2_of_v']:.2f}). Its between-factor residual is "
           f"{'Logmap(z^-1 * xi^-1 * xj)' if conv['between_residual_is_logmap'] else 'NOT Logmap(z^-1 xi^-1 xj)'}.")
+    landmarks = any(r.get("point_edges") for r in results)
     print("- Gauge: GTSAM gets a PriorFactorPose2 (sigma 1e-6) on the first vertex (or the FIX vertices); "
-          "the reported GTSAM error is that of the between (and EDGE_SE2_XY) factors alone.")
-    if any(r.get("point_edges") for r in results):
+          f"the reported GTSAM error is that of the between{' (and EDGE_SE2_XY)' if landmarks else ''} factors alone.")
+    if landmarks:
         print(f"- Landmarks: EDGE_SE2_XY is a gtsam.CustomFactor (this wheel has no PoseToPointFactor2D) with residual "
               f"R^T (l - t) - z and analytic Jacobians for pose * Expmap(v) and l + d (vs Pose2.transformTo: max abs "
               f"diff {conv['pose_point_residual_max_abs_diff_vs_transformTo']:.1e}; Jacobians vs central differences "
               f"through Pose2.retract: {conv['pose_point_jacobians_max_abs_diff_vs_numeric']:.1e}). Keys: pose i is "
               f"symbol('x', i), point j is symbol('l', j). Its error is part of every reported error.")
+        print("- *: GTSAM times of landmark rows are not representative of GTSAM itself: the CustomFactor calls back "
+              "into Python, and inside GTSAM's optimizers each call gets its own copy of the whole Values, so one "
+              "call costs time proportional to the number of variables (dlr: minutes per run). Compare errors there, "
+              "not times.")
     print("- GTSAM times are optimizer.optimize() only; the optimizer is constructed beforehand (its constructor "
           "evaluates the initial error). flatsam optimize time is its own solve_seconds; whole process is the "
           "wall time of the `flatsam solve --json` command (load, solve, write).")

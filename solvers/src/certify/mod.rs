@@ -19,6 +19,8 @@
 mod ambient;
 pub mod init;
 pub mod relaxation;
+#[cfg(feature = "sdp")]
+pub mod sdp;
 mod sphere;
 mod staircase;
 mod verify;

@@ -240,6 +240,7 @@ impl crate::Window {
             self.prior = Some(Arc::new(recentred_prior(&prior, &self.values, &g)?));
         }
         self.refresh_anchors()?;
+        self.settled = false;
         self.global.pending = self.global.late - s.late_included.min(self.global.late);
         self.global.frame += 1;
         self.global.solves += 1;

@@ -146,6 +146,8 @@ pub enum Placement {
 /// The account of one [`Window::update`].
 #[derive(Clone, Debug)]
 pub struct UpdateReport {
+    /// Iterations run: 0 when the update had nothing to do (the last update converged and the new
+    /// factors are met at the current estimate, as a new pose predicted by its odometry is).
     pub iterations: usize,
     /// The window's error (its factors and prior) before and after the iterations.
     pub initial_error: f64,
@@ -207,6 +209,12 @@ pub struct Window {
     sequence: u64,
     newest_time: Option<f64>,
     stats: WindowStats,
+    /// Window factors added since the last update.
+    fresh: Vec<u64>,
+    /// The last update converged and nothing but fresh factors changed since.
+    settled: bool,
+    /// The window's error after the last update.
+    last_error: f64,
 }
 
 impl Window {
@@ -240,6 +248,9 @@ impl Window {
             sequence: 0,
             newest_time: None,
             stats: WindowStats::default(),
+            fresh: Vec::new(),
+            settled: false,
+            last_error: 0.0,
         })
     }
     pub fn params(&self) -> &WindowParams {
@@ -361,6 +372,7 @@ impl Window {
     fn insert_entry(&mut self, e: Entry) {
         let id = self.next_factor;
         self.next_factor += 1;
+        self.fresh.push(id);
         for &k in e.factor.keys() {
             self.adjacency.entry(k).or_default().insert(id);
         }

@@ -4,6 +4,7 @@ use super::marginalize::marginalize;
 use super::{Entry, Lag, UpdateReport, Window, WindowError, WindowOptimizer};
 use crate::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer,
+    StopReason,
 };
 use flatsam_factors::{Factor, Key, Pose2};
 use std::collections::BTreeSet;
@@ -15,27 +16,87 @@ impl Window {
     /// the variables beyond the lag into the prior.
     pub fn update(&mut self) -> Result<UpdateReport, WindowError> {
         let t0 = Instant::now();
+        if let Some(report) = self.settled_update(t0)? {
+            return Ok(report);
+        }
         let graph = self.graph();
         let init = self.values.clone();
-        let (values, report) = match self.params.optimizer {
+        // iterate by hand: the optimizers' full report (rank diagnostics) is not needed here
+        fn run(o: &mut dyn Optimizer) -> Result<(usize, f64, f64, StopReason), WindowError> {
+            let e0 = o.error();
+            loop {
+                let r = o.iterate()?;
+                if let Some(stop) = r.stop {
+                    return Ok((r.iteration, e0, r.error, stop));
+                }
+            }
+        }
+        let (values, (iterations, initial_error, error, stop)) = match self.params.optimizer {
             WindowOptimizer::GaussNewton => {
                 let mut p = GaussNewtonParams::default();
                 p.common = self.params.common.clone();
                 let mut o = GaussNewton::new(&graph, init, p)?;
-                let r = o.optimize()?;
+                let r = run(&mut o)?;
                 (o.into_values(), r)
             }
             WindowOptimizer::LevenbergMarquardt => {
                 let mut p = LevenbergMarquardtParams::default();
                 p.common = self.params.common.clone();
+                let tg = t0.elapsed();
                 let mut o = LevenbergMarquardt::new(&graph, init, p)?;
-                let r = o.optimize()?;
-                (o.into_values(), r)
+                let tn = t0.elapsed();
+                let r = run(&mut o)?;
+                let tl = t0.elapsed();
+                let v = o.into_values();
+                let ti = t0.elapsed();
+                if std::env::var("WTRACE").is_ok() { eprintln!("P {:?} {:?} {:?} {:?}", tg, tn, tl, ti); }
+                (v, r)
             }
         };
+        let td = t0.elapsed();
         drop(graph);
         self.values = values;
+        if std::env::var("WTRACE").is_ok() { eprintln!("D {:?} {:?}", td, t0.elapsed()); }
+        if std::env::var("WTRACE").is_ok() { eprintln!("T {iterations} {:?}", t0.elapsed()); }
+        self.settled = stop.converged();
+        self.last_error = error;
         let t1 = Instant::now();
+        self.finish(t0, t1, iterations, initial_error, error, stop)
+    }
+
+    /// When the last update converged and every fresh factor is met at the current estimate, the
+    /// estimate is still optimal: skip the iterations.
+    fn settled_update(&mut self, t0: Instant) -> Result<Option<UpdateReport>, WindowError> {
+        let tol = self.params.common.absolute_tolerance;
+        if !self.settled {
+            return Ok(None);
+        }
+        let mut added = 0.0;
+        for id in &self.fresh {
+            if let Some(e) = self.factors.get(id) {
+                added += e.factor.error(&self.values)?;
+                if added > tol {
+                    return Ok(None);
+                }
+            }
+        }
+        let t1 = Instant::now();
+        let e = self.last_error + added;
+        self.last_error = e;
+        let r = self.finish(t0, t1, 0, e, e, StopReason::AbsoluteDecrease)?;
+        Ok(Some(r))
+    }
+
+    fn finish(
+        &mut self,
+        t0: Instant,
+        t1: Instant,
+        iterations: usize,
+        initial_error: f64,
+        error: f64,
+        stop_reason: StopReason,
+    ) -> Result<UpdateReport, WindowError> {
+        self.fresh.clear();
         let marginalized = self.marginalize_old()?;
         let t2 = Instant::now();
         self.stats.updates += 1;
@@ -47,10 +108,10 @@ impl Window {
             self.stats.dense_updates += 1;
         }
         Ok(UpdateReport {
-            iterations: report.iterations,
-            initial_error: report.initial_error,
-            error: report.final_error,
-            stop_reason: report.stop_reason,
+            iterations,
+            initial_error,
+            error,
+            stop_reason,
             marginalized,
             prior: self.prior_stats.clone(),
             active_states: self.states.len(),

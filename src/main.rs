@@ -5,11 +5,13 @@ use flatsam::io::{
     read_graph, write_atomically, write_g2o, write_toro, EdgeKind, Format, GraphFile, ReadOptions,
 };
 use flatsam::problem::{build_problem, planar_pose_graph, Init, Problem, ProblemOptions};
-use flatsam_factors::Pose2;
-use flatsam_solvers::certify::{solve_global, verify, Certificate, CertifyParams, GlobalParams, GlobalSolution};
 use flatsam::solve::{optimize, Method};
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::Chart;
+use flatsam_factors::Pose2;
+use flatsam_solvers::certify::{
+    solve_global, verify, Certificate, CertifyParams, GlobalParams, GlobalSolution,
+};
 use flatsam_solvers::{NonlinearParams, SolveReport};
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -349,7 +351,7 @@ fn solve(a: SolveArgs) -> CliResult {
                 "evaluate": secs(t.evaluate),
             },
             "output": a.output.as_ref().map(|p| p.display().to_string()),
-            "global": global.as_ref().map(|g| global_json(g)),
+            "global": global.as_ref().map(global_json),
         });
         println!("{out}");
     } else {
@@ -558,7 +560,12 @@ fn certify(a: CertifyArgs) -> CliResult {
             let mut v = flatsam_factors::Values::new();
             for k in g.keys() {
                 let pose = sol.poses.get(&k.index()).ok_or_else(|| {
-                    format!("{}: no vertex for pose {} of {}", p.display(), k.index(), a.input.display())
+                    format!(
+                        "{}: no vertex for pose {} of {}",
+                        p.display(),
+                        k.index(),
+                        a.input.display()
+                    )
                 })?;
                 v.set(*k, *pose);
             }
@@ -580,14 +587,29 @@ fn certify(a: CertifyArgs) -> CliResult {
         println!("{j}");
         return Ok(());
     }
-    println!("input          {} ({} poses, {} edges)", a.input.display(), g.len(), g.edges().len());
+    println!(
+        "input          {} ({} poses, {} edges)",
+        a.input.display(),
+        g.len(),
+        g.edges().len()
+    );
     if let Some(p) = &a.solution {
         println!("solution       {}", p.display());
     }
-    println!("relaxed cost   {:.10e} (translations optimal for the candidate's rotations)", c.relaxed_cost);
+    println!(
+        "relaxed cost   {:.10e} (translations optimal for the candidate's rotations)",
+        c.relaxed_cost
+    );
     println!("lower bound    {:.10e}", c.lower_bound);
-    println!("duality gap    {:.3e} (relative {:.3e})", c.duality_gap, c.duality_gap / c.relaxed_cost.abs().max(f64::MIN_POSITIVE));
-    println!("min eigenvalue {:.3e} of the certificate matrix", c.min_eigenvalue);
+    println!(
+        "duality gap    {:.3e} (relative {:.3e})",
+        c.duality_gap,
+        c.duality_gap / c.relaxed_cost.abs().max(f64::MIN_POSITIVE)
+    );
+    println!(
+        "min eigenvalue {:.3e} of the certificate matrix",
+        c.min_eigenvalue
+    );
     if c.certified {
         println!("result         certified: globally optimal for the relaxed cost");
     } else {
@@ -595,8 +617,15 @@ fn certify(a: CertifyArgs) -> CliResult {
         if let Some(ev) = &c.eigenvector {
             let mut idx: Vec<usize> = (0..ev.len()).collect();
             idx.sort_by(|&i, &j| ev[j].norm().total_cmp(&ev[i].norm()));
-            let top: Vec<String> = idx.iter().take(5).map(|&i| format!("{} ({:.2})", g.keys()[i], ev[i].norm())).collect();
-            println!("               the negative-curvature direction moves mostly {}", top.join(", "));
+            let top: Vec<String> = idx
+                .iter()
+                .take(5)
+                .map(|&i| format!("{} ({:.2})", g.keys()[i], ev[i].norm()))
+                .collect();
+            println!(
+                "               the negative-curvature direction moves mostly {}",
+                top.join(", ")
+            );
         }
     }
     println!("time           {:.1} ms", elapsed.as_secs_f64() * 1e3);

@@ -250,9 +250,12 @@ fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Facto
             measured,
             information,
         } => {
-            let noise =
-                NoiseModel::from_information(DMatrix::from_column_slice(3, 3, information.as_slice()))
-                    .map_err(err)?;
+            let noise = NoiseModel::from_information(DMatrix::from_column_slice(
+                3,
+                3,
+                information.as_slice(),
+            ))
+            .map_err(err)?;
             Box::new(
                 BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
                     .map_err(err)?
@@ -263,9 +266,12 @@ fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Facto
             measured,
             information,
         } => {
-            let noise =
-                NoiseModel::from_information(DMatrix::from_column_slice(2, 2, information.as_slice()))
-                    .map_err(err)?;
+            let noise = NoiseModel::from_information(DMatrix::from_column_slice(
+                2,
+                2,
+                information.as_slice(),
+            ))
+            .map_err(err)?;
             Box::new(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(err)?)
         }
     })

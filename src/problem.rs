@@ -15,7 +15,9 @@ use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
     BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values,
 };
-use flatsam_solvers::certify::{chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph};
+use flatsam_solvers::certify::{
+    chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
+};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 /// How to obtain the initial estimate.
@@ -210,17 +212,28 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         }
         Init::Chordal | Init::Lago => {
             let g = planar_pose_graph(doc)?;
-            let anchor = g.keys().first().and_then(|k| doc.poses.get(&k.index())).copied().unwrap_or_default();
+            let anchor = g
+                .keys()
+                .first()
+                .and_then(|k| doc.poses.get(&k.index()))
+                .copied()
+                .unwrap_or_default();
             let v = if init == Init::Chordal {
                 chordal_initialization(&g, &anchor)
             } else {
                 lago_initialization(&g, &anchor)
             }
-            .map_err(|source| ProblemError::Solver { file: doc.name.clone(), source })?;
+            .map_err(|source| ProblemError::Solver {
+                file: doc.name.clone(),
+                source,
+            })?;
             for (k, p) in v.iter_typed::<Pose2>() {
                 values.set(k, *p);
             }
-            notes.push(format!("initialised by {} over the pose edges", init.as_str()));
+            notes.push(format!(
+                "initialised by {} over the pose edges",
+                init.as_str()
+            ));
         }
         _ => {
             spanning_tree(doc, &pose_ids, &mut values);
@@ -337,7 +350,10 @@ pub fn planar_pose_graph(doc: &GraphFile) -> Result<PlanarPoseGraph, ProblemErro
         .edges
         .iter()
         .filter_map(|e| match &e.kind {
-            EdgeKind::Pose { measured, information } => Some(PlanarEdge {
+            EdgeKind::Pose {
+                measured,
+                information,
+            } => Some(PlanarEdge {
                 i: pose_key(e.from),
                 j: pose_key(e.to),
                 measured: *measured,

@@ -10,7 +10,10 @@ use flatsam_solvers::certify::{solve_global, GlobalParams, PlanarEdge, PlanarPos
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
@@ -23,15 +26,28 @@ fn graph(n: usize, noise: f64, seed: u64) -> PlanarPoseGraph {
     let mut rng = Lcg(seed);
     let mut truth = vec![Pose2::identity()];
     for i in 1..n {
-        let turn = if i % 4 == 0 { std::f64::consts::FRAC_PI_2 } else { 0.1 };
+        let turn = if i % 4 == 0 {
+            std::f64::consts::FRAC_PI_2
+        } else {
+            0.1
+        };
         truth.push(truth[i - 1].compose(&Pose2::new(1.0, 0.2, turn)));
     }
     let mut edges = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
             if j == i + 1 || (truth[i].t - truth[j].t).norm() < 1.5 {
-                let z = truth[i].between(&truth[j]).compose(&Pose2::new(noise * rng.next(), noise * rng.next(), noise * rng.next()));
-                edges.push(PlanarEdge { i: Key::pose(i as u64), j: Key::pose(j as u64), measured: z, information: info(50.0, 200.0) });
+                let z = truth[i].between(&truth[j]).compose(&Pose2::new(
+                    noise * rng.next(),
+                    noise * rng.next(),
+                    noise * rng.next(),
+                ));
+                edges.push(PlanarEdge {
+                    i: Key::pose(i as u64),
+                    j: Key::pose(j as u64),
+                    measured: z,
+                    information: info(50.0, 200.0),
+                });
             }
         }
     }
@@ -55,9 +71,18 @@ fn staircase_matches_the_sdp_on_tight_relaxations() {
         let c = &sol.certificate;
         assert!(c.certified, "n {n}: gap {}", c.duality_gap);
         let rel = (c.relaxed_cost - sdp.value).abs() / sdp.value;
-        assert!(rel < 1e-6, "n {n}: staircase {} vs SDP {} ({rel:e})", c.relaxed_cost, sdp.value);
+        assert!(
+            rel < 1e-6,
+            "n {n}: staircase {} vs SDP {} ({rel:e})",
+            c.relaxed_cost,
+            sdp.value
+        );
         // tight: the real SDP solution has rank two (one complex rank)
-        assert!(sdp.eigenvalues[2] < 1e-5 * sdp.eigenvalues[0], "{:?}", &sdp.eigenvalues[..4]);
+        assert!(
+            sdp.eigenvalues[2] < 1e-5 * sdp.eigenvalues[0],
+            "{:?}",
+            &sdp.eigenvalues[..4]
+        );
     }
 }
 
@@ -68,8 +93,17 @@ fn not_tight_relaxation_bounds_agree_with_the_sdp() {
     let mut edges = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
-            let z = Pose2::new(0.1 * rng.next(), 0.1 * rng.next(), std::f64::consts::PI * rng.next());
-            edges.push(PlanarEdge { i: Key::pose(i), j: Key::pose(j), measured: z, information: info(1.0, 100.0) });
+            let z = Pose2::new(
+                0.1 * rng.next(),
+                0.1 * rng.next(),
+                std::f64::consts::PI * rng.next(),
+            );
+            edges.push(PlanarEdge {
+                i: Key::pose(i),
+                j: Key::pose(j),
+                measured: z,
+                information: info(1.0, 100.0),
+            });
         }
     }
     let g = PlanarPoseGraph::new(edges).unwrap();
@@ -78,8 +112,16 @@ fn not_tight_relaxation_bounds_agree_with_the_sdp() {
     assert!(!sol.certificate.certified);
     // the staircase's highest-rank cost is the SDP optimum; rounding costs more
     let top = sol.costs[sol.rank - 1];
-    assert!((top - sdp.value).abs() < 1e-6 * sdp.value, "staircase rank {} cost {top} vs SDP {}", sol.rank, sdp.value);
+    assert!(
+        (top - sdp.value).abs() < 1e-6 * sdp.value,
+        "staircase rank {} cost {top} vs SDP {}",
+        sol.rank,
+        sdp.value
+    );
     assert!(sol.certificate.lower_bound <= sdp.value * (1.0 + 1e-9));
     assert!(sol.certificate.relaxed_cost > sdp.value * (1.0 + 1e-4));
-    assert!(sdp.eigenvalues[2] > 1e-3 * sdp.eigenvalues[0], "SDP solution has rank above two");
+    assert!(
+        sdp.eigenvalues[2] > 1e-3 * sdp.eigenvalues[0],
+        "SDP solution has rank above two"
+    );
 }

@@ -2,6 +2,7 @@
 //! consistency (first-estimate Jacobians), late loop closures through the global graph.
 
 use flatsam_factors::nalgebra::{DMatrix, DVector, SVector};
+use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
     BetweenFactor, Factor, FactorError, FactorGraph, Key, LinearizedFactor, NoiseModel, Point2,
     Pose2, PriorFactor, Values, VectorVar,
@@ -10,7 +11,6 @@ use flatsam_solvers::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Marginals,
     Optimizer, Placement, Window, WindowError, WindowOptimizer, WindowParams,
 };
-use flatsam_factors::pose_point::pose_point;
 use flatsam_solvers::{Lag, NonlinearParams};
 use std::collections::BTreeSet;
 
@@ -122,7 +122,8 @@ fn linear_gaussian_marginalisation_is_exact() {
         let _ = (rng2.next(), rng2.next());
         for keys in fs {
             assert_eq!(
-                w.add_factor(Linear::random(keys.clone(), &mut rng)).unwrap(),
+                w.add_factor(Linear::random(keys.clone(), &mut rng))
+                    .unwrap(),
                 Placement::Window
             );
             graph.add(Linear::random(keys.clone(), &mut rng2));
@@ -172,7 +173,9 @@ fn trajectory(n: usize, seed: u64, closures: &[(usize, usize)], noise: f64) -> T
             noise * 0.2 * rng.next(),
         ))
     };
-    let odometry = (1..n).map(|i| noisy(truth[i - 1].between(&truth[i]))).collect();
+    let odometry = (1..n)
+        .map(|i| noisy(truth[i - 1].between(&truth[i])))
+        .collect();
     let loops = closures
         .iter()
         .map(|&(i, j)| (i, j, noisy(truth[i].between(&truth[j]))))
@@ -223,7 +226,8 @@ fn stream(w: &mut Window, t: &Trajectory, prior: bool) -> (FactorGraph, Values) 
             w.add_factor(f).unwrap();
         }
         for &(a, b, z) in t.loops.iter().filter(|l| l.0.max(l.1) == i) {
-            let f = BetweenFactor::new(Key::pose(a as u64), Key::pose(b as u64), z, noise()).unwrap();
+            let f =
+                BetweenFactor::new(Key::pose(a as u64), Key::pose(b as u64), z, noise()).unwrap();
             graph.add(f.clone());
             w.add_factor(f).unwrap();
         }
@@ -283,7 +287,12 @@ fn odometry_chain_covariance_matches_batch() {
 fn gauge_free_prior_gains_no_information_along_the_gauge() {
     // no prior, nothing fixed, noisy start and loops inside the window: the estimates move between
     // marginalisations, yet the prior keeps exactly the 3-dimensional null space of the gauge
-    let t = trajectory(50, 5, &[(3, 9), (10, 17), (20, 26), (30, 36), (38, 45)], 0.1);
+    let t = trajectory(
+        50,
+        5,
+        &[(3, 9), (10, 17), (20, 26), (30, 36), (38, 45)],
+        0.1,
+    );
     let mut p = WindowParams::with_lag(Lag::Poses(8));
     p.common.max_iterations = 5;
     let mut w = Window::new(p).unwrap();
@@ -302,14 +311,18 @@ fn late_loop_closure_goes_to_the_global_graph_and_lowers_the_error() {
     // a circle: the last pose comes back next to the first one, which has long left the window
     let mut t = trajectory(n, 9, &[], 0.08);
     t.truth = (0..n)
-        .map(|i| Pose2::exp(&(std::f64::consts::TAU * i as f64 / n as f64 * nalgebra_v3(12.0, 0.0, 1.0))))
+        .map(|i| {
+            Pose2::exp(&(std::f64::consts::TAU * i as f64 / n as f64 * nalgebra_v3(12.0, 0.0, 1.0)))
+        })
         .collect();
     let mut rng = Lcg(21);
     t.odometry = (1..n)
         .map(|i| {
-            t.truth[i - 1]
-                .between(&t.truth[i])
-                .compose(&Pose2::new(0.05 * rng.next(), 0.05 * rng.next(), 0.01 * rng.next()))
+            t.truth[i - 1].between(&t.truth[i]).compose(&Pose2::new(
+                0.05 * rng.next(),
+                0.05 * rng.next(),
+                0.01 * rng.next(),
+            ))
         })
         .collect();
     let closure = t.truth[n - 1].between(&t.truth[0]);
@@ -334,9 +347,15 @@ fn late_loop_closure_goes_to_the_global_graph_and_lowers_the_error() {
         let optimum = graph.error(&batch(&graph, init)).unwrap();
         if anchored {
             // the window takes the closure too: the whole trajectory is near the batch optimum
-            assert!(after < (1.0 + 1e-6) * optimum, "{before} -> {after}, optimum {optimum}");
+            assert!(
+                after < (1.0 + 1e-6) * optimum,
+                "{before} -> {after}, optimum {optimum}"
+            );
         } else {
-            assert!(after < 0.5 * before, "{before} -> {after}, optimum {optimum}");
+            assert!(
+                after < 0.5 * before,
+                "{before} -> {after}, optimum {optimum}"
+            );
         }
     }
 }
@@ -388,12 +407,21 @@ fn seconds_lag_and_input_errors() {
         Err(WindowError::MissingTimestamp(_))
     ));
     for i in 0..6u64 {
-        w.add_pose(Key::pose(i), Pose2::new(i as f64, 0.0, 0.0), Some(0.5 * i as f64))
-            .unwrap();
+        w.add_pose(
+            Key::pose(i),
+            Pose2::new(i as f64, 0.0, 0.0),
+            Some(0.5 * i as f64),
+        )
+        .unwrap();
         if i > 0 {
             w.add_factor(
-                BetweenFactor::new(Key::pose(i - 1), Key::pose(i), Pose2::new(1.0, 0.0, 0.0), noise())
-                    .unwrap(),
+                BetweenFactor::new(
+                    Key::pose(i - 1),
+                    Key::pose(i),
+                    Pose2::new(1.0, 0.0, 0.0),
+                    noise(),
+                )
+                .unwrap(),
             )
             .unwrap();
         }
@@ -410,7 +438,10 @@ fn seconds_lag_and_input_errors() {
         Err(WindowError::DuplicateVariable(_))
     ));
     let f = BetweenFactor::new(Key::pose(5), Key::pose(77), Pose2::identity(), noise()).unwrap();
-    assert!(matches!(w.add_factor(f), Err(WindowError::UnknownVariable(_))));
+    assert!(matches!(
+        w.add_factor(f),
+        Err(WindowError::UnknownVariable(_))
+    ));
     assert!(matches!(
         w.marginal_covariance(Key::pose(0)),
         Err(WindowError::NotActive(_))

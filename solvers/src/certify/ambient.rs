@@ -11,6 +11,9 @@ use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use flatsam_factors::{Factor, FactorError, FactorGraph, Key, LinearizedFactor, Values, VectorVar};
 use std::collections::BTreeSet;
 
+/// One 2-vector per pose.
+pub(crate) type PerPose = Vec<Vector2<f64>>;
+
 pub(crate) fn c_key(n: usize) -> Key {
     Key::symbol('C', n as u64)
 }
@@ -67,7 +70,11 @@ impl Factor for AmbientTranslation {
         2
     }
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        let (xi, xj, ci) = (v2(values, self.keys[0])?, v2(values, self.keys[1])?, v2(values, self.keys[2])?);
+        let (xi, xj, ci) = (
+            v2(values, self.keys[0])?,
+            v2(values, self.keys[1])?,
+            v2(values, self.keys[2])?,
+        );
         let r = (xj - xi - self.t * ci) * self.w;
         out.reset(&self.keys, 2, &[2, 2, 2]);
         out.residual.copy_from_slice(r.as_slice());
@@ -78,7 +85,11 @@ impl Factor for AmbientTranslation {
         Ok(())
     }
     fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        let (xi, xj, ci) = (v2(values, self.keys[0])?, v2(values, self.keys[1])?, v2(values, self.keys[2])?);
+        let (xi, xj, ci) = (
+            v2(values, self.keys[0])?,
+            v2(values, self.keys[1])?,
+            v2(values, self.keys[2])?,
+        );
         Ok(0.5 * ((xj - xi - self.t * ci) * self.w).norm_squared())
     }
 }
@@ -155,7 +166,7 @@ pub(crate) fn gradient_parts(
     graph: &FactorGraph,
     c: &[Vector2<f64>],
     x: &[Vector2<f64>],
-) -> Result<(Vec<Vector2<f64>>, Vec<Vector2<f64>>), SolverError> {
+) -> Result<(PerPose, PerPose), SolverError> {
     let values = ambient_values(c, x);
     system.linearize(graph, &values)?;
     let g = DVector::from_column_slice(system.gradient());

@@ -14,19 +14,28 @@ use super::ambient::{ambient_graph, c_key};
 use super::relaxation::PlanarPoseGraph;
 use crate::{LinearSystem, Ordering, SolverError};
 use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Vector1, Vector2};
-use flatsam_factors::{Factor2, FactorGraph, Key, NoiseModel, Pose2, Residual2, Rot2, Values, VectorVar};
+use flatsam_factors::{
+    Factor2, FactorGraph, Key, NoiseModel, Pose2, Residual2, Rot2, Values, VectorVar,
+};
 use std::collections::{BTreeSet, VecDeque};
 use std::f64::consts::PI;
 
 /// One exact Gauss-Newton step of a linear least-squares problem, from `values`.
-fn solve_linear(graph: &FactorGraph, values: &Values, fixed: &BTreeSet<Key>) -> Result<Values, SolverError> {
+fn solve_linear(
+    graph: &FactorGraph,
+    values: &Values,
+    fixed: &BTreeSet<Key>,
+) -> Result<Values, SolverError> {
     let mut sys = LinearSystem::new(graph, values, fixed, &Ordering::Amd, 1)?;
     sys.linearize(graph, values)?;
     sys.factorize(0.0)?;
     let d = sys.solve();
     let mut v = values.clone();
     v.retract_slices(sys.layout().key_offsets(), &d)
-        .map_err(|source| SolverError::Factor { index: usize::MAX, source })?;
+        .map_err(|source| SolverError::Factor {
+            index: usize::MAX,
+            source,
+        })?;
     Ok(v)
 }
 
@@ -82,16 +91,24 @@ impl Residual2 for AngleDifference {
 }
 
 fn err(e: flatsam_factors::FactorError) -> SolverError {
-    SolverError::Factor { index: usize::MAX, source: e }
+    SolverError::Factor {
+        index: usize::MAX,
+        source: e,
+    }
 }
 
 /// Positions by linear least squares for fixed orientations `rot[n]`, pose 0 at `anchor`.
-pub(crate) fn positions(g: &PlanarPoseGraph, rot: &[Rot2], anchor: &Pose2) -> Result<Values, SolverError> {
+pub(crate) fn positions(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+) -> Result<Values, SolverError> {
     let mut fg = FactorGraph::new();
     for e in g.edges() {
         let (i, j) = (g.index(e.i), g.index(e.j));
         let info = e.information.fixed_view::<2, 2>(0, 0).into_owned();
-        let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, info.as_slice())).map_err(err)?;
+        let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, info.as_slice()))
+            .map_err(err)?;
         let f = Factor2::new(
             Key::symbol('T', i as u64),
             Key::symbol('T', j as u64),
@@ -106,13 +123,19 @@ pub(crate) fn positions(g: &PlanarPoseGraph, rot: &[Rot2], anchor: &Pose2) -> Re
     }
     let mut v = Values::new();
     for n in 0..g.len() {
-        v.set(Key::symbol('T', n as u64), VectorVar(if n == 0 { anchor.t } else { Vector2::zeros() }));
+        v.set(
+            Key::symbol('T', n as u64),
+            VectorVar(if n == 0 { anchor.t } else { Vector2::zeros() }),
+        );
     }
     let fixed: BTreeSet<Key> = [Key::symbol('T', 0)].into_iter().collect();
     let sol = solve_linear(&fg, &v, &fixed)?;
     let mut out = Values::new();
     for (n, k) in g.keys().iter().enumerate() {
-        let t = sol.get::<VectorVar<2>>(Key::symbol('T', n as u64)).map_err(err)?.0;
+        let t = sol
+            .get::<VectorVar<2>>(Key::symbol('T', n as u64))
+            .map_err(err)?
+            .0;
         out.set(*k, Pose2::from_parts(t, rot[n]));
     }
     Ok(out)
@@ -168,7 +191,9 @@ pub fn lago_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values
         let (i, j) = (g.index(e.i), g.index(e.j));
         let th = e.measured.theta();
         let k = ((tree[j] - tree[i] - th) / (2.0 * PI)).round();
-        let noise = NoiseModel::from_information(DMatrix::from_element(1, 1, e.information[(2, 2)])).map_err(err)?;
+        let noise =
+            NoiseModel::from_information(DMatrix::from_element(1, 1, e.information[(2, 2)]))
+                .map_err(err)?;
         let f = Factor2::new(
             Key::symbol('A', i as u64),
             Key::symbol('A', j as u64),

@@ -29,4 +29,4 @@ pub use init::{chordal_initialization, lago_initialization};
 pub use relaxation::{PlanarEdge, PlanarPoseGraph};
 pub use sphere::SphereVec;
 pub use staircase::{solve_global, verify, GlobalParams, GlobalSolution};
-pub use verify::{CertifyParams, Certificate};
+pub use verify::{Certificate, CertifyParams};

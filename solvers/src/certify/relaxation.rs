@@ -21,7 +21,9 @@
 use super::sphere::SphereVec;
 use crate::SolverError;
 use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Matrix3, SVector};
-use flatsam_factors::{Factor, FactorError, FactorGraph, Key, LinearizedFactor, Pose2, Values, VectorVar};
+use flatsam_factors::{
+    Factor, FactorError, FactorGraph, Key, LinearizedFactor, Pose2, Values, VectorVar,
+};
 use std::collections::BTreeMap;
 
 /// A relative-pose measurement between two poses, with its information over `(x, y, θ)`.
@@ -53,7 +55,9 @@ impl PlanarPoseGraph {
             index.insert(e.j, 0);
         }
         if edges.is_empty() {
-            return Err(SolverError::Certification("the pose graph has no edges".into()));
+            return Err(SolverError::Certification(
+                "the pose graph has no edges".into(),
+            ));
         }
         let keys: Vec<Key> = index.keys().copied().collect();
         for (n, k) in keys.iter().enumerate() {
@@ -83,10 +87,15 @@ impl PlanarPoseGraph {
             i
         }
         for e in &edges {
-            let (a, b) = (find(&mut parent, index[&e.i]), find(&mut parent, index[&e.j]));
+            let (a, b) = (
+                find(&mut parent, index[&e.i]),
+                find(&mut parent, index[&e.j]),
+            );
             parent[a.max(b)] = a.min(b);
         }
-        let roots = (0..keys.len()).filter(|&i| find(&mut parent, i) == i).count();
+        let roots = (0..keys.len())
+            .filter(|&i| find(&mut parent, i) == i)
+            .count();
         if roots > 1 {
             return Err(SolverError::Certification(format!(
                 "the pose graph has {roots} disconnected components; certify each on its own"
@@ -130,7 +139,8 @@ impl PlanarPoseGraph {
             let pj = poses.get::<Pose2>(e.j).map_err(|s| fe(e.j, s))?;
             let ci = col(pi);
             let cj = col(pj);
-            f += 2.0 * kappa * (cj - r * ci).norm_squared() + tau * (pj.t - pi.t - t * ci).norm_squared();
+            f += 2.0 * kappa * (cj - r * ci).norm_squared()
+                + tau * (pj.t - pi.t - t * ci).norm_squared();
         }
         Ok(f)
     }
@@ -147,6 +157,9 @@ fn fe(k: Key, source: FactorError) -> SolverError {
 fn col(p: &Pose2) -> flatsam_factors::nalgebra::Vector2<f64> {
     flatsam_factors::nalgebra::Vector2::new(p.r.cos(), p.r.sin())
 }
+
+/// One stacked `2 × r` block per pose.
+pub(crate) type Blocks = Vec<DVector<f64>>;
 
 /// Internal keys of the relaxed problem: `Y_i` and `X_i` of pose `n`.
 pub(crate) fn y_key(n: usize) -> Key {
@@ -270,20 +283,36 @@ pub(crate) fn rank_values<const N: usize>(y: &[DVector<f64>], x: &[DVector<f64>]
     let mut v = Values::new();
     for (n, (yn, xn)) in y.iter().zip(x).enumerate() {
         let ys = SVector::<f64, N>::from_column_slice(yn.as_slice());
-        let ys = SphereVec::new(ys).unwrap_or(SphereVec(SVector::<f64, N>::from_fn(|i, _| if i == 0 { 1.0 } else { 0.0 })));
+        let ys = SphereVec::new(ys).unwrap_or(SphereVec(SVector::<f64, N>::from_fn(|i, _| {
+            if i == 0 {
+                1.0
+            } else {
+                0.0
+            }
+        })));
         v.set(y_key(n), ys);
-        v.set(x_key(n), VectorVar(SVector::<f64, N>::from_column_slice(xn.as_slice())));
+        v.set(
+            x_key(n),
+            VectorVar(SVector::<f64, N>::from_column_slice(xn.as_slice())),
+        );
     }
     v
 }
 
 /// Read back the stacked blocks of a rank-`N/2` solution.
-pub(crate) fn read_rank_values<const N: usize>(v: &Values, n: usize) -> Result<(Vec<DVector<f64>>, Vec<DVector<f64>>), SolverError> {
+pub(crate) fn read_rank_values<const N: usize>(
+    v: &Values,
+    n: usize,
+) -> Result<(Blocks, Blocks), SolverError> {
     let mut ys = Vec::with_capacity(n);
     let mut xs = Vec::with_capacity(n);
     for i in 0..n {
-        let y = v.get::<SphereVec<N>>(y_key(i)).map_err(|s| fe(y_key(i), s))?;
-        let x = v.get::<VectorVar<N>>(x_key(i)).map_err(|s| fe(x_key(i), s))?;
+        let y = v
+            .get::<SphereVec<N>>(y_key(i))
+            .map_err(|s| fe(y_key(i), s))?;
+        let x = v
+            .get::<VectorVar<N>>(x_key(i))
+            .map_err(|s| fe(x_key(i), s))?;
         ys.push(DVector::from_column_slice(y.0.as_slice()));
         xs.push(DVector::from_column_slice(x.0.as_slice()));
     }

@@ -51,12 +51,20 @@ pub fn reduced_matrix(g: &PlanarPoseGraph) -> Result<DMatrix<f64>, SolverError> 
     let mut coord = vec![0usize; layout.dim()];
     for (k, off) in layout.key_offsets() {
         let i = k.index() as usize;
-        let base = if k.chr() == 'C' { nx + 2 * i } else { 2 * (i - 1) };
+        let base = if k.chr() == 'C' {
+            nx + 2 * i
+        } else {
+            2 * (i - 1)
+        };
         coord[off] = base;
         coord[off + 1] = base + 1;
     }
     let mut m = DMatrix::zeros(dim, dim);
-    let (cp, ri, h) = (sys.pattern().col_ptr(), sys.pattern().row_idx(), sys.hessian_values());
+    let (cp, ri, h) = (
+        sys.pattern().col_ptr(),
+        sys.pattern().row_idx(),
+        sys.hessian_values(),
+    );
     for c in 0..layout.dim() {
         for p in cp[c]..cp[c + 1] {
             let (a, b) = (coord[ri[p]], coord[c]);
@@ -111,7 +119,10 @@ pub fn solve_sdp(g: &PlanarPoseGraph) -> Result<SdpSolution, SolverError> {
     let p = CscMatrix::new(m, m, vec![0; m + 1], vec![], vec![]);
     let mut b = vec![0.0; n + m];
     b[..n].iter_mut().for_each(|v| *v = 1.0);
-    let cones = [SupportedConeT::ZeroConeT(n), SupportedConeT::PSDTriangleConeT(d)];
+    let cones = [
+        SupportedConeT::ZeroConeT(n),
+        SupportedConeT::PSDTriangleConeT(d),
+    ];
     let settings = DefaultSettings::<f64> {
         verbose: false,
         ..Default::default()
@@ -120,8 +131,14 @@ pub fn solve_sdp(g: &PlanarPoseGraph) -> Result<SdpSolution, SolverError> {
         .map_err(|e| SolverError::Certification(format!("clarabel setup: {e}")))?;
     solver.solve();
     let sol = &solver.solution;
-    if !matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-        return Err(SolverError::Certification(format!("clarabel: {:?}", sol.status)));
+    if !matches!(
+        sol.status,
+        SolverStatus::Solved | SolverStatus::AlmostSolved
+    ) {
+        return Err(SolverError::Certification(format!(
+            "clarabel: {:?}",
+            sol.status
+        )));
     }
     let mut z = DMatrix::zeros(d, d);
     for j in 0..d {

@@ -8,13 +8,13 @@
 //! blocks are rounded to rotations (each `Y_i u` normalised, `u` the top eigenvector of
 //! `Σ Y_iᵀ Y_i`), refined at rank 1 and verified again.
 
-use super::relaxation::{rank_graph, rank_values, read_rank_values, PlanarPoseGraph};
-use super::verify::{CertifyParams, Certificate, Verifier};
 use super::ambient::TranslationSolver;
 use super::relaxation::x_key;
-use crate::{LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, SolverError};
+use super::relaxation::{rank_graph, rank_values, read_rank_values, PlanarPoseGraph};
+use super::verify::{Certificate, CertifyParams, Verifier};
+use crate::{LinearSystem, SolverError};
 use flatsam_factors::nalgebra::{DMatrix, DVector, Vector2};
-use flatsam_factors::{FactorError, Pose2, Rot2, Values};
+use flatsam_factors::{FactorError, Key, Pose2, Rot2, Values};
 use std::time::{Duration, Instant};
 
 /// Parameters of [`solve_global`].
@@ -58,8 +58,16 @@ pub struct GlobalSolution {
 
 type Columns = Vec<Vec<Vector2<f64>>>;
 
+/// Relative-decrease tolerances of the local solves: a first pass, and the polish applied when a
+/// certificate fails for want of accuracy rather than for a negative direction.
+const COARSE: f64 = 1e-9;
+const FINE: f64 = 1e-13;
+
 fn err(e: FactorError) -> SolverError {
-    SolverError::Factor { index: usize::MAX, source: e }
+    SolverError::Factor {
+        index: usize::MAX,
+        source: e,
+    }
 }
 
 /// Columns `[k][n]` to blocks `[n]` of length `2r`.
@@ -79,28 +87,118 @@ fn to_blocks(cols: &Columns, n: usize) -> Vec<DVector<f64>> {
 fn to_columns(blocks: &[DVector<f64>]) -> Columns {
     let r = blocks.first().map_or(0, |b| b.len() / 2);
     (0..r)
-        .map(|k| blocks.iter().map(|b| Vector2::new(b[2 * k], b[2 * k + 1])).collect())
+        .map(|k| {
+            blocks
+                .iter()
+                .map(|b| Vector2::new(b[2 * k], b[2 * k + 1]))
+                .collect()
+        })
         .collect()
 }
 
+/// Normal components `λ_i = ⟨Y_i, ∇_{Y_i} f⟩` of the Euclidean gradient at columns `ys`, `xs`.
+fn normal_components(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns) -> Vec<f64> {
+    let mut lambda = vec![0.0; g.len()];
+    for (e, (kappa, tau, r, t)) in g.edges().iter().zip(g.weights()) {
+        let (i, j) = (g.index(e.i), g.index(e.j));
+        let (wr2, wt2) = (4.0 * kappa, 2.0 * tau);
+        for (y, x) in ys.iter().zip(xs) {
+            let ry = r * y[i];
+            let rr = y[j] - ry;
+            lambda[j] += wr2 * rr.dot(&y[j]);
+            lambda[i] -= wr2 * rr.dot(&ry);
+            let ty = t * y[i];
+            let rt = x[j] - x[i] - ty;
+            lambda[i] -= wt2 * rt.dot(&ty);
+        }
+    }
+    lambda
+}
+
+/// Riemannian Newton on the rank-`N/2` problem: the Gauss-Newton matrix of the (ambient-linear)
+/// residuals is the exact Euclidean Hessian projected on the tangent spaces, and the sphere's
+/// curvature adds `−λ_i I` on each rotation block. Where that Hessian is positive definite the
+/// step is Newton's (quadratic convergence, where Gauss-Newton on the sphere only converges
+/// linearly since its matrix overestimates the Hessian by `λ_i`); elsewhere it is the damped
+/// Gauss-Newton step, a descent direction that walks away from saddles.
 fn local_solve_n<const N: usize>(
     g: &PlanarPoseGraph,
     ys: &Columns,
     xs: &Columns,
     max_iterations: usize,
+    tolerance: f64,
 ) -> Result<(Columns, Columns, f64, usize), SolverError> {
     let n = g.len();
     let graph = rank_graph::<N>(g);
-    let values = rank_values::<N>(&to_blocks(ys, n), &to_blocks(xs, n));
-    let mut p = LevenbergMarquardtParams::default();
-    p.common.fixed.insert(x_key(0));
-    p.common.max_iterations = max_iterations;
-    p.common.relative_tolerance = 1e-11;
-    p.common.absolute_tolerance = 0.0;
-    let mut lm = LevenbergMarquardt::new(&graph, values, p)?;
-    let report = lm.optimize()?;
-    let (yb, xb) = read_rank_values::<N>(lm.values(), n)?;
-    Ok((to_columns(&yb), to_columns(&xb), report.final_error, report.iterations))
+    let mut values = rank_values::<N>(&to_blocks(ys, n), &to_blocks(xs, n));
+    let fixed: std::collections::BTreeSet<Key> = [x_key(0)].into_iter().collect();
+    let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Amd, 1)?;
+    let layout_y: Vec<(usize, usize)> = sys
+        .layout()
+        .key_offsets()
+        .filter(|(k, _)| k.chr() == 'Y')
+        .map(|(k, off)| (k.index() as usize, off))
+        .collect();
+    let mut f = sys.evaluate(&graph, &values)?;
+    let mut mu = 1e-8;
+    let mut it = 0;
+    let mut converged = false;
+    while it < max_iterations && !converged {
+        it += 1;
+        let (yc, xc) = read_rank_values::<N>(&values, n)?;
+        let (ycol, xcol) = (to_columns(&yc), to_columns(&xc));
+        let lambda = normal_components(g, &ycol, &xcol);
+        sys.linearize(&graph, &values)?;
+        let scale = sys
+            .hessian_values()
+            .iter()
+            .fold(0.0f64, |a, b| a.max(b.abs()))
+            .max(1e-300);
+        let mut accepted = false;
+        for _ in 0..40 {
+            // Newton's matrix where it is positive definite (near a minimum); Gauss-Newton's,
+            // always a descent direction, elsewhere (it leaves saddles, Newton would approach them)
+            let mut shift = vec![mu * scale; sys.layout().dim()];
+            for &(i, off) in &layout_y {
+                for s in &mut shift[off..off + N - 1] {
+                    *s -= lambda[i];
+                }
+            }
+            let newton = sys.factorize_shifted(&shift)?;
+            if !newton {
+                let gn = vec![mu * scale; sys.layout().dim()];
+                if !sys.factorize_shifted(&gn)? {
+                    mu = (mu * 10.0).max(1e-12);
+                    continue;
+                }
+            }
+            let delta = sys.solve();
+            let mut cand = values.clone();
+            cand.retract_slices(sys.layout().key_offsets(), &delta)
+                .map_err(|source| SolverError::Factor {
+                    index: usize::MAX,
+                    source,
+                })?;
+            let fc = sys.evaluate(&graph, &cand)?;
+            if fc <= f {
+                let decrease = f - fc;
+                values = cand;
+                f = fc;
+                converged =
+                    decrease <= tolerance * f && mu <= 1e-7 && (newton || decrease <= 1e-15 * f);
+                // the floor keeps the global-rotation null direction's pivot positive
+                mu = (mu * 0.1).max(1e-11);
+                accepted = true;
+                break;
+            }
+            mu = (mu * 10.0).max(1e-12);
+        }
+        if !accepted {
+            break;
+        }
+    }
+    let (yb, xb) = read_rank_values::<N>(&values, n)?;
+    Ok((to_columns(&yb), to_columns(&xb), f, it))
 }
 
 fn local_solve(
@@ -108,13 +206,16 @@ fn local_solve(
     ys: &Columns,
     xs: &Columns,
     max_iterations: usize,
+    tolerance: f64,
 ) -> Result<(Columns, Columns, f64, usize), SolverError> {
     match ys.len() {
-        1 => local_solve_n::<2>(g, ys, xs, max_iterations),
-        2 => local_solve_n::<4>(g, ys, xs, max_iterations),
-        3 => local_solve_n::<6>(g, ys, xs, max_iterations),
-        4 => local_solve_n::<8>(g, ys, xs, max_iterations),
-        r => Err(SolverError::Certification(format!("rank {r} is not supported (1 to 4)"))),
+        1 => local_solve_n::<2>(g, ys, xs, max_iterations, tolerance),
+        2 => local_solve_n::<4>(g, ys, xs, max_iterations, tolerance),
+        3 => local_solve_n::<6>(g, ys, xs, max_iterations, tolerance),
+        4 => local_solve_n::<8>(g, ys, xs, max_iterations, tolerance),
+        r => Err(SolverError::Certification(format!(
+            "rank {r} is not supported (1 to 4)"
+        ))),
     }
 }
 
@@ -132,7 +233,9 @@ fn rank_cost(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns) -> Result<f64, Sol
         2 => cost!(4),
         3 => cost!(6),
         4 => cost!(8),
-        r => Err(SolverError::Certification(format!("rank {r} is not supported (1 to 4)"))),
+        r => Err(SolverError::Certification(format!(
+            "rank {r} is not supported (1 to 4)"
+        ))),
     }
 }
 
@@ -156,11 +259,20 @@ fn optimal_translations(ts: &mut TranslationSolver, ys: &Columns) -> Result<Colu
 
 /// Verify `poses` (a `Pose2` per key of `g`) as they are: translations are replaced by the optimal
 /// ones for the given rotations, then the certificate is computed.
-pub fn verify(g: &PlanarPoseGraph, poses: &Values, params: &CertifyParams) -> Result<Certificate, SolverError> {
+pub fn verify(
+    g: &PlanarPoseGraph,
+    poses: &Values,
+    params: &CertifyParams,
+) -> Result<Certificate, SolverError> {
     let c: Vec<Vector2<f64>> = g
         .keys()
         .iter()
-        .map(|k| poses.get::<Pose2>(*k).map(|p| Vector2::new(p.r.cos(), p.r.sin())).map_err(err))
+        .map(|k| {
+            poses
+                .get::<Pose2>(*k)
+                .map(|p| Vector2::new(p.r.cos(), p.r.sin()))
+                .map_err(err)
+        })
         .collect::<Result<_, _>>()?;
     let mut ts = TranslationSolver::new(g)?;
     let ys = vec![c];
@@ -169,14 +281,23 @@ pub fn verify(g: &PlanarPoseGraph, poses: &Values, params: &CertifyParams) -> Re
 }
 
 /// Global solve from `initial` (a `Pose2` per key of `g`).
-pub fn solve_global(g: &PlanarPoseGraph, initial: &Values, params: &GlobalParams) -> Result<GlobalSolution, SolverError> {
+pub fn solve_global(
+    g: &PlanarPoseGraph,
+    initial: &Values,
+    params: &GlobalParams,
+) -> Result<GlobalSolution, SolverError> {
     let t0 = Instant::now();
     let n = g.len();
     let anchor = *initial.get::<Pose2>(g.keys()[0]).map_err(err)?;
     let mut ys: Columns = vec![g
         .keys()
         .iter()
-        .map(|k| initial.get::<Pose2>(*k).map(|p| Vector2::new(p.r.cos(), p.r.sin())).map_err(err))
+        .map(|k| {
+            initial
+                .get::<Pose2>(*k)
+                .map(|p| Vector2::new(p.r.cos(), p.r.sin()))
+                .map_err(err)
+        })
         .collect::<Result<_, _>>()?];
     let mut ts = TranslationSolver::new(g)?;
     let mut verifier = Verifier::new(g)?;
@@ -190,22 +311,40 @@ pub fn solve_global(g: &PlanarPoseGraph, initial: &Values, params: &GlobalParams
     let mut last;
     loop {
         rank = ys.len();
-        let (y, _, f, it) = local_solve(g, &ys, &xs, params.max_iterations)?;
+        let (y, _, f, it) = local_solve(g, &ys, &xs, params.max_iterations, COARSE)?;
         ys = y;
         xs = optimal_translations(&mut ts, &ys)?;
+        let mut f = f;
+        let mut it = it;
+        let mut cert = verifier.verify(&ys, &xs, &params.certify)?;
+        verify_time += cert.time;
+        if !cert.certified && cert.eigenvector.is_none() {
+            // no negative direction: the gap is the local solve's inaccuracy, so polish
+            let (y, _, f2, it2) = local_solve(g, &ys, &xs, params.max_iterations, FINE)?;
+            ys = y;
+            xs = optimal_translations(&mut ts, &ys)?;
+            f = f2;
+            it += it2;
+            cert = verifier.verify(&ys, &xs, &params.certify)?;
+            verify_time += cert.time;
+        }
         costs.push(f);
         iterations.push(it);
-        let cert = verifier.verify(&ys, &xs, &params.certify)?;
-        verify_time += cert.time;
         best_lower = best_lower.max(cert.lower_bound);
         let stop = cert.certified || rank >= max_rank;
         last = cert;
         if stop {
             break;
         }
-        let Some(u) = last.eigenvector.clone() else { break };
+        let Some(u) = last.eigenvector.clone() else {
+            break;
+        };
         // escape along the new column, with a step that lowers the cost
-        let scale = u.iter().map(|v| v.norm()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        let scale = u
+            .iter()
+            .map(|v| v.norm())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
         let mut accepted = None;
         let mut eps = 1.0;
         for _ in 0..30 {
@@ -232,18 +371,28 @@ pub fn solve_global(g: &PlanarPoseGraph, initial: &Values, params: &GlobalParams
             gram += yi.transpose() * yi;
         }
         let eig = gram.symmetric_eigen();
-        let top = eig.eigenvalues.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).unwrap_or(0);
+        let top = eig
+            .eigenvalues
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i)
+            .unwrap_or(0);
         let u = eig.eigenvectors.column(top);
         let c: Vec<Vector2<f64>> = (0..n)
             .map(|i| {
                 let v: Vector2<f64> = ys.iter().zip(u.iter()).map(|(col, w)| col[i] * *w).sum();
                 let nrm = v.norm();
-                if nrm > 0.0 { v / nrm } else { Vector2::new(1.0, 0.0) }
+                if nrm > 0.0 {
+                    v / nrm
+                } else {
+                    Vector2::new(1.0, 0.0)
+                }
             })
             .collect();
         ys = vec![c];
         xs = optimal_translations(&mut ts, &ys)?;
-        let (y, _, f, it) = local_solve(g, &ys, &xs, params.max_iterations)?;
+        let (y, _, f, it) = local_solve(g, &ys, &xs, params.max_iterations, FINE)?;
         ys = y;
         xs = optimal_translations(&mut ts, &ys)?;
         costs.push(f);
@@ -267,7 +416,10 @@ pub fn solve_global(g: &PlanarPoseGraph, initial: &Values, params: &GlobalParams
     }
     // poses, aligned so the first sits where it started
     let mut poses = Values::new();
-    let p0 = Pose2::from_parts(xs[0][0], Rot2::try_from_cos_sin(ys[0][0].x, ys[0][0].y).unwrap_or_default());
+    let p0 = Pose2::from_parts(
+        xs[0][0],
+        Rot2::try_from_cos_sin(ys[0][0].x, ys[0][0].y).unwrap_or_default(),
+    );
     let align = anchor.compose(&p0.inverse());
     for (i, k) in g.keys().iter().enumerate() {
         let r = Rot2::try_from_cos_sin(ys[0][i].x, ys[0][i].y).unwrap_or_default();

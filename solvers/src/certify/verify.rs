@@ -125,14 +125,23 @@ impl Verifier {
         let null = self.null_directions(ys, xs);
         let apply_s = |system: &LinearSystem, w: &[f64]| -> Vec<f64> {
             let mut y = system.multiply(w);
-            y.iter_mut().zip(w).zip(&base).for_each(|((yi, wi), bi)| *yi += bi * wi);
+            y.iter_mut()
+                .zip(w)
+                .zip(&base)
+                .for_each(|((yi, wi), bi)| *yi += bi * wi);
             y
         };
         let sw: Vec<Vec<f64>> = null.iter().map(|w| apply_s(&self.system, w)).collect();
         let k = null.len();
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let snn = DMatrix::from_fn(k, k, |i, j| 0.5 * (dot(&null[i], &sw[j]) + dot(&null[j], &sw[i])));
-        let l_nn = if k > 0 { snn.symmetric_eigenvalues().min() } else { f64::INFINITY };
+        let snn = DMatrix::from_fn(k, k, |i, j| {
+            0.5 * (dot(&null[i], &sw[j]) + dot(&null[j], &sw[i]))
+        });
+        let l_nn = if k > 0 {
+            snn.symmetric_eigenvalues().min()
+        } else {
+            f64::INFINITY
+        };
         let coupling = sw
             .iter()
             .map(|v| {
@@ -231,7 +240,10 @@ impl Verifier {
         let dim = self.system.layout().dim();
         let h = self.system.hessian_values();
         let cp = self.system.pattern().col_ptr();
-        (0..dim).map(|c| h[cp[c]].abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE)
+        (0..dim)
+            .map(|c| h[cp[c]].abs())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE)
     }
 }
 

@@ -143,12 +143,7 @@ impl GlobalSolution {
     /// had left the window.
     pub fn correction(&self) -> Pose2 {
         self.reference
-            .and_then(|(k, w)| {
-                self.values
-                    .get::<Pose2>(k)
-                    .ok()
-                    .map(|g| correction(&w, g))
-            })
+            .and_then(|(k, w)| self.values.get::<Pose2>(k).ok().map(|g| correction(&w, g)))
             .unwrap_or_else(Pose2::identity)
     }
 }
@@ -176,7 +171,10 @@ impl crate::Window {
         let mut values = self.global.values.clone();
         values.extend(self.values.iter().map(|(k, x)| (k, x.clone_box())));
         let mut params = self.params.global.clone();
-        params.common.fixed.extend(self.params.common.fixed.iter().copied());
+        params
+            .common
+            .fixed
+            .extend(self.params.common.fixed.iter().copied());
         GlobalJob::new(
             &self.global.factors,
             values,

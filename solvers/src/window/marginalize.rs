@@ -125,12 +125,12 @@ pub(crate) fn marginalize(
         return Ok((None, PriorStats::default()));
     }
     let nb = n - nm;
-    let (ht, gt) = if nm == 0 {
-        (h, g)
-    } else {
-        schur(&h, &g, nm)
-    };
-    let stats = stats(&ht, &cols.dims[cols.dims.len() - blanket.len()..], dense_variables);
+    let (ht, gt) = if nm == 0 { (h, g) } else { schur(&h, &g, nm) };
+    let stats = stats(
+        &ht,
+        &cols.dims[cols.dims.len() - blanket.len()..],
+        dense_variables,
+    );
     debug_assert_eq!(stats.dimension, nb);
     let prior = prior_from_information(blanket, &point, ht, gt)?;
     Ok((Some(prior), stats))
@@ -172,7 +172,12 @@ fn schur(h: &DMatrix<f64>, g: &DVector<f64>, nm: usize) -> (DMatrix<f64>, DVecto
     rhs.column_mut(nb).copy_from(&g.rows(0, nm));
     let max_diag = hmm.diagonal().iter().cloned().fold(0.0f64, f64::max);
     let x = match hmm.clone().cholesky() {
-        Some(c) if c.l_dirty().diagonal().iter().all(|&d| d * d > 1e-12 * max_diag) => {
+        Some(c)
+            if c.l_dirty()
+                .diagonal()
+                .iter()
+                .all(|&d| d * d > 1e-12 * max_diag) =>
+        {
             c.solve(&rhs)
         }
         _ => {
@@ -225,9 +230,7 @@ fn prior_from_information(
     if let Some(c) = h.clone().cholesky() {
         let l = c.l();
         if l.diagonal().iter().all(|&d| d * d > 1e-10 * max_diag) {
-            let b = l
-                .solve_lower_triangular(&g)
-                .ok_or(WindowError::NonFinite)?;
+            let b = l.solve_lower_triangular(&g).ok_or(WindowError::NonFinite)?;
             return Ok(LinearPrior::from_jacobian(keys, point, l.transpose(), b)?);
         }
     }

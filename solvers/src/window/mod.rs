@@ -112,9 +112,11 @@ pub struct WindowParams {
 impl WindowParams {
     /// Defaults with the given lag.
     pub fn with_lag(lag: Lag) -> Self {
-        let mut common = NonlinearParams::default();
-        common.max_iterations = 3;
-        common.threads = 1;
+        let common = NonlinearParams {
+            max_iterations: 3,
+            threads: 1,
+            ..Default::default()
+        };
         WindowParams {
             lag,
             optimizer: WindowOptimizer::default(),
@@ -226,9 +228,7 @@ impl Window {
                 ))
             }
             Lag::Seconds(s) if !(s.is_finite() && s >= 0.0) => {
-                return Err(WindowError::InvalidParameter(format!(
-                    "lag of {s} seconds"
-                )))
+                return Err(WindowError::InvalidParameter(format!("lag of {s} seconds")))
             }
             _ => {}
         }

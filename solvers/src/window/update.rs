@@ -33,31 +33,25 @@ impl Window {
         }
         let (values, (iterations, initial_error, error, stop)) = match self.params.optimizer {
             WindowOptimizer::GaussNewton => {
-                let mut p = GaussNewtonParams::default();
-                p.common = self.params.common.clone();
+                let p = GaussNewtonParams {
+                    common: self.params.common.clone(),
+                };
                 let mut o = GaussNewton::new(&graph, init, p)?;
                 let r = run(&mut o)?;
                 (o.into_values(), r)
             }
             WindowOptimizer::LevenbergMarquardt => {
-                let mut p = LevenbergMarquardtParams::default();
-                p.common = self.params.common.clone();
-                let tg = t0.elapsed();
+                let p = LevenbergMarquardtParams {
+                    common: self.params.common.clone(),
+                    ..Default::default()
+                };
                 let mut o = LevenbergMarquardt::new(&graph, init, p)?;
-                let tn = t0.elapsed();
                 let r = run(&mut o)?;
-                let tl = t0.elapsed();
-                let v = o.into_values();
-                let ti = t0.elapsed();
-                if std::env::var("WTRACE").is_ok() { eprintln!("P {:?} {:?} {:?} {:?}", tg, tn, tl, ti); }
-                (v, r)
+                (o.into_values(), r)
             }
         };
-        let td = t0.elapsed();
         drop(graph);
         self.values = values;
-        if std::env::var("WTRACE").is_ok() { eprintln!("D {:?} {:?}", td, t0.elapsed()); }
-        if std::env::var("WTRACE").is_ok() { eprintln!("T {iterations} {:?}", t0.elapsed()); }
         self.settled = stop.converged();
         self.last_error = error;
         let t1 = Instant::now();
@@ -160,9 +154,12 @@ impl Window {
         let leaving_landmarks: Vec<Key> = candidates
             .into_iter()
             .filter(|l| {
-                !self.adjacency.get(l).into_iter().flatten().any(|id| {
-                    self.factors[id].factor.keys().iter().any(is_kept_state)
-                })
+                !self
+                    .adjacency
+                    .get(l)
+                    .into_iter()
+                    .flatten()
+                    .any(|id| self.factors[id].factor.keys().iter().any(is_kept_state))
             })
             .collect();
         m.extend(leaving_landmarks);

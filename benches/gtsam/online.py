@@ -1,0 +1,219 @@
+#!/usr/bin/env python3
+"""Online benchmark: flatsam's window (``flatsam solve --online``) vs GTSAM 4.3.0's
+IncrementalFixedLagSmoother and iSAM2, pose by pose, in the same run.
+
+Every method replays the graph in pose order: at pose i, the new pose with every edge whose two
+ends exist (odometry, loop closures to earlier poses).  The new pose starts at the current
+estimate of the previous pose composed with the odometry measurement.  One *update* is what
+each latency counts:
+
+- flatsam: add the pose and its edges, ``Window::update``, read the new pose's estimate
+  (the process reports it; global-graph solves are timed separately, outside the updates);
+- iSAM2: ``isam.update(new_factors, new_values)`` then ``calculateEstimate(new pose)``
+  (iSAM2 does part of its work when the estimate is read);
+- IncrementalFixedLagSmoother (lag L, timestamps = pose index): ``update`` then
+  ``calculateEstimate(new pose)``.  It cannot take a factor to a key it has marginalised, so such
+  edges are dropped (counted).  A pose's estimate is recorded when it leaves the smoother.
+
+The final error of each method is over *all* edges of the file (GTSAM's
+0.5 * sum of squared whitened residuals, gauge prior excluded), on its whole-trajectory
+estimate; the batch optimum is GTSAM LM's from ../shared/reference/gtsam-4.3.0.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import gtsam
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compare import Edge, read_g2o  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_DATA = REPO_ROOT.parent / "shared" / "data" / "g2o"
+DEFAULT_REFERENCE = REPO_ROOT.parent / "shared" / "reference" / "gtsam-4.3.0.json"
+DEFAULT_FLATSAM = REPO_ROOT / "target" / "release" / "flatsam"
+GAUGE_SIGMA = 1e-6
+
+
+def stats(xs: list[float]) -> dict:
+    a = np.sort(np.asarray(xs))
+    n = len(a)
+    rank = lambda p: float(a[min(n, max(1, int(np.ceil(p * n)))) - 1])  # noqa: E731
+    return {"count": n, "mean": float(a.mean()), "p50": rank(0.5), "p99": rank(0.99), "max": float(a[-1])}
+
+
+class Stream:
+    """The graph in pose order."""
+
+    def __init__(self, path: Path):
+        g = read_g2o(path)
+        self.edges = [e for e in g.edges if isinstance(e, Edge)]
+        self.ids = sorted(g.vertices)
+        self.pos = {k: n for n, k in enumerate(self.ids)}
+        self.arriving: list[list[Edge]] = [[] for _ in self.ids]
+        for e in self.edges:
+            self.arriving[max(self.pos[e.i], self.pos[e.j])].append(e)
+        self.vertices = g.vertices
+        self.between = gtsam.NonlinearFactorGraph()
+        for e in self.edges:
+            self.between.add(self.factor(e))
+
+    @staticmethod
+    def factor(e: Edge):
+        noise = gtsam.noiseModel.Gaussian.Information(e.info)
+        return gtsam.BetweenFactorPose2(e.i, e.j, gtsam.Pose2(*e.meas), noise)
+
+    def guess(self, n: int, estimate) -> gtsam.Pose2:
+        """Pose n from the estimate of the previous pose and the odometry edge."""
+        k, prev = self.ids[n], self.ids[n - 1]
+        for e in self.arriving[n]:
+            if (e.i, e.j) == (prev, k):
+                return estimate(prev).compose(gtsam.Pose2(*e.meas))
+            if (e.i, e.j) == (k, prev):
+                return estimate(prev).compose(gtsam.Pose2(*e.meas).inverse())
+        vp, vk = gtsam.Pose2(*self.vertices[prev]), gtsam.Pose2(*self.vertices[k])
+        return estimate(prev).compose(vp.between(vk))
+
+    def prior(self):
+        k = self.ids[0]
+        return gtsam.PriorFactorPose2(k, gtsam.Pose2(*self.vertices[k]),
+                                      gtsam.noiseModel.Isotropic.Sigma(3, GAUGE_SIGMA))
+
+
+def run_isam2(s: Stream) -> dict:
+    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    last = {}
+    lat = []
+    for n, k in enumerate(s.ids):
+        f = gtsam.NonlinearFactorGraph()
+        v = gtsam.Values()
+        if n == 0:
+            f.add(s.prior())
+            x = gtsam.Pose2(*s.vertices[k])
+        else:
+            x = s.guess(n, lambda j: last[j])
+        v.insert(k, x)
+        for e in s.arriving[n]:
+            f.add(s.factor(e))
+        t0 = time.perf_counter()
+        isam.update(f, v)
+        last[k] = isam.calculateEstimatePose2(k)
+        lat.append(time.perf_counter() - t0)
+    est = isam.calculateEstimate()
+    return {"latency": stats(lat), "final_error": s.between.error(est), "dropped": 0}
+
+
+def run_ifls(s: Stream, lag: int) -> dict:
+    # keys with timestamp < newest - lag are marginalised: keep `lag` + 1 poses
+    smoother = gtsam.IncrementalFixedLagSmoother(float(lag - 1), gtsam.ISAM2Params())
+    last = {}
+    final = gtsam.Values()
+    lat = []
+    dropped = 0
+    for n, k in enumerate(s.ids):
+        f = gtsam.NonlinearFactorGraph()
+        v = gtsam.Values()
+        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        if n == 0:
+            f.add(s.prior())
+            x = gtsam.Pose2(*s.vertices[k])
+        else:
+            x = s.guess(n, lambda j: last[j])
+        v.insert(k, x)
+        ts.insert((k, float(n)))
+        for e in s.arriving[n]:
+            other = e.i if e.j == k else e.j
+            if other != k and n - s.pos[other] >= lag:
+                dropped += 1
+                continue
+            f.add(s.factor(e))
+        t0 = time.perf_counter()
+        smoother.update(f, v, ts)
+        last[k] = smoother.calculateEstimatePose2(k)
+        lat.append(time.perf_counter() - t0)
+        old = n - lag + 1
+        if old >= 1:
+            # pose `old - 1` has just left: its last estimate is the one we have
+            j = s.ids[old - 1]
+            final.insert(j, last[j])
+    est = smoother.calculateEstimate()
+    for j in s.ids:
+        if not final.exists(j):
+            final.insert(j, est.atPose2(j) if est.exists(j) else last[j])
+    return {"latency": stats(lat), "final_error": s.between.error(final), "dropped": dropped}
+
+
+def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int) -> dict:
+    out = subprocess.run([str(flatsam), "solve", "--online", "--window", str(lag), "--global-every",
+                          str(global_every), "--json", str(path)], capture_output=True, text=True, check=True)
+    v = json.loads(out.stdout)
+    return {"latency": v["latency_seconds"], "final_error": v["final_error"],
+            "window_loops": v["loop_closures_window"], "global_loops": v["loop_closures_global"],
+            "global": v["global_solve_seconds"], "prior": v["max_prior"], "dense_updates": v["dense_updates"]}
+
+
+def ms(x: float) -> str:
+    return f"{1e3 * x:.3f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--datasets", default="intel,city10000")
+    ap.add_argument("--lags", default="50,200")
+    ap.add_argument("--global-every", type=int, default=100)
+    ap.add_argument("--flatsam", type=Path, default=DEFAULT_FLATSAM)
+    ap.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE)
+    ap.add_argument("--json-out", type=Path)
+    ap.add_argument("--skip-isam2", action="store_true")
+    args = ap.parse_args(argv)
+    ref = json.loads(args.reference.read_text())["datasets"]
+    lags = [int(x) for x in args.lags.split(",")]
+    rows = []
+    for name in args.datasets.split(","):
+        path = args.data / f"{name}.g2o"
+        s = Stream(path)
+        batch = ref[name]["lm"]["final_error"]
+        runs = []
+        for lag in lags:
+            runs.append((f"flatsam window {lag}", run_flatsam(args.flatsam, path, lag, args.global_every)))
+            print(f"{name}: {runs[-1][0]} done", file=sys.stderr)
+            runs.append((f"GTSAM IncrementalFixedLagSmoother {lag}", run_ifls(s, lag)))
+            print(f"{name}: {runs[-1][0]} done", file=sys.stderr)
+        if not args.skip_isam2:
+            runs.append(("GTSAM iSAM2", run_isam2(s)))
+            print(f"{name}: iSAM2 done", file=sys.stderr)
+        for label, r in runs:
+            rows.append({"dataset": name, "method": label, "batch_error": batch, **r})
+    print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | final error (all edges) | vs batch | "
+          "loop closures window / global / dropped |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    for r in rows:
+        lat = r["latency"]
+        loops = (f"{r['window_loops']} / {r['global_loops']} / 0" if "window_loops" in r
+                 else f"- / - / {r['dropped']}")
+        print(f"| {r['dataset']} | {r['method']} | {ms(lat['mean'])} | {ms(lat['p50'])} | {ms(lat['p99'])} | "
+              f"{ms(lat['max'])} | {r['final_error']:.4f} | {100 * (r['final_error'] / r['batch_error'] - 1):+.2f}% "
+              f"| {loops} |")
+    print()
+    for r in rows:
+        if "global" in r:
+            g, p = r["global"], r["prior"]
+            print(f"- {r['dataset']} {r['method']}: {g['count']} global solves (mean {ms(g['mean'])} ms, "
+                  f"max {ms(g['max'])} ms, outside the updates); largest prior {p['variables']} variables "
+                  f"({p['nonzeros']} non-zeros, dense: {p['dense']}), dense after {r['dense_updates']} updates")
+    if args.json_out:
+        args.json_out.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -31,6 +31,8 @@ pub struct BetweenFactor {
     measured: Pose2,
     measured_inv: Pose2,
     noise: NoiseModel,
+    /// `R` of the noise model, kept fixed-size for the hot path.
+    sqrt_info: Matrix3<f64>,
     chart: Chart,
 }
 
@@ -42,10 +44,12 @@ impl BetweenFactor {
                 got: noise.dim(),
             });
         }
+        let r = noise.sqrt_information();
         Ok(BetweenFactor {
             keys: [i, j],
             measured,
             measured_inv: measured.inverse(),
+            sqrt_info: Matrix3::from_fn(|a, b| r[(a, b)]),
             noise,
             chart: Chart::Log,
         })
@@ -108,17 +112,24 @@ impl Factor for BetweenFactor {
         let xi = values.get::<Pose2>(self.keys[0])?;
         let xj = values.get::<Pose2>(self.keys[1])?;
         let (r, ji, jj) = self.evaluate(xi, xj);
+        let (mut r, mut ji, mut jj) = (self.sqrt_info * r, self.sqrt_info * ji, self.sqrt_info * jj);
+        let (sw, err) = self.noise.reweight(r.norm_squared());
+        if sw != 1.0 {
+            r *= sw;
+            ji *= sw;
+            jj *= sw;
+        }
         out.reset(&self.keys, 3, &[3, 3]);
         out.residual.copy_from_slice(r.as_slice());
         out.jacobians[0].copy_from_slice(ji.as_slice());
         out.jacobians[1].copy_from_slice(jj.as_slice());
-        out.whiten(&self.noise);
+        out.error = err;
         Ok(())
     }
     fn error(&self, values: &Values) -> Result<f64, FactorError> {
         let xi = values.get::<Pose2>(self.keys[0])?;
         let xj = values.get::<Pose2>(self.keys[1])?;
-        let mut r = self.residual(xi, xj);
-        Ok(crate::factor::whitened_error(&self.noise, r.as_mut_slice()))
+        let r = self.sqrt_info * self.residual(xi, xj);
+        Ok(self.noise.loss(r.norm_squared()))
     }
 }

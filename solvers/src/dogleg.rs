@@ -96,7 +96,9 @@ impl Optimizer for Dogleg<'_> {
         let gg = dot(&g, &g);
         let alpha = if ghg > 0.0 { gg / ghg } else { 0.0 };
         let sd: Vec<f64> = g.iter().map(|v| -alpha * v).collect();
+        let n_gn = dot(&gn, &gn).sqrt();
         let mut inner = 0;
+        let mut limited = false;
         let stop = loop {
             inner += 1;
             let step = blend(&sd, &gn, self.radius);
@@ -112,9 +114,10 @@ impl Optimizer for Dogleg<'_> {
             if rho > 0.75 {
                 self.radius = self.radius.max(3.0 * norm);
             } else if rho < 0.25 {
-                self.radius = 0.5 * norm.min(self.radius);
+                self.radius *= 0.5;
             }
             if new.is_finite() && new <= old && (rho > 0.0 || new < old) {
+                limited = norm < n_gn * (1.0 - 1e-12);
                 e.accept(new);
                 break None;
             }
@@ -123,7 +126,8 @@ impl Optimizer for Dogleg<'_> {
                 break Some(StopReason::TrustRegionCollapsed);
             }
         };
-        let stop = e.finish_iteration(old, stop);
+        // a step cut short by the radius says nothing about convergence
+        let stop = e.finish_iteration_if(old, stop, !limited);
         Ok(IterationRecord {
             iteration: e.iterations,
             error: e.error,

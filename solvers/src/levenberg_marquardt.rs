@@ -3,7 +3,7 @@
 //! Each iteration solves `(H + λ D) δ = −g`, `D = I` or `diag(H)` ([`Damping`]), and accepts the step
 //! when the error drops. The gain ratio `ϱ = (F(x) − F(x ⊕ δ)) / (L(0) − L(δ))` against the model's
 //! predicted decrease `L(0) − L(δ) = ½ (λ δᵀ D δ − gᵀ δ)` steers `λ` (Nielsen's rule): on
-//! success `λ ← λ · max(⅓, 1 − (2ϱ − 1)³)`, on failure `λ ← λ ν`, `ν ← 2ν`. Rejected steps only
+//! success `λ ← λ · max(1/10, 1 − (2ϱ − 1)³)`, on failure `λ ← λ ν`, `ν ← 2ν`. Rejected steps only
 //! refactorise; the linearisation is reused.
 
 use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
@@ -109,7 +109,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 } else {
                     1.0
                 };
-                self.lambda = (self.lambda * (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3)))
+                self.lambda = (self.lambda * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3)))
                     .max(self.lambda_min);
                 self.nu = 2.0;
                 e.accept(new);

@@ -202,10 +202,26 @@ impl<'g> Engine<'g> {
     }
     /// Record an accepted (or final) error and decide whether to stop.
     pub fn finish_iteration(&mut self, old: f64, stop: Option<StopReason>) -> Option<StopReason> {
+        self.finish_iteration_if(old, stop, true)
+    }
+    /// As [`Engine::finish_iteration`], testing the decrease only when `may_converge` (a
+    /// trust-region step cut short by its radius says nothing about convergence).
+    pub fn finish_iteration_if(
+        &mut self,
+        old: f64,
+        stop: Option<StopReason>,
+        may_converge: bool,
+    ) -> Option<StopReason> {
         self.iterations += 1;
         self.errors.push(self.error);
         let stop = stop
-            .or_else(|| check_convergence(&self.params, old, self.error))
+            .or_else(|| {
+                if may_converge {
+                    check_convergence(&self.params, old, self.error)
+                } else {
+                    None
+                }
+            })
             .or_else(|| {
                 (self.iterations >= self.params.max_iterations).then_some(StopReason::MaxIterations)
             });

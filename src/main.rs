@@ -10,7 +10,8 @@ use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::Chart;
 use flatsam_factors::Pose2;
 use flatsam_solvers::certify::{
-    solve_global, verify, Certificate, CertifyParams, GlobalParams, GlobalSolution,
+    chordal_initialization, solve_global, verify, Certificate, CertifyParams, GlobalParams,
+    GlobalSolution,
 };
 use flatsam_solvers::{NonlinearParams, SolveReport};
 use serde_json::json;
@@ -101,7 +102,8 @@ struct SolveArgs {
     /// No per-iteration progress on stderr.
     #[arg(short, long)]
     quiet: bool,
-    /// Global solve first (Riemannian staircase on the relaxation, certified), then refine.
+    /// Global solve first (Riemannian staircase on the relaxation from the chordal initialisation,
+    /// or from --init when given; certified), then refine in the full cost.
     #[arg(long)]
     global: bool,
     /// Replay the graph online, pose by pose, through a fixed-lag window and a global pose graph.
@@ -262,8 +264,21 @@ fn solve(a: SolveArgs) -> CliResult {
     let t1 = Instant::now();
     let mut problem = problem;
     let global = if a.global {
-        let g = planar_pose_graph(&doc)?;
-        let sol = solve_global(&g, &problem.values, &GlobalParams::default())?;
+        let g = pose_only_graph(&doc)?;
+        // the staircase starts from the chordal initialisation unless told otherwise
+        let start = match a.init {
+            InitArg::Auto => {
+                let anchor = g
+                    .keys()
+                    .first()
+                    .and_then(|k| doc.poses.get(&k.index()))
+                    .copied()
+                    .unwrap_or_default();
+                chordal_initialization(&g, &anchor)?
+            }
+            _ => problem.values.clone(),
+        };
+        let sol = solve_global(&g, &start, &GlobalParams::default())?;
         for (k, p) in sol.poses.iter_typed::<Pose2>() {
             problem.values.set(k, *p);
         }
@@ -550,9 +565,24 @@ fn global_json(g: &GlobalSolution) -> serde_json::Value {
     })
 }
 
+/// The planar pose graph for certification: point landmarks are not part of the relaxation.
+fn pose_only_graph(
+    doc: &GraphFile,
+) -> Result<flatsam_solvers::certify::PlanarPoseGraph, Box<dyn std::error::Error>> {
+    if doc.point_edge_count() > 0 {
+        return Err(format!(
+            "{}: certification covers pose graphs only; this graph has {} pose-point edges",
+            doc.name,
+            doc.point_edge_count()
+        )
+        .into());
+    }
+    Ok(planar_pose_graph(doc)?)
+}
+
 fn certify(a: CertifyArgs) -> CliResult {
     let doc = read(&a.input, a.skip_unknown)?;
-    let g = planar_pose_graph(&doc)?;
+    let g = pose_only_graph(&doc)?;
     let t0 = Instant::now();
     let candidate = match &a.solution {
         Some(p) => {

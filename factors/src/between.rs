@@ -112,7 +112,8 @@ impl Factor for BetweenFactor {
         let xi = values.get::<Pose2>(self.keys[0])?;
         let xj = values.get::<Pose2>(self.keys[1])?;
         let (r, ji, jj) = self.evaluate(xi, xj);
-        let (mut r, mut ji, mut jj) = (self.sqrt_info * r, self.sqrt_info * ji, self.sqrt_info * jj);
+        let (mut r, mut ji, mut jj) =
+            (self.sqrt_info * r, self.sqrt_info * ji, self.sqrt_info * jj);
         let (sw, err) = self.noise.reweight(r.norm_squared());
         if sw != 1.0 {
             r *= sw;

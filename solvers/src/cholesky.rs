@@ -17,8 +17,15 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
+
+/// faer picks the supernodal factorisation when its flop-per-non-zero ratio exceeds this times its
+/// built-in factor. Pose graphs of a few thousand poses sit just under faer's default (1.0) and
+/// factorise 1.3 to 1.6 times faster supernodally (measured on manhattan and M3500), so the bar is
+/// lowered; small and chain-like graphs stay simplicial.
+const SUPERNODAL_THRESHOLD: SupernodalThreshold = SupernodalThreshold(0.25);
 
 /// Pivots below this fraction of the largest diagonal entry count as zero.
 pub const PIVOT_EPSILON: f64 = 1e-13;
@@ -57,7 +64,10 @@ impl SparseCholesky {
             upper.as_ref(),
             Side::Upper,
             SymmetricOrdering::Identity,
-            CholeskySymbolicParams::default(),
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SUPERNODAL_THRESHOLD,
+                ..Default::default()
+            },
         )
         .map_err(|e| SolverError::Factorization(format!("symbolic analysis: {e:?}")))?;
         let req = StackReq::any_of(&[

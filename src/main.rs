@@ -4,7 +4,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 use flatsam::io::{
     read_graph, write_atomically, write_g2o, write_toro, EdgeKind, Format, GraphFile, ReadOptions,
 };
-use flatsam::problem::{build_problem, planar_pose_graph, Init, Problem, ProblemOptions};
+use flatsam::problem::{
+    build_problem, first_pose, planar_pose_graph, Init, Problem, ProblemOptions,
+};
 use flatsam::solve::{optimize, Method};
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::Chart;
@@ -267,15 +269,7 @@ fn solve(a: SolveArgs) -> CliResult {
         let g = pose_only_graph(&doc)?;
         // the staircase starts from the chordal initialisation unless told otherwise
         let start = match a.init {
-            InitArg::Auto => {
-                let anchor = g
-                    .keys()
-                    .first()
-                    .and_then(|k| doc.poses.get(&k.index()))
-                    .copied()
-                    .unwrap_or_default();
-                chordal_initialization(&g, &anchor)?
-            }
+            InitArg::Auto => chordal_initialization(&g, &first_pose(&doc, &g))?,
             _ => problem.values.clone(),
         };
         let sol = solve_global(&g, &start, &GlobalParams::default())?;

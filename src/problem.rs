@@ -212,12 +212,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         }
         Init::Chordal | Init::Lago => {
             let g = planar_pose_graph(doc)?;
-            let anchor = g
-                .keys()
-                .first()
-                .and_then(|k| doc.poses.get(&k.index()))
-                .copied()
-                .unwrap_or_default();
+            let anchor = first_pose(doc, &g);
             let v = if init == Init::Chordal {
                 chordal_initialization(&g, &anchor)
             } else {
@@ -342,6 +337,15 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         init,
         notes,
     })
+}
+
+/// Where the first pose of `g` starts: its vertex in `doc`, or the origin.
+pub fn first_pose(doc: &GraphFile, g: &PlanarPoseGraph) -> Pose2 {
+    g.keys()
+        .first()
+        .and_then(|k| doc.poses.get(&k.index()))
+        .copied()
+        .unwrap_or_default()
 }
 
 /// The pose edges of `doc` as a planar pose graph for initialisation and certification.

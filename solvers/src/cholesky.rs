@@ -105,20 +105,11 @@ impl SparseCholesky {
             dynamic_regularization_delta: scale * 1e12,
             dynamic_regularization_epsilon: scale * PIVOT_EPSILON,
         };
-        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
-        self.factorized = false;
-        self.symbolic
-            .factorize_numeric_llt(
-                &mut self.l_values,
-                a,
-                Side::Lower,
-                reg,
-                self.par,
-                MemStack::new(&mut self.mem),
-                Default::default(),
-            )
-            .map_err(|e| SolverError::Factorization(format!("{e:?}")))?;
-        self.factorized = true;
+        if !self.numeric(h, reg) {
+            return Err(SolverError::Factorization(
+                "non-positive pivot despite regularisation".into(),
+            ));
+        }
         Ok(())
     }
     /// Numeric factorisation with no regularisation: `Ok(false)` when `h` is not numerically
@@ -128,28 +119,29 @@ impl SparseCholesky {
         if h.iter().any(|v| !v.is_finite()) {
             return Err(SolverError::NonFinite);
         }
-        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
-        self.factorized = false;
         let reg = LltRegularization {
             dynamic_regularization_delta: 0.0,
             dynamic_regularization_epsilon: 0.0,
         };
-        match self.symbolic.factorize_numeric_llt(
-            &mut self.l_values,
-            a,
-            Side::Lower,
-            reg,
-            self.par,
-            MemStack::new(&mut self.mem),
-            Default::default(),
-        ) {
-            Ok(_) => {
-                self.factorized = true;
-                Ok(true)
-            }
-            // the only failure of the numeric step: a non-positive pivot
-            Err(_) => Ok(false),
-        }
+        Ok(self.numeric(h, reg))
+    }
+    /// The numeric step on the analysed pattern; `false` on a non-positive pivot (the only
+    /// failure faer's numeric LLT has).
+    fn numeric(&mut self, h: &[f64], reg: LltRegularization<f64>) -> bool {
+        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
+        self.factorized = self
+            .symbolic
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                a,
+                Side::Lower,
+                reg,
+                self.par,
+                MemStack::new(&mut self.mem),
+                Default::default(),
+            )
+            .is_ok();
+        self.factorized
     }
     /// Solve `H x = rhs` in place with the last factorisation.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {

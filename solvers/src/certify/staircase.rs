@@ -257,15 +257,9 @@ fn optimal_translations(ts: &mut TranslationSolver, ys: &Columns) -> Result<Colu
     ys.iter().map(|c| ts.solve(c)).collect()
 }
 
-/// Verify `poses` (a `Pose2` per key of `g`) as they are: translations are replaced by the optimal
-/// ones for the given rotations, then the certificate is computed.
-pub fn verify(
-    g: &PlanarPoseGraph,
-    poses: &Values,
-    params: &CertifyParams,
-) -> Result<Certificate, SolverError> {
-    let c: Vec<Vector2<f64>> = g
-        .keys()
+/// The first columns `(cos θ, sin θ)` of the poses' rotations, in key order.
+fn rotation_columns(g: &PlanarPoseGraph, poses: &Values) -> Result<Vec<Vector2<f64>>, SolverError> {
+    g.keys()
         .iter()
         .map(|k| {
             poses
@@ -273,9 +267,18 @@ pub fn verify(
                 .map(|p| Vector2::new(p.r.cos(), p.r.sin()))
                 .map_err(err)
         })
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
+
+/// Verify `poses` (a `Pose2` per key of `g`) as they are: translations are replaced by the optimal
+/// ones for the given rotations, then the certificate is computed.
+pub fn verify(
+    g: &PlanarPoseGraph,
+    poses: &Values,
+    params: &CertifyParams,
+) -> Result<Certificate, SolverError> {
     let mut ts = TranslationSolver::new(g)?;
-    let ys = vec![c];
+    let ys = vec![rotation_columns(g, poses)?];
     let xs = optimal_translations(&mut ts, &ys)?;
     Verifier::new(g)?.verify(&ys, &xs, params)
 }
@@ -289,16 +292,7 @@ pub fn solve_global(
     let t0 = Instant::now();
     let n = g.len();
     let anchor = *initial.get::<Pose2>(g.keys()[0]).map_err(err)?;
-    let mut ys: Columns = vec![g
-        .keys()
-        .iter()
-        .map(|k| {
-            initial
-                .get::<Pose2>(*k)
-                .map(|p| Vector2::new(p.r.cos(), p.r.sin()))
-                .map_err(err)
-        })
-        .collect::<Result<_, _>>()?];
+    let mut ys: Columns = vec![rotation_columns(g, initial)?];
     let mut ts = TranslationSolver::new(g)?;
     let mut verifier = Verifier::new(g)?;
     let mut verify_time = Duration::ZERO;

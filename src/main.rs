@@ -117,12 +117,22 @@ struct SolveArgs {
     /// With --online: re-solve the global graph at most every N poses (when a loop closure is pending).
     #[arg(long, default_value_t = 100, requires = "online")]
     global_every: usize,
+    /// With --online: at most this many iterations per update (the optimizer is --optimizer:
+    /// lm or gn).
+    #[arg(long, default_value_t = 3, requires = "online")]
+    window_iterations: usize,
 }
 
 fn solve_online(a: &SolveArgs, doc: &GraphFile, problem: &Problem, chart: Chart) -> CliResult {
     let mut opts = flatsam::online::OnlineOptions::default();
     opts.window = a.window;
     opts.global_every = a.global_every;
+    opts.iterations = a.window_iterations;
+    opts.optimizer = match a.optimizer {
+        OptimizerArg::Lm => flatsam_solvers::WindowOptimizer::LevenbergMarquardt,
+        OptimizerArg::Gn => flatsam_solvers::WindowOptimizer::GaussNewton,
+        OptimizerArg::Dogleg => return Err("--online takes --optimizer lm or gn".into()),
+    };
     opts.chart = chart;
     let run = flatsam::online::replay(doc, problem, &opts)?;
     if let Some(out) = &a.output {

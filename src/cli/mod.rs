@@ -1,0 +1,5 @@
+//! The commands.
+
+pub mod certify;
+pub mod info;
+pub mod solve;

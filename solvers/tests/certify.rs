@@ -1,28 +1,14 @@
 //! Certification on constructed graphs: exact recovery, tight and non-tight relaxations, perturbed
 //! optima, and the initialisations against known ground truth.
 
-use flatsam_factors::nalgebra::Matrix3;
+mod common;
+use common::info;
+use common::Lcg;
 use flatsam_factors::{Key, Pose2, Values};
 use flatsam_solvers::certify::{
     chordal_initialization, lago_initialization, solve_global, verify, CertifyParams, GlobalParams,
     PlanarEdge, PlanarPoseGraph,
 };
-
-/// Deterministic pseudo-random numbers in [-1, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-fn info(t: f64, r: f64) -> Matrix3<f64> {
-    Matrix3::from_diagonal(&flatsam_factors::nalgebra::Vector3::new(t, t, r))
-}
 
 /// A grid-like trajectory with odometry and loop closures; measurements perturbed by `noise`.
 fn trajectory(n: usize, noise: (f64, f64), seed: u64) -> (Vec<Pose2>, Vec<PlanarEdge>) {

@@ -2,25 +2,12 @@
 //! `scripts/install-sdp-deps.sh`, then `cargo test -p flatsam-solvers --features sdp`).
 #![cfg(feature = "sdp")]
 
-use flatsam_factors::nalgebra::Matrix3;
+mod common;
+use common::info;
+use common::Lcg;
 use flatsam_factors::{Key, Pose2, Values};
 use flatsam_solvers::certify::sdp::solve_sdp;
 use flatsam_solvers::certify::{solve_global, GlobalParams, PlanarEdge, PlanarPoseGraph};
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
-
-fn info(t: f64, r: f64) -> Matrix3<f64> {
-    Matrix3::from_diagonal(&flatsam_factors::nalgebra::Vector3::new(t, t, r))
-}
 
 fn graph(n: usize, noise: f64, seed: u64) -> PlanarPoseGraph {
     let mut rng = Lcg(seed);

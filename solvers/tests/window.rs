@@ -1,6 +1,8 @@
 //! The fixed-lag window: exactness on linear-Gaussian problems, agreement with the batch solve,
 //! consistency (first-estimate Jacobians), late loop closures through the global graph.
 
+mod common;
+use common::Lcg;
 use flatsam_factors::nalgebra::{DMatrix, DVector, SVector};
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
@@ -13,18 +15,6 @@ use flatsam_solvers::{
 };
 use flatsam_solvers::{Lag, NonlinearParams};
 use std::collections::BTreeSet;
-
-/// Deterministic pseudo-random numbers in [-1, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
 
 type V2 = VectorVar<2>;
 

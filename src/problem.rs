@@ -150,15 +150,15 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     };
     for e in &doc.edges {
         let a = index[&(true, e.from)];
+        let b = index[&(matches!(e.kind, EdgeKind::Pose { .. }), e.to)];
+        uf.union(a, b);
+        has_edge[a] = true;
+        has_edge[b] = true;
         match &e.kind {
             EdgeKind::Pose {
                 measured,
                 information,
             } => {
-                let b = index[&(true, e.to)];
-                uf.union(a, b);
-                has_edge[a] = true;
-                has_edge[b] = true;
                 let noise = NoiseModel::from_information(DMatrix::from_column_slice(
                     3,
                     3,
@@ -174,10 +174,6 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                 measured,
                 information,
             } => {
-                let b = index[&(false, e.to)];
-                uf.union(a, b);
-                has_edge[a] = true;
-                has_edge[b] = true;
                 let noise = NoiseModel::from_information(DMatrix::from_column_slice(
                     2,
                     2,

@@ -159,13 +159,7 @@ impl Values {
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
             let b = base.get_dyn(key).ok_or(FactorError::MissingVariable(key))?;
-            let d = b.dim();
-            let slice = delta
-                .get(off..off + d)
-                .ok_or(FactorError::DimensionMismatch {
-                    expected: off + d,
-                    got: delta.len(),
-                })?;
+            let slice = tangent_slice(delta, off, b.dim())?;
             let done = match self.find(key) {
                 Ok(i) => self.vars[i].assign_retracted(b, slice),
                 Err(_) => false,
@@ -186,15 +180,19 @@ impl Values {
     ) -> Result<(), FactorError> {
         for (key, off) in layout {
             let v = self.slot_mut(key)?;
-            let d = v.dim();
-            let slice = delta
-                .get(off..off + d)
-                .ok_or(FactorError::DimensionMismatch {
-                    expected: off + d,
-                    got: delta.len(),
-                })?;
+            let slice = tangent_slice(delta, off, v.dim())?;
             v.retract_in_place(slice);
         }
         Ok(())
     }
+}
+
+/// `delta[off..off + dim]`, or an error naming the length needed.
+fn tangent_slice(delta: &[f64], off: usize, dim: usize) -> Result<&[f64], FactorError> {
+    delta
+        .get(off..off + dim)
+        .ok_or(FactorError::DimensionMismatch {
+            expected: off + dim,
+            got: delta.len(),
+        })
 }

@@ -1,4 +1,4 @@
-//! Planar geometry: rotations, rigid motions, points and infinite lines.
+//! Planar geometry: rotations, rigid motions, points, infinite lines and laser scans.
 //!
 //! Every type is a manifold with a retraction `x ⊕ δ` and its inverse `local`, and the groups
 //! ([`Rot2`], [`Pose2`], [`Point2`] under addition) implement [`LieGroup`]. Jacobians follow one
@@ -19,11 +19,13 @@ mod line2;
 mod point2;
 mod pose2;
 mod rot2;
+mod scan;
 
 pub use line2::Line2;
 pub use point2::Point2;
 pub use pose2::Pose2;
 pub use rot2::Rot2;
+pub use scan::LaserScan;
 
 use nalgebra::DVector;
 

@@ -1,7 +1,10 @@
 //! Checks for plugin authors: numerical Jacobians and the laws every group and variable must obey.
 //!
 //! Each check returns `Err(description)` rather than panicking, so it can be used in tests
-//! (`check_…(…).unwrap()`) and in runtime self-checks alike.
+//! (`check_…(…).unwrap()`) and in runtime self-checks alike. [`scan`] simulates laser scans of a
+//! known room, for testing scan matchers against a known displacement and a known noise.
+
+pub mod scan;
 
 use crate::{Factor, LieGroup, LinearizedFactor, Values, Variable};
 use nalgebra::{DMatrix, DVector};

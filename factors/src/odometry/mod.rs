@@ -1,0 +1,1 @@
+//! Odometry: relative motion between keyframes with a covariance from a motion model.

@@ -1,0 +1,183 @@
+//! Point-to-line ICP with outlier rejection and a closed-form covariance (see the
+//! [module docs](super)).
+
+use super::{
+    perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError, ScanMatcher,
+};
+use crate::{Pose2, Rot2};
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+/// Parameters of [`PointToLineIcp`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct IcpParams {
+    pub matching: MatchParams,
+    /// Pairs whose point-to-line error exceeds this many robust standard deviations
+    /// (1.4826 × the median absolute error) are rejected ...
+    pub outlier_sigmas: f64,
+    /// ... but never those within this distance of their line (metres), so a perfect match does not
+    /// reject its own inliers.
+    pub outlier_floor: f64,
+}
+
+impl Default for IcpParams {
+    fn default() -> Self {
+        IcpParams {
+            matching: MatchParams::default(),
+            outlier_sigmas: 3.0,
+            outlier_floor: 0.02,
+        }
+    }
+}
+
+/// Point-to-line ICP: Gauss-Newton on the distances of the current points to the reference scan's
+/// local lines, correspondences from a kd-tree.
+#[derive(Clone, Debug, Default)]
+pub struct PointToLineIcp {
+    params: IcpParams,
+}
+
+struct Pair {
+    /// Residual `nᵀ (q + p − u^ref)`.
+    e: f64,
+    /// `∂e/∂(p, φ)`.
+    a: Vector3<f64>,
+    /// Variance of `e` from the sensor noise of both points.
+    v: f64,
+}
+
+impl PointToLineIcp {
+    pub fn try_new(params: IcpParams) -> Result<Self, ScanMatchError> {
+        params.matching.validate()?;
+        if !(params.outlier_sigmas > 0.0 && params.outlier_floor >= 0.0) {
+            return Err(ScanMatchError::InvalidParameter(
+                "outlier_sigmas must be positive and outlier_floor non-negative".into(),
+            ));
+        }
+        Ok(PointToLineIcp { params })
+    }
+    pub fn params(&self) -> &IcpParams {
+        &self.params
+    }
+
+    fn pairs(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        rot: &Rot2,
+        p: &Vector2<f64>,
+        gate: f64,
+        out: &mut Vec<Pair>,
+    ) {
+        out.clear();
+        let r = rot.matrix();
+        let g2 = gate * gate;
+        for k in 0..current.len() {
+            let q = r * current.point(k);
+            let (m, d2) = reference.nearest(&(q + p));
+            if d2 > g2 {
+                continue;
+            }
+            let Some(s) = reference.surface(m) else {
+                continue;
+            };
+            let n = s.normal;
+            let e = n.dot(&(q + p - reference.point(m)));
+            let cov = reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose();
+            let v = n.dot(&(cov * n));
+            if !(v > 0.0) {
+                continue;
+            }
+            out.push(Pair {
+                e,
+                a: Vector3::new(n.x, n.y, n.dot(&perp(&q))),
+                v,
+            });
+        }
+        // Reject pairs far off their line relative to the robust scale of all errors.
+        if out.len() >= 3 {
+            let mut abs: Vec<f64> = out.iter().map(|pr| pr.e.abs()).collect();
+            let mid = abs.len() / 2;
+            let (_, median, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
+            let limit = (self.params.outlier_sigmas * 1.4826 * *median).max(self.params.outlier_floor);
+            out.retain(|pr| pr.e.abs() <= limit);
+        }
+    }
+
+    fn normal_equations(pairs: &[Pair]) -> (Matrix3<f64>, Vector3<f64>, f64) {
+        let mut h = Matrix3::zeros();
+        let mut g = Vector3::zeros();
+        let mut cost = 0.0;
+        for pr in pairs {
+            let w = 1.0 / pr.v;
+            h += pr.a * pr.a.transpose() * w;
+            g += pr.a * (pr.e * w);
+            cost += pr.e * pr.e * w;
+        }
+        (h, g, cost)
+    }
+}
+
+impl ScanMatcher for PointToLineIcp {
+    fn match_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        let mp = &self.params.matching;
+        let mut p = initial.t;
+        let mut phi = initial.theta();
+        let mut pairs = Vec::with_capacity(current.len());
+        let mut converged = false;
+        let mut iterations = 0;
+        let too_few = |n: usize| ScanMatchError::TooFewCorrespondences {
+            found: n,
+            required: mp.min_correspondences,
+        };
+        for it in 0..mp.max_iterations {
+            iterations = it + 1;
+            let gate = mp.gate(it);
+            self.pairs(reference, current, &Rot2::from_angle(phi), &p, gate, &mut pairs);
+            if pairs.len() < mp.min_correspondences {
+                return Err(too_few(pairs.len()));
+            }
+            let (h, g, _) = Self::normal_equations(&pairs);
+            let Some(step) = h.cholesky().map(|c| -c.solve(&g)) else {
+                let e = h.symmetric_eigen().eigenvalues;
+                return Err(ScanMatchError::Degenerate([e[0], e[1], e[2]]));
+            };
+            let dphi = step.z.clamp(-0.5, 0.5);
+            p += Vector2::new(step.x, step.y);
+            phi += dphi;
+            if gate <= mp.final_gate
+                && step.xy().norm() < mp.translation_tolerance
+                && dphi.abs() < mp.rotation_tolerance
+            {
+                converged = true;
+                break;
+            }
+        }
+        self.pairs(
+            reference,
+            current,
+            &Rot2::from_angle(phi),
+            &p,
+            mp.final_gate,
+            &mut pairs,
+        );
+        if pairs.len() < mp.min_correspondences {
+            return Err(too_few(pairs.len()));
+        }
+        let (info, _, cost) = Self::normal_equations(&pairs);
+        let covariance = pose_covariance(&info, phi)?;
+        Ok(MatchResult {
+            delta: Pose2::new(p.x, p.y, phi),
+            covariance,
+            cost,
+            correspondences: pairs.len(),
+            overlap: pairs.len() as f64 / current.len() as f64,
+            iterations,
+            converged,
+        })
+    }
+}

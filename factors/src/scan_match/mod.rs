@@ -1,0 +1,246 @@
+//! Scan matching: the displacement between two laser scans, with its covariance.
+//!
+//! A matcher estimates the rigid motion `g = (p, φ)` that carries the *current* scan's points into
+//! the *reference* scan's frame, `u^ref ≈ R(φ) u^cur + p`. As a [`Pose2`] this is the pose of the
+//! current sensor frame in the reference sensor frame, `delta = x_ref⁻¹ · x_cur`, and its covariance
+//! is returned in the right-perturbation tangent of `delta` (`delta_true = delta · Exp(ε)`), the
+//! convention of [`BetweenFactor`](crate::BetweenFactor), so a [`ScanMatchFactor`] takes it as is.
+//!
+//! ## Noise of one reading
+//!
+//! A reading at range `d` and bearing `θ`, with range noise `σ_d` and bearing noise `σ_θ`, has the
+//! point covariance (its first-order propagation through `u = d (cos θ, sin θ)`)
+//!
+//! ```text
+//! NP = σ_d² b bᵀ + d² σ_θ² b⊥ b⊥ᵀ,     b = (cos θ, sin θ),  b⊥ = (−sin θ, cos θ).
+//! ```
+//!
+//! ## Weighted scan matching (Pfister et al.), [`Wlsm`]
+//!
+//! Each current point `u_k^j` is paired with the nearest reference point `u_k^i`. The pair's error
+//! `ε_k = u_k^i − R u_k^j − p` has the covariance
+//!
+//! ```text
+//! P_k = NP_k^i + R NP_k^j Rᵀ + CP_k,
+//! ```
+//!
+//! whose last term is the *correspondence error*: the two scans sample a surface at different
+//! places, so the reference sample nearest to the true correspondent lies up to half a beam spacing
+//! away along the surface. With incidence angle `α` (from a local line fit, [`Surface`]) and
+//! angular step `β`, the neighbouring samples of a beam at range `l` lie `s± = l sin β / sin(α ∓ β)`
+//! away along the tangent `t` (law of sines). Taking the error uniform on `[−s₋/2, s₊/2]`,
+//!
+//! ```text
+//! CP_k = E[μ²] t tᵀ,    E[μ²] = (h₊³ + h₋³) / (3 (h₊ + h₋)),   h± = s±/2.
+//! ```
+//!
+//! The maximum-likelihood displacement minimises `Σ ε_kᵀ P_k⁻¹ ε_k`. For a fixed rotation the
+//! position has the closed form `p̂ = (Σ P_k⁻¹)⁻¹ Σ P_k⁻¹ (u_k^i − R u_k^j)`; the rotation then moves by
+//! the series-expansion (one Newton) step
+//!
+//! ```text
+//! δφ = Σ e_kᵀ P_k⁻¹ J q_k / Σ q_kᵀ Jᵀ P_k⁻¹ J q_k,   q_k = R u_k^j,  e_k = u_k^i − p̂ − q_k,
+//! J = [[0, −1], [1, 0]],
+//! ```
+//!
+//! and pairs and covariances are formed again, until the step vanishes. The displacement's
+//! covariance is the inverse Fisher information `(Σ A_kᵀ P_k⁻¹ A_k)⁻¹`, `A_k = [I  J q_k]`. The
+//! *unweighted* variant (`P_k = I`, the classical closed-form point-to-point matcher) scales the
+//! same expression by the residual variance.
+//!
+//! ## Point-to-line ICP, [`PointToLineIcp`]
+//!
+//! Each current point is paired with the nearest reference point (a kd-tree) and measured along that
+//! point's surface normal `n`: `e_k = nᵀ (R u_k^j + p − u_k^i)`, with variance
+//! `v_k = nᵀ (NP_k^i + R NP_k^j Rᵀ) n`. Gauss-Newton steps solve `(Σ a aᵀ / v) δ = −Σ a e / v`,
+//! `a_k = (n, nᵀ J q_k)`; pairs farther than a shrinking gate, or whose error exceeds a multiple of
+//! the robust (median-absolute-deviation) scale, are rejected. The covariance is the closed form
+//! `(Σ a_k a_kᵀ / v_k)⁻¹` at the solution.
+
+mod factor;
+mod icp;
+mod prepared;
+mod wlsm;
+
+pub use factor::ScanMatchFactor;
+pub use icp::{IcpParams, PointToLineIcp};
+pub use prepared::{PreparedScan, Surface, SurfaceParams};
+pub use wlsm::{Wlsm, WlsmParams};
+
+
+use crate::Pose2;
+use nalgebra::{Matrix2, Matrix3, Vector2};
+
+/// Range and bearing noise of a laser range finder (standard deviations).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RangeBearingNoise {
+    /// Range noise σ_d (metres).
+    pub sigma_range: f64,
+    /// Bearing noise σ_θ (radians).
+    pub sigma_bearing: f64,
+}
+
+impl Default for RangeBearingNoise {
+    /// A SICK LMS-class scanner: 1 cm in range, 0.1° in bearing.
+    fn default() -> Self {
+        RangeBearingNoise {
+            sigma_range: 0.01,
+            sigma_bearing: 0.1f64.to_radians(),
+        }
+    }
+}
+
+impl RangeBearingNoise {
+    pub fn try_new(sigma_range: f64, sigma_bearing: f64) -> Result<Self, ScanMatchError> {
+        if !(sigma_range > 0.0 && sigma_range.is_finite())
+            || !(sigma_bearing >= 0.0 && sigma_bearing.is_finite())
+        {
+            return Err(ScanMatchError::InvalidParameter(format!(
+                "range noise must be positive and bearing noise non-negative, got {sigma_range}, {sigma_bearing}"
+            )));
+        }
+        Ok(RangeBearingNoise {
+            sigma_range,
+            sigma_bearing,
+        })
+    }
+
+    /// `NP`: the covariance of the point of a reading at range `d`, bearing `theta`.
+    pub fn point_covariance(&self, d: f64, theta: f64) -> Matrix2<f64> {
+        let (s, c) = theta.sin_cos();
+        let b = Vector2::new(c, s);
+        let bp = Vector2::new(-s, c);
+        let (vr, vb) = (
+            self.sigma_range * self.sigma_range,
+            d * d * self.sigma_bearing * self.sigma_bearing,
+        );
+        b * b.transpose() * vr + bp * bp.transpose() * vb
+    }
+}
+
+/// What the matchers share: iterations, the correspondence gate, convergence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatchParams {
+    pub max_iterations: usize,
+    /// Correspondence gate at the first iteration (metres): pairs farther apart are not used.
+    pub initial_gate: f64,
+    /// The gate shrinks by this factor each iteration ...
+    pub gate_shrink: f64,
+    /// ... down to this (metres).
+    pub final_gate: f64,
+    /// Fewer pairs than this and the match fails.
+    pub min_correspondences: usize,
+    /// Converged when a step moves less than this (metres) ...
+    pub translation_tolerance: f64,
+    /// ... and turns less than this (radians), with the gate at its final size.
+    pub rotation_tolerance: f64,
+}
+
+impl Default for MatchParams {
+    fn default() -> Self {
+        MatchParams {
+            max_iterations: 60,
+            initial_gate: 1.5,
+            gate_shrink: 0.85,
+            final_gate: 0.25,
+            min_correspondences: 12,
+            translation_tolerance: 1e-5,
+            rotation_tolerance: 1e-6,
+        }
+    }
+}
+
+impl MatchParams {
+    pub(crate) fn validate(&self) -> Result<(), ScanMatchError> {
+        let ok = self.max_iterations > 0
+            && self.initial_gate > 0.0
+            && self.final_gate > 0.0
+            && self.final_gate <= self.initial_gate
+            && self.gate_shrink > 0.0
+            && self.gate_shrink <= 1.0
+            && self.translation_tolerance > 0.0
+            && self.rotation_tolerance > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(ScanMatchError::InvalidParameter(format!(
+                "match parameters out of range: {self:?}"
+            )))
+        }
+    }
+    pub(crate) fn gate(&self, iteration: usize) -> f64 {
+        (self.initial_gate * self.gate_shrink.powi(iteration as i32)).max(self.final_gate)
+    }
+}
+
+/// The outcome of a match.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatchResult {
+    /// Pose of the current sensor frame in the reference sensor frame.
+    pub delta: Pose2,
+    /// Covariance of `delta` in its right-perturbation tangent `(v_x, v_y, ω)`.
+    pub covariance: Matrix3<f64>,
+    /// The matcher's cost at the solution (its weighted squared errors over the final pairs).
+    pub cost: f64,
+    /// Pairs used at the solution.
+    pub correspondences: usize,
+    /// Pairs used over the current scan's points.
+    pub overlap: f64,
+    pub iterations: usize,
+    /// The step vanished before `max_iterations`.
+    pub converged: bool,
+}
+
+/// A scan matcher (object safe).
+pub trait ScanMatcher: Send + Sync {
+    /// Estimate the pose of `current`'s frame in `reference`'s frame, starting from `initial`.
+    fn match_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError>;
+}
+
+/// What can go wrong in scan matching.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScanMatchError {
+    #[error("scan has {valid} valid readings, at least {required} are needed")]
+    TooFewPoints { valid: usize, required: usize },
+    #[error("only {found} correspondences between the scans, at least {required} are needed")]
+    TooFewCorrespondences { found: usize, required: usize },
+    /// The pairs leave a direction unconstrained (a corridor, a single wall).
+    #[error("scan geometry leaves the displacement unconstrained (information eigenvalues {0:?})")]
+    Degenerate([f64; 3]),
+    #[error("invalid parameter: {0}")]
+    InvalidParameter(String),
+}
+
+/// `J = [[0, −1], [1, 0]]`, the derivative of a rotation at the identity: `J q = (−q_y, q_x)`.
+#[inline]
+pub(crate) fn perp(q: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(-q.y, q.x)
+}
+
+/// The covariance of `(p, φ)` from its information, mapped into the right tangent of the pose
+/// (`dp = R v`): `Σ_ξ = M H⁻¹ Mᵀ`, `M = diag(Rᵀ, 1)`.
+pub(crate) fn pose_covariance(
+    information: &Matrix3<f64>,
+    phi: f64,
+) -> Result<Matrix3<f64>, ScanMatchError> {
+    let eig = information.symmetric_eigen();
+    let mut ev = [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]];
+    ev.sort_by(f64::total_cmp);
+    let scale = ev[2].abs().max(f64::MIN_POSITIVE);
+    if !(ev[0] > 1e-10 * scale) || !ev.iter().all(|e| e.is_finite()) {
+        return Err(ScanMatchError::Degenerate(ev));
+    }
+    let cov = information
+        .try_inverse()
+        .ok_or(ScanMatchError::Degenerate(ev))?;
+    let (s, c) = phi.sin_cos();
+    let m = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+    let out = m * cov * m.transpose();
+    Ok((out + out.transpose()) * 0.5)
+}

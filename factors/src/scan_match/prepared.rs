@@ -1,0 +1,225 @@
+//! A scan made ready for matching: its valid points, a local line fit at each point (tangent,
+//! normal, incidence angle), each point's sensor-noise covariance, and a kd-tree over the points.
+//!
+//! Both matchers use the same preparation, so a keyframe's scan is prepared once and matched
+//! against its neighbours as often as needed.
+
+use super::{RangeBearingNoise, ScanMatchError};
+use crate::{LaserScan, Point2};
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
+use nalgebra::{Matrix2, Vector2};
+
+/// How the local line fit around each point is made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceParams {
+    /// Neighbours taken on each side of a point, in beam order (the fit uses up to `2w + 1` points).
+    pub half_window: usize,
+    /// Neighbours farther than this from the point (metres) are left out of its fit: they lie on
+    /// another surface.
+    pub max_neighbor_distance: f64,
+    /// A fit whose points scatter more than this (RMS distance to the line, metres) is not a line
+    /// (a corner, clutter): the point gets no tangent.
+    pub max_fit_rms: f64,
+}
+
+impl Default for SurfaceParams {
+    fn default() -> Self {
+        SurfaceParams {
+            half_window: 3,
+            max_neighbor_distance: 0.3,
+            max_fit_rms: 0.03,
+        }
+    }
+}
+
+/// The local surface at a point, from a line fit through its neighbours.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surface {
+    /// Unit tangent of the fitted line.
+    pub tangent: Vector2<f64>,
+    /// Unit normal, pointing towards the sensor.
+    pub normal: Vector2<f64>,
+    /// Incidence angle `α ∈ (0, π/2]` between the beam and the surface (`π/2`: the beam hits the
+    /// surface head-on).
+    pub incidence: f64,
+}
+
+/// A scan ready for matching.
+pub struct PreparedScan {
+    points: Vec<Point2>,
+    ranges: Vec<f64>,
+    bearings: Vec<f64>,
+    surfaces: Vec<Option<Surface>>,
+    noise_cov: Vec<Matrix2<f64>>,
+    segments: Vec<u32>,
+    angular_step: f64,
+    tree: ImmutableKdTree<f64, u32, 2, 32>,
+}
+
+impl PreparedScan {
+    /// Prepare the valid beams of `scan`. Fails when fewer than `min_points` beams are valid.
+    pub fn try_new(
+        scan: &LaserScan,
+        noise: &RangeBearingNoise,
+        surface: &SurfaceParams,
+        min_points: usize,
+    ) -> Result<Self, ScanMatchError> {
+        let valid = scan.valid_points();
+        let min_points = min_points.max(3);
+        if valid.len() < min_points {
+            return Err(ScanMatchError::TooFewPoints {
+                valid: valid.len(),
+                required: min_points,
+            });
+        }
+        let points: Vec<Point2> = valid.iter().map(|v| v.1).collect();
+        let ranges: Vec<f64> = valid.iter().map(|v| scan.ranges()[v.0]).collect();
+        let bearings: Vec<f64> = valid.iter().map(|v| scan.angles()[v.0]).collect();
+        let angular_step = median_step(scan.angles());
+        let surfaces = (0..points.len())
+            .map(|k| fit_surface(&points, k, surface))
+            .collect();
+        let noise_cov = ranges
+            .iter()
+            .zip(&bearings)
+            .map(|(&r, &b)| noise.point_covariance(r, b))
+            .collect();
+        // Runs of neighbouring points (no gap wider than the fit's neighbour distance).
+        let mut segments = Vec::with_capacity(points.len());
+        let mut id = 0u32;
+        for k in 0..points.len() {
+            if k > 0 && (points[k] - points[k - 1]).norm() > surface.max_neighbor_distance {
+                id += 1;
+            }
+            segments.push(id);
+        }
+        let coords: Vec<[f64; 2]> = points.iter().map(|p| [p.x, p.y]).collect();
+        Ok(PreparedScan {
+            tree: ImmutableKdTree::new_from_slice(&coords),
+            points,
+            ranges,
+            bearings,
+            surfaces,
+            noise_cov,
+            segments,
+            angular_step,
+        })
+    }
+
+    /// Number of (valid) points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+    pub fn points(&self) -> &[Point2] {
+        &self.points
+    }
+    pub fn point(&self, k: usize) -> &Point2 {
+        &self.points[k]
+    }
+    pub fn range(&self, k: usize) -> f64 {
+        self.ranges[k]
+    }
+    pub fn bearing(&self, k: usize) -> f64 {
+        self.bearings[k]
+    }
+    /// The local surface at point `k`, if its neighbours fit a line.
+    pub fn surface(&self, k: usize) -> Option<&Surface> {
+        self.surfaces[k].as_ref()
+    }
+    /// Sensor-noise covariance of point `k` (sensor frame).
+    pub fn noise_covariance(&self, k: usize) -> &Matrix2<f64> {
+        &self.noise_cov[k]
+    }
+    /// The run of neighbouring points (one surface, seen without a gap) that point `k` belongs to;
+    /// runs are numbered in beam order.
+    pub fn segment(&self, k: usize) -> u32 {
+        self.segments[k]
+    }
+    /// Angle between neighbouring beams (the median spacing of the scan's bearings).
+    pub fn angular_step(&self) -> f64 {
+        self.angular_step
+    }
+    /// Index and squared distance of the point nearest to `q`.
+    #[inline]
+    pub fn nearest(&self, q: &Point2) -> (usize, f64) {
+        let n = self.tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y]);
+        (n.item as usize, n.distance)
+    }
+}
+
+fn median_step(angles: &[f64]) -> f64 {
+    let mut steps: Vec<f64> = angles
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .filter(|s| *s > 0.0)
+        .collect();
+    if steps.is_empty() {
+        return 0.0;
+    }
+    steps.sort_by(f64::total_cmp);
+    steps[steps.len() / 2]
+}
+
+/// Total least-squares line through the neighbours of point `k` (principal axis of their scatter).
+fn fit_surface(points: &[Point2], k: usize, params: &SurfaceParams) -> Option<Surface> {
+    let p = points[k];
+    let lo = k.saturating_sub(params.half_window);
+    let hi = (k + params.half_window + 1).min(points.len());
+    let max_d2 = params.max_neighbor_distance * params.max_neighbor_distance;
+    // Walk outwards from k and stop at the first gap on each side, so the fit stays on one surface.
+    let mut members = vec![p];
+    for side in [-1isize, 1] {
+        let mut prev = p;
+        let mut idx = k as isize + side;
+        while idx >= lo as isize && idx < hi as isize {
+            let q = points[idx as usize];
+            if (q - prev).norm_squared() > max_d2 {
+                break;
+            }
+            members.push(q);
+            prev = q;
+            idx += side;
+        }
+    }
+    if members.len() < 3 {
+        return None;
+    }
+    let n = members.len() as f64;
+    let mean = members.iter().fold(Vector2::zeros(), |a, q| a + q) / n;
+    let mut s = Matrix2::zeros();
+    for q in &members {
+        let d = q - mean;
+        s += d * d.transpose();
+    }
+    s /= n;
+    let eig = s.symmetric_eigen();
+    let (i_min, i_max) = if eig.eigenvalues[0] <= eig.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let rms = eig.eigenvalues[i_min].max(0.0).sqrt();
+    if rms > params.max_fit_rms || eig.eigenvalues[i_max] <= 0.0 {
+        return None;
+    }
+    let tangent: Vector2<f64> = eig.eigenvectors.column(i_max).into_owned().normalize();
+    let mut normal = Vector2::new(-tangent.y, tangent.x);
+    if normal.dot(&p) > 0.0 {
+        normal = -normal;
+    }
+    let r = p.norm();
+    if r <= 0.0 {
+        return None;
+    }
+    // cos(π/2 − α) = |n · b|: the beam along the normal hits head-on.
+    let incidence = (normal.dot(&p).abs() / r).clamp(0.0, 1.0).asin();
+    Some(Surface {
+        tangent,
+        normal,
+        incidence,
+    })
+}

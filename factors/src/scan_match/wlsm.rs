@@ -1,0 +1,292 @@
+//! Pfister's weighted scan matching (see the [module docs](super) for the equations).
+
+use super::{
+    perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError, ScanMatcher,
+};
+use crate::{Pose2, Rot2};
+use nalgebra::{Matrix2, Matrix3, Vector2};
+
+/// Parameters of [`Wlsm`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct WlsmParams {
+    pub matching: MatchParams,
+    /// Weight each pair by its covariance `P_k` (Pfister's method); `false` gives the classical
+    /// unweighted closed-form matcher (`P_k = I`), the baseline it is compared with.
+    pub weighted: bool,
+    /// Along-surface spacings `s±` are capped here (metres): at grazing incidence they grow
+    /// without bound.
+    pub max_spacing: f64,
+    /// Pairs whose squared Mahalanobis error `εᵀ P⁻¹ ε` exceeds this threshold, scaled up while the
+    /// scans are still misaligned (by the median error over its value for a χ²₂ variable), are
+    /// rejected: a pair across an occlusion edge or a moving object is no sample of one surface.
+    pub outlier_chi2: f64,
+    /// While the correspondence gate is still shrinking, the pose is off by up to the gate, so the
+    /// nearest sample is not yet the correspondent: the along-surface variance is raised by
+    /// `(annealing · (gate − final_gate))²`, which vanishes once the gate reaches its final size.
+    /// Zero turns this off (the matcher then creeps along walls, like point-to-point ICP).
+    pub annealing: f64,
+    /// Neighbouring pairs on one surface share their sampling offset, so their correspondence
+    /// errors are correlated rather than independent. With this set, the covariance of the result
+    /// treats them as fully correlated within each run of neighbouring reference points: each pair's
+    /// `CP_k` is multiplied by the number of pairs in its run, so a run contributes the
+    /// along-surface information of one pair. Off, the pairs count as independent (Pfister's
+    /// formula as written), which makes the covariance overconfident.
+    pub correlated_correspondence: bool,
+}
+
+impl Default for WlsmParams {
+    fn default() -> Self {
+        WlsmParams {
+            matching: MatchParams::default(),
+            weighted: true,
+            max_spacing: 1.0,
+            outlier_chi2: 9.21,
+            annealing: 0.5,
+            correlated_correspondence: true,
+        }
+    }
+}
+
+/// Weighted (or unweighted) point-to-point scan matching with closed-form position and
+/// series-expansion orientation updates.
+#[derive(Clone, Debug, Default)]
+pub struct Wlsm {
+    params: WlsmParams,
+}
+
+struct Pair {
+    reference: Vector2<f64>,
+    /// `q = R u^cur`.
+    q: Vector2<f64>,
+    /// `P_k⁻¹`.
+    w: Matrix2<f64>,
+    /// `εᵀ P_k⁻¹ ε` at the pose the pair was formed.
+    m: f64,
+    /// The reference point's run of neighbours.
+    segment: u32,
+    /// `NP^i + R NP^j Rᵀ` and `CP` (weighted mode only).
+    noise: Matrix2<f64>,
+    correspondence: Matrix2<f64>,
+}
+
+impl Wlsm {
+    pub fn try_new(params: WlsmParams) -> Result<Self, ScanMatchError> {
+        params.matching.validate()?;
+        if !(params.max_spacing > 0.0) || !(params.outlier_chi2 > 0.0) {
+            return Err(ScanMatchError::InvalidParameter(
+                "max_spacing and outlier_chi2 must be positive".into(),
+            ));
+        }
+        Ok(Wlsm { params })
+    }
+    pub fn params(&self) -> &WlsmParams {
+        &self.params
+    }
+
+    /// `CP_k`: the correspondence-error covariance at reference point `m`.
+    fn correspondence_covariance(
+        &self,
+        reference: &PreparedScan,
+        m: usize,
+        misalignment: f64,
+    ) -> Matrix2<f64> {
+        let l = reference.range(m);
+        let beta = reference.angular_step();
+        let cap = self.params.max_spacing;
+        match reference.surface(m) {
+            Some(s) => {
+                let spacing = |a: f64| {
+                    let den = a.sin();
+                    if den <= 0.0 {
+                        cap
+                    } else {
+                        (l * beta.sin() / den).min(cap)
+                    }
+                };
+                let hp = 0.5 * spacing(s.incidence - beta);
+                let hm = 0.5 * spacing(s.incidence + beta);
+                let e2 = (hp.powi(3) + hm.powi(3)) / (3.0 * (hp + hm)) + misalignment * misalignment;
+                s.tangent * s.tangent.transpose() * e2
+            }
+            // No line through the point: the correspondent is somewhere within half a beam
+            // spacing, in no known direction.
+            None => {
+                let h = (0.5 * l * beta).min(0.5 * cap);
+                Matrix2::identity() * (h * h / 3.0 + misalignment * misalignment)
+            }
+        }
+    }
+
+    fn pairs(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        rot: &Rot2,
+        p: &Vector2<f64>,
+        gate: f64,
+        out: &mut Vec<Pair>,
+    ) {
+        out.clear();
+        let r = rot.matrix();
+        let g2 = gate * gate;
+        let final_gate = self.params.matching.final_gate;
+        let misalignment = self.params.annealing * (gate - final_gate).max(0.0);
+        for k in 0..current.len() {
+            let q = r * current.point(k);
+            let (m, d2) = reference.nearest(&(q + p));
+            if d2 > g2 {
+                continue;
+            }
+            let (noise, correspondence) = if self.params.weighted {
+                (
+                    reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose(),
+                    self.correspondence_covariance(reference, m, misalignment),
+                )
+            } else {
+                (Matrix2::identity(), Matrix2::zeros())
+            };
+            let Some(w) = (noise + correspondence).try_inverse() else {
+                continue;
+            };
+            let e = reference.point(m) - q - p;
+            out.push(Pair {
+                reference: *reference.point(m),
+                q,
+                w,
+                m: e.dot(&(w * e)),
+                segment: reference.segment(m),
+                noise,
+                correspondence,
+            });
+        }
+        // Outliers are told apart once the scans are aligned to within the final gate.
+        if out.len() >= 3 && self.params.outlier_chi2.is_finite() && gate <= final_gate {
+            let mut ms: Vec<f64> = out.iter().map(|pr| pr.m).collect();
+            let mid = ms.len() / 2;
+            let (_, median, _) = ms.select_nth_unstable_by(mid, f64::total_cmp);
+            // The median of a χ²₂ variable is 2 ln 2.
+            let limit = self.params.outlier_chi2 * (*median / (2.0 * std::f64::consts::LN_2)).max(1.0);
+            out.retain(|pr| pr.m <= limit);
+        }
+    }
+}
+
+impl ScanMatcher for Wlsm {
+    fn match_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        let mp = &self.params.matching;
+        let mut p = initial.t;
+        let mut phi = initial.theta();
+        let mut pairs = Vec::with_capacity(current.len());
+        let mut converged = false;
+        let mut iterations = 0;
+        for it in 0..mp.max_iterations {
+            iterations = it + 1;
+            let gate = mp.gate(it);
+            let rot = Rot2::from_angle(phi);
+            self.pairs(reference, current, &rot, &p, gate, &mut pairs);
+            if pairs.len() < mp.min_correspondences {
+                return Err(ScanMatchError::TooFewCorrespondences {
+                    found: pairs.len(),
+                    required: mp.min_correspondences,
+                });
+            }
+            // Closed-form position for the current rotation.
+            let mut sw = Matrix2::zeros();
+            let mut swb = Vector2::zeros();
+            for pr in &pairs {
+                sw += pr.w;
+                swb += pr.w * (pr.reference - pr.q);
+            }
+            let Some(p_new) = sw.try_inverse().map(|m| m * swb) else {
+                return Err(ScanMatchError::Degenerate([0.0; 3]));
+            };
+            // Series-expansion orientation step about the new position. The position follows the
+            // rotation (it is re-solved in closed form), so the curvature is that of the reduced
+            // cost: `Σ qᵀJᵀWJq − bᵀ (ΣW)⁻¹ b`, `b = Σ W J q`.
+            let (mut num, mut den) = (0.0, 0.0);
+            let mut b = Vector2::zeros();
+            for pr in &pairs {
+                let jq = perp(&pr.q);
+                let e = pr.reference - p_new - pr.q;
+                let wjq = pr.w * jq;
+                num += e.dot(&wjq);
+                den += jq.dot(&wjq);
+                b += wjq;
+            }
+            if let Some(inv) = sw.try_inverse() {
+                den -= b.dot(&(inv * b));
+            }
+            let dphi = if den > 0.0 {
+                (num / den).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
+            let dp = (p_new - p).norm();
+            p = p_new;
+            phi += dphi;
+            if gate <= mp.final_gate
+                && dp < mp.translation_tolerance
+                && dphi.abs() < mp.rotation_tolerance
+            {
+                converged = true;
+                break;
+            }
+        }
+        // Information at the solution, from the final pairs.
+        let rot = Rot2::from_angle(phi);
+        self.pairs(reference, current, &rot, &p, mp.final_gate, &mut pairs);
+        if pairs.len() < mp.min_correspondences {
+            return Err(ScanMatchError::TooFewCorrespondences {
+                found: pairs.len(),
+                required: mp.min_correspondences,
+            });
+        }
+        if self.params.weighted && self.params.correlated_correspondence {
+            let mut runs = std::collections::BTreeMap::<u32, f64>::new();
+            for pr in &pairs {
+                *runs.entry(pr.segment).or_default() += 1.0;
+            }
+            for pr in &mut pairs {
+                let n = runs[&pr.segment];
+                if let Some(w) = (pr.noise + pr.correspondence * n).try_inverse() {
+                    pr.w = w;
+                }
+            }
+        }
+        let mut info = Matrix3::zeros();
+        let mut cost = 0.0;
+        for pr in &pairs {
+            let e = pr.reference - p - pr.q;
+            cost += e.dot(&(pr.w * e));
+            let jq = perp(&pr.q);
+            // A = [I  Jq] (the derivative of R u + p); AᵀWA block by block.
+            let wjq = pr.w * jq;
+            let mut a = Matrix3::zeros();
+            a.fixed_view_mut::<2, 2>(0, 0).copy_from(&pr.w);
+            a.fixed_view_mut::<2, 1>(0, 2).copy_from(&wjq);
+            a.fixed_view_mut::<1, 2>(2, 0).copy_from(&wjq.transpose());
+            a[(2, 2)] = jq.dot(&wjq);
+            info += a;
+        }
+        if !self.params.weighted {
+            // Unit weights: the residual variance per coordinate sets the scale.
+            let dof = (2 * pairs.len()).saturating_sub(3).max(1) as f64;
+            info /= (cost / dof).max(f64::MIN_POSITIVE);
+        }
+        let covariance = pose_covariance(&info, phi)?;
+        Ok(MatchResult {
+            delta: Pose2::new(p.x, p.y, phi),
+            covariance,
+            cost,
+            correspondences: pairs.len(),
+            overlap: pairs.len() as f64 / current.len() as f64,
+            iterations,
+            converged,
+        })
+    }
+}

@@ -1,0 +1,154 @@
+//! Simulated laser scans of a known room: exact ray casting plus Gaussian range and bearing noise
+//! from a small seeded generator, so tests and benchmarks are reproducible.
+
+use crate::{LaserScan, Point2, Pose2};
+
+/// A room made of wall segments.
+#[derive(Clone, Debug)]
+pub struct Room {
+    pub walls: Vec<(Point2, Point2)>,
+}
+
+impl Room {
+    /// A 12 m × 8 m room with an L-shaped alcove, two pillars and a slanted cabinet: enough
+    /// structure in every direction for the displacement to be observable from anywhere inside.
+    pub fn office() -> Room {
+        let p = Point2::new;
+        let mut walls = Vec::new();
+        let mut poly = |pts: &[Point2]| {
+            for i in 0..pts.len() {
+                walls.push((pts[i], pts[(i + 1) % pts.len()]));
+            }
+        };
+        poly(&[
+            p(-6.0, -4.0),
+            p(6.0, -4.0),
+            p(6.0, 1.5),
+            p(4.5, 1.5),
+            p(4.5, 4.0),
+            p(-6.0, 4.0),
+        ]);
+        poly(&[p(-2.0, 1.0), p(-1.4, 1.0), p(-1.4, 1.6), p(-2.0, 1.6)]);
+        poly(&[p(2.0, -2.2), p(2.5, -2.2), p(2.5, -1.7), p(2.0, -1.7)]);
+        poly(&[p(-5.0, -3.0), p(-3.8, -3.6), p(-3.5, -3.0), p(-4.7, -2.4)]);
+        Room { walls }
+    }
+
+    /// A straight corridor 2 m wide and 200 m long: the displacement along it is unobservable.
+    pub fn corridor() -> Room {
+        let p = Point2::new;
+        Room {
+            walls: vec![(p(-100.0, -1.0), p(100.0, -1.0)), (p(-100.0, 1.0), p(100.0, 1.0))],
+        }
+    }
+
+    /// Distance from `q` to the nearest wall.
+    pub fn clearance(&self, q: &Point2) -> f64 {
+        self.walls
+            .iter()
+            .map(|(a, b)| {
+                let e = b - a;
+                let s = ((q - a).dot(&e) / e.norm_squared()).clamp(0.0, 1.0);
+                (a + e * s - q).norm()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// A pose drawn uniformly in the box `|x| ≤ hx`, `|y| ≤ hy`, any heading, at least `clearance`
+    /// from every wall and inside the room (a ray cast from it hits a wall in every direction).
+    pub fn free_pose(&self, hx: f64, hy: f64, clearance: f64, rng: &mut Rng) -> Pose2 {
+        loop {
+            let q = Point2::new(rng.symmetric(hx), rng.symmetric(hy));
+            let inside = (0..8).all(|i| self.cast(&q, i as f64 * 0.785).is_some());
+            // Inside an obstacle the walls are close on every side; demand open space around.
+            let open = (0..8).all(|i| self.cast(&q, i as f64 * 0.785).is_some_and(|r| r > 0.8));
+            if inside && open && self.clearance(&q) >= clearance {
+                return Pose2::new(q.x, q.y, rng.symmetric(std::f64::consts::PI));
+            }
+        }
+    }
+
+    /// Exact range along the ray from `origin` in direction `angle` (world frame), or `None`.
+    pub fn cast(&self, origin: &Point2, angle: f64) -> Option<f64> {
+        let d = Point2::new(angle.cos(), angle.sin());
+        let mut best: Option<f64> = None;
+        for (a, b) in &self.walls {
+            let e = b - a;
+            let den = d.x * (-e.y) - d.y * (-e.x);
+            if den.abs() < 1e-14 {
+                continue;
+            }
+            let w = a - origin;
+            // origin + t d = a + s e  →  t d − s e = w
+            let t = (w.x * (-e.y) - w.y * (-e.x)) / den;
+            let s = (d.x * w.y - d.y * w.x) / den;
+            if t > 0.0 && (0.0..=1.0).contains(&s) && best.is_none_or(|b| t < b) {
+                best = Some(t);
+            }
+        }
+        best
+    }
+
+    /// A scan from a sensor at `pose` with `beams` bearings evenly spread over `fov` (centred on the
+    /// sensor's x axis), readings beyond `max_range` reported as `max_range` (no return). Noise:
+    /// range `N(0, σ_r²)`, and the beam actually fired at `bearing + N(0, σ_b²)`.
+    pub fn scan(
+        &self,
+        pose: &Pose2,
+        beams: usize,
+        fov: f64,
+        max_range: f64,
+        sigma_range: f64,
+        sigma_bearing: f64,
+        rng: &mut Rng,
+    ) -> LaserScan {
+        let step = if beams > 1 {
+            fov / (beams - 1) as f64
+        } else {
+            0.0
+        };
+        let angles: Vec<f64> = (0..beams).map(|i| -0.5 * fov + i as f64 * step).collect();
+        let ranges = angles
+            .iter()
+            .map(|&a| {
+                let fired = a + sigma_bearing * rng.normal();
+                match self.cast(&pose.t, pose.theta() + fired) {
+                    Some(r) if r < max_range => r + sigma_range * rng.normal(),
+                    _ => max_range,
+                }
+            })
+            .collect();
+        LaserScan::try_new(angles, ranges, 0.0, max_range).expect("simulated scan is well formed")
+    }
+}
+
+/// A small seeded generator (SplitMix64) with uniform and normal draws.
+#[derive(Clone, Debug)]
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform on `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform on `[-a, a]`.
+    pub fn symmetric(&mut self, a: f64) -> f64 {
+        a * (2.0 * self.uniform() - 1.0)
+    }
+    /// Standard normal (Box-Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform();
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}

@@ -41,10 +41,12 @@ pub mod graph;
 pub mod key;
 pub mod linear_prior;
 pub mod noise;
+pub mod odometry;
 pub mod pose_line;
 pub mod pose_point;
 pub mod prior;
 pub mod robust;
+pub mod scan_match;
 pub mod testing;
 pub mod values;
 pub mod variable;
@@ -52,11 +54,15 @@ pub mod variable;
 pub use between::{BetweenFactor, Chart};
 pub use error::FactorError;
 pub use factor::{Factor, Factor1, Factor2, LinearizedFactor, Residual1, Residual2};
-pub use geometry::{wrap_angle, LieGroup, Line2, Point2, Pose2, Rot2};
+pub use geometry::{wrap_angle, LaserScan, LieGroup, Line2, Point2, Pose2, Rot2};
 pub use graph::FactorGraph;
 pub use key::Key;
 pub use linear_prior::LinearPrior;
 pub use noise::NoiseModel;
+pub use odometry::{
+    DiffDrive, DiffDriveParams, KeyframeSelector, OdometryFactor, OdometryIncrement,
+    OdometryPreintegrator, PoseOdometryModel, TwistModel,
+};
 pub use pose_line::PoseLineFactor;
 pub use pose_point::{PosePointFactor, RangeBearingFactor};
 pub use prior::PriorFactor;

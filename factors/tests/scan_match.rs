@@ -7,12 +7,9 @@ use flatsam_factors::scan_match::{
     ScanMatchFactor, ScanMatcher, SurfaceParams, Wlsm, WlsmParams,
 };
 use flatsam_factors::testing::check_factor_jacobians;
-use flatsam_factors::testing::scan::{Rng, Room};
+use flatsam_factors::testing::scan::{Rng, Room, Sensor};
 use flatsam_factors::{Key, LaserScan, Pose2, Values};
 
-const BEAMS: usize = 181;
-const FOV: f64 = std::f64::consts::PI;
-const MAX_RANGE: f64 = 30.0;
 
 fn noise() -> RangeBearingNoise {
     RangeBearingNoise::try_new(0.01, 0.1f64.to_radians()).unwrap()
@@ -42,10 +39,12 @@ fn matchers() -> Vec<(&'static str, Box<dyn ScanMatcher>)> {
 /// Pair of scans of the office from `a` and `b`, and the true `delta = a⁻¹ b`.
 fn pair(a: &Pose2, b: &Pose2, sigma_r: f64, sigma_b: f64, rng: &mut Rng) -> (LaserScan, LaserScan) {
     let room = Room::office();
-    (
-        room.scan(a, BEAMS, FOV, MAX_RANGE, sigma_r, sigma_b, rng),
-        room.scan(b, BEAMS, FOV, MAX_RANGE, sigma_r, sigma_b, rng),
-    )
+    let sensor = Sensor {
+        sigma_range: sigma_r,
+        sigma_bearing: sigma_b,
+        ..Sensor::lms()
+    };
+    (room.scan(a, &sensor, rng), room.scan(b, &sensor, rng))
 }
 
 fn error(result: &MatchResult, truth: &Pose2) -> Vector3<f64> {
@@ -150,8 +149,12 @@ fn a_corridor_is_reported_degenerate() {
     let mut rng = Rng::new(3);
     let a = Pose2::new(0.0, 0.0, 0.0);
     let b = Pose2::new(0.3, 0.0, 0.0);
-    let sa = room.scan(&a, BEAMS, FOV, 8.0, 0.0, 0.0, &mut rng);
-    let sb = room.scan(&b, BEAMS, FOV, 8.0, 0.0, 0.0, &mut rng);
+    let sensor = Sensor {
+        max_range: 8.0,
+        ..Sensor::lms().noise_free()
+    };
+    let sa = room.scan(&a, &sensor, &mut rng);
+    let sb = room.scan(&b, &sensor, &mut rng);
     let (pa, pb) = (prepare(&sa), prepare(&sb));
     let r = PointToLineIcp::default().match_scans(&pa, &pb, &Pose2::identity());
     match r {

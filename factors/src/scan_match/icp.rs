@@ -84,7 +84,7 @@ impl PointToLineIcp {
             let e = n.dot(&(q + p - reference.point(m)));
             let cov = reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose();
             let v = n.dot(&(cov * n));
-            if !(v > 0.0) {
+            if v.is_nan() || v <= 0.0 {
                 continue;
             }
             out.push(Pair {

@@ -92,9 +92,11 @@ impl Default for RangeBearingNoise {
 
 impl RangeBearingNoise {
     pub fn try_new(sigma_range: f64, sigma_bearing: f64) -> Result<Self, ScanMatchError> {
-        if !(sigma_range > 0.0 && sigma_range.is_finite())
-            || !(sigma_bearing >= 0.0 && sigma_bearing.is_finite())
-        {
+        let valid = sigma_range > 0.0
+            && sigma_range.is_finite()
+            && sigma_bearing >= 0.0
+            && sigma_bearing.is_finite();
+        if !valid {
             return Err(ScanMatchError::InvalidParameter(format!(
                 "range noise must be positive and bearing noise non-negative, got {sigma_range}, {sigma_bearing}"
             )));
@@ -233,7 +235,7 @@ pub(crate) fn pose_covariance(
     let mut ev = [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]];
     ev.sort_by(f64::total_cmp);
     let scale = ev[2].abs().max(f64::MIN_POSITIVE);
-    if !(ev[0] > 1e-10 * scale) || !ev.iter().all(|e| e.is_finite()) {
+    if ev[0].is_nan() || ev[0] <= 1e-10 * scale || !ev.iter().all(|e| e.is_finite()) {
         return Err(ScanMatchError::Degenerate(ev));
     }
     let cov = information

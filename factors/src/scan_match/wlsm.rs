@@ -72,7 +72,11 @@ struct Pair {
 impl Wlsm {
     pub fn try_new(params: WlsmParams) -> Result<Self, ScanMatchError> {
         params.matching.validate()?;
-        if !(params.max_spacing > 0.0) || !(params.outlier_chi2 > 0.0) {
+        if params.max_spacing.is_nan()
+            || params.max_spacing <= 0.0
+            || params.outlier_chi2.is_nan()
+            || params.outlier_chi2 <= 0.0
+        {
             return Err(ScanMatchError::InvalidParameter(
                 "max_spacing and outlier_chi2 must be positive".into(),
             ));

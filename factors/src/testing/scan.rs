@@ -3,6 +3,39 @@
 
 use crate::{LaserScan, Point2, Pose2};
 
+/// A simulated planar laser: `beams` bearings evenly spread over `fov` (centred on the sensor's x
+/// axis), readings beyond `max_range` reported as `max_range` (no return); noise: range
+/// `N(0, σ_r²)`, and each beam actually fired at its bearing `+ N(0, σ_b²)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sensor {
+    pub beams: usize,
+    pub fov: f64,
+    pub max_range: f64,
+    pub sigma_range: f64,
+    pub sigma_bearing: f64,
+}
+
+impl Sensor {
+    /// 181 beams over 180°, 30 m, σ_r = 1 cm, σ_b = 0.1° (a SICK LMS-class scanner).
+    pub fn lms() -> Sensor {
+        Sensor {
+            beams: 181,
+            fov: std::f64::consts::PI,
+            max_range: 30.0,
+            sigma_range: 0.01,
+            sigma_bearing: 0.1f64.to_radians(),
+        }
+    }
+    /// The same sensor without noise.
+    pub fn noise_free(self) -> Sensor {
+        Sensor {
+            sigma_range: 0.0,
+            sigma_bearing: 0.0,
+            ..self
+        }
+    }
+}
+
 /// A room made of wall segments.
 #[derive(Clone, Debug)]
 pub struct Room {
@@ -89,36 +122,28 @@ impl Room {
         best
     }
 
-    /// A scan from a sensor at `pose` with `beams` bearings evenly spread over `fov` (centred on the
-    /// sensor's x axis), readings beyond `max_range` reported as `max_range` (no return). Noise:
-    /// range `N(0, σ_r²)`, and the beam actually fired at `bearing + N(0, σ_b²)`.
-    pub fn scan(
-        &self,
-        pose: &Pose2,
-        beams: usize,
-        fov: f64,
-        max_range: f64,
-        sigma_range: f64,
-        sigma_bearing: f64,
-        rng: &mut Rng,
-    ) -> LaserScan {
-        let step = if beams > 1 {
-            fov / (beams - 1) as f64
+    /// A scan of the room from a sensor at `pose`.
+    pub fn scan(&self, pose: &Pose2, sensor: &Sensor, rng: &mut Rng) -> LaserScan {
+        let step = if sensor.beams > 1 {
+            sensor.fov / (sensor.beams - 1) as f64
         } else {
             0.0
         };
-        let angles: Vec<f64> = (0..beams).map(|i| -0.5 * fov + i as f64 * step).collect();
+        let angles: Vec<f64> = (0..sensor.beams)
+            .map(|i| -0.5 * sensor.fov + i as f64 * step)
+            .collect();
         let ranges = angles
             .iter()
             .map(|&a| {
-                let fired = a + sigma_bearing * rng.normal();
+                let fired = a + sensor.sigma_bearing * rng.normal();
                 match self.cast(&pose.t, pose.theta() + fired) {
-                    Some(r) if r < max_range => r + sigma_range * rng.normal(),
-                    _ => max_range,
+                    Some(r) if r < sensor.max_range => r + sensor.sigma_range * rng.normal(),
+                    _ => sensor.max_range,
                 }
             })
             .collect();
-        LaserScan::try_new(angles, ranges, 0.0, max_range).expect("simulated scan is well formed")
+        LaserScan::try_new(angles, ranges, 0.0, sensor.max_range)
+            .expect("simulated scan is well formed")
     }
 }
 

@@ -4,8 +4,8 @@
 //!
 //! - [`factors`] (crate `flatsam-factors`): the model — geometry, values, noise, factors.
 //! - [`solvers`] (crate `flatsam-solvers`): the numerics — sparse assembly, Cholesky, optimizers.
-//! - this crate: graph files ([`io`]), problems built from them ([`problem`]), and the `flatsam`
-//!   command line.
+//! - this crate: graph files and laser logs ([`io`]), problems built from them ([`problem`]), the
+//!   relations metric ([`eval`]), and the `flatsam` command line.
 //!
 //! ```no_run
 //! use flatsam::prelude::*;
@@ -26,10 +26,12 @@ pub use flatsam_factors as factors;
 pub use flatsam_factors::nalgebra;
 pub use flatsam_solvers as solvers;
 
+pub mod eval;
 pub mod io;
 pub mod keys;
 pub mod online;
 pub mod problem;
+pub mod scan_odometry;
 pub mod solve;
 
 /// The names most programs need.

@@ -43,6 +43,13 @@ enum Command {
     Convert(ConvertArgs),
     /// Tell whether a pose-graph solution is the global optimum of the relaxed cost.
     Certify(CertifyArgs),
+    /// Describe a laser log (CARMEN .clf/.log, optionally gzipped, or ROS 2 .mcap): scans, beams,
+    /// odometry, anomalies.
+    LogInfo(LogInfoArgs),
+    /// Turn a laser log into a pose graph of keyframes with odometry and scan-match edges.
+    ScanOdometry(ScanOdometryArgs),
+    /// Score a time-stamped trajectory against relations (Kümmerle et al. 2009 metric).
+    Eval(EvalArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -125,8 +132,86 @@ struct SolveArgs {
 
 mod cli;
 pub(crate) use cli::certify::certify;
+pub(crate) use cli::eval::eval;
 pub(crate) use cli::info::{convert, info};
+pub(crate) use cli::log_info::log_info;
+pub(crate) use cli::scan_odometry::scan_odometry;
 pub(crate) use cli::solve::solve;
+
+#[derive(clap::Args)]
+struct LogInfoArgs {
+    /// The log: CARMEN text (.clf, .log, optionally .gz) or a ROS 2 MCAP bag (.mcap).
+    log: PathBuf,
+    /// Print the report as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Skip malformed records (counted) instead of failing.
+    #[arg(long)]
+    lenient: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum MatcherArg {
+    /// Pfister's weighted scan matching.
+    Wlsm,
+    /// Point-to-line ICP.
+    Icp,
+}
+
+#[derive(clap::Args)]
+struct ScanOdometryArgs {
+    /// The log (CARMEN .clf/.log, optionally gzipped, or ROS 2 .mcap).
+    log: PathBuf,
+    /// Write the keyframe graph here (g2o), atomically.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Write the keyframe stamps here (default: the output with the extension .stamps).
+    #[arg(long)]
+    stamps: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = MatcherArg::Wlsm)]
+    matcher: MatcherArg,
+    /// A new keyframe after this much travel (metres) ...
+    #[arg(long, default_value_t = 0.5)]
+    keyframe_distance: f64,
+    /// ... or this much turning (radians).
+    #[arg(long, default_value_t = 0.5)]
+    keyframe_rotation: f64,
+    /// Make the scans at these stamps keyframes too: a relations file (`t1 t2 ...` per line),
+    /// so an evaluation finds a pose at each relation's ends.
+    #[arg(long)]
+    keyframes_at: Option<PathBuf>,
+    /// Laser range noise (metres) and bearing noise (degrees).
+    #[arg(long, default_value_t = 0.01)]
+    sigma_range: f64,
+    #[arg(long, default_value_t = 0.1)]
+    sigma_bearing_deg: f64,
+    /// Drop matches whose squared Mahalanobis distance from the odometry exceeds this.
+    #[arg(long, default_value_t = 100.0)]
+    max_disagreement: f64,
+    /// Also match each keyframe against this many keyframes before the previous one.
+    #[arg(long, default_value_t = 5)]
+    extra_neighbors: usize,
+    /// Skip malformed log records instead of failing.
+    #[arg(long)]
+    lenient: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// The trajectory: `t x y theta` text, or a .g2o file (with --stamps).
+    trajectory: PathBuf,
+    /// The relations: `t1 t2 x y z roll pitch yaw` per line.
+    relations: PathBuf,
+    /// For a .g2o trajectory: `<vertex id> <timestamp>` per line (default: the trajectory with the
+    /// extension .stamps, if it exists).
+    #[arg(long)]
+    stamps: Option<PathBuf>,
+    /// Print the report as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
 
 #[derive(clap::Args)]
 struct CertifyArgs {
@@ -167,6 +252,10 @@ fn main() -> ExitCode {
         Command::Info(a) => info(a),
         Command::Convert(a) => convert(a),
         Command::Certify(a) => certify(a),
+        // these two print their own errors and exit with code 2 on bad input
+        Command::LogInfo(a) => return log_info(a),
+        Command::Eval(a) => return eval(a),
+        Command::ScanOdometry(a) => scan_odometry(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -10,7 +10,6 @@ use flatsam_factors::testing::check_factor_jacobians;
 use flatsam_factors::testing::scan::{Rng, Room, Sensor};
 use flatsam_factors::{Key, LaserScan, Pose2, Values};
 
-
 fn noise() -> RangeBearingNoise {
     RangeBearingNoise::try_new(0.01, 0.1f64.to_radians()).unwrap()
 }
@@ -239,6 +238,8 @@ fn scan_match_factor_carries_the_match_through_the_sensor_offset() {
     assert!((back - l.adjoint() * eps).norm() < 1e-9);
     let mut values = Values::new();
     values.insert(ki, xi).unwrap();
-    values.insert(kj, xj.compose(&Pose2::new(0.01, 0.02, -0.01))).unwrap();
+    values
+        .insert(kj, xj.compose(&Pose2::new(0.01, 0.02, -0.01)))
+        .unwrap();
     check_factor_jacobians(&f, &values, 1e-6).unwrap();
 }

@@ -125,14 +125,8 @@ mod tests {
 
     #[test]
     fn invalid_beams_are_marked() {
-        let s = LaserScan::try_uniform(
-            -0.5,
-            0.5,
-            vec![1.0, f64::NAN, 50.0, 0.0, 2.0],
-            0.01,
-            50.0,
-        )
-        .unwrap();
+        let s = LaserScan::try_uniform(-0.5, 0.5, vec![1.0, f64::NAN, 50.0, 0.0, 2.0], 0.01, 50.0)
+            .unwrap();
         let valid: Vec<usize> = s.valid_points().iter().map(|p| p.0).collect();
         assert_eq!(valid, vec![0, 4]);
         assert!((s.field_of_view() - 2.0).abs() < 1e-15);

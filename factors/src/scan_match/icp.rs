@@ -82,7 +82,8 @@ impl PointToLineIcp {
             };
             let n = s.normal;
             let e = n.dot(&(q + p - reference.point(m)));
-            let cov = reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose();
+            let cov =
+                reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose();
             let v = n.dot(&(cov * n));
             if v.is_nan() || v <= 0.0 {
                 continue;
@@ -98,7 +99,8 @@ impl PointToLineIcp {
             let mut abs: Vec<f64> = out.iter().map(|pr| pr.e.abs()).collect();
             let mid = abs.len() / 2;
             let (_, median, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
-            let limit = (self.params.outlier_sigmas * 1.4826 * *median).max(self.params.outlier_floor);
+            let limit =
+                (self.params.outlier_sigmas * 1.4826 * *median).max(self.params.outlier_floor);
             out.retain(|pr| pr.e.abs() <= limit);
         }
     }
@@ -137,7 +139,14 @@ impl ScanMatcher for PointToLineIcp {
         for it in 0..mp.max_iterations {
             iterations = it + 1;
             let gate = mp.gate(it);
-            self.pairs(reference, current, &Rot2::from_angle(phi), &p, gate, &mut pairs);
+            self.pairs(
+                reference,
+                current,
+                &Rot2::from_angle(phi),
+                &p,
+                gate,
+                &mut pairs,
+            );
             if pairs.len() < mp.min_correspondences {
                 return Err(too_few(pairs.len()));
             }

@@ -67,7 +67,6 @@ pub use icp::{IcpParams, PointToLineIcp};
 pub use prepared::{PreparedScan, Surface, SurfaceParams};
 pub use wlsm::{Wlsm, WlsmParams};
 
-
 use crate::Pose2;
 use nalgebra::{Matrix2, Matrix3, Vector2};
 

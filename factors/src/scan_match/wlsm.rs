@@ -109,7 +109,8 @@ impl Wlsm {
                 };
                 let hp = 0.5 * spacing(s.incidence - beta);
                 let hm = 0.5 * spacing(s.incidence + beta);
-                let e2 = (hp.powi(3) + hm.powi(3)) / (3.0 * (hp + hm)) + misalignment * misalignment;
+                let e2 =
+                    (hp.powi(3) + hm.powi(3)) / (3.0 * (hp + hm)) + misalignment * misalignment;
                 s.tangent * s.tangent.transpose() * e2
             }
             // No line through the point: the correspondent is somewhere within half a beam
@@ -169,7 +170,8 @@ impl Wlsm {
             let mid = ms.len() / 2;
             let (_, median, _) = ms.select_nth_unstable_by(mid, f64::total_cmp);
             // The median of a χ²₂ variable is 2 ln 2.
-            let limit = self.params.outlier_chi2 * (*median / (2.0 * std::f64::consts::LN_2)).max(1.0);
+            let limit =
+                self.params.outlier_chi2 * (*median / (2.0 * std::f64::consts::LN_2)).max(1.0);
             out.retain(|pr| pr.m <= limit);
         }
     }

@@ -1,0 +1,332 @@
+//! ROS 2 bags in MCAP storage (feature `mcap`).
+//!
+//! Messages are read in file order from every channel whose schema is `sensor_msgs/msg/LaserScan`
+//! or `nav_msgs/msg/Odometry` (message encoding `cdr`); messages of other schemas are counted per
+//! schema name in [`LaserLog::other_records`]. The CDR payloads are decoded by the `cdr` crate into
+//! the serde mirrors of the ROS 2 messages in [`msg`].
+//!
+//! - **Stamp**: the header stamp (`sec + nanosec·10⁻⁹`), or the MCAP log time when the header
+//!   stamp is zero.
+//! - **LaserScan**: beams at `angle_min + i·angle_increment` with the message's `range_min` /
+//!   `range_max`. Per REP 117, `+inf` is "no return" (counted with the max-range beams), NaN and
+//!   `-inf` are invalid beams. No sensor offset is read (tf is not interpreted): `laser_offset` is
+//!   the identity and `odom` is `None`.
+//! - **Odometry**: `(x, y)` of the pose, the yaw of its quaternion, and `(linear.x, angular.z)` of
+//!   the twist.
+//! - **Numbering**: [`StampedScan::source_index`] and the `line` of errors are the 1-based message
+//!   number in file order, over all messages of the file.
+//!
+//! Errors: a file that is not MCAP is [`IoError::Invalid`]; a LaserScan / Odometry message that
+//! does not decode, or holds non-finite or inconsistent values, is [`IoError::Parse`] with
+//! `line` = message number and "message N on topic T: …", or skipped and counted in lenient mode.
+//! In lenient mode a file cut short is read up to the cut (counted as one truncated record).
+
+use super::laser_log::{LaserLog, LogOptions, StampedOdometry, StampedScan};
+use super::IoError;
+use flatsam_factors::{LaserScan, Pose2};
+
+pub const LASER_SCAN_SCHEMA: &str = "sensor_msgs/msg/LaserScan";
+pub const ODOMETRY_SCHEMA: &str = "nav_msgs/msg/Odometry";
+
+/// Serde mirrors of the ROS 2 messages, field for field (CDR is positional).
+pub mod msg {
+    use serde::{Deserialize, Serialize};
+
+    /// `builtin_interfaces/msg/Time`.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Time {
+        pub sec: i32,
+        pub nanosec: u32,
+    }
+
+    /// A ROS string. Decoded through a byte sequence (same wire layout: `u32` length counting the
+    /// terminating NUL, then the bytes), so a corrupt length cannot make the decoder allocate it.
+    #[derive(Clone, Debug, Default, PartialEq)]
+    pub struct RosString(pub String);
+
+    impl Serialize for RosString {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            s.serialize_str(&self.0)
+        }
+    }
+    impl<'de> Deserialize<'de> for RosString {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            let mut bytes = Vec::<u8>::deserialize(d)?;
+            if bytes.last() == Some(&0) {
+                bytes.pop();
+            }
+            String::from_utf8(bytes)
+                .map(RosString)
+                .map_err(|_| serde::de::Error::custom("string is not UTF-8"))
+        }
+    }
+
+    /// `std_msgs/msg/Header`.
+    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Header {
+        pub stamp: Time,
+        pub frame_id: RosString,
+    }
+
+    /// `sensor_msgs/msg/LaserScan`.
+    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct LaserScan {
+        pub header: Header,
+        pub angle_min: f32,
+        pub angle_max: f32,
+        pub angle_increment: f32,
+        pub time_increment: f32,
+        pub scan_time: f32,
+        pub range_min: f32,
+        pub range_max: f32,
+        pub ranges: Vec<f32>,
+        pub intensities: Vec<f32>,
+    }
+
+    /// `geometry_msgs/msg/Point` (also `Vector3`'s layout).
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Point {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+    }
+    /// `geometry_msgs/msg/Vector3`.
+    pub type Vector3 = Point;
+
+    /// `geometry_msgs/msg/Quaternion`.
+    #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+    pub struct Quaternion {
+        pub x: f64,
+        pub y: f64,
+        pub z: f64,
+        pub w: f64,
+    }
+    impl Default for Quaternion {
+        fn default() -> Self {
+            Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }
+        }
+    }
+    impl Quaternion {
+        /// Rotation about z by `yaw`.
+        pub fn from_yaw(yaw: f64) -> Self {
+            let (s, c) = (yaw / 2.0).sin_cos();
+            Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: s,
+                w: c,
+            }
+        }
+        /// The yaw (rotation about z) of the ZYX Euler angles.
+        pub fn yaw(&self) -> f64 {
+            let (x, y, z, w) = (self.x, self.y, self.z, self.w);
+            (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+        }
+    }
+
+    /// `geometry_msgs/msg/Pose`.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Pose {
+        pub position: Point,
+        pub orientation: Quaternion,
+    }
+
+    /// A row-major 6×6 covariance (`float64[36]`: a fixed array, no length on the wire).
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub struct Covariance(pub [f64; 36]);
+
+    impl Default for Covariance {
+        fn default() -> Self {
+            Covariance([0.0; 36])
+        }
+    }
+    impl Serialize for Covariance {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            use serde::ser::SerializeTuple;
+            let mut t = s.serialize_tuple(36)?;
+            for v in &self.0 {
+                t.serialize_element(v)?;
+            }
+            t.end()
+        }
+    }
+    impl<'de> Deserialize<'de> for Covariance {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V;
+            impl<'de> serde::de::Visitor<'de> for V {
+                type Value = Covariance;
+                fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                    f.write_str("36 float64")
+                }
+                fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                    self,
+                    mut seq: A,
+                ) -> Result<Covariance, A::Error> {
+                    let mut out = [0.0; 36];
+                    for (i, v) in out.iter_mut().enumerate() {
+                        *v = seq
+                            .next_element()?
+                            .ok_or_else(|| serde::de::Error::invalid_length(i, &self))?;
+                    }
+                    Ok(Covariance(out))
+                }
+            }
+            d.deserialize_tuple(36, V)
+        }
+    }
+
+    /// `geometry_msgs/msg/PoseWithCovariance`.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct PoseWithCovariance {
+        pub pose: Pose,
+        pub covariance: Covariance,
+    }
+
+    /// `geometry_msgs/msg/Twist`.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Twist {
+        pub linear: Vector3,
+        pub angular: Vector3,
+    }
+
+    /// `geometry_msgs/msg/TwistWithCovariance`.
+    #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct TwistWithCovariance {
+        pub twist: Twist,
+        pub covariance: Covariance,
+    }
+
+    /// `nav_msgs/msg/Odometry`.
+    #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+    pub struct Odometry {
+        pub header: Header,
+        pub child_frame_id: RosString,
+        pub pose: PoseWithCovariance,
+        pub twist: TwistWithCovariance,
+    }
+}
+
+/// Encode a message as ROS 2 CDR (little-endian, with the encapsulation header), e.g. to write
+/// test bags.
+pub fn encode<T: serde::Serialize>(m: &T) -> Result<Vec<u8>, String> {
+    cdr::serialize::<_, _, cdr::CdrLe>(m, cdr::Infinite).map_err(|e| e.to_string())
+}
+
+fn stamp_of(t: &msg::Time, log_time_ns: u64) -> f64 {
+    if t.sec == 0 && t.nanosec == 0 {
+        (log_time_ns / 1_000_000_000) as f64 + (log_time_ns % 1_000_000_000) as f64 / 1e9
+    } else {
+        t.sec as f64 + t.nanosec as f64 / 1e9
+    }
+}
+
+fn decode_scan(data: &[u8], log_time: u64, index: usize) -> Result<StampedScan, String> {
+    let m: msg::LaserScan = cdr::deserialize(data).map_err(|e| format!("undecodable: {e}"))?;
+    let scan = LaserScan::try_uniform(
+        m.angle_min as f64,
+        m.angle_increment as f64,
+        m.ranges.iter().map(|&r| r as f64).collect(),
+        m.range_min as f64,
+        m.range_max as f64,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(StampedScan {
+        stamp: stamp_of(&m.header.stamp, log_time),
+        scan,
+        odom: None,
+        laser_offset: Pose2::identity(),
+        source_index: index,
+    })
+}
+
+fn decode_odometry(data: &[u8], log_time: u64, index: usize) -> Result<StampedOdometry, String> {
+    let m: msg::Odometry = cdr::deserialize(data).map_err(|e| format!("undecodable: {e}"))?;
+    let p = &m.pose.pose;
+    let yaw = p.orientation.yaw();
+    let v = (m.twist.twist.linear.x, m.twist.twist.angular.z);
+    if ![p.position.x, p.position.y, yaw, v.0, v.1]
+        .iter()
+        .all(|x| x.is_finite())
+    {
+        return Err("pose or twist is not finite".into());
+    }
+    Ok(StampedOdometry {
+        stamp: stamp_of(&m.header.stamp, log_time),
+        pose: Pose2::new(p.position.x, p.position.y, yaw),
+        velocity: Some(v),
+        source_index: index,
+    })
+}
+
+/// Read a ROS 2 MCAP bag held in memory; `name` is used in messages.
+pub fn parse_mcap(bytes: &[u8], name: &str, opts: &LogOptions) -> Result<LaserLog, IoError> {
+    let invalid = |message: String| IoError::Invalid {
+        file: name.to_string(),
+        message,
+    };
+    if !bytes.starts_with(super::laser_log::MCAP_MAGIC) {
+        return Err(invalid("not an MCAP file (no MCAP magic)".into()));
+    }
+    let mut log = LaserLog {
+        source: name.to_string(),
+        ..Default::default()
+    };
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| invalid(format!("MCAP: {e}")))?;
+    for (i, m) in stream.enumerate() {
+        let index = i + 1;
+        let m = match m {
+            Ok(m) => m,
+            Err(_) if opts.lenient => {
+                log.anomalies.truncated_lines += 1;
+                break;
+            }
+            Err(e) => {
+                return Err(invalid(format!(
+                    "MCAP: {e} (after {i} messages; use --lenient to read them)"
+                )))
+            }
+        };
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.as_str())
+            .unwrap_or("(no schema)");
+        let is_scan = schema == LASER_SCAN_SCHEMA;
+        if !(is_scan || schema == ODOMETRY_SCHEMA) {
+            *log.other_records.entry(schema.to_string()).or_insert(0) += 1;
+            continue;
+        }
+        let decoded = if m.channel.message_encoding != "cdr" {
+            Err(format!(
+                "message encoding '{}' is not cdr",
+                m.channel.message_encoding
+            ))
+        } else if is_scan {
+            decode_scan(&m.data, m.log_time, index).map(|s| log.scans.push(s))
+        } else {
+            decode_odometry(&m.data, m.log_time, index).map(|o| log.odometry.push(o))
+        };
+        match decoded {
+            Ok(()) => {}
+            Err(_) if opts.lenient => log.anomalies.skipped_lines += 1,
+            Err(e) => {
+                return Err(IoError::Parse {
+                    file: name.to_string(),
+                    line: index,
+                    message: format!(
+                        "message {index} on topic {} ({schema}): {e}",
+                        m.channel.topic
+                    ),
+                })
+            }
+        }
+    }
+    log.finish()?;
+    Ok(log)
+}

@@ -1,0 +1,470 @@
+//! Scan odometry: a laser log turned into a pose graph of keyframes, with an odometry factor and a
+//! scan-match factor between each pair of consecutive keyframes.
+//!
+//! 1. **Odometry at each scan**: the pose the scan record carries (CARMEN) or the odometry stream
+//!    interpolated at the scan's stamp (ROS 2); increments between scans get a covariance from
+//!    [`PoseOdometryModel`] and are preintegrated.
+//! 2. **Keyframes**: a scan becomes a keyframe when the preintegrated motion since the last one
+//!    passes the [`KeyframeSelector`]'s thresholds, or when its stamp is one the caller asked for
+//!    (e.g. the stamps of an evaluation's relations).
+//! 3. **Matching**: each keyframe's scan is matched against the previous keyframe's, starting from
+//!    the odometry (moved into the sensor frame, `L⁻¹ z L`); matches run in parallel. A match that
+//!    fails, or disagrees with the odometry by more than `max_disagreement` (squared Mahalanobis
+//!    distance under both covariances), is dropped and counted.
+//!    Each keyframe is also matched against the `extra_neighbors` keyframes before the previous
+//!    one (from the chained estimate): overlapping sequential matches that `flatsam solve` fuses
+//!    into a trajectory that drifts less than the chain of consecutive matches (no loop closure:
+//!    only keyframes a few steps apart are matched).
+//! 4. **Output**: the keyframe trajectory chained from the consecutive matches (odometry where a
+//!    match was dropped), and a [`GraphFile`] with an odometry factor per consecutive pair and
+//!    every scan-match factor used.
+
+use crate::io::{Edge, EdgeKind, GraphFile, LaserLog};
+use flatsam_factors::nalgebra::{Matrix3, Vector3};
+use flatsam_factors::odometry::{
+    KeyframeSelector, OdometryIncrement, OdometryPreintegrator, PoseOdometryModel,
+    PoseOdometryParams,
+};
+use flatsam_factors::scan_match::{
+    MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatchFactor,
+    ScanMatcher, SurfaceParams, Wlsm,
+};
+use flatsam_factors::{FactorError, Key, Pose2};
+use std::time::Instant;
+
+/// Which scan matcher to use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum MatcherKind {
+    /// Pfister's weighted scan matching.
+    #[default]
+    Wlsm,
+    /// Point-to-line ICP.
+    Icp,
+}
+
+impl MatcherKind {
+    pub fn build(self) -> Box<dyn ScanMatcher> {
+        match self {
+            MatcherKind::Wlsm => Box::new(Wlsm::default()),
+            MatcherKind::Icp => Box::new(PointToLineIcp::default()),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            MatcherKind::Wlsm => "wlsm",
+            MatcherKind::Icp => "icp",
+        }
+    }
+}
+
+/// Parameters of [`scan_odometry`].
+#[derive(Clone, Debug)]
+pub struct ScanOdometryParams {
+    pub matcher: MatcherKind,
+    pub keyframes: KeyframeSelector,
+    pub odometry: PoseOdometryParams,
+    pub sensor_noise: RangeBearingNoise,
+    pub surface: SurfaceParams,
+    /// Scans with fewer valid readings cannot be keyframes.
+    pub min_points: usize,
+    /// Matches farther than this from the odometry (squared Mahalanobis distance of
+    /// `Log(z_odom⁻¹ z_match)` under the sum of both covariances) are dropped.
+    pub max_disagreement: f64,
+    /// Stamps (seconds) whose scans must be keyframes, sorted or not.
+    pub forced_stamps: Vec<f64>,
+    /// Also match each keyframe against this many keyframes before the previous one.
+    pub extra_neighbors: usize,
+    /// Worker threads for matching (0: one per available core).
+    pub threads: usize,
+}
+
+impl Default for ScanOdometryParams {
+    fn default() -> Self {
+        ScanOdometryParams {
+            matcher: MatcherKind::default(),
+            keyframes: KeyframeSelector::default(),
+            odometry: PoseOdometryParams::default(),
+            sensor_noise: RangeBearingNoise::default(),
+            surface: SurfaceParams::default(),
+            min_points: 30,
+            max_disagreement: 100.0,
+            forced_stamps: Vec::new(),
+            extra_neighbors: 5,
+            threads: 0,
+        }
+    }
+}
+
+/// One keyframe.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Keyframe {
+    pub stamp: f64,
+    /// Index of its scan in the log.
+    pub scan: usize,
+    /// Odometry pose at the scan.
+    pub odometry: Pose2,
+    /// Pose chained from the scan matches (odometry where a match was dropped).
+    pub pose: Pose2,
+}
+
+/// Why a match between consecutive keyframes was not used.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Dropped {
+    Failed(ScanMatchError),
+    /// Squared Mahalanobis distance from the odometry.
+    Disagrees(f64),
+}
+
+/// The link between keyframes `k − 1` and `k`.
+#[derive(Clone, Debug)]
+pub struct Link {
+    pub odometry: OdometryIncrement,
+    /// Robot-frame measurement and covariance from the matcher, if used.
+    pub scan_match: Result<(Pose2, Matrix3<f64>, MatchResult), Dropped>,
+}
+
+/// A match between keyframes `from` and `to > from + 1` (robot frame).
+#[derive(Clone, Debug)]
+pub struct ExtraMatch {
+    pub from: usize,
+    pub to: usize,
+    pub measured: Pose2,
+    pub covariance: Matrix3<f64>,
+}
+
+/// The result of [`scan_odometry`].
+#[derive(Clone, Debug)]
+pub struct ScanOdometry {
+    pub keyframes: Vec<Keyframe>,
+    /// `links[k − 1]` joins keyframes `k − 1` and `k`.
+    pub links: Vec<Link>,
+    /// Matches to earlier keyframes that were used.
+    pub extra: Vec<ExtraMatch>,
+    /// Matches to earlier keyframes that failed or disagreed with the odometry.
+    pub extra_dropped: usize,
+    /// Scans skipped as keyframe candidates for too few valid readings.
+    pub sparse_scans: usize,
+    pub matcher: MatcherKind,
+    /// Seconds spent preparing scans and matching.
+    pub prepare_seconds: f64,
+    pub match_seconds: f64,
+}
+
+/// What can stop scan odometry.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScanOdometryError {
+    #[error("{0}: the log has no scans")]
+    NoScans(String),
+    #[error("{0}: the log has no odometry (neither in the scan records nor as a stream)")]
+    NoOdometry(String),
+    #[error("invalid parameter: {0}")]
+    Parameter(#[from] FactorError),
+    #[error("invalid scan-match parameter: {0}")]
+    ScanMatch(#[from] ScanMatchError),
+}
+
+impl ScanOdometry {
+    pub fn used_matches(&self) -> usize {
+        self.links.iter().filter(|l| l.scan_match.is_ok()).count()
+    }
+    pub fn failed_matches(&self) -> usize {
+        self.links
+            .iter()
+            .filter(|l| matches!(l.scan_match, Err(Dropped::Failed(_))))
+            .count()
+    }
+    pub fn rejected_matches(&self) -> usize {
+        self.links
+            .iter()
+            .filter(|l| matches!(l.scan_match, Err(Dropped::Disagrees(_))))
+            .count()
+    }
+
+    /// The keyframes as a g2o document: vertex `k` at the chained pose, and per consecutive pair
+    /// an odometry edge and (when used) a scan-match edge, each with the inverse of its covariance.
+    pub fn graph(&self, name: &str) -> GraphFile {
+        let mut doc = GraphFile {
+            name: name.to_string(),
+            ..GraphFile::default()
+        };
+        for (k, kf) in self.keyframes.iter().enumerate() {
+            doc.poses.insert(k as u64, kf.pose);
+        }
+        for (k, link) in self.links.iter().enumerate() {
+            let (from, to) = (k as u64, k as u64 + 1);
+            let mut push = |measured: Pose2, cov: &Matrix3<f64>| {
+                if let Some(information) = cov.try_inverse() {
+                    doc.edges.push(Edge {
+                        from,
+                        to,
+                        kind: EdgeKind::Pose {
+                            measured,
+                            information: (information + information.transpose()) * 0.5,
+                        },
+                        line: 0,
+                    });
+                }
+            };
+            push(link.odometry.delta, &link.odometry.covariance);
+            if let Ok((z, cov, _)) = &link.scan_match {
+                push(*z, cov);
+            }
+        }
+        for m in &self.extra {
+            if let Some(information) = m.covariance.try_inverse() {
+                doc.edges.push(Edge {
+                    from: m.from as u64,
+                    to: m.to as u64,
+                    kind: EdgeKind::Pose {
+                        measured: m.measured,
+                        information: (information + information.transpose()) * 0.5,
+                    },
+                    line: 0,
+                });
+            }
+        }
+        doc
+    }
+
+    /// `vertex stamp` lines for the keyframes (the format `flatsam eval` reads).
+    pub fn stamps_text(&self) -> String {
+        let mut s = String::from("# flatsam keyframe stamps: vertex_id timestamp_seconds\n");
+        for (k, kf) in self.keyframes.iter().enumerate() {
+            s.push_str(&format!("{k} {:.6}\n", kf.stamp));
+        }
+        s
+    }
+}
+
+/// Odometry pose at every scan: the record's own, else the stream interpolated at its stamp.
+fn odometry_at_scans(log: &LaserLog) -> Result<Vec<Pose2>, ScanOdometryError> {
+    let stream = &log.odometry;
+    let mut out = Vec::with_capacity(log.scans.len());
+    for s in &log.scans {
+        if let Some(p) = s.odom {
+            out.push(p);
+            continue;
+        }
+        if stream.is_empty() {
+            return Err(ScanOdometryError::NoOdometry(log.source.clone()));
+        }
+        let i = stream.partition_point(|o| o.stamp <= s.stamp);
+        let pose = if i == 0 {
+            stream[0].pose
+        } else if i == stream.len() {
+            stream[i - 1].pose
+        } else {
+            let (a, b) = (&stream[i - 1], &stream[i]);
+            let span = b.stamp - a.stamp;
+            let f = if span > 0.0 {
+                (s.stamp - a.stamp) / span
+            } else {
+                0.0
+            };
+            a.pose
+                .compose(&Pose2::exp(&(a.pose.between(&b.pose).log() * f)))
+        };
+        out.push(pose);
+    }
+    Ok(out)
+}
+
+/// Run scan odometry over `log`.
+pub fn scan_odometry(
+    log: &LaserLog,
+    params: &ScanOdometryParams,
+) -> Result<ScanOdometry, ScanOdometryError> {
+    if log.scans.is_empty() {
+        return Err(ScanOdometryError::NoScans(log.source.clone()));
+    }
+    params.keyframes.validate()?;
+    let model = PoseOdometryModel::try_new(params.odometry)?;
+    let odom = odometry_at_scans(log)?;
+    let mut forced = params.forced_stamps.clone();
+    forced.sort_by(f64::total_cmp);
+    let is_forced = |t: f64| {
+        let i = forced.partition_point(|&f| f < t - 1e-6);
+        i < forced.len() && (forced[i] - t).abs() <= 1e-6
+    };
+    let dense = |i: usize| log.scans[i].scan.valid_count() >= params.min_points;
+
+    // Keyframes and their odometry increments.
+    let mut sparse_scans = 0;
+    let mut chosen: Vec<usize> = Vec::new();
+    let mut increments: Vec<OdometryIncrement> = Vec::new();
+    let mut pre = OdometryPreintegrator::new();
+    let mut last_scan = None;
+    for i in 0..log.scans.len() {
+        if !dense(i) {
+            sparse_scans += 1;
+            continue;
+        }
+        let Some(prev) = last_scan else {
+            chosen.push(i);
+            last_scan = Some(i);
+            continue;
+        };
+        pre.integrate_timed(
+            &model.increment(&odom[prev], &odom[i])?,
+            (log.scans[i].stamp - log.scans[prev].stamp).max(0.0),
+        )?;
+        last_scan = Some(i);
+        if params.keyframes.is_due_for(&pre) || is_forced(log.scans[i].stamp) {
+            chosen.push(i);
+            increments.push(pre.take());
+        }
+    }
+
+    // Prepare the keyframes' scans, then match consecutive ones, in parallel.
+    let threads = match params.threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
+    .min(chosen.len().max(1));
+    let t0 = Instant::now();
+    let prepared: Vec<Result<PreparedScan, ScanMatchError>> =
+        parallel_map(&chosen, threads, |&i| {
+            PreparedScan::try_new(
+                &log.scans[i].scan,
+                &params.sensor_noise,
+                &params.surface,
+                params.min_points,
+            )
+        });
+    let prepare_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let matcher = params.matcher.build();
+    let pairs: Vec<usize> = (1..chosen.len()).collect();
+    let links: Vec<Link> = parallel_map(&pairs, threads, |&k| {
+        let inc = &increments[k - 1];
+        let (i, j) = (chosen[k - 1], chosen[k]);
+        // The reference scan's mounting: both scans come from one sensor.
+        let l = log.scans[i].laser_offset;
+        let scan_match = match (&prepared[k - 1], &prepared[k]) {
+            (Ok(a), Ok(b)) => {
+                let guess = l.inverse().compose(&inc.delta).compose(&l);
+                matcher
+                    .match_scans(a, b, &guess)
+                    .map_err(Dropped::Failed)
+                    .and_then(|r| robot_frame(&r, &l, inc, params.max_disagreement, i, j))
+            }
+            (Err(e), _) | (_, Err(e)) => Err(Dropped::Failed(e.clone())),
+        };
+        Link {
+            odometry: *inc,
+            scan_match,
+        }
+    });
+
+    // Matches to earlier keyframes, starting from the chain of consecutive estimates.
+    let step = |k: usize| match &links[k - 1].scan_match {
+        Ok((z, _, _)) => *z,
+        Err(_) => links[k - 1].odometry.delta,
+    };
+    let extra_pairs: Vec<(usize, usize)> = (1..chosen.len())
+        .flat_map(|k| {
+            (2..=1 + params.extra_neighbors)
+                .filter(move |&m| m <= k)
+                .map(move |m| (k - m, k))
+        })
+        .collect();
+    let extra_results = parallel_map(&extra_pairs, threads, |&(a, b)| {
+        let (i, j) = (chosen[a], chosen[b]);
+        let l = log.scans[i].laser_offset;
+        let mut inc = increments[a];
+        let mut guess = step(a + 1);
+        for k in a + 2..=b {
+            inc = inc.compose(&increments[k - 1]);
+            guess = guess.compose(&step(k));
+        }
+        let (Ok(pa), Ok(pb)) = (&prepared[a], &prepared[b]) else {
+            return None;
+        };
+        let sensor_guess = l.inverse().compose(&guess).compose(&l);
+        let r = matcher.match_scans(pa, pb, &sensor_guess).ok()?;
+        let (measured, covariance, _) =
+            robot_frame(&r, &l, &inc, params.max_disagreement, i, j).ok()?;
+        Some(ExtraMatch {
+            from: a,
+            to: b,
+            measured,
+            covariance,
+        })
+    });
+    let extra_dropped = extra_results.iter().filter(|r| r.is_none()).count();
+    let extra: Vec<ExtraMatch> = extra_results.into_iter().flatten().collect();
+    let match_seconds = t1.elapsed().as_secs_f64();
+
+    // Chain the keyframe poses from the first odometry pose.
+    let mut keyframes = Vec::with_capacity(chosen.len());
+    let mut pose = odom[chosen[0]];
+    for (k, &i) in chosen.iter().enumerate() {
+        if k > 0 {
+            pose = pose.compose(&step(k));
+        }
+        keyframes.push(Keyframe {
+            stamp: log.scans[i].stamp,
+            scan: i,
+            odometry: odom[i],
+            pose,
+        });
+    }
+    Ok(ScanOdometry {
+        keyframes,
+        links,
+        extra,
+        extra_dropped,
+        sparse_scans,
+        matcher: params.matcher,
+        prepare_seconds,
+        match_seconds,
+    })
+}
+
+/// The match as a robot-frame measurement, or why it is dropped.
+fn robot_frame(
+    r: &MatchResult,
+    l: &Pose2,
+    odometry: &OdometryIncrement,
+    max_disagreement: f64,
+    i: usize,
+    j: usize,
+) -> Result<(Pose2, Matrix3<f64>, MatchResult), Dropped> {
+    let f = ScanMatchFactor::with_sensor_offset(Key::pose(i as u64), Key::pose(j as u64), r, l)
+        .map_err(|_| Dropped::Failed(ScanMatchError::Degenerate([f64::NAN; 3])))?;
+    let (z, cov) = (*f.measured(), *f.covariance());
+    let e: Vector3<f64> = odometry.delta.inverse().compose(&z).log();
+    let d2 = (odometry.covariance + cov)
+        .try_inverse()
+        .map_or(f64::INFINITY, |w| e.dot(&(w * e)));
+    if d2.is_nan() || d2 > max_disagreement {
+        return Err(Dropped::Disagrees(d2));
+    }
+    Ok((z, cov, r.clone()))
+}
+
+/// `items.map(f)` over `threads` scoped threads, in order.
+fn parallel_map<T: Sync, U: Send>(
+    items: &[T],
+    threads: usize,
+    f: impl Fn(&T) -> U + Sync,
+) -> Vec<U> {
+    if threads <= 1 || items.len() < 2 {
+        return items.iter().map(f).collect();
+    }
+    let chunk = items.len().div_ceil(threads);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .map(|c| {
+                let f = &f;
+                s.spawn(move || c.iter().map(f).collect::<Vec<U>>())
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("scan-odometry worker panicked"))
+            .collect()
+    })
+}

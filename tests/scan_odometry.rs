@@ -1,0 +1,179 @@
+//! Scan odometry end to end: a simulated log with known ground truth, and the CLI on a bundled
+//! excerpt of a real log.
+
+use flatsam::eval::{evaluate, Relation, Trajectory};
+use flatsam::io::{read_graph, LaserLog, ReadOptions, StampedScan};
+use flatsam::scan_odometry::{scan_odometry, MatcherKind, ScanOdometryParams};
+use flatsam_factors::testing::scan::{Rng, Room, Sensor};
+use flatsam_factors::Pose2;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// A robot driving a loop through the office at 10 Hz, with drifting odometry (a heading bias and
+/// noise) and laser scans of the room.
+fn simulated_log() -> (LaserLog, Vec<Pose2>) {
+    let room = Room::office();
+    let sensor = Sensor::lms();
+    let mut rng = Rng::new(42);
+    let mut truth = Pose2::new(-4.0, -2.5, 0.0);
+    let mut odom = truth;
+    let mut log = LaserLog {
+        source: "simulated".into(),
+        ..LaserLog::default()
+    };
+    let mut poses = Vec::new();
+    for k in 0..400 {
+        // 0.5 m/s forward, turning left by 1.6 rad three times: three sides of a rounded
+        // rectangle inside the room.
+        let w = if k >= 100 && k % 100 < 32 { 0.05 } else { 0.0 };
+        let step = Pose2::new(0.05, 0.0, w);
+        truth = truth.compose(&step);
+        let noisy = Pose2::new(
+            step.x() * (1.0 + 0.05 * rng.normal()),
+            0.002 * rng.normal(),
+            step.theta() + 0.004 + 0.004 * rng.normal(),
+        );
+        odom = odom.compose(&noisy);
+        log.scans.push(StampedScan {
+            stamp: 0.1 * k as f64,
+            scan: room.scan(&truth, &sensor, &mut rng),
+            odom: Some(odom),
+            laser_offset: Pose2::identity(),
+            source_index: k + 1,
+        });
+        poses.push(truth);
+    }
+    (log, poses)
+}
+
+fn relations(stamps: &[f64], truth: &[Pose2]) -> Vec<Relation> {
+    (1..stamps.len())
+        .map(|k| Relation {
+            t1: stamps[0],
+            t2: stamps[k],
+            delta: truth[0].between(&truth[k]),
+            line: k,
+        })
+        .collect()
+}
+
+#[test]
+fn scan_odometry_beats_the_odometry_on_a_simulated_log() {
+    let (log, truth) = simulated_log();
+    for matcher in [MatcherKind::Wlsm, MatcherKind::Icp] {
+        let params = ScanOdometryParams {
+            matcher,
+            ..ScanOdometryParams::default()
+        };
+        let so = scan_odometry(&log, &params).unwrap();
+        // 20 m of travel: at most one keyframe per 0.5 m of path or 0.5 rad of turning.
+        assert!(
+            (25..=46).contains(&so.keyframes.len()),
+            "{} keyframes",
+            so.keyframes.len()
+        );
+        assert_eq!(so.failed_matches(), 0);
+        let stamps: Vec<f64> = so.keyframes.iter().map(|k| k.stamp).collect();
+        let kf_truth: Vec<Pose2> = so.keyframes.iter().map(|k| truth[k.scan]).collect();
+        let rel = relations(&stamps, &kf_truth);
+        let score = |poses: Vec<Pose2>| {
+            let t = Trajectory::new(stamps.iter().copied().zip(poses).collect());
+            evaluate(&t, &rel)
+        };
+        let odo = score(so.keyframes.iter().map(|k| k.odometry).collect());
+        let scan = score(so.keyframes.iter().map(|k| k.pose).collect());
+        assert_eq!(scan.used, rel.len());
+        // The odometry's heading bias (0.004 rad per step) drifts it by metres; the matches keep the
+        // trajectory within centimetres of the truth.
+        assert!(
+            odo.translation.mean > 1.0,
+            "odometry {}",
+            odo.translation.mean
+        );
+        assert!(
+            scan.translation.mean < 0.1 && scan.rotation_deg.max < 1.0,
+            "{}: scan odometry {} m, {} deg",
+            matcher.name(),
+            scan.translation.mean,
+            scan.rotation_deg.max
+        );
+        // Each keyframe is also matched against up to five earlier ones.
+        assert!(
+            so.extra.len() > 4 * so.links.len() / 2,
+            "{}",
+            so.extra.len()
+        );
+        // The graph has one odometry and one scan-match edge per consecutive pair, plus the
+        // matches to earlier keyframes.
+        let g = so.graph("simulated");
+        assert_eq!(g.poses.len(), so.keyframes.len());
+        assert_eq!(
+            g.edges.len(),
+            so.links.len() + so.used_matches() + so.extra.len()
+        );
+    }
+}
+
+#[test]
+fn a_log_without_odometry_or_scans_is_an_error() {
+    let (mut log, _) = simulated_log();
+    for s in &mut log.scans {
+        s.odom = None;
+    }
+    let e = scan_odometry(&log, &ScanOdometryParams::default()).unwrap_err();
+    assert!(e.to_string().contains("no odometry"), "{e}");
+    let empty = LaserLog::default();
+    assert!(scan_odometry(&empty, &ScanOdometryParams::default()).is_err());
+}
+
+fn data(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(p)
+}
+
+#[test]
+fn cli_writes_a_graph_that_solve_and_eval_take() {
+    let dir = std::env::temp_dir().join(format!("flatsam-so-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("aces.g2o");
+    let bin = env!("CARGO_BIN_EXE_flatsam");
+    let o = Command::new(bin)
+        .args(["scan-odometry", "--json", "--matcher", "icp", "-o"])
+        .arg(&out)
+        .arg(data("laser/aces-head.clf"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let keyframes = report["keyframes"].as_u64().unwrap() as usize;
+    assert!(keyframes > 2);
+    let doc = read_graph(&out, &ReadOptions::default()).unwrap();
+    assert_eq!(doc.poses.len(), keyframes);
+    let stamps = std::fs::read_to_string(out.with_extension("stamps")).unwrap();
+    assert_eq!(
+        stamps.lines().filter(|l| !l.starts_with('#')).count(),
+        keyframes
+    );
+    // The graph solves.
+    let solved = dir.join("solved.g2o");
+    let s = Command::new(bin)
+        .args(["solve", "-q"])
+        .arg(&out)
+        .arg("-o")
+        .arg(&solved)
+        .status()
+        .unwrap();
+    assert!(s.success());
+    // A missing log fails without leaving an output behind.
+    let missing = dir.join("missing.g2o");
+    let o = Command::new(bin)
+        .args(["scan-odometry", "-o"])
+        .arg(&missing)
+        .arg(dir.join("no-such.clf"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(!missing.exists() && !missing.with_extension("stamps").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -189,7 +189,7 @@ struct ScanOdometryArgs {
     #[arg(long, default_value_t = 100.0)]
     max_disagreement: f64,
     /// Also match each keyframe against this many keyframes before the previous one.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 10)]
     extra_neighbors: usize,
     /// Skip malformed log records instead of failing.
     #[arg(long)]

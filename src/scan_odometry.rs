@@ -89,7 +89,7 @@ impl Default for ScanOdometryParams {
             min_points: 30,
             max_disagreement: 100.0,
             forced_stamps: Vec::new(),
-            extra_neighbors: 5,
+            extra_neighbors: 10,
             threads: 0,
         }
     }

@@ -1,15 +1,7 @@
 //! The `flatsam` binary, as a user runs it.
 
 mod common;
-use common::{data, gtsam_error, temp_dir};
-use std::process::Command;
-
-fn flatsam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_flatsam"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use common::{data, flatsam, gtsam_error, temp_dir};
 
 #[test]
 fn solve_json_reports_both_conventions() {

@@ -2,13 +2,12 @@
 //! and the published ACES raw-odometry numbers.
 
 mod common;
-use common::{data, temp_dir};
+use common::{data, flatsam, temp_dir};
 use flatsam::eval::{
     evaluate, parse_relations, parse_stamps, parse_trajectory, read_relations, read_trajectory,
     Lookup, Relation, Trajectory,
 };
 use flatsam::factors::Pose2;
-use std::process::Command;
 
 const R: f64 = 2.0; // radius
 const W: f64 = 0.3; // rad/s
@@ -175,13 +174,6 @@ fn aces_raw_odometry_matches_the_published_check() {
     assert_eq!(round(r.translation.max, 2), 18.90);
     assert_eq!(round(r.rotation_deg.mean, 2), 2.33);
     assert_eq!(round(r.rotation_deg.std, 2), 6.50);
-}
-
-fn flatsam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_flatsam"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

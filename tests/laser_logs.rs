@@ -4,11 +4,10 @@
 //! MCAP fixture's values with the Python `mcap` + `mcap-ros2-support` readers, not from this parser.
 
 mod common;
-use common::{data, temp_dir};
+use common::{data, flatsam, temp_dir};
 use flatsam::io::{parse_carmen, read_laser_log, IoError, LaserLog, LogOptions};
 use std::f64::consts::PI;
 use std::path::PathBuf;
-use std::process::Command;
 
 fn laser(name: &str) -> PathBuf {
     data("laser").join(name)
@@ -295,13 +294,6 @@ fn no_input_panics() {
         let _ = parse_carmen(junk, "mem", &strict());
         let _ = parse_carmen(&format!("{junk}\n"), "mem", &lenient());
     }
-}
-
-fn flatsam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_flatsam"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

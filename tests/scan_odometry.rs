@@ -97,7 +97,7 @@ fn scan_odometry_beats_the_odometry_on_a_simulated_log() {
             scan.translation.mean,
             scan.rotation_deg.max
         );
-        // Each keyframe is also matched against up to five earlier ones.
+        // Each keyframe is also matched against up to ten earlier ones.
         assert!(
             so.extra.len() > 4 * so.links.len() / 2,
             "{}",

@@ -120,8 +120,8 @@ fn mean_nees(matcher: &dyn ScanMatcher, trials: usize, seed: u64) -> f64 {
 }
 
 /// The closing measurement (benches/scan_match.rs) uses many more trials; these bands guard
-/// regressions. Point-to-line ICP is near consistent; WLSM's covariance is overconfident (its
-/// nearest-sample pairs leave a sampling bias), less so with the correlated correspondence model.
+/// regressions. Both are near consistent; WLSM only with its correspondence errors treated as
+/// correlated along each surface (counted as independent, its covariance is overconfident).
 #[test]
 fn covariance_consistency_on_simulated_noise() {
     let icp = mean_nees(&PointToLineIcp::default(), 80, 11);
@@ -137,7 +137,7 @@ fn covariance_consistency_on_simulated_noise() {
         11,
     );
     assert!(
-        correlated < 0.5 * independent && correlated > 2.0,
+        correlated < 0.8 * independent && (2.0..6.0).contains(&correlated),
         "wlsm NEES: correlated model {correlated}, independent {independent}"
     );
 }

@@ -24,3 +24,11 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Run the `flatsam` binary with `args`.
+pub fn flatsam(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_flatsam"))
+        .args(args)
+        .output()
+        .unwrap()
+}

@@ -2,7 +2,8 @@
 //! [module docs](super)).
 
 use super::{
-    perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError, ScanMatcher,
+    nearest_within, perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError,
+    ScanMatcher,
 };
 use crate::{Pose2, Rot2};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -70,13 +71,7 @@ impl PointToLineIcp {
     ) {
         out.clear();
         let r = rot.matrix();
-        let g2 = gate * gate;
-        for k in 0..current.len() {
-            let q = r * current.point(k);
-            let (m, d2) = reference.nearest(&(q + p));
-            if d2 > g2 {
-                continue;
-            }
+        for (k, m, q) in nearest_within(reference, current, &r, p, gate) {
             let Some(s) = reference.surface(m) else {
                 continue;
             };
@@ -94,8 +89,10 @@ impl PointToLineIcp {
                 v,
             });
         }
-        // Reject pairs far off their line relative to the robust scale of all errors.
-        if out.len() >= 3 {
+        // Reject pairs far off their line relative to the robust scale of all errors, once the
+        // scans are aligned to within the final gate: before that, the pairs far off their lines
+        // are the ones that carry the misalignment, and trimming them would freeze it.
+        if out.len() >= 3 && gate <= self.params.matching.final_gate {
             let mut abs: Vec<f64> = out.iter().map(|pr| pr.e.abs()).collect();
             let mid = abs.len() / 2;
             let (_, median, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
@@ -127,8 +124,7 @@ impl ScanMatcher for PointToLineIcp {
         initial: &Pose2,
     ) -> Result<MatchResult, ScanMatchError> {
         let mp = &self.params.matching;
-        let mut p = initial.t;
-        let mut phi = initial.theta();
+        let (mut p, mut phi) = mp.start(reference, current, initial);
         let mut pairs = Vec::with_capacity(current.len());
         let mut converged = false;
         let mut iterations = 0;

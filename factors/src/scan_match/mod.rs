@@ -27,12 +27,16 @@
 //! whose last term is the *correspondence error*: the two scans sample a surface at different
 //! places, so the reference sample nearest to the true correspondent lies up to half a beam spacing
 //! away along the surface. With incidence angle `α` (from a local line fit, [`Surface`]) and
-//! angular step `β`, the neighbouring samples of a beam at range `l` lie `s± = l sin β / sin(α ∓ β)`
-//! away along the tangent `t` (law of sines). Taking the error uniform on `[−s₋/2, s₊/2]`,
+//! angular step `β`, the neighbouring samples of a beam at range `l` lie
+//! `δ± = l sin β / sin(α ∓ β)` away along the tangent `t` (law of sines). With the error taken
+//! uniform on `[−δ₋, δ₊]`, as Pfister writes it,
 //!
 //! ```text
-//! CP_k = E[μ²] t tᵀ,    E[μ²] = (h₊³ + h₋³) / (3 (h₊ + h₋)),   h± = s±/2.
+//! CP_k = E[μ²] t tᵀ,    E[μ²] = (δ₊³ + δ₋³) / (3 (δ₊ + δ₋)).
 //! ```
+//!
+//! (Half those spacings bound the error of an exact nearest sample; the full ones also cover the
+//! sampling bias that nearest-sample pairs leave, and measure as consistent on simulated scans.)
 //!
 //! The maximum-likelihood displacement minimises `Σ ε_kᵀ P_k⁻¹ ε_k`. For a fixed rotation the
 //! position has the closed form `p̂ = (Σ P_k⁻¹)⁻¹ Σ P_k⁻¹ (u_k^i − R u_k^j)`; the rotation then moves by
@@ -58,6 +62,7 @@
 //! `(Σ a_k a_kᵀ / v_k)⁻¹` at the solution.
 
 mod factor;
+mod histogram;
 mod icp;
 mod prepared;
 mod wlsm;
@@ -135,6 +140,12 @@ pub struct MatchParams {
     pub translation_tolerance: f64,
     /// ... and turns less than this (radians), with the gate at its final size.
     pub rotation_tolerance: f64,
+    /// Before iterating, correct the initial rotation by up to this much (radians; 0: off) from
+    /// the orientation histograms of both scans (see [`histogram`]); keep it below 45°, where
+    /// the peaks of a rectilinear room repeat.
+    pub rotation_search: f64,
+    /// The histogram's best rotation must beat the initial one's correlation by this fraction.
+    pub rotation_search_margin: f64,
 }
 
 impl Default for MatchParams {
@@ -147,6 +158,8 @@ impl Default for MatchParams {
             min_correspondences: 12,
             translation_tolerance: 1e-5,
             rotation_tolerance: 1e-6,
+            rotation_search: 0.7,
+            rotation_search_margin: 0.05,
         }
     }
 }
@@ -160,7 +173,9 @@ impl MatchParams {
             && self.gate_shrink > 0.0
             && self.gate_shrink <= 1.0
             && self.translation_tolerance > 0.0
-            && self.rotation_tolerance > 0.0;
+            && self.rotation_tolerance > 0.0
+            && (0.0..std::f64::consts::FRAC_PI_4).contains(&self.rotation_search)
+            && self.rotation_search_margin >= 0.0;
         if ok {
             Ok(())
         } else {
@@ -168,6 +183,27 @@ impl MatchParams {
                 "match parameters out of range: {self:?}"
             )))
         }
+    }
+    /// The initial guess, its rotation corrected by the orientation histograms when enabled.
+    pub(crate) fn start(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> (Vector2<f64>, f64) {
+        let phi = initial.theta();
+        if self.rotation_search > 0.0 {
+            let h = histogram::histogram(current, phi);
+            if let Some(d) = histogram::rotation_correction(
+                reference.histogram(),
+                &h,
+                self.rotation_search,
+                self.rotation_search_margin,
+            ) {
+                return (initial.t, phi + d);
+            }
+        }
+        (initial.t, phi)
     }
     pub(crate) fn gate(&self, iteration: usize) -> f64 {
         (self.initial_gate * self.gate_shrink.powi(iteration as i32)).max(self.final_gate)
@@ -216,6 +252,23 @@ pub enum ScanMatchError {
     Degenerate([f64; 3]),
     #[error("invalid parameter: {0}")]
     InvalidParameter(String),
+}
+
+/// For each current point `k`: `q = R u_k` and its nearest reference point `m`, when `q + p` lies
+/// within `gate` of it. Both matchers form their pairs from this.
+pub(crate) fn nearest_within<'a>(
+    reference: &'a PreparedScan,
+    current: &'a PreparedScan,
+    r: &'a Matrix2<f64>,
+    p: &'a Vector2<f64>,
+    gate: f64,
+) -> impl Iterator<Item = (usize, usize, Vector2<f64>)> + 'a {
+    let g2 = gate * gate;
+    (0..current.len()).filter_map(move |k| {
+        let q = r * current.point(k);
+        let (m, d2) = reference.nearest(&(q + p));
+        (d2 <= g2).then_some((k, m, q))
+    })
 }
 
 /// `J = [[0, −1], [1, 0]]`, the derivative of a rotation at the identity: `J q = (−q_y, q_x)`.

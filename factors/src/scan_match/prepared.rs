@@ -53,6 +53,7 @@ pub struct PreparedScan {
     surfaces: Vec<Option<Surface>>,
     noise_cov: Vec<Matrix2<f64>>,
     segments: Vec<u32>,
+    histogram: Vec<f64>,
     angular_step: f64,
     tree: ImmutableKdTree<f64, u32, 2, 32>,
 }
@@ -95,7 +96,7 @@ impl PreparedScan {
             segments.push(id);
         }
         let coords: Vec<[f64; 2]> = points.iter().map(|p| [p.x, p.y]).collect();
-        Ok(PreparedScan {
+        let mut prepared = PreparedScan {
             tree: ImmutableKdTree::new_from_slice(&coords),
             points,
             ranges,
@@ -103,8 +104,16 @@ impl PreparedScan {
             surfaces,
             noise_cov,
             segments,
+            histogram: Vec::new(),
             angular_step,
-        })
+        };
+        prepared.histogram = super::histogram::histogram(&prepared, 0.0);
+        Ok(prepared)
+    }
+
+    /// The orientation histogram of the scan's surfaces (see [`super::histogram`]).
+    pub(crate) fn histogram(&self) -> &[f64] {
+        &self.histogram
     }
 
     /// Number of (valid) points.

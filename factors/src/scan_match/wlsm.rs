@@ -1,7 +1,8 @@
 //! Pfister's weighted scan matching (see the [module docs](super) for the equations).
 
 use super::{
-    perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError, ScanMatcher,
+    nearest_within, perp, pose_covariance, MatchParams, MatchResult, PreparedScan, ScanMatchError,
+    ScanMatcher,
 };
 use crate::{Pose2, Rot2};
 use nalgebra::{Matrix2, Matrix3, Vector2};
@@ -107,16 +108,16 @@ impl Wlsm {
                         (l * beta.sin() / den).min(cap)
                     }
                 };
-                let hp = 0.5 * spacing(s.incidence - beta);
-                let hm = 0.5 * spacing(s.incidence + beta);
+                let dp = spacing(s.incidence - beta);
+                let dm = spacing(s.incidence + beta);
                 let e2 =
-                    (hp.powi(3) + hm.powi(3)) / (3.0 * (hp + hm)) + misalignment * misalignment;
+                    (dp.powi(3) + dm.powi(3)) / (3.0 * (dp + dm)) + misalignment * misalignment;
                 s.tangent * s.tangent.transpose() * e2
             }
             // No line through the point: the correspondent is somewhere within half a beam
             // spacing, in no known direction.
             None => {
-                let h = (0.5 * l * beta).min(0.5 * cap);
+                let h = (l * beta.sin()).min(cap);
                 Matrix2::identity() * (h * h / 3.0 + misalignment * misalignment)
             }
         }
@@ -133,15 +134,9 @@ impl Wlsm {
     ) {
         out.clear();
         let r = rot.matrix();
-        let g2 = gate * gate;
         let final_gate = self.params.matching.final_gate;
         let misalignment = self.params.annealing * (gate - final_gate).max(0.0);
-        for k in 0..current.len() {
-            let q = r * current.point(k);
-            let (m, d2) = reference.nearest(&(q + p));
-            if d2 > g2 {
-                continue;
-            }
+        for (k, m, q) in nearest_within(reference, current, &r, p, gate) {
             let (noise, correspondence) = if self.params.weighted {
                 (
                     reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose(),
@@ -185,8 +180,7 @@ impl ScanMatcher for Wlsm {
         initial: &Pose2,
     ) -> Result<MatchResult, ScanMatchError> {
         let mp = &self.params.matching;
-        let mut p = initial.t;
-        let mut phi = initial.theta();
+        let (mut p, mut phi) = mp.start(reference, current, initial);
         let mut pairs = Vec::with_capacity(current.len());
         let mut converged = false;
         let mut iterations = 0;

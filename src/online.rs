@@ -92,6 +92,12 @@ pub struct OnlineReport {
     pub window: usize,
     /// Per-update latency (add, update, read the new pose).
     pub latency: Latency,
+    /// The same updates in CPU time of the updating thread: what the work costs, without the time
+    /// the thread waited for a core (on a shared or virtual machine, wall-clock maxima are often
+    /// the host's, not the algorithm's).
+    pub latency_cpu: Latency,
+    /// Position (in pose order) of the slowest update by wall-clock time.
+    pub slowest_update: usize,
     /// Pose-pose edges between poses that are not consecutive, by where they went.
     pub loop_closures_window: usize,
     pub loop_closures_global: usize,
@@ -172,6 +178,7 @@ pub fn replay(
         ..Default::default()
     };
     let mut latencies = Vec::with_capacity(ids.len());
+    let mut cpu_latencies = Vec::with_capacity(ids.len());
     let mut global_times = Vec::new();
     let mut since_global = 0;
     for (i, &id) in ids.iter().enumerate() {
@@ -180,6 +187,7 @@ pub fn replay(
             .map(|&ei| Ok((ei, edge_factor(doc, ei, opts.chart)?)))
             .collect::<Result<_, OnlineError>>()?;
         let t0 = Instant::now();
+        let c0 = thread_cpu_time();
         let guess = initial_guess(doc, problem, &w, &ids, &pos, i, &arriving[i])?;
         w.add_pose(pose_key(id), guess, None)?;
         for (ei, f) in factors {
@@ -205,6 +213,7 @@ pub fn replay(
         w.update()?;
         let _ = w.value::<Pose2>(pose_key(id))?;
         latencies.push(t0.elapsed());
+        cpu_latencies.push(thread_cpu_time().saturating_sub(c0));
         since_global += 1;
         if w.pending_late_factors() > 0 && since_global >= opts.global_every {
             let c = w.solve_global()?;
@@ -225,6 +234,12 @@ pub fn replay(
         }
     }
     report.latency = Latency::from_durations(&latencies);
+    report.latency_cpu = Latency::from_durations(&cpu_latencies);
+    report.slowest_update = latencies
+        .iter()
+        .enumerate()
+        .max_by_key(|x| *x.1)
+        .map_or(0, |x| x.0);
     report.global = Latency::from_durations(&global_times);
     report.final_error = problem.graph.error(&estimate)?;
     report.max_prior = w.stats().max_prior.clone();
@@ -327,6 +342,10 @@ impl OnlineReport {
             format!(
                 "latency     per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms ({} updates)",
                 ms(self.latency.mean), ms(self.latency.p50), ms(self.latency.p99), ms(self.latency.max), self.latency.count
+            ) + &format!(", slowest at pose {}", self.slowest_update),
+            format!(
+                "cpu         per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (the updating thread's CPU time)",
+                ms(self.latency_cpu.mean), ms(self.latency_cpu.p50), ms(self.latency_cpu.p99), ms(self.latency_cpu.max)
             ),
             format!(
                 "loops       {} loop closures handled in the window, {} by the global graph (+{} late point edges)",
@@ -351,4 +370,22 @@ impl OnlineReport {
         }
         v
     }
+}
+
+/// CPU time consumed by the calling thread (wall time where the platform has no such clock).
+pub fn thread_cpu_time() -> Duration {
+    #[cfg(unix)]
+    {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec; the clock id is a constant the platform
+        // defines.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32);
+        }
+    }
+    static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+    START.get_or_init(Instant::now).elapsed()
 }

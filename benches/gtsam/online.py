@@ -91,7 +91,7 @@ class Stream:
 def run_isam2(s: Stream) -> dict:
     isam = gtsam.ISAM2(gtsam.ISAM2Params())
     last = {}
-    lat = []
+    lat, cpu = [], []
     for n, k in enumerate(s.ids):
         f = gtsam.NonlinearFactorGraph()
         v = gtsam.Values()
@@ -103,12 +103,13 @@ def run_isam2(s: Stream) -> dict:
         v.insert(k, x)
         for e in s.arriving[n]:
             f.add(s.factor(e))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         isam.update(f, v)
         last[k] = isam.calculateEstimatePose2(k)
         lat.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
     est = isam.calculateEstimate()
-    return {"latency": stats(lat), "final_error": s.between.error(est), "dropped": 0}
+    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(est), "dropped": 0}
 
 
 def run_ifls(s: Stream, lag: int) -> dict:
@@ -116,7 +117,7 @@ def run_ifls(s: Stream, lag: int) -> dict:
     smoother = gtsam.IncrementalFixedLagSmoother(float(lag - 1), gtsam.ISAM2Params())
     last = {}
     final = gtsam.Values()
-    lat = []
+    lat, cpu = [], []
     dropped = 0
     for n, k in enumerate(s.ids):
         f = gtsam.NonlinearFactorGraph()
@@ -135,10 +136,11 @@ def run_ifls(s: Stream, lag: int) -> dict:
                 dropped += 1
                 continue
             f.add(s.factor(e))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         smoother.update(f, v, ts)
         last[k] = smoother.calculateEstimatePose2(k)
         lat.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         old = n - lag + 1
         if old >= 1:
             # pose `old - 1` has just left: its last estimate is the one we have
@@ -148,16 +150,32 @@ def run_ifls(s: Stream, lag: int) -> dict:
     for j in s.ids:
         if not final.exists(j):
             final.insert(j, est.atPose2(j) if est.exists(j) else last[j])
-    return {"latency": stats(lat), "final_error": s.between.error(final), "dropped": dropped}
+    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(final), "dropped": dropped}
 
 
 def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int) -> dict:
     out = subprocess.run([str(flatsam), "solve", "--online", "--window", str(lag), "--global-every",
                           str(global_every), "--json", str(path)], capture_output=True, text=True, check=True)
     v = json.loads(out.stdout)
-    return {"latency": v["latency_seconds"], "final_error": v["final_error"],
+    return {"latency": v["latency_seconds"], "cpu": v["latency_cpu_seconds"], "final_error": v["final_error"],
             "window_loops": v["loop_closures_window"], "global_loops": v["loop_closures_global"],
             "global": v["global_solve_seconds"], "prior": v["max_prior"], "dense_updates": v["dense_updates"]}
+
+
+def machine_jitter(n: int = 4000) -> dict:
+    """The same deterministic ~1 ms of work, `n` times: how much wall time this machine adds by
+    itself (a shared virtual machine stalls threads now and then, whatever they run)."""
+    def work():
+        s = 0
+        for i in range(20000):
+            s += i * i
+        return s
+    lat = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        work()
+        lat.append(time.perf_counter() - t0)
+    return stats(lat)
 
 
 def ms(x: float) -> str:
@@ -193,16 +211,18 @@ def main(argv=None) -> int:
             print(f"{name}: iSAM2 done", file=sys.stderr)
         for label, r in runs:
             rows.append({"dataset": name, "method": label, "batch_error": batch, **r})
-    print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | final error (all edges) | vs batch | "
-          "loop closures window / global / dropped |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    print("Wall-clock latency per update, then the updating thread's CPU time (the wall-clock maxima of a "
+          "shared virtual machine include time the host kept the thread off its core).\n")
+    print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | CPU mean ms | CPU p99 ms | CPU max ms | "
+          "final error (all edges) | vs batch | loop closures window / global / dropped |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for r in rows:
-        lat = r["latency"]
+        lat, cpu = r["latency"], r["cpu"]
         loops = (f"{r['window_loops']} / {r['global_loops']} / 0" if "window_loops" in r
                  else f"- / - / {r['dropped']}")
         print(f"| {r['dataset']} | {r['method']} | {ms(lat['mean'])} | {ms(lat['p50'])} | {ms(lat['p99'])} | "
-              f"{ms(lat['max'])} | {r['final_error']:.4f} | {100 * (r['final_error'] / r['batch_error'] - 1):+.2f}% "
-              f"| {loops} |")
+              f"{ms(lat['max'])} | {ms(cpu['mean'])} | {ms(cpu['p99'])} | {ms(cpu['max'])} | "
+              f"{r['final_error']:.4f} | {100 * (r['final_error'] / r['batch_error'] - 1):+.2f}% | {loops} |")
     print()
     for r in rows:
         if "global" in r:
@@ -210,6 +230,9 @@ def main(argv=None) -> int:
             print(f"- {r['dataset']} {r['method']}: {g['count']} global solves (mean {ms(g['mean'])} ms, "
                   f"max {ms(g['max'])} ms, outside the updates); largest prior {p['variables']} variables "
                   f"({p['nonzeros']} non-zeros, dense: {p['dense']}), dense after {r['dense_updates']} updates")
+    j = machine_jitter()
+    print(f"\nMachine jitter (the same ~1 ms of pure computation, {j['count']} times, in this run): "
+          f"p50 {ms(j['p50'])} ms, p99 {ms(j['p99'])} ms, max {ms(j['max'])} ms.")
     if args.json_out:
         args.json_out.write_text(json.dumps(rows, indent=1))
     return 0

@@ -32,6 +32,7 @@ pub(crate) fn solve_online(
             json!({
                 "input": a.input.display().to_string(), "mode": "online", "window": r.window,
                 "poses": r.poses, "edges": r.edges, "latency_seconds": lat(&r.latency),
+                "latency_cpu_seconds": lat(&r.latency_cpu),
                 "loop_closures_window": r.loop_closures_window, "loop_closures_global": r.loop_closures_global,
                 "late_point_edges": r.late_point_edges, "global_solve_seconds": lat(&r.global),
                 "final_error": r.final_error, "marginalized": r.marginalized,

@@ -2,7 +2,7 @@
 //! factor whose variables partly left the window, evaluated with those held at a given value.
 
 use flatsam_factors::{Factor, FactorError, Key, LinearizedFactor, Values};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// A factor held by several graphs at once (the window's and the global one).
 #[derive(Clone)]
@@ -36,7 +36,8 @@ pub(crate) struct AnchoredFactor {
     keys: Vec<Key>,
     /// For each inner key, whether it is active.
     active: Vec<bool>,
-    anchors: Values,
+    /// The anchors and the active keys' latest values (scratch for [`Self::with_merged`]).
+    merged: Mutex<Values>,
 }
 
 impl AnchoredFactor {
@@ -61,16 +62,24 @@ impl AnchoredFactor {
             inner,
             keys,
             active,
-            anchors,
+            merged: Mutex::new(anchors),
         })
     }
-    fn merged(&self, values: &Values) -> Result<Values, FactorError> {
-        let mut v = self.anchors.clone();
-        for &k in &self.keys {
-            let x = values.get_dyn(k).ok_or(FactorError::MissingVariable(k))?;
-            v.set_boxed(k, x.clone_box());
-        }
-        Ok(v)
+    /// Run `f` on the anchors merged with the active keys' current values. The merged set is kept
+    /// between calls and refreshed in place, so a linearisation allocates nothing.
+    fn with_merged<R>(
+        &self,
+        values: &Values,
+        f: impl FnOnce(&Values) -> Result<R, FactorError>,
+    ) -> Result<R, FactorError> {
+        const ZERO: [f64; 64] = [0.0; 64];
+        let mut merged = self
+            .merged
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        // a zero step from each active value: a copy into the existing slot
+        merged.assign_retracted(values, self.keys.iter().map(|&k| (k, 0)), &ZERO)?;
+        f(&merged)
     }
 }
 
@@ -82,8 +91,7 @@ impl Factor for AnchoredFactor {
         self.inner.dim()
     }
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        let v = self.merged(values)?;
-        self.inner.linearize(&v, out)?;
+        self.with_merged(values, |v| self.inner.linearize(v, out))?;
         // keep the active keys' blocks, in order
         let mut kept = 0;
         for (i, &a) in self.active.iter().enumerate() {
@@ -98,6 +106,6 @@ impl Factor for AnchoredFactor {
         Ok(())
     }
     fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        self.inner.error(&self.merged(values)?)
+        self.with_merged(values, |v| self.inner.error(v))
     }
 }

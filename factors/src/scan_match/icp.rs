@@ -42,8 +42,12 @@ struct Pair {
     e: f64,
     /// `∂e/∂(p, φ)`.
     a: Vector3<f64>,
-    /// Variance of `e` from the sensor noise of both points.
+    /// Variance of `e` from the sensor noise of both points ...
     v: f64,
+    /// ... of which this much is the reference point's.
+    v_ref: f64,
+    /// The reference point.
+    m: usize,
 }
 
 impl PointToLineIcp {
@@ -77,9 +81,8 @@ impl PointToLineIcp {
             };
             let n = s.normal;
             let e = n.dot(&(q + p - reference.point(m)));
-            let cov =
-                reference.noise_covariance(m) + r * current.noise_covariance(k) * r.transpose();
-            let v = n.dot(&(cov * n));
+            let v_ref = n.dot(&(reference.noise_covariance(m) * n));
+            let v = v_ref + n.dot(&(r * current.noise_covariance(k) * r.transpose() * n));
             if v.is_nan() || v <= 0.0 {
                 continue;
             }
@@ -87,6 +90,8 @@ impl PointToLineIcp {
                 e,
                 a: Vector3::new(n.x, n.y, n.dot(&perp(&q))),
                 v,
+                v_ref,
+                m,
             });
         }
         // Reject pairs far off their line relative to the robust scale of all errors, once the
@@ -173,7 +178,17 @@ impl ScanMatcher for PointToLineIcp {
         if pairs.len() < mp.min_correspondences {
             return Err(too_few(pairs.len()));
         }
-        let (info, _, cost) = Self::normal_equations(&pairs);
+        // A reference point paired with several current points lends them one and the same noise:
+        // for the covariance, its share of each pair's variance counts once per pairing.
+        let mut uses = vec![0u32; reference.len()];
+        for pr in &pairs {
+            uses[pr.m] += 1;
+        }
+        let cost = pairs.iter().map(|pr| pr.e * pr.e / pr.v).sum();
+        for pr in &mut pairs {
+            pr.v += pr.v_ref * (uses[pr.m] - 1) as f64;
+        }
+        let (info, _, _) = Self::normal_equations(&pairs);
         let covariance = pose_covariance(&info, phi)?;
         Ok(MatchResult {
             delta: Pose2::new(p.x, p.y, phi),

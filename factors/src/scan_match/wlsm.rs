@@ -68,6 +68,8 @@ struct Pair {
     /// `NP^i + R NP^j Rᵀ` and `CP` (weighted mode only).
     noise: Matrix2<f64>,
     correspondence: Matrix2<f64>,
+    /// The reference point.
+    index: usize,
 }
 
 impl Wlsm {
@@ -157,6 +159,7 @@ impl Wlsm {
                 segment: reference.segment(m),
                 noise,
                 correspondence,
+                index: m,
             });
         }
         // Outliers are told apart once the scans are aligned to within the final gate.
@@ -246,14 +249,24 @@ impl ScanMatcher for Wlsm {
                 required: mp.min_correspondences,
             });
         }
-        if self.params.weighted && self.params.correlated_correspondence {
+        if self.params.weighted {
+            // Errors shared between pairs count once: a reference point paired with several
+            // current points lends each the same noise, and (with `correlated_correspondence`)
+            // the pairs of one run share their correspondence error.
+            let mut uses = vec![0u32; reference.len()];
             let mut runs = std::collections::BTreeMap::<u32, f64>::new();
             for pr in &pairs {
+                uses[pr.index] += 1;
                 *runs.entry(pr.segment).or_default() += 1.0;
             }
             for pr in &mut pairs {
-                let n = runs[&pr.segment];
-                if let Some(w) = (pr.noise + pr.correspondence * n).try_inverse() {
+                let n = if self.params.correlated_correspondence {
+                    runs[&pr.segment]
+                } else {
+                    1.0
+                };
+                let shared = reference.noise_covariance(pr.index) * (uses[pr.index] - 1) as f64;
+                if let Some(w) = (pr.noise + shared + pr.correspondence * n).try_inverse() {
                     pr.w = w;
                 }
             }

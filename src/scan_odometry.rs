@@ -144,7 +144,8 @@ pub struct ScanOdometry {
     pub extra_dropped: usize,
     /// Scans skipped as keyframe candidates for too few valid readings.
     pub sparse_scans: usize,
-    pub matcher: MatcherKind,
+    /// The matcher's name (`wlsm`, `icp`, or the caller's for [`scan_odometry_with`]).
+    pub matcher: String,
     /// Seconds spent preparing scans and matching.
     pub prepare_seconds: f64,
     pub match_seconds: f64,
@@ -270,10 +271,22 @@ fn odometry_at_scans(log: &LaserLog) -> Result<Vec<Pose2>, ScanOdometryError> {
     Ok(out)
 }
 
-/// Run scan odometry over `log`.
+/// Run scan odometry over `log` with the built-in matcher `params.matcher`.
 pub fn scan_odometry(
     log: &LaserLog,
     params: &ScanOdometryParams,
+) -> Result<ScanOdometry, ScanOdometryError> {
+    let matcher = params.matcher.build();
+    scan_odometry_with(log, params, matcher.as_ref(), params.matcher.name())
+}
+
+/// Run scan odometry over `log` with any [`ScanMatcher`] (`params.matcher` is ignored); `name`
+/// labels the result.
+pub fn scan_odometry_with(
+    log: &LaserLog,
+    params: &ScanOdometryParams,
+    matcher: &dyn ScanMatcher,
+    name: &str,
 ) -> Result<ScanOdometry, ScanOdometryError> {
     if log.scans.is_empty() {
         return Err(ScanOdometryError::NoScans(log.source.clone()));
@@ -334,7 +347,6 @@ pub fn scan_odometry(
         });
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let matcher = params.matcher.build();
     let pairs: Vec<usize> = (1..chosen.len()).collect();
     let links: Vec<Link> = parallel_map(&pairs, threads, |&k| {
         let inc = &increments[k - 1];
@@ -416,7 +428,7 @@ pub fn scan_odometry(
         extra,
         extra_dropped,
         sparse_scans,
-        matcher: params.matcher,
+        matcher: name.to_string(),
         prepare_seconds,
         match_seconds,
     })

@@ -1,50 +1,15 @@
 //! Scan odometry end to end: a simulated log with known ground truth, and the CLI on a bundled
 //! excerpt of a real log.
 
+mod common;
+use common::data;
+use common::laser::simulated_log;
 use flatsam::eval::{evaluate, Relation, Trajectory};
-use flatsam::io::{read_graph, LaserLog, ReadOptions, StampedScan};
+use flatsam::io::{read_graph, LaserLog, ReadOptions};
 use flatsam::scan_odometry::{scan_odometry, MatcherKind, ScanOdometryParams};
-use flatsam_factors::testing::scan::{Rng, Room, Sensor};
 use flatsam_factors::Pose2;
-use std::path::{Path, PathBuf};
-use std::process::Command;
 
-/// A robot driving a loop through the office at 10 Hz, with drifting odometry (a heading bias and
-/// noise) and laser scans of the room.
-fn simulated_log() -> (LaserLog, Vec<Pose2>) {
-    let room = Room::office();
-    let sensor = Sensor::lms();
-    let mut rng = Rng::new(42);
-    let mut truth = Pose2::new(-4.0, -2.5, 0.0);
-    let mut odom = truth;
-    let mut log = LaserLog {
-        source: "simulated".into(),
-        ..LaserLog::default()
-    };
-    let mut poses = Vec::new();
-    for k in 0..400 {
-        // 0.5 m/s forward, turning left by 1.6 rad three times: three sides of a rounded
-        // rectangle inside the room.
-        let w = if k >= 100 && k % 100 < 32 { 0.05 } else { 0.0 };
-        let step = Pose2::new(0.05, 0.0, w);
-        truth = truth.compose(&step);
-        let noisy = Pose2::new(
-            step.x() * (1.0 + 0.05 * rng.normal()),
-            0.002 * rng.normal(),
-            step.theta() + 0.004 + 0.004 * rng.normal(),
-        );
-        odom = odom.compose(&noisy);
-        log.scans.push(StampedScan {
-            stamp: 0.1 * k as f64,
-            scan: room.scan(&truth, &sensor, &mut rng),
-            odom: Some(odom),
-            laser_offset: Pose2::identity(),
-            source_index: k + 1,
-        });
-        poses.push(truth);
-    }
-    (log, poses)
-}
+use std::process::Command;
 
 fn relations(stamps: &[f64], truth: &[Pose2]) -> Vec<Relation> {
     (1..stamps.len())
@@ -124,12 +89,6 @@ fn a_log_without_odometry_or_scans_is_an_error() {
     assert!(e.to_string().contains("no odometry"), "{e}");
     let empty = LaserLog::default();
     assert!(scan_odometry(&empty, &ScanOdometryParams::default()).is_err());
-}
-
-fn data(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(p)
 }
 
 #[test]

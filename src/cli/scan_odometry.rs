@@ -72,7 +72,7 @@ pub(crate) fn scan_odometry(a: ScanOdometryArgs) -> CliResult {
         );
         println!(
             "matcher: {}; matches used {}, failed {}, rejected against odometry {}",
-            so.matcher.name(),
+            so.matcher,
             so.used_matches(),
             so.failed_matches(),
             so.rejected_matches()
@@ -110,7 +110,7 @@ fn report_json(
         "duration_seconds": duration,
         "keyframes": so.keyframes.len(),
         "sparse_scans": so.sparse_scans,
-        "matcher": so.matcher.name(),
+        "matcher": so.matcher,
         "matches_used": so.used_matches(),
         "matches_failed": so.failed_matches(),
         "matches_rejected": so.rejected_matches(),

@@ -1,6 +1,8 @@
 //! Helpers shared by the end-to-end tests.
 #![allow(dead_code)]
 
+pub mod laser;
+
 use std::path::PathBuf;
 
 pub fn data(name: &str) -> PathBuf {

@@ -174,10 +174,11 @@ impl<'g> Engine<'g> {
             params.threads,
         )?;
         let error = system.evaluate(graph, &values)?;
-        let used = graph.keys();
+        // keys the layout does not estimate are either fixed or in no factor
+        let layout = system.layout();
         let untouched = values
             .keys()
-            .filter(|k| !used.contains(k) && !params.fixed.contains(k))
+            .filter(|k| layout.block(*k).is_none() && !params.fixed.contains(k))
             .collect();
         let stop = if system.layout().is_empty() {
             Some(StopReason::NothingToEstimate)

@@ -178,6 +178,17 @@ def machine_jitter(n: int = 4000) -> dict:
     return stats(lat)
 
 
+def median_run(runs: list[dict]) -> dict:
+    """One run's fields, with every latency statistic replaced by its median over `runs`."""
+    out = dict(runs[0])
+    for key in ("latency", "cpu", "global"):
+        if key in out:
+            out[key] = {k: float(np.median([r[key][k] for r in runs])) for k in out[key]}
+    out["latency_mean_runs"] = [r["latency"]["mean"] for r in runs]
+    out["latency_max_runs"] = [r["latency"]["max"] for r in runs]
+    return out
+
+
 def ms(x: float) -> str:
     return f"{1e3 * x:.3f}"
 
@@ -192,6 +203,7 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE)
     ap.add_argument("--json-out", type=Path)
     ap.add_argument("--skip-isam2", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per method (medians are reported)")
     args = ap.parse_args(argv)
     ref = json.loads(args.reference.read_text())["datasets"]
     lags = [int(x) for x in args.lags.split(",")]
@@ -200,19 +212,25 @@ def main(argv=None) -> int:
         path = args.data / f"{name}.g2o"
         s = Stream(path)
         batch = ref[name]["lm"]["final_error"]
-        runs = []
+        # every method `repeat` times, alternating, so that the machine's drift hits all alike;
+        # each statistic is the median over the repeats
+        methods = []
         for lag in lags:
-            runs.append((f"flatsam window {lag}", run_flatsam(args.flatsam, path, lag, args.global_every)))
-            print(f"{name}: {runs[-1][0]} done", file=sys.stderr)
-            runs.append((f"GTSAM IncrementalFixedLagSmoother {lag}", run_ifls(s, lag)))
-            print(f"{name}: {runs[-1][0]} done", file=sys.stderr)
+            methods.append((f"flatsam window {lag}", lambda lag=lag: run_flatsam(args.flatsam, path, lag, args.global_every)))
+            methods.append((f"GTSAM IncrementalFixedLagSmoother {lag}", lambda lag=lag: run_ifls(s, lag)))
         if not args.skip_isam2:
-            runs.append(("GTSAM iSAM2", run_isam2(s)))
-            print(f"{name}: iSAM2 done", file=sys.stderr)
-        for label, r in runs:
-            rows.append({"dataset": name, "method": label, "batch_error": batch, **r})
-    print("Wall-clock latency per update, then the updating thread's CPU time (the wall-clock maxima of a "
-          "shared virtual machine include time the host kept the thread off its core).\n")
+            methods.append(("GTSAM iSAM2", lambda: run_isam2(s)))
+        results = {label: [] for label, _ in methods}
+        for rep in range(args.repeat):
+            for label, run in methods:
+                results[label].append(run())
+                print(f"{name}: {label} run {rep + 1}/{args.repeat} done", file=sys.stderr)
+        for label, _ in methods:
+            rows.append({"dataset": name, "method": label, "batch_error": batch, "repeats": args.repeat,
+                         **median_run(results[label])})
+    print(f"Medians over {args.repeat} alternating runs per method. Wall-clock latency per update, then the "
+          "updating thread's CPU time (on a shared virtual machine both include time the host kept the "
+          "thread off its core).\n")
     print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | CPU mean ms | CPU p99 ms | CPU max ms | "
           "final error (all edges) | vs batch | loop closures window / global / dropped |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
@@ -224,6 +242,10 @@ def main(argv=None) -> int:
               f"{ms(lat['max'])} | {ms(cpu['mean'])} | {ms(cpu['p99'])} | {ms(cpu['max'])} | "
               f"{r['final_error']:.4f} | {100 * (r['final_error'] / r['batch_error'] - 1):+.2f}% | {loops} |")
     print()
+    for r in rows:
+        print(f"- {r['dataset']} {r['method']}: mean per run "
+              + ", ".join(ms(x) for x in r["latency_mean_runs"]) + " ms; max per run "
+              + ", ".join(ms(x) for x in r["latency_max_runs"]) + " ms")
     for r in rows:
         if "global" in r:
             g, p = r["global"], r["prior"]

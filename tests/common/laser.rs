@@ -1,8 +1,23 @@
 //! A simulated laser log with known ground truth.
 
-use flatsam::io::{LaserLog, StampedScan};
+use flatsam::io::{LaserLog, LogOptions, StampedScan};
 use flatsam_factors::testing::scan::{Rng, Room, Sensor};
 use flatsam_factors::Pose2;
+use std::path::PathBuf;
+
+/// A bundled excerpt in `tests/data/laser/`.
+pub fn laser(name: &str) -> PathBuf {
+    super::data("laser").join(name)
+}
+pub fn strict() -> LogOptions {
+    LogOptions::default()
+}
+pub fn lenient() -> LogOptions {
+    LogOptions { lenient: true }
+}
+pub fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol
+}
 
 /// A robot driving a loop through the office at 10 Hz, with drifting odometry (a heading bias and
 /// noise) and laser scans of the room.

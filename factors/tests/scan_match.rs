@@ -125,7 +125,7 @@ fn mean_nees(matcher: &dyn ScanMatcher, trials: usize, seed: u64) -> f64 {
 #[test]
 fn covariance_consistency_on_simulated_noise() {
     let icp = mean_nees(&PointToLineIcp::default(), 80, 11);
-    assert!((2.0..5.0).contains(&icp), "icp: mean NEES {icp}");
+    assert!((2.0..4.5).contains(&icp), "icp: mean NEES {icp}");
     let correlated = mean_nees(&Wlsm::default(), 80, 11);
     let independent = mean_nees(
         &Wlsm::try_new(WlsmParams {

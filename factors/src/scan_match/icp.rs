@@ -81,7 +81,11 @@ impl PointToLineIcp {
             };
             let n = s.normal;
             let e = n.dot(&(q + p - reference.point(m)));
-            let v_ref = n.dot(&(reference.noise_covariance(m) * n));
+            // the reference point's noise, and the fitted normal's: a direction error δ moves the
+            // line by δ times the pair's offset along it
+            let along = s.tangent.dot(&(q + p - reference.point(m)));
+            let v_ref =
+                n.dot(&(reference.noise_covariance(m) * n)) + along * along * s.direction_variance;
             let v = v_ref + n.dot(&(r * current.noise_covariance(k) * r.transpose() * n));
             if v.is_nan() || v <= 0.0 {
                 continue;

@@ -43,6 +43,9 @@ pub struct Surface {
     /// Incidence angle `α ∈ (0, π/2]` between the beam and the surface (`π/2`: the beam hits the
     /// surface head-on).
     pub incidence: f64,
+    /// Variance of the fitted direction (rad²): the fit's residual variance over the points'
+    /// spread along the line, `σ² / Σ (s_i − s̄)²`.
+    pub direction_variance: f64,
 }
 
 /// A scan ready for matching.
@@ -212,6 +215,12 @@ fn fit_surface(points: &[Point2], k: usize, params: &SurfaceParams) -> Option<Su
         (1, 0)
     };
     let rms = eig.eigenvalues[i_min].max(0.0).sqrt();
+    // σ² of the residuals with two parameters fitted; the spread is Σ (s_i − s̄)² = n λ_max
+    let direction_variance = if members.len() > 2 {
+        eig.eigenvalues[i_min].max(0.0) * n / (n - 2.0) / (n * eig.eigenvalues[i_max])
+    } else {
+        0.0
+    };
     if rms > params.max_fit_rms || eig.eigenvalues[i_max] <= 0.0 {
         return None;
     }
@@ -230,5 +239,6 @@ fn fit_surface(points: &[Point2], k: usize, params: &SurfaceParams) -> Option<Su
         tangent,
         normal,
         incidence,
+        direction_variance,
     })
 }

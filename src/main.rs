@@ -11,6 +11,7 @@ pub(crate) use flatsam::solve::{optimize, Method};
 pub(crate) use flatsam_factors::nalgebra::Matrix3;
 pub(crate) use flatsam_factors::Chart;
 pub(crate) use flatsam_factors::Pose2;
+pub(crate) use flatsam_factors::RobustKernel;
 pub(crate) use flatsam_solvers::certify::{
     chordal_initialization, solve_global, verify, Certificate, CertifyParams, GlobalParams,
     GlobalSolution,
@@ -60,6 +61,15 @@ enum OptimizerArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum RobustArg {
+    Huber,
+    Cauchy,
+    Tukey,
+    GemanMcclure,
+    Dcs,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum ChartArg {
     /// Log(z⁻¹ xi⁻¹ xj) in se(2), as GTSAM.
     Log,
@@ -88,6 +98,13 @@ struct SolveArgs {
     output: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "lm")]
     optimizer: OptimizerArg,
+    /// A robust kernel on every edge, for graphs that may hold wrong measurements (the errors
+    /// reported are then the robust loss).
+    #[arg(long, value_enum)]
+    robust: Option<RobustArg>,
+    /// The kernel's width, in whitened residual units (standard deviations).
+    #[arg(long, default_value_t = 1.0)]
+    robust_width: f64,
     #[arg(long, default_value_t = 100)]
     max_iterations: usize,
     /// Stop when an iteration lowers the error by less than this fraction.

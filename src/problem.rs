@@ -13,7 +13,8 @@ use crate::keys::{point_key, pose_key};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
-    BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, Values,
+    BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, RobustKernel,
+    Values,
 };
 use flatsam_solvers::certify::{
     chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
@@ -51,12 +52,22 @@ impl Init {
     }
 }
 
+fn robust(noise: NoiseModel, opts: &ProblemOptions) -> NoiseModel {
+    match opts.robust {
+        Some(k) => noise.robust(k),
+        None => noise,
+    }
+}
+
 /// Options for [`build_problem`].
 #[derive(Clone, Debug, Default)]
 #[non_exhaustive]
 pub struct ProblemOptions {
     pub chart: Chart,
     pub init: Init,
+    /// A robust kernel on every edge (for graphs that may hold wrong measurements); the error
+    /// reported is then the robust loss.
+    pub robust: Option<RobustKernel>,
 }
 
 /// A connected component of the graph.
@@ -165,6 +176,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                     information.as_slice(),
                 ))
                 .map_err(|s| edge_err(e.line, s))?;
+                let noise = robust(noise, opts);
                 let f = BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
                     .map_err(|s| edge_err(e.line, s))?
                     .with_chart(opts.chart);
@@ -180,6 +192,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                     information.as_slice(),
                 ))
                 .map_err(|s| edge_err(e.line, s))?;
+                let noise = robust(noise, opts);
                 graph.add(
                     pose_point(pose_key(e.from), point_key(e.to), *measured, noise)
                         .map_err(|s| edge_err(e.line, s))?,

@@ -145,3 +145,69 @@ fn every_command_has_help() {
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
 }
+
+/// A square of four poses, measured exactly, plus one loop closure that is plainly wrong: the
+/// robust kernel keeps the square, least squares bends it.
+#[test]
+fn robust_kernel_resists_a_wrong_edge() {
+    let dir = temp_dir("cli-robust");
+    let input = dir.join("square.g2o");
+    let info = "100 0 0 100 0 400";
+    let mut text = String::new();
+    for (i, (x, y, t)) in [
+        (0.0, 0.0, 0.0),
+        (1.0, 0.0, 1.5708),
+        (1.0, 1.0, 3.1416),
+        (0.0, 1.0, -1.5708),
+    ]
+    .iter()
+    .enumerate()
+    {
+        text += &format!("VERTEX_SE2 {i} {x} {y} {t}\n");
+    }
+    for i in 0..3 {
+        text += &format!("EDGE_SE2 {i} {} 1 0 1.5708 {info}\n", i + 1);
+    }
+    text += &format!("EDGE_SE2 3 0 1 0 1.5708 {info}\n");
+    // the wrong one: 0 -> 2 said to be 3 m ahead
+    text += &format!("EDGE_SE2 0 2 3 0 0 {info}\n");
+    std::fs::write(&input, text).unwrap();
+    let pose2 = |extra: &[&str]| {
+        let out = dir.join("out.g2o");
+        let mut args = vec![
+            "solve",
+            input.to_str().unwrap(),
+            "-q",
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        assert!(flatsam(&args).status.success());
+        let doc = std::fs::read_to_string(&out).unwrap();
+        let line = doc
+            .lines()
+            .find(|l| l.starts_with("VERTEX_SE2 2 "))
+            .unwrap()
+            .to_string();
+        let f: Vec<f64> = line
+            .split_whitespace()
+            .skip(2)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        ((f[0] - 1.0).powi(2) + (f[1] - 1.0).powi(2)).sqrt()
+    };
+    let plain = pose2(&[]);
+    let robust = pose2(&["--robust", "cauchy"]);
+    assert!(plain > 0.3, "least squares moved pose 2 by {plain}");
+    assert!(robust < 0.05, "the robust solve moved pose 2 by {robust}");
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "--robust",
+        "huber",
+        "--robust-width",
+        "0",
+    ]);
+    assert!(!o.status.success());
+    std::fs::remove_dir_all(dir).unwrap();
+}

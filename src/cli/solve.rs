@@ -68,6 +68,19 @@ pub(crate) fn solve(a: SolveArgs) -> CliResult {
         InitArg::Chordal => Init::Chordal,
         InitArg::Lago => Init::Lago,
     };
+    if let Some(r) = a.robust {
+        let w = a.robust_width;
+        if !(w.is_finite() && w > 0.0) {
+            return Err(format!("--robust-width must be positive, got {w}").into());
+        }
+        popts.robust = Some(match r {
+            RobustArg::Huber => RobustKernel::Huber(w),
+            RobustArg::Cauchy => RobustKernel::Cauchy(w),
+            RobustArg::Tukey => RobustKernel::Tukey(w),
+            RobustArg::GemanMcclure => RobustKernel::GemanMcClure(w),
+            RobustArg::Dcs => RobustKernel::Dcs(w),
+        });
+    }
     let problem = build_problem(&doc, &popts)?;
     let load = t0.elapsed();
     if a.online {

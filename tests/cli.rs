@@ -152,13 +152,14 @@ fn every_command_has_help() {
 fn robust_kernel_resists_a_wrong_edge() {
     let dir = temp_dir("cli-robust");
     let input = dir.join("square.g2o");
+    use std::f64::consts::{FRAC_PI_2, PI};
     let info = "100 0 0 100 0 400";
     let mut text = String::new();
     for (i, (x, y, t)) in [
         (0.0, 0.0, 0.0),
-        (1.0, 0.0, 1.5708),
-        (1.0, 1.0, 3.1416),
-        (0.0, 1.0, -1.5708),
+        (1.0, 0.0, FRAC_PI_2),
+        (1.0, 1.0, PI),
+        (0.0, 1.0, -FRAC_PI_2),
     ]
     .iter()
     .enumerate()

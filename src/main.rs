@@ -208,6 +208,14 @@ struct ScanOdometryArgs {
     /// Also match each keyframe against this many keyframes before the previous one.
     #[arg(long, default_value_t = 10)]
     extra_neighbors: usize,
+    /// For logs with wheel encoder counts instead of odometry poses (tinySLAM): the wheel radius
+    /// (metres), the axle length (metres) and the encoder ticks per wheel revolution.
+    #[arg(long, requires_all = ["axle_length", "ticks_per_rev"])]
+    wheel_radius: Option<f64>,
+    #[arg(long)]
+    axle_length: Option<f64>,
+    #[arg(long)]
+    ticks_per_rev: Option<f64>,
     /// Skip malformed log records instead of failing.
     #[arg(long)]
     lenient: bool,

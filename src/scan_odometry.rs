@@ -19,11 +19,11 @@
 //!    match was dropped), and a [`GraphFile`] with an odometry factor per consecutive pair and
 //!    every scan-match factor used.
 
-use crate::io::{Edge, EdgeKind, GraphFile, LaserLog};
+use crate::io::{Edge, EdgeKind, GraphFile, LaserLog, StampedOdometry};
 use flatsam_factors::nalgebra::{Matrix3, Vector3};
 use flatsam_factors::odometry::{
-    KeyframeSelector, OdometryIncrement, OdometryPreintegrator, PoseOdometryModel,
-    PoseOdometryParams,
+    DiffDrive, DiffDriveParams, KeyframeSelector, OdometryIncrement, OdometryPreintegrator,
+    PoseOdometryModel, PoseOdometryParams,
 };
 use flatsam_factors::scan_match::{
     MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatchFactor,
@@ -74,6 +74,9 @@ pub struct ScanOdometryParams {
     pub forced_stamps: Vec<f64>,
     /// Also match each keyframe against this many keyframes before the previous one.
     pub extra_neighbors: usize,
+    /// The robot's wheels, for logs that record encoder counts instead of odometry poses
+    /// (tinySLAM): the counts are integrated by this differential-drive model.
+    pub wheels: Option<DiffDriveParams>,
     /// Worker threads for matching (0: one per available core).
     pub threads: usize,
 }
@@ -90,6 +93,7 @@ impl Default for ScanOdometryParams {
             max_disagreement: 100.0,
             forced_stamps: Vec::new(),
             extra_neighbors: 10,
+            wheels: None,
             threads: 0,
         }
     }
@@ -159,6 +163,8 @@ pub enum ScanOdometryError {
     NoScans(String),
     #[error("{0}: the log has no odometry (neither in the scan records nor as a stream)")]
     NoOdometry(String),
+    #[error("{0}: the log has wheel encoder counts but no odometry poses: give the robot's wheel radius, axle length and encoder ticks per revolution")]
+    NoWheelGeometry(String),
     #[error("invalid parameter: {0}")]
     Parameter(#[from] FactorError),
     #[error("invalid scan-match parameter: {0}")]
@@ -238,9 +244,35 @@ impl ScanOdometry {
     }
 }
 
+/// Odometry poses integrated from wheel encoder counts by a differential-drive model.
+fn odometry_from_ticks(
+    log: &LaserLog,
+    wheels: &DiffDriveParams,
+) -> Result<Vec<StampedOdometry>, ScanOdometryError> {
+    let model = DiffDrive::try_new(*wheels)?;
+    let mut out = Vec::with_capacity(log.wheel_ticks.len());
+    let mut pose = Pose2::identity();
+    for (k, t) in log.wheel_ticks.iter().enumerate() {
+        if k > 0 {
+            let prev = &log.wheel_ticks[k - 1];
+            let inc = model.increment_from_ticks(t.left - prev.left, t.right - prev.right)?;
+            pose = pose.compose(&inc.delta);
+        }
+        out.push(StampedOdometry {
+            stamp: t.stamp,
+            pose,
+            velocity: None,
+            source_index: t.source_index,
+        });
+    }
+    Ok(out)
+}
+
 /// Odometry pose at every scan: the record's own, else the stream interpolated at its stamp.
-fn odometry_at_scans(log: &LaserLog) -> Result<Vec<Pose2>, ScanOdometryError> {
-    let stream = &log.odometry;
+fn odometry_at_scans(
+    log: &LaserLog,
+    stream: &[StampedOdometry],
+) -> Result<Vec<Pose2>, ScanOdometryError> {
     let mut out = Vec::with_capacity(log.scans.len());
     for s in &log.scans {
         if let Some(p) = s.odom {
@@ -293,7 +325,21 @@ pub fn scan_odometry_with(
     }
     params.keyframes.validate()?;
     let model = PoseOdometryModel::try_new(params.odometry)?;
-    let odom = odometry_at_scans(log)?;
+    let from_ticks;
+    let stream: &[StampedOdometry] = if log.odometry.is_empty()
+        && log.scans.iter().all(|s| s.odom.is_none())
+        && !log.wheel_ticks.is_empty()
+    {
+        let wheels = params
+            .wheels
+            .as_ref()
+            .ok_or_else(|| ScanOdometryError::NoWheelGeometry(log.source.clone()))?;
+        from_ticks = odometry_from_ticks(log, wheels)?;
+        &from_ticks
+    } else {
+        &log.odometry
+    };
+    let odom = odometry_at_scans(log, stream)?;
     let mut forced = params.forced_stamps.clone();
     forced.sort_by(f64::total_cmp);
     let is_forced = |t: f64| {

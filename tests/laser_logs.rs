@@ -320,3 +320,85 @@ fn log_info_cli() {
     let o = flatsam(&["log-info", "/nonexistent/x.clf"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// The raw whitespace-separated numbers of line `n` (1-based) of a bundled excerpt.
+fn raw_line(name: &str, n: usize) -> Vec<f64> {
+    let text = std::fs::read_to_string(laser(name)).unwrap();
+    let line = text.lines().nth(n - 1).unwrap();
+    line.split_whitespace()
+        .filter_map(|t| t.parse::<f64>().ok())
+        .collect()
+}
+
+#[test]
+fn dpslam_excerpt() {
+    let log = read_laser_log(&laser("dpslam-head.log"), &strict()).unwrap();
+    // grep -c: 10 Odometry and 10 Laser lines, 181 readings each
+    assert_eq!(log.scans.len(), 10);
+    assert_eq!(log.odometry.len(), 10);
+    assert!(log.synthetic_stamps);
+    let s = &log.scans[0];
+    assert_eq!(s.scan.len(), 181);
+    assert!(close(s.scan.angles()[0], -PI / 2.0, 1e-12));
+    assert!(close(s.scan.angles()[180], PI / 2.0, 1e-12));
+    let laser_line = raw_line("dpslam-head.log", 2);
+    assert_eq!(laser_line[0], 181.0);
+    assert!(close(s.scan.ranges()[0], laser_line[1], 1e-12));
+    assert!(close(s.scan.ranges()[180], laser_line[181], 1e-12));
+    // each scan carries the Odometry line before it
+    let odo = raw_line("dpslam-head.log", 1);
+    let p = s.odom.unwrap();
+    assert!(close(p.x(), odo[0], 1e-12) && close(p.y(), odo[1], 1e-12));
+    assert!(close(p.theta(), odo[2], 1e-12));
+    assert!(sorted(&log));
+}
+
+#[test]
+fn tinyslam_excerpt() {
+    let log = read_laser_log(&laser("tinyslam-exp1-head.dat"), &strict()).unwrap();
+    assert_eq!(log.scans.len(), 5);
+    assert_eq!(log.wheel_ticks.len(), 5);
+    assert!(log.odometry.is_empty() && !log.synthetic_stamps);
+    let raw = raw_line("tinyslam-exp1-head.dat", 1);
+    assert_eq!(raw.len(), 24 + 683);
+    let s = &log.scans[0];
+    assert!(close(s.stamp, raw[0] * 1e-6, 1e-9));
+    assert_eq!(s.scan.len(), 683);
+    // 683 steps of 360°/1024, centred
+    assert!(close(
+        s.scan.field_of_view(),
+        682.0 * 2.0 * PI / 1024.0,
+        1e-12
+    ));
+    assert!(close(s.scan.angles()[341], 0.0, 1e-12));
+    for k in [0usize, 100, 341, 682] {
+        assert!(close(s.scan.ranges()[k], raw[24 + k] * 1e-3, 1e-12));
+        // millimetre zeros are "no return"
+        assert_eq!(s.scan.is_valid(k), raw[24 + k] > 20.0, "beam {k}");
+    }
+    let t = &log.wheel_ticks[0];
+    assert_eq!((t.left as f64, t.right as f64), (raw[2], raw[3]));
+    // without the robot's geometry, scan odometry asks for it
+    let e = flatsam::scan_odometry::scan_odometry(
+        &log,
+        &flatsam::scan_odometry::ScanOdometryParams::default(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("wheel radius"), "{e}");
+    // a malformed range is file:line
+    let text = std::fs::read_to_string(laser("tinyslam-exp1-head.dat")).unwrap();
+    let bad: String = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| if i == 2 { l.replacen(" 0 ", " x ", 1) } else { l.to_string() } + "\n")
+        .collect();
+    let dir = temp_dir("tinyslam-bad");
+    let p = dir.join("bad.dat");
+    std::fs::write(&p, bad).unwrap();
+    let msg = match read_laser_log(&p, &strict()) {
+        Ok(_) => panic!("a malformed line was accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(msg.contains("bad.dat:3:"), "{msg}");
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -136,3 +136,39 @@ fn cli_writes_a_graph_that_solve_and_eval_take() {
     assert!(!missing.exists() && !missing.with_extension("stamps").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Encoder counts instead of odometry poses: equal counts on both wheels are a straight line of
+/// `Δticks · 2π r / N` per step.
+#[test]
+fn wheel_encoder_counts_become_odometry() {
+    use flatsam::io::WheelTicks;
+    use flatsam_factors::odometry::DiffDriveParams;
+    let (mut log, _) = simulated_log();
+    for (k, s) in log.scans.iter_mut().enumerate() {
+        s.odom = None;
+        log.wheel_ticks.push(WheelTicks {
+            stamp: s.stamp,
+            left: 100 * k as i64,
+            right: 100 * k as i64,
+            source_index: k + 1,
+        });
+    }
+    let mut wheels = DiffDriveParams::symmetric(0.05, 0.3);
+    wheels.ticks_per_revolution = Some(1000.0);
+    let params = ScanOdometryParams {
+        wheels: Some(wheels),
+        extra_neighbors: 0,
+        ..ScanOdometryParams::default()
+    };
+    let so = scan_odometry(&log, &params).unwrap();
+    let per_step = 100.0 * 2.0 * std::f64::consts::PI * 0.05 / 1000.0;
+    for kf in &so.keyframes {
+        let o = kf.odometry;
+        assert!(
+            (o.x() - per_step * kf.scan as f64).abs() < 1e-9,
+            "{o:?} at scan {}",
+            kf.scan
+        );
+        assert!(o.y().abs() < 1e-12 && o.theta().abs() < 1e-12);
+    }
+}

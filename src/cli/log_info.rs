@@ -58,6 +58,8 @@ fn report(a: &LogInfoArgs, log: &LaserLog) {
                 "has_odometry": log.has_odometry(),
                 "odometry_records": log.odometry.len(),
                 "scans_with_odometry": with_odom,
+                "wheel_tick_records": log.wheel_ticks.len(),
+                "synthetic_stamps": log.synthetic_stamps,
                 "anomalies": anomalies,
                 "other_records": log.other_records,
             })
@@ -88,12 +90,21 @@ fn report(a: &LogInfoArgs, log: &LaserLog) {
     if let Some(t) = first {
         println!("first stamp      {t:.6} s");
     }
-    println!("duration         {:.3} s", log.duration());
-    println!("scan rate        {:.3} Hz", log.scan_rate());
+    if log.synthetic_stamps {
+        println!("duration         - (the log has no timestamps: stamps are record numbers)");
+    } else {
+        println!("duration         {:.3} s", log.duration());
+        println!("scan rate        {:.3} Hz", log.scan_rate());
+    }
     if log.has_odometry() {
         println!(
             "odometry         yes: {} odometry records, {with_odom} scans carry an odometry pose",
             log.odometry.len()
+        );
+    } else if !log.wheel_ticks.is_empty() {
+        println!(
+            "odometry         wheel encoder counts only ({} records; scan-odometry needs the robot's geometry)",
+            log.wheel_ticks.len()
         );
     } else {
         println!("odometry         none");

@@ -4,7 +4,7 @@ use crate::*;
 use flatsam::eval::read_relations;
 use flatsam::io::{read_laser_log, LogOptions};
 use flatsam::scan_odometry::{scan_odometry as run, MatcherKind, ScanOdometry, ScanOdometryParams};
-use flatsam_factors::odometry::KeyframeSelector;
+use flatsam_factors::odometry::{DiffDriveParams, KeyframeSelector};
 use flatsam_factors::scan_match::RangeBearingNoise;
 
 pub(crate) fn scan_odometry(a: ScanOdometryArgs) -> CliResult {
@@ -22,6 +22,11 @@ pub(crate) fn scan_odometry(a: ScanOdometryArgs) -> CliResult {
         extra_neighbors: a.extra_neighbors,
         ..ScanOdometryParams::default()
     };
+    if let (Some(r), Some(b), Some(n)) = (a.wheel_radius, a.axle_length, a.ticks_per_rev) {
+        let mut w = DiffDriveParams::symmetric(r, b);
+        w.ticks_per_revolution = Some(n);
+        params.wheels = Some(w);
+    }
     if let Some(rel) = &a.keyframes_at {
         params.forced_stamps = read_relations(rel)?
             .iter()
@@ -52,6 +57,7 @@ pub(crate) fn scan_odometry(a: ScanOdometryArgs) -> CliResult {
                 &so,
                 &log.source,
                 duration,
+                log.synthetic_stamps,
                 read_seconds,
                 process_seconds,
                 total,
@@ -82,11 +88,14 @@ pub(crate) fn scan_odometry(a: ScanOdometryArgs) -> CliResult {
             so.extra.len(),
             so.extra_dropped
         );
+        let speed = if log.synthetic_stamps {
+            "the log has no timestamps".to_string()
+        } else {
+            format!("{:.0}x real time", duration / total)
+        };
         println!(
-            "time: read {read_seconds:.2} s, prepare {:.2} s, match {:.2} s, total {total:.2} s ({:.0}x real time)",
-            so.prepare_seconds,
-            so.match_seconds,
-            duration / total
+            "time: read {read_seconds:.2} s, prepare {:.2} s, match {:.2} s, total {total:.2} s ({speed})",
+            so.prepare_seconds, so.match_seconds
         );
         println!("wrote {} and {}", a.output.display(), stamps.display());
     }
@@ -99,6 +108,7 @@ fn report_json(
     so: &ScanOdometry,
     source: &str,
     duration: f64,
+    synthetic: bool,
     read_seconds: f64,
     process_seconds: f64,
     total: f64,
@@ -124,7 +134,7 @@ fn report_json(
             "total": total,
             "mean_match_ms": 1e3 * so.match_seconds / n,
         },
-        "real_time_factor": duration / total,
+        "real_time_factor": if synthetic { None } else { Some(duration / total) },
         "output": a.output.display().to_string(),
         "stamps": stamps.display().to_string(),
     })

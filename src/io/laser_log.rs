@@ -98,6 +98,20 @@ pub struct LaserLog {
     /// Records of other kinds, skipped, per type (CARMEN `PARAM`, `SYNC`, `NEFF`…; MCAP schema
     /// names). Comments are not counted.
     pub other_records: BTreeMap<String, usize>,
+    /// Wheel encoder counts, when the log records them instead of odometry poses (tinySLAM).
+    pub wheel_ticks: Vec<WheelTicks>,
+    /// The log carries no time: stamps are record numbers (DP-SLAM).
+    pub synthetic_stamps: bool,
+}
+
+/// Cumulative wheel encoder counts at a time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WheelTicks {
+    pub stamp: f64,
+    pub left: i64,
+    pub right: i64,
+    /// 1-based line number.
+    pub source_index: usize,
 }
 
 impl LaserLog {
@@ -186,6 +200,7 @@ impl LaserLog {
         }
         self.scans.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
         self.odometry.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
+        self.wheel_ticks.sort_by(|a, b| a.stamp.total_cmp(&b.stamp));
         Ok(())
     }
 }
@@ -274,7 +289,13 @@ pub fn read_laser_log(path: &Path, opts: &LogOptions) -> Result<LaserLog, IoErro
             });
         }
     };
-    let mut log = super::carmen::parse_carmen_unsorted(&text, &name, opts)?;
+    let mut log = if super::dpslam::is_dpslam(&text) {
+        super::dpslam::parse_dpslam(&text, &name, opts)?
+    } else if super::tinyslam::is_tinyslam(&text) {
+        super::tinyslam::parse_tinyslam(&text, &name, opts)?
+    } else {
+        super::carmen::parse_carmen_unsorted(&text, &name, opts)?
+    };
     if truncated_stream && text.ends_with('\n') {
         // the cut fell on a line boundary: the last record may be whole, but the stream was cut
         log.anomalies.truncated_lines += 1;

@@ -42,7 +42,7 @@
 //! [`LogAnomalies::skipped_lines`]: super::laser_log::LogAnomalies::skipped_lines
 //! [`LogAnomalies::truncated_lines`]: super::laser_log::LogAnomalies::truncated_lines
 
-use super::laser_log::{LaserLog, LogOptions, StampedOdometry, StampedScan};
+use super::laser_log::{numbered_lines, LaserLog, LogOptions, StampedOdometry, StampedScan};
 use super::IoError;
 use flatsam_factors::{LaserScan, Pose2};
 use std::f64::consts::PI;
@@ -88,16 +88,9 @@ pub(crate) fn parse_carmen_unsorted(
     file_name: &str,
     opts: &LogOptions,
 ) -> Result<LaserLog, IoError> {
-    let mut log = LaserLog {
-        source: file_name.to_string(),
-        ..Default::default()
-    };
-    let unterminated = !text.is_empty() && !text.ends_with('\n');
-    let last_line = text.lines().count();
+    let mut log = LaserLog::new(file_name);
     let mut scans: [Vec<StampedScan>; 3] = Default::default();
-    for (i, raw) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let cut_here = unterminated && line_no == last_line;
+    for (line_no, raw, cut_here) in numbered_lines(text) {
         let toks: Vec<&str> = raw.split_ascii_whitespace().collect();
         let Some(&tag) = toks.first() else { continue };
         if tag.starts_with('#') {

@@ -6,7 +6,7 @@
 //! return" as 8.191 m (8191 mm, its largest code): readings at or above [`NO_RETURN`] are
 //! marked invalid.
 
-use super::laser_log::{LaserLog, LogOptions, StampedOdometry, StampedScan};
+use super::laser_log::{numbered_lines, LaserLog, LogOptions, StampedOdometry, StampedScan};
 use super::IoError;
 use flatsam_factors::{LaserScan, Pose2};
 use std::f64::consts::PI;
@@ -28,21 +28,15 @@ pub(crate) fn parse_dpslam(
     file_name: &str,
     opts: &LogOptions,
 ) -> Result<LaserLog, IoError> {
-    let mut log = LaserLog {
-        source: file_name.to_string(),
-        synthetic_stamps: true,
-        ..LaserLog::default()
-    };
+    let mut log = LaserLog::new(file_name);
+    log.synthetic_stamps = true;
     let err = |line: usize, message: String| IoError::Parse {
         file: file_name.to_string(),
         line,
         message,
     };
-    let unterminated = !text.is_empty() && !text.ends_with('\n');
-    let last_line = text.lines().count();
     let mut odom: Option<Pose2> = None;
-    for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
+    for (line, raw, cut) in numbered_lines(text) {
         let toks: Vec<&str> = raw.split_ascii_whitespace().collect();
         let Some(&tag) = toks.first() else { continue };
         if tag.starts_with('#') {
@@ -99,7 +93,7 @@ pub(crate) fn parse_dpslam(
             }
         };
         if let Err(message) = parsed {
-            if unterminated && line == last_line {
+            if cut {
                 log.anomalies.truncated_lines += 1;
             } else if opts.lenient {
                 log.anomalies.skipped_lines += 1;

@@ -115,6 +115,13 @@ pub struct WheelTicks {
 }
 
 impl LaserLog {
+    /// An empty log read from `source`.
+    pub fn new(source: &str) -> Self {
+        LaserLog {
+            source: source.to_string(),
+            ..LaserLog::default()
+        }
+    }
     /// Seconds from the first to the last scan (from the first to the last odometry record if
     /// there are no scans; 0 for a single record).
     pub fn duration(&self) -> f64 {
@@ -315,4 +322,14 @@ fn read_mcap_bytes(_: &[u8], name: &str, _: &LogOptions) -> Result<LaserLog, IoE
         file: name.to_string(),
         message: "MCAP bags need flatsam built with the `mcap` feature".into(),
     })
+}
+
+/// The lines of a text log with their 1-based numbers, and whether each is a last line the file
+/// cuts short (no final newline): what every text reader treats as truncated rather than malformed.
+pub(crate) fn numbered_lines(text: &str) -> impl Iterator<Item = (usize, &str, bool)> {
+    let unterminated = !text.is_empty() && !text.ends_with('\n');
+    let last = text.lines().count();
+    text.lines()
+        .enumerate()
+        .map(move |(i, raw)| (i + 1, raw, unterminated && i + 1 == last))
 }

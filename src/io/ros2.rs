@@ -272,10 +272,7 @@ pub fn parse_mcap(bytes: &[u8], name: &str, opts: &LogOptions) -> Result<LaserLo
     if !bytes.starts_with(super::laser_log::MCAP_MAGIC) {
         return Err(invalid("not an MCAP file (no MCAP magic)".into()));
     }
-    let mut log = LaserLog {
-        source: name.to_string(),
-        ..Default::default()
-    };
+    let mut log = LaserLog::new(name);
     let stream = mcap::MessageStream::new(bytes).map_err(|e| invalid(format!("MCAP: {e}")))?;
     for (i, m) in stream.enumerate() {
         let index = i + 1;

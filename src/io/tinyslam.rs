@@ -8,7 +8,7 @@
 //! odometry poses: scan odometry turns the ticks into motion with a differential-drive model whose
 //! wheel radius, axle length and encoder resolution the caller supplies.
 
-use super::laser_log::{LaserLog, LogOptions, StampedScan, WheelTicks};
+use super::laser_log::{numbered_lines, LaserLog, LogOptions, StampedScan, WheelTicks};
 use super::IoError;
 use flatsam_factors::{LaserScan, Pose2};
 use std::f64::consts::PI;
@@ -40,14 +40,8 @@ pub(crate) fn parse_tinyslam(
     file_name: &str,
     opts: &LogOptions,
 ) -> Result<LaserLog, IoError> {
-    let mut log = LaserLog {
-        source: file_name.to_string(),
-        ..LaserLog::default()
-    };
-    let unterminated = !text.is_empty() && !text.ends_with('\n');
-    let last_line = text.lines().count();
-    for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
+    let mut log = LaserLog::new(file_name);
+    for (line, raw, cut) in numbered_lines(text) {
         if raw.trim().is_empty() {
             continue;
         }
@@ -56,7 +50,7 @@ pub(crate) fn parse_tinyslam(
                 log.scans.push(scan);
                 log.wheel_ticks.push(ticks);
             }
-            Err(_) if unterminated && line == last_line => log.anomalies.truncated_lines += 1,
+            Err(_) if cut => log.anomalies.truncated_lines += 1,
             Err(_) if opts.lenient => log.anomalies.skipped_lines += 1,
             Err(message) => {
                 return Err(IoError::Parse {

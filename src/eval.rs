@@ -88,7 +88,7 @@ impl Trajectory {
                 let ta = self.stamps[i - 1];
                 let (a, b) = (self.poses[i - 1], self.poses[i]);
                 let s = (t - ta) / (tb - ta);
-                Lookup::Interpolated(a.compose(&Pose2::exp(&(a.between(&b).log() * s))))
+                Lookup::Interpolated(a.interpolate(&b, s))
             }
             _ => Lookup::OutOfRange,
         }

@@ -15,9 +15,7 @@
 use crate::io::{EdgeKind, GraphFile};
 use crate::keys::{point_key, pose_key};
 use crate::problem::Problem;
-use flatsam_factors::nalgebra::DMatrix;
-use flatsam_factors::pose_point::pose_point;
-use flatsam_factors::{BetweenFactor, Chart, Factor, FactorError, NoiseModel, Pose2, Values};
+use flatsam_factors::{Chart, Factor, FactorError, Pose2, Values};
 use flatsam_solvers::{
     Lag, Placement, PriorStats, SolverError, Window, WindowError, WindowOptimizer, WindowParams,
 };
@@ -255,40 +253,10 @@ pub fn replay(
 
 fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Factor>, OnlineError> {
     let e = &doc.edges[ei];
-    let err = |source| OnlineError::Edge {
+    crate::problem::edge_factor(e, chart, None).map_err(|source| OnlineError::Edge {
         file: doc.name.clone(),
         line: e.line,
         source,
-    };
-    Ok(match &e.kind {
-        EdgeKind::Pose {
-            measured,
-            information,
-        } => {
-            let noise = NoiseModel::from_information(DMatrix::from_column_slice(
-                3,
-                3,
-                information.as_slice(),
-            ))
-            .map_err(err)?;
-            Box::new(
-                BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
-                    .map_err(err)?
-                    .with_chart(chart),
-            )
-        }
-        EdgeKind::Point {
-            measured,
-            information,
-        } => {
-            let noise = NoiseModel::from_information(DMatrix::from_column_slice(
-                2,
-                2,
-                information.as_slice(),
-            ))
-            .map_err(err)?;
-            Box::new(pose_point(pose_key(e.from), point_key(e.to), *measured, noise).map_err(err)?)
-        }
     })
 }
 

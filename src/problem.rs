@@ -8,13 +8,13 @@
 //!   component with a `FIX` vertex is anchored by it; any other component has its first pose (its
 //!   smallest id) held fixed, and the problem's notes say so.
 
-use crate::io::{EdgeKind, GraphFile};
+use crate::io::{Edge, EdgeKind, GraphFile};
 use crate::keys::{point_key, pose_key};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
-    BetweenFactor, Chart, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2, RobustKernel,
-    Values,
+    BetweenFactor, Chart, Factor, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2,
+    RobustKernel, Values,
 };
 use flatsam_solvers::certify::{
     chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
@@ -52,11 +52,43 @@ impl Init {
     }
 }
 
-fn robust(noise: NoiseModel, opts: &ProblemOptions) -> NoiseModel {
-    match opts.robust {
-        Some(k) => noise.robust(k),
-        None => noise,
-    }
+/// The factor of one file edge: a between factor (in `chart`) or a pose-point factor, with the
+/// edge's information, under `robust` when given.
+pub fn edge_factor(
+    e: &Edge,
+    chart: Chart,
+    robust: Option<RobustKernel>,
+) -> Result<Box<dyn Factor>, FactorError> {
+    let noise = |info: &[f64], dim: usize| {
+        let n = NoiseModel::from_information(DMatrix::from_column_slice(dim, dim, info))?;
+        Ok::<_, FactorError>(match robust {
+            Some(k) => n.robust(k),
+            None => n,
+        })
+    };
+    Ok(match &e.kind {
+        EdgeKind::Pose {
+            measured,
+            information,
+        } => Box::new(
+            BetweenFactor::new(
+                pose_key(e.from),
+                pose_key(e.to),
+                *measured,
+                noise(information.as_slice(), 3)?,
+            )?
+            .with_chart(chart),
+        ),
+        EdgeKind::Point {
+            measured,
+            information,
+        } => Box::new(pose_point(
+            pose_key(e.from),
+            point_key(e.to),
+            *measured,
+            noise(information.as_slice(), 2)?,
+        )?),
+    })
 }
 
 /// Options for [`build_problem`].
@@ -165,40 +197,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         uf.union(a, b);
         has_edge[a] = true;
         has_edge[b] = true;
-        match &e.kind {
-            EdgeKind::Pose {
-                measured,
-                information,
-            } => {
-                let noise = NoiseModel::from_information(DMatrix::from_column_slice(
-                    3,
-                    3,
-                    information.as_slice(),
-                ))
-                .map_err(|s| edge_err(e.line, s))?;
-                let noise = robust(noise, opts);
-                let f = BetweenFactor::new(pose_key(e.from), pose_key(e.to), *measured, noise)
-                    .map_err(|s| edge_err(e.line, s))?
-                    .with_chart(opts.chart);
-                graph.add(f);
-            }
-            EdgeKind::Point {
-                measured,
-                information,
-            } => {
-                let noise = NoiseModel::from_information(DMatrix::from_column_slice(
-                    2,
-                    2,
-                    information.as_slice(),
-                ))
-                .map_err(|s| edge_err(e.line, s))?;
-                let noise = robust(noise, opts);
-                graph.add(
-                    pose_point(pose_key(e.from), point_key(e.to), *measured, noise)
-                        .map_err(|s| edge_err(e.line, s))?,
-                );
-            }
-        }
+        graph.add_boxed(edge_factor(e, opts.chart, opts.robust).map_err(|s| edge_err(e.line, s))?);
     }
 
     let mut notes = Vec::new();

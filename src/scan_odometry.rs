@@ -29,7 +29,7 @@ use flatsam_factors::scan_match::{
     MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatchFactor,
     ScanMatcher, SurfaceParams, Wlsm,
 };
-use flatsam_factors::{FactorError, Key, Pose2};
+use flatsam_factors::{FactorError, Pose2};
 use std::time::Instant;
 
 /// Which scan matcher to use.
@@ -199,37 +199,16 @@ impl ScanOdometry {
             doc.poses.insert(k as u64, kf.pose);
         }
         for (k, link) in self.links.iter().enumerate() {
-            let (from, to) = (k as u64, k as u64 + 1);
-            let mut push = |measured: Pose2, cov: &Matrix3<f64>| {
-                if let Some(information) = cov.try_inverse() {
-                    doc.edges.push(Edge {
-                        from,
-                        to,
-                        kind: EdgeKind::Pose {
-                            measured,
-                            information: (information + information.transpose()) * 0.5,
-                        },
-                        line: 0,
-                    });
-                }
-            };
-            push(link.odometry.delta, &link.odometry.covariance);
+            let o = &link.odometry;
+            doc.edges
+                .extend(pose_edge(k, k + 1, o.delta, &o.covariance));
             if let Ok((z, cov, _)) = &link.scan_match {
-                push(*z, cov);
+                doc.edges.extend(pose_edge(k, k + 1, *z, cov));
             }
         }
         for m in &self.extra {
-            if let Some(information) = m.covariance.try_inverse() {
-                doc.edges.push(Edge {
-                    from: m.from as u64,
-                    to: m.to as u64,
-                    kind: EdgeKind::Pose {
-                        measured: m.measured,
-                        information: (information + information.transpose()) * 0.5,
-                    },
-                    line: 0,
-                });
-            }
+            doc.edges
+                .extend(pose_edge(m.from, m.to, m.measured, &m.covariance));
         }
         doc
     }
@@ -242,6 +221,20 @@ impl ScanOdometry {
         }
         s
     }
+}
+
+/// A g2o pose edge with the inverse of `covariance` (none if it is singular).
+fn pose_edge(from: usize, to: usize, measured: Pose2, covariance: &Matrix3<f64>) -> Option<Edge> {
+    let information = covariance.try_inverse()?;
+    Some(Edge {
+        from: from as u64,
+        to: to as u64,
+        kind: EdgeKind::Pose {
+            measured,
+            information: (information + information.transpose()) * 0.5,
+        },
+        line: 0,
+    })
 }
 
 /// Odometry poses integrated from wheel encoder counts by a differential-drive model.
@@ -295,8 +288,7 @@ fn odometry_at_scans(
             } else {
                 0.0
             };
-            a.pose
-                .compose(&Pose2::exp(&(a.pose.between(&b.pose).log() * f)))
+            a.pose.interpolate(&b.pose, f)
         };
         out.push(pose);
     }
@@ -396,7 +388,7 @@ pub fn scan_odometry_with(
     let pairs: Vec<usize> = (1..chosen.len()).collect();
     let links: Vec<Link> = parallel_map(&pairs, threads, |&k| {
         let inc = &increments[k - 1];
-        let (i, j) = (chosen[k - 1], chosen[k]);
+        let i = chosen[k - 1];
         // The reference scan's mounting: both scans come from one sensor.
         let l = log.scans[i].laser_offset;
         let scan_match = match (&prepared[k - 1], &prepared[k]) {
@@ -405,7 +397,7 @@ pub fn scan_odometry_with(
                 matcher
                     .match_scans(a, b, &guess)
                     .map_err(Dropped::Failed)
-                    .and_then(|r| robot_frame(&r, &l, inc, params.max_disagreement, i, j))
+                    .and_then(|r| robot_frame(&r, &l, inc, params.max_disagreement))
             }
             (Err(e), _) | (_, Err(e)) => Err(Dropped::Failed(e.clone())),
         };
@@ -428,7 +420,7 @@ pub fn scan_odometry_with(
         })
         .collect();
     let extra_results = parallel_map(&extra_pairs, threads, |&(a, b)| {
-        let (i, j) = (chosen[a], chosen[b]);
+        let i = chosen[a];
         let l = log.scans[i].laser_offset;
         let mut inc = increments[a];
         let mut guess = step(a + 1);
@@ -441,8 +433,7 @@ pub fn scan_odometry_with(
         };
         let sensor_guess = l.inverse().compose(&guess).compose(&l);
         let r = matcher.match_scans(pa, pb, &sensor_guess).ok()?;
-        let (measured, covariance, _) =
-            robot_frame(&r, &l, &inc, params.max_disagreement, i, j).ok()?;
+        let (measured, covariance, _) = robot_frame(&r, &l, &inc, params.max_disagreement).ok()?;
         Some(ExtraMatch {
             from: a,
             to: b,
@@ -486,12 +477,11 @@ fn robot_frame(
     l: &Pose2,
     odometry: &OdometryIncrement,
     max_disagreement: f64,
-    i: usize,
-    j: usize,
 ) -> Result<(Pose2, Matrix3<f64>, MatchResult), Dropped> {
-    let f = ScanMatchFactor::with_sensor_offset(Key::pose(i as u64), Key::pose(j as u64), r, l)
-        .map_err(|_| Dropped::Failed(ScanMatchError::Degenerate([f64::NAN; 3])))?;
-    let (z, cov) = (*f.measured(), *f.covariance());
+    let (z, cov) = ScanMatchFactor::robot_motion(r, l);
+    if cov.iter().any(|v| !v.is_finite()) {
+        return Err(Dropped::Failed(ScanMatchError::Degenerate([f64::NAN; 3])));
+    }
     let e: Vector3<f64> = odometry.delta.inverse().compose(&z).log();
     let d2 = (odometry.covariance + cov)
         .try_inverse()

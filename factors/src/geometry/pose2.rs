@@ -197,6 +197,11 @@ impl Pose2 {
     pub fn local(&self, o: &Pose2) -> Vector3<f64> {
         self.between(o).log()
     }
+    /// The point a fraction `s` along the geodesic from `self` to `o`:
+    /// `self · Exp(s · Log(self⁻¹ o))` (`s = 0` gives `self`, `s = 1` gives `o`).
+    pub fn interpolate(&self, o: &Pose2, s: f64) -> Pose2 {
+        self.retract(&(self.local(o) * s))
+    }
 }
 
 impl LieGroup for Pose2 {

@@ -32,9 +32,7 @@ impl ScanMatchFactor {
         result: &MatchResult,
         offset: &Pose2,
     ) -> Result<Self, FactorError> {
-        let z = offset.compose(&result.delta).compose(&offset.inverse());
-        let ad = offset.adjoint();
-        let covariance = ad * result.covariance * ad.transpose();
+        let (z, covariance) = Self::robot_motion(result, offset);
         if covariance.iter().any(|v| !v.is_finite()) {
             return Err(FactorError::NonFinite("scan-match covariance"));
         }
@@ -43,6 +41,14 @@ impl ScanMatchFactor {
             inner: BetweenFactor::new(i, j, z, noise)?,
             covariance,
         })
+    }
+
+    /// The robot's motion and its covariance from a match of a sensor mounted at `offset`:
+    /// `(L δ L⁻¹, Ad_L Σ Ad_Lᵀ)`.
+    pub fn robot_motion(result: &MatchResult, offset: &Pose2) -> (Pose2, Matrix3<f64>) {
+        let z = offset.compose(&result.delta).compose(&offset.inverse());
+        let ad = offset.adjoint();
+        (z, ad * result.covariance * ad.transpose())
     }
 
     /// Put a robust kernel on the factor (for matches that may be wrong).

@@ -254,14 +254,15 @@ impl ScanMatcher for Wlsm {
             // current points lends each the same noise, and (with `correlated_correspondence`)
             // the pairs of one run share their correspondence error.
             let mut uses = vec![0u32; reference.len()];
-            let mut runs = std::collections::BTreeMap::<u32, f64>::new();
+            // runs are numbered in beam order, so the last point's is the largest
+            let mut runs = vec![0.0; reference.segment(reference.len() - 1) as usize + 1];
             for pr in &pairs {
                 uses[pr.index] += 1;
-                *runs.entry(pr.segment).or_default() += 1.0;
+                runs[pr.segment as usize] += 1.0;
             }
             for pr in &mut pairs {
                 let n = if self.params.correlated_correspondence {
-                    runs[&pr.segment]
+                    runs[pr.segment as usize]
                 } else {
                     1.0
                 };

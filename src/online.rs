@@ -17,7 +17,8 @@ use crate::keys::{point_key, pose_key};
 use crate::problem::Problem;
 use flatsam_factors::{Chart, Factor, FactorError, Pose2, Values};
 use flatsam_solvers::{
-    Lag, Placement, PriorStats, SolverError, Window, WindowError, WindowOptimizer, WindowParams,
+    Lag, Placement, PriorStats, SolverError, Timings, Window, WindowError, WindowOptimizer,
+    WindowParams,
 };
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -109,6 +110,26 @@ pub struct OnlineReport {
     pub dense_updates: usize,
     pub marginalized: usize,
     pub total_seconds: f64,
+    /// Updates that ran the optimizer (the others found the estimate still optimal), their
+    /// iterations, the optimizer's stages summed over them, and the marginalisation time.
+    pub optimized_updates: usize,
+    pub iterations: usize,
+    pub stages: Timings,
+    pub marginalize_seconds: f64,
+    /// Every update, in replay order.
+    pub updates: Vec<UpdateSample>,
+}
+
+/// One timed update of a replay.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateSample {
+    /// The file's id of the pose the update added.
+    pub pose: u64,
+    pub wall: Duration,
+    /// The updating thread's CPU time.
+    pub cpu: Duration,
+    /// Optimizer iterations (0: the estimate was still optimal).
+    pub iterations: usize,
 }
 
 /// What a replay ends with.
@@ -175,8 +196,7 @@ pub fn replay(
         window: opts.window,
         ..Default::default()
     };
-    let mut latencies = Vec::with_capacity(ids.len());
-    let mut cpu_latencies = Vec::with_capacity(ids.len());
+    let mut updates = Vec::with_capacity(ids.len());
     let mut global_times = Vec::new();
     let mut since_global = 0;
     for (i, &id) in ids.iter().enumerate() {
@@ -208,10 +228,14 @@ pub fn replay(
                 _ => {}
             }
         }
-        w.update()?;
+        let u = w.update()?;
         let _ = w.value::<Pose2>(pose_key(id))?;
-        latencies.push(t0.elapsed());
-        cpu_latencies.push(thread_cpu_time().saturating_sub(c0));
+        updates.push(UpdateSample {
+            pose: id,
+            wall: t0.elapsed(),
+            cpu: thread_cpu_time().saturating_sub(c0),
+            iterations: u.iterations,
+        });
         since_global += 1;
         if w.pending_late_factors() > 0 && since_global >= opts.global_every {
             let c = w.solve_global()?;
@@ -231,18 +255,26 @@ pub fn replay(
             estimate.set_boxed(k, v.clone_box());
         }
     }
-    report.latency = Latency::from_durations(&latencies);
-    report.latency_cpu = Latency::from_durations(&cpu_latencies);
-    report.slowest_update = latencies
+    let wall: Vec<Duration> = updates.iter().map(|u| u.wall).collect();
+    let cpu: Vec<Duration> = updates.iter().map(|u| u.cpu).collect();
+    report.latency = Latency::from_durations(&wall);
+    report.latency_cpu = Latency::from_durations(&cpu);
+    report.slowest_update = wall
         .iter()
         .enumerate()
         .max_by_key(|x| *x.1)
         .map_or(0, |x| x.0);
+    report.updates = updates;
     report.global = Latency::from_durations(&global_times);
     report.final_error = problem.graph.error(&estimate)?;
     report.max_prior = w.stats().max_prior.clone();
     report.dense_updates = w.stats().dense_updates;
-    report.marginalized = w.stats().marginalized;
+    let stats = w.stats();
+    report.marginalized = stats.marginalized;
+    report.optimized_updates = stats.optimized_updates;
+    report.iterations = stats.iterations;
+    report.stages = stats.timings;
+    report.marginalize_seconds = stats.marginalize_time.as_secs_f64();
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(OnlineRun {
         window: w,
@@ -314,6 +346,14 @@ impl OnlineReport {
             format!(
                 "cpu         per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (the updating thread's CPU time)",
                 ms(self.latency_cpu.mean), ms(self.latency_cpu.p50), ms(self.latency_cpu.p99), ms(self.latency_cpu.max)
+            ),
+            format!(
+                "optimizer   {} of {} updates iterated ({} iterations): setup {:.1} ms, linearize {:.1}, assemble {:.1}, factorize {:.1}, solve {:.1}, evaluate {:.1}; marginalize {:.1} ms (totals)",
+                self.optimized_updates, self.latency.count, self.iterations,
+                ms(self.stages.setup.as_secs_f64()), ms(self.stages.linearize.as_secs_f64()),
+                ms(self.stages.assemble.as_secs_f64()), ms(self.stages.factorize.as_secs_f64()),
+                ms(self.stages.solve.as_secs_f64()), ms(self.stages.evaluate.as_secs_f64()),
+                ms(self.marginalize_seconds)
             ),
             format!(
                 "loops       {} loop closures handled in the window, {} by the global graph (+{} late point edges)",

@@ -6,7 +6,7 @@
 //! boundary. The gain ratio against the model decrease `−gᵀδ − ½ δᵀHδ` grows (`ϱ > ¾`) or shrinks
 //! (`ϱ < ¼`) the radius; a rejected step shrinks it and reuses the factorisation.
 
-use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
+use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
@@ -57,10 +57,6 @@ impl<'g> Dogleg<'g> {
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
 /// The dogleg point of radius `r` between `sd` and `gn`.
 fn blend(sd: &[f64], gn: &[f64], r: f64) -> Vec<f64> {
     let n_gn = dot(gn, gn).sqrt();
@@ -99,6 +95,7 @@ impl Optimizer for Dogleg<'_> {
         let n_gn = dot(&gn, &gn).sqrt();
         let mut inner = 0;
         let mut limited = false;
+        let mut model = None;
         let stop = loop {
             inner += 1;
             let step = blend(&sd, &gn, self.radius);
@@ -118,6 +115,7 @@ impl Optimizer for Dogleg<'_> {
             }
             if new.is_finite() && new <= old && (rho > 0.0 || new < old) {
                 limited = norm < n_gn * (1.0 - 1e-12);
+                model = Some((predicted, 0.0));
                 e.accept(new);
                 break None;
             }
@@ -127,7 +125,7 @@ impl Optimizer for Dogleg<'_> {
             }
         };
         // a step cut short by the radius says nothing about convergence
-        let stop = e.finish_iteration_if(old, stop, !limited);
+        let stop = e.finish_iteration_if(old, stop, !limited, model);
         Ok(IterationRecord {
             iteration: e.iterations,
             error: e.error,

@@ -6,7 +6,7 @@
 //! definite); Gauss-Newton and dogleg probe the first factorisation and report a singular `H` in
 //! [`crate::SolveReport::rank_deficient`].
 
-use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
+use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
@@ -47,6 +47,9 @@ impl Optimizer for GaussNewton<'_> {
         let delta = e.system.solve();
         e.note_step(&delta);
         let new = e.evaluate_step(&delta)?;
+        // the model's decrease for the Gauss-Newton step: −gᵀδ − ½ δᵀHδ = −½ gᵀδ
+        let predicted = -0.5 * dot(e.system.gradient(), &delta);
+        let mut model = None;
         let stop = if !new.is_finite() || new > old * (1.0 + 1e-10) {
             e.error = old;
             Some(StopReason::ErrorIncreased)
@@ -56,9 +59,10 @@ impl Optimizer for GaussNewton<'_> {
             None
         } else {
             e.accept(new);
+            model = Some((predicted, 0.0));
             None
         };
-        let stop = e.finish_iteration(old, stop);
+        let stop = e.finish_iteration(old, stop, model);
         Ok(IterationRecord {
             iteration: e.iterations,
             error: e.error,

@@ -6,7 +6,7 @@
 //! success `λ ← λ · max(1/10, 1 − (2ϱ − 1)³)`, on failure `λ ← λ ν`, `ν ← 2ν`. Rejected steps only
 //! refactorise; the linearisation is reused.
 
-use crate::optimizer::{impl_optimizer_accessors, stopped_record, Engine};
+use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
@@ -84,18 +84,13 @@ impl Optimizer for LevenbergMarquardt<'_> {
         let e = &mut self.engine;
         let old = e.system.linearize(e.graph, &e.values)?;
         let mut inner = 0;
+        let mut model = None;
         let stop = loop {
             inner += 1;
             let diagonal = self.damping == Damping::Diagonal;
             e.system.factorize_damped(self.lambda, diagonal)?;
             let delta = e.system.solve();
-            let g_dot: f64 = e
-                .system
-                .gradient()
-                .iter()
-                .zip(&delta)
-                .map(|(g, d)| g * d)
-                .sum();
+            let g_dot = dot(e.system.gradient(), &delta);
             let d_norm = if diagonal {
                 e.system.damping_norm(&delta)
             } else {
@@ -104,6 +99,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
             let predicted = 0.5 * (self.lambda * d_norm - g_dot);
             let new = e.evaluate_step(&delta)?;
             if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
+                model = Some((predicted, self.lambda * d_norm));
                 let rho = if predicted > 0.0 {
                     (old - new) / predicted
                 } else {
@@ -122,7 +118,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 break Some(StopReason::DampingLimit);
             }
         };
-        let stop = e.finish_iteration(old, stop);
+        let stop = e.finish_iteration(old, stop, model);
         Ok(IterationRecord {
             iteration: e.iterations,
             error: e.error,

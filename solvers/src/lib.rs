@@ -46,7 +46,8 @@ pub use layout::Layout;
 pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};
 pub use marginals::Marginals;
 pub use optimizer::{
-    check_convergence, IterationRecord, NonlinearParams, Optimizer, SolveReport, StopReason,
+    check_convergence, check_model_convergence, IterationRecord, NonlinearParams, Optimizer,
+    SolveReport, StopReason,
 };
 pub use ordering::Ordering;
 pub use system::{LinearSystem, Timings};

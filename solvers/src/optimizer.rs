@@ -10,6 +10,14 @@ use std::fmt;
 /// The stopping rule is GTSAM's: stop when the error falls to `error_tolerance`, or when one
 /// iteration lowers it by less than `relative_tolerance · error` or by less than
 /// `absolute_tolerance`, or after `max_iterations`.
+///
+/// With `model_convergence`, an iteration whose step the quadratic model predicted well also stops:
+/// when the actual decrease `a` and the model's `p` (plus the damping share of `p`, which a
+/// damped step leaves unused) satisfy `|a − p| + λ δᵀDδ ≤ max(absolute_tolerance,
+/// relative_tolerance · error)`, the gradient left at the new point is of the order of the model's
+/// misfit, and the next iteration would lower the error by less than the tolerance: it is not run
+/// ([`StopReason::ModelAgreement`]). This saves the confirming iteration GTSAM's rule needs. Off by
+/// default, so that batch solves follow GTSAM's rule exactly.
 #[derive(Clone, Debug)]
 #[non_exhaustive]
 pub struct NonlinearParams {
@@ -17,6 +25,8 @@ pub struct NonlinearParams {
     pub relative_tolerance: f64,
     pub absolute_tolerance: f64,
     pub error_tolerance: f64,
+    /// Also stop when the quadratic model predicted the last decrease (see above).
+    pub model_convergence: bool,
     pub ordering: Ordering,
     /// Variables held at their initial value.
     pub fixed: BTreeSet<Key>,
@@ -31,6 +41,7 @@ impl Default for NonlinearParams {
             relative_tolerance: 1e-5,
             absolute_tolerance: 1e-5,
             error_tolerance: 0.0,
+            model_convergence: false,
             ordering: Ordering::Amd,
             fixed: BTreeSet::new(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -48,6 +59,9 @@ pub enum StopReason {
     RelativeDecrease,
     /// The last iteration's decrease was below the absolute tolerance.
     AbsoluteDecrease,
+    /// The quadratic model predicted the last decrease to within the tolerances, so the next
+    /// iteration would gain less than them ([`NonlinearParams::model_convergence`]).
+    ModelAgreement,
     /// The iteration limit was reached.
     MaxIterations,
     /// A Gauss-Newton step raised the error; the previous estimate was kept.
@@ -68,6 +82,7 @@ impl StopReason {
             StopReason::ErrorTolerance
                 | StopReason::RelativeDecrease
                 | StopReason::AbsoluteDecrease
+                | StopReason::ModelAgreement
                 | StopReason::NothingToEstimate
         )
     }
@@ -76,6 +91,7 @@ impl StopReason {
             StopReason::ErrorTolerance => "error_tolerance",
             StopReason::RelativeDecrease => "relative_decrease",
             StopReason::AbsoluteDecrease => "absolute_decrease",
+            StopReason::ModelAgreement => "model_agreement",
             StopReason::MaxIterations => "max_iterations",
             StopReason::ErrorIncreased => "error_increased",
             StopReason::DampingLimit => "damping_limit",
@@ -104,6 +120,26 @@ pub fn check_convergence(p: &NonlinearParams, old: f64, new: f64) -> Option<Stop
         return Some(StopReason::AbsoluteDecrease);
     }
     None
+}
+
+/// The [`NonlinearParams::model_convergence`] test after an accepted step from error `old` to
+/// `new`, which the model predicted to lower the error by `predicted`, `damping` of it being the
+/// damping term `λ δᵀDδ` (zero for an undamped step).
+pub fn check_model_convergence(
+    p: &NonlinearParams,
+    old: f64,
+    new: f64,
+    predicted: f64,
+    damping: f64,
+) -> Option<StopReason> {
+    let tolerance = p.absolute_tolerance.max(p.relative_tolerance * old);
+    let misfit = ((old - new) - predicted).abs() + damping.abs();
+    (p.model_convergence && predicted.is_finite() && misfit <= tolerance)
+        .then_some(StopReason::ModelAgreement)
+}
+
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// One iteration's outcome.
@@ -201,9 +237,15 @@ impl<'g> Engine<'g> {
             untouched,
         })
     }
-    /// Record an accepted (or final) error and decide whether to stop.
-    pub fn finish_iteration(&mut self, old: f64, stop: Option<StopReason>) -> Option<StopReason> {
-        self.finish_iteration_if(old, stop, true)
+    /// Record an accepted (or final) error and decide whether to stop. `model` is the accepted
+    /// step's predicted decrease and damping term, for [`NonlinearParams::model_convergence`].
+    pub fn finish_iteration(
+        &mut self,
+        old: f64,
+        stop: Option<StopReason>,
+        model: Option<(f64, f64)>,
+    ) -> Option<StopReason> {
+        self.finish_iteration_if(old, stop, true, model)
     }
     /// As [`Engine::finish_iteration`], testing the decrease only when `may_converge` (a
     /// trust-region step cut short by its radius says nothing about convergence).
@@ -212,16 +254,20 @@ impl<'g> Engine<'g> {
         old: f64,
         stop: Option<StopReason>,
         may_converge: bool,
+        model: Option<(f64, f64)>,
     ) -> Option<StopReason> {
         self.iterations += 1;
         self.errors.push(self.error);
         let stop = stop
             .or_else(|| {
-                if may_converge {
-                    check_convergence(&self.params, old, self.error)
-                } else {
-                    None
+                if !may_converge {
+                    return None;
                 }
+                check_convergence(&self.params, old, self.error).or_else(|| {
+                    model.and_then(|(predicted, damping)| {
+                        check_model_convergence(&self.params, old, self.error, predicted, damping)
+                    })
+                })
             })
             .or_else(|| {
                 (self.iterations >= self.params.max_iterations).then_some(StopReason::MaxIterations)
@@ -288,6 +334,8 @@ pub trait Optimizer {
     fn error(&self) -> f64;
     /// The report so far.
     fn report(&self) -> SolveReport;
+    /// Time spent in each stage so far (cheaper than the whole [`Optimizer::report`]).
+    fn timings(&self) -> crate::Timings;
     /// Iterate until a stopping rule fires.
     fn optimize(&mut self) -> Result<SolveReport, SolverError> {
         loop {
@@ -308,6 +356,9 @@ macro_rules! impl_optimizer_accessors {
         }
         fn report(&self) -> crate::SolveReport {
             self.engine.report()
+        }
+        fn timings(&self) -> crate::Timings {
+            self.engine.system.timings
         }
     };
 }

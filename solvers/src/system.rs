@@ -24,6 +24,17 @@ pub struct Timings {
     pub evaluate: Duration,
 }
 
+impl std::ops::AddAssign for Timings {
+    fn add_assign(&mut self, t: Timings) {
+        self.setup += t.setup;
+        self.linearize += t.linearize;
+        self.assemble += t.assemble;
+        self.factorize += t.factorize;
+        self.solve += t.solve;
+        self.evaluate += t.evaluate;
+    }
+}
+
 impl Timings {
     pub fn total(&self) -> Duration {
         self.setup + self.linearize + self.assemble + self.factorize + self.solve + self.evaluate

@@ -12,6 +12,8 @@ use flatsam_solvers::{
 };
 use std::collections::BTreeSet;
 
+mod common;
+
 /// One scalar equation on the x-coordinates: coefficients, right-hand side, sigma.
 type Row = (Vec<(usize, f64)>, f64, f64);
 
@@ -317,4 +319,118 @@ fn thread_count_does_not_change_results() {
     let (e2, p2) = run(2);
     assert_eq!(e1.to_bits(), e2.to_bits());
     assert_eq!(p1, p2);
+}
+
+fn model_rule(p: &mut NonlinearParams) {
+    p.model_convergence = true;
+}
+
+#[test]
+fn model_convergence_stops_after_the_exact_step_of_a_linear_problem() {
+    let (g, v, x) = chain(12);
+    // GTSAM's rule needs a second iteration to see that the first was exact
+    let mut plain = GaussNewton::new(&g, v.clone(), GaussNewtonParams::default()).unwrap();
+    assert_eq!(plain.optimize().unwrap().iterations, 2);
+    let mut p = GaussNewtonParams::default();
+    model_rule(&mut p.common);
+    let mut gn = GaussNewton::new(&g, v.clone(), p).unwrap();
+    let r = gn.optimize().unwrap();
+    assert_eq!(
+        (r.iterations, r.stop_reason),
+        (1, StopReason::ModelAgreement)
+    );
+    check_solution(gn.values(), &x);
+    let mut p = LevenbergMarquardtParams::default();
+    model_rule(&mut p.common);
+    let mut lm = LevenbergMarquardt::new(&g, v, p).unwrap();
+    let r = lm.optimize().unwrap();
+    // LM's first step is damped (λ = 1e-5), so only near the optimum: within the tolerance
+    assert_eq!(
+        (r.iterations, r.stop_reason),
+        (1, StopReason::ModelAgreement)
+    );
+    assert!(
+        r.final_error - gn.error() <= 1e-5,
+        "{} vs {}",
+        r.final_error,
+        gn.error()
+    );
+}
+
+#[test]
+fn model_convergence_does_not_stop_on_a_damped_step() {
+    // with heavy damping the model predicts the short step exactly, but the step is far from the
+    // optimum: the damping term keeps the rule from firing
+    let (g, v, _) = chain(12);
+    let mut exact = GaussNewton::new(&g, v.clone(), GaussNewtonParams::default()).unwrap();
+    exact.optimize().unwrap();
+    let mut p = LevenbergMarquardtParams::default();
+    model_rule(&mut p.common);
+    p.lambda_initial = 1e3;
+    p.common.max_iterations = 200;
+    let mut lm = LevenbergMarquardt::new(&g, v, p).unwrap();
+    let first = lm.iterate().unwrap();
+    assert_eq!(first.stop, None, "stopped after a damped step: {first:?}");
+    assert!(first.error - exact.error() > 1.0, "{first:?}");
+    let r = lm.optimize().unwrap();
+    assert!(r.stop_reason.converged(), "{:?}", r.stop_reason);
+    assert!(
+        r.final_error - exact.error() <= 1e-5,
+        "{} vs {}",
+        r.final_error,
+        exact.error()
+    );
+}
+
+#[test]
+fn model_convergence_saves_iterations_on_a_pose_graph_not_accuracy() {
+    // a noisy ring of poses with loop closures, from a drifted start
+    let n = 60u64;
+    let mut rng = common::Lcg(7);
+    let step = Pose2::new(1.0, 0.0, std::f64::consts::TAU / n as f64);
+    let noise = NoiseModel::from_sigmas(&[0.05, 0.05, 0.01]).unwrap();
+    let mut g = FactorGraph::new();
+    let mut v = Values::new();
+    let mut x = Pose2::identity();
+    g.add(PriorFactor::new(Key::pose(0), x, NoiseModel::isotropic(3, 1e-3).unwrap()).unwrap());
+    let truth = |k: u64| (0..k).fold(Pose2::identity(), |p, _| p.compose(&step));
+    for i in 0..n {
+        v.insert(Key::pose(i), x).unwrap();
+        let z = step.compose(&Pose2::new(
+            0.05 * rng.next(),
+            0.05 * rng.next(),
+            0.01 * rng.next(),
+        ));
+        let j = (i + 1) % n;
+        g.add(BetweenFactor::new(Key::pose(i), Key::pose(j), z, noise.clone()).unwrap());
+        // chords across the ring
+        if i % 7 == 3 && i + n / 2 < n {
+            let far = i + n / 2;
+            let zc = truth(n / 2).compose(&Pose2::new(0.05 * rng.next(), 0.0, 0.0));
+            g.add(BetweenFactor::new(Key::pose(i), Key::pose(far), zc, noise.clone()).unwrap());
+        }
+        x = x.compose(&z);
+    }
+    let solve = |model: bool| {
+        let mut p = LevenbergMarquardtParams::default();
+        p.common.model_convergence = model;
+        let mut lm = LevenbergMarquardt::new(&g, v.clone(), p).unwrap();
+        lm.optimize().unwrap()
+    };
+    let (gtsam_rule, model) = (solve(false), solve(true));
+    assert!(gtsam_rule.stop_reason.converged() && model.stop_reason.converged());
+    assert!(
+        model.iterations < gtsam_rule.iterations,
+        "{} vs {} iterations",
+        model.iterations,
+        gtsam_rule.iterations
+    );
+    // what the skipped iterations would have gained is below the tolerance
+    let tol = 1e-5f64.max(1e-5 * gtsam_rule.final_error);
+    assert!(
+        model.final_error - gtsam_rule.final_error <= tol,
+        "{} vs {}",
+        model.final_error,
+        gtsam_rule.final_error
+    );
 }

@@ -34,7 +34,9 @@ mod update;
 pub use global::{GlobalCorrection, GlobalJob, GlobalSolution};
 pub use marginalize::PriorStats;
 
-use crate::{LevenbergMarquardtParams, Marginals, NonlinearParams, SolverError, StopReason};
+use crate::{
+    LevenbergMarquardtParams, Marginals, NonlinearParams, SolverError, StopReason, Timings,
+};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::{
     Factor, FactorError, FactorGraph, Key, LinearPrior, Pose2, Values, Variable,
@@ -96,7 +98,9 @@ pub struct WindowParams {
     pub optimizer: WindowOptimizer,
     /// Per-update iterations and stopping rule, ordering, and the fixed variables (held at their
     /// value; a fixed variable that leaves the window is conditioned on). Default: at most 3
-    /// iterations, relative / absolute decrease 1e-5, one thread.
+    /// iterations, relative / absolute decrease 1e-5, [`NonlinearParams::model_convergence`] on
+    /// (a loop closure is usually absorbed by one iteration, which the model then shows), one
+    /// thread.
     pub common: NonlinearParams,
     /// Also give a late factor (one touching a variable that left) to the window, with the old
     /// variables held at their global estimate. On by default; off, the window ignores late factors
@@ -114,6 +118,7 @@ impl WindowParams {
     pub fn with_lag(lag: Lag) -> Self {
         let common = NonlinearParams {
             max_iterations: 3,
+            model_convergence: true,
             threads: 1,
             ..Default::default()
         };
@@ -164,6 +169,8 @@ pub struct UpdateReport {
     pub active_factors: usize,
     pub optimize_time: Duration,
     pub marginalize_time: Duration,
+    /// The optimizer's stages within `optimize_time` (all zero when the update had nothing to do).
+    pub timings: Timings,
 }
 
 /// Counters over the window's life.
@@ -182,6 +189,12 @@ pub struct WindowStats {
     pub max_prior: PriorStats,
     /// Updates after which the prior was dense.
     pub dense_updates: usize,
+    /// Updates that ran the optimizer, their iterations, and its stages summed over them.
+    pub optimized_updates: usize,
+    pub iterations: usize,
+    pub timings: Timings,
+    /// Time spent marginalising, summed.
+    pub marginalize_time: Duration,
 }
 
 pub(crate) struct Entry {

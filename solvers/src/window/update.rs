@@ -4,7 +4,7 @@ use super::marginalize::marginalize;
 use super::{Entry, Lag, UpdateReport, Window, WindowError, WindowOptimizer};
 use crate::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer,
-    StopReason,
+    StopReason, Timings,
 };
 use flatsam_factors::{Factor, Key, Pose2};
 use std::collections::BTreeSet;
@@ -22,40 +22,45 @@ impl Window {
         let graph = self.graph();
         let init = self.values.clone();
         // iterate by hand: the optimizers' full report (rank diagnostics) is not needed here
-        fn run(o: &mut dyn Optimizer) -> Result<(usize, f64, f64, StopReason), WindowError> {
+        type Run = (usize, f64, f64, StopReason, Timings);
+        fn run(o: &mut dyn Optimizer) -> Result<Run, WindowError> {
             let e0 = o.error();
             loop {
                 let r = o.iterate()?;
                 if let Some(stop) = r.stop {
-                    return Ok((r.iteration, e0, r.error, stop));
+                    return Ok((r.iteration, e0, r.error, stop, o.timings()));
                 }
             }
         }
-        let (values, (iterations, initial_error, error, stop)) = match self.params.optimizer {
-            WindowOptimizer::GaussNewton => {
-                let p = GaussNewtonParams {
-                    common: self.params.common.clone(),
-                };
-                let mut o = GaussNewton::new(&graph, init, p)?;
-                let r = run(&mut o)?;
-                (o.into_values(), r)
-            }
-            WindowOptimizer::LevenbergMarquardt => {
-                let p = LevenbergMarquardtParams {
-                    common: self.params.common.clone(),
-                    ..Default::default()
-                };
-                let mut o = LevenbergMarquardt::new(&graph, init, p)?;
-                let r = run(&mut o)?;
-                (o.into_values(), r)
-            }
-        };
+        let (values, (iterations, initial_error, error, stop, timings)) =
+            match self.params.optimizer {
+                WindowOptimizer::GaussNewton => {
+                    let p = GaussNewtonParams {
+                        common: self.params.common.clone(),
+                    };
+                    let mut o = GaussNewton::new(&graph, init, p)?;
+                    let r = run(&mut o)?;
+                    (o.into_values(), r)
+                }
+                WindowOptimizer::LevenbergMarquardt => {
+                    let p = LevenbergMarquardtParams {
+                        common: self.params.common.clone(),
+                        ..Default::default()
+                    };
+                    let mut o = LevenbergMarquardt::new(&graph, init, p)?;
+                    let r = run(&mut o)?;
+                    (o.into_values(), r)
+                }
+            };
         drop(graph);
         self.values = values;
         self.settled = stop.converged();
         self.last_error = error;
         let t1 = Instant::now();
-        self.finish(t0, t1, iterations, initial_error, error, stop)
+        self.stats.optimized_updates += 1;
+        self.stats.iterations += iterations;
+        self.stats.timings += timings;
+        self.finish(t0, t1, iterations, initial_error, error, stop, timings)
     }
 
     /// When the last update converged and every fresh factor is met at the current estimate, the
@@ -77,10 +82,19 @@ impl Window {
         let t1 = Instant::now();
         let e = self.last_error + added;
         self.last_error = e;
-        let r = self.finish(t0, t1, 0, e, e, StopReason::AbsoluteDecrease)?;
+        let r = self.finish(
+            t0,
+            t1,
+            0,
+            e,
+            e,
+            StopReason::AbsoluteDecrease,
+            Timings::default(),
+        )?;
         Ok(Some(r))
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn finish(
         &mut self,
         t0: Instant,
@@ -89,12 +103,14 @@ impl Window {
         initial_error: f64,
         error: f64,
         stop_reason: StopReason,
+        timings: Timings,
     ) -> Result<UpdateReport, WindowError> {
         self.fresh.clear();
         let marginalized = self.marginalize_old()?;
         let t2 = Instant::now();
         self.stats.updates += 1;
         self.stats.marginalized += marginalized.len();
+        self.stats.marginalize_time += t2 - t1;
         if self.prior_stats.dimension > self.stats.max_prior.dimension {
             self.stats.max_prior = self.prior_stats.clone();
         }
@@ -113,6 +129,7 @@ impl Window {
             active_factors: self.factors.len(),
             optimize_time: t1 - t0,
             marginalize_time: t2 - t1,
+            timings,
         })
     }
 

@@ -145,6 +145,10 @@ struct SolveArgs {
     /// lm or gn).
     #[arg(long, default_value_t = 3, requires = "online")]
     window_iterations: usize,
+    /// With --online: write every update's latency here (tab-separated: pose id, wall-clock and
+    /// CPU seconds, iterations), atomically.
+    #[arg(long, requires = "online")]
+    latencies: Option<PathBuf>,
 }
 
 mod cli;

@@ -26,6 +26,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -109,7 +110,8 @@ def run_isam2(s: Stream) -> dict:
         lat.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
     est = isam.calculateEstimate()
-    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(est), "dropped": 0}
+    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(est), "dropped": 0,
+            "updates": lat}
 
 
 def run_ifls(s: Stream, lag: int) -> dict:
@@ -150,14 +152,21 @@ def run_ifls(s: Stream, lag: int) -> dict:
     for j in s.ids:
         if not final.exists(j):
             final.insert(j, est.atPose2(j) if est.exists(j) else last[j])
-    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(final), "dropped": dropped}
+    return {"latency": stats(lat), "cpu": stats(cpu), "final_error": s.between.error(final), "dropped": dropped,
+            "updates": lat}
 
 
 def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int) -> dict:
-    out = subprocess.run([str(flatsam), "solve", "--online", "--window", str(lag), "--global-every",
-                          str(global_every), "--json", str(path)], capture_output=True, text=True, check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        trace = Path(tmp) / "latencies.tsv"
+        out = subprocess.run([str(flatsam), "solve", "--online", "--window", str(lag), "--global-every",
+                              str(global_every), "--json", "--latencies", str(trace), str(path)],
+                             capture_output=True, text=True, check=True)
+        updates = [float(line.split("\t")[1]) for line in trace.read_text().splitlines()
+                   if not line.startswith("#")]
     v = json.loads(out.stdout)
     return {"latency": v["latency_seconds"], "cpu": v["latency_cpu_seconds"], "final_error": v["final_error"],
+            "updates": updates,
             "window_loops": v["loop_closures_window"], "global_loops": v["loop_closures_global"],
             "global": v["global_solve_seconds"], "prior": v["max_prior"], "dense_updates": v["dense_updates"]}
 
@@ -179,13 +188,23 @@ def machine_jitter(n: int = 4000) -> dict:
 
 
 def median_run(runs: list[dict]) -> dict:
-    """One run's fields, with every latency statistic replaced by its median over `runs`."""
+    """One run's fields, with every latency statistic replaced by its median over `runs`, plus the
+    statistics of each update's *fastest* run (``intrinsic``).
+
+    Every method replays the same deterministic sequence of updates, so an update's fastest run is
+    its cost with the least interference; a stall of the host lands on a different update in each
+    run, so it does not survive the minimum unless it hits the same update every time."""
     out = dict(runs[0])
     for key in ("latency", "cpu", "global"):
         if key in out:
             out[key] = {k: float(np.median([r[key][k] for r in runs])) for k in out[key]}
     out["latency_mean_runs"] = [r["latency"]["mean"] for r in runs]
     out["latency_max_runs"] = [r["latency"]["max"] for r in runs]
+    per_update = np.asarray([r["updates"] for r in runs])
+    fastest = per_update.min(axis=0)
+    out["intrinsic"] = stats(list(fastest))
+    out["intrinsic"]["argmax"] = int(fastest.argmax())
+    del out["updates"]
     return out
 
 
@@ -228,24 +247,33 @@ def main(argv=None) -> int:
         for label, _ in methods:
             rows.append({"dataset": name, "method": label, "batch_error": batch, "repeats": args.repeat,
                          **median_run(results[label])})
-    print(f"Medians over {args.repeat} alternating runs per method. Wall-clock latency per update, then the "
-          "updating thread's CPU time (on a shared virtual machine both include time the host kept the "
-          "thread off its core).\n")
-    print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | CPU mean ms | CPU p99 ms | CPU max ms | "
-          "final error (all edges) | vs batch | loop closures window / global / dropped |")
+    print(f"Wall-clock latency per update. mean, p50, p99, max: medians over {args.repeat} alternating runs per "
+          "method. fastest-run p99 and max: the same statistics of each update's fastest run (see "
+          "median_run), which a stall of the host does not reach. CPU mean: the updating thread's CPU "
+          "time (on a shared virtual machine it too includes time the host kept the thread off its core).\n")
+    print("| dataset | method | mean ms | p50 ms | p99 ms | max ms | fastest-run p99 ms | fastest-run max ms | "
+          "CPU mean ms | final error (all edges) | vs batch | loop closures window / global / dropped |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     for r in rows:
-        lat, cpu = r["latency"], r["cpu"]
+        lat, cpu, fast = r["latency"], r["cpu"], r["intrinsic"]
         loops = (f"{r['window_loops']} / {r['global_loops']} / 0" if "window_loops" in r
                  else f"- / - / {r['dropped']}")
         print(f"| {r['dataset']} | {r['method']} | {ms(lat['mean'])} | {ms(lat['p50'])} | {ms(lat['p99'])} | "
-              f"{ms(lat['max'])} | {ms(cpu['mean'])} | {ms(cpu['p99'])} | {ms(cpu['max'])} | "
+              f"{ms(lat['max'])} | {ms(fast['p99'])} | {ms(fast['max'])} | {ms(cpu['mean'])} | "
               f"{r['final_error']:.4f} | {100 * (r['final_error'] / r['batch_error'] - 1):+.2f}% | {loops} |")
     print()
     for r in rows:
         print(f"- {r['dataset']} {r['method']}: mean per run "
               + ", ".join(ms(x) for x in r["latency_mean_runs"]) + " ms; max per run "
-              + ", ".join(ms(x) for x in r["latency_max_runs"]) + " ms")
+              + ", ".join(ms(x) for x in r["latency_max_runs"]) + " ms; fastest-run max at update "
+              + str(r["intrinsic"]["argmax"]))
+    for name in args.datasets.split(","):
+        isam = [r for r in rows if r["dataset"] == name and r["method"] == "GTSAM iSAM2"]
+        if isam:
+            for r in rows:
+                if r["dataset"] == name and "window_loops" in r:
+                    print(f"- {name} {r['method']}: mean / iSAM2 mean = "
+                          f"{r['latency']['mean'] / isam[0]['latency']['mean']:.2f}")
     for r in rows:
         if "global" in r:
             g, p = r["global"], r["prior"]

@@ -82,7 +82,7 @@ impl Optimizer for Dogleg<'_> {
             return Ok(r);
         }
         let e = &mut self.engine;
-        let old = e.system.linearize(e.graph, &e.values)?;
+        let old = e.linearize()?;
         e.system.factorize(0.0)?;
         let gn = e.system.solve();
         e.note_step(&gn);

@@ -42,7 +42,7 @@ impl Optimizer for GaussNewton<'_> {
             return Ok(r);
         }
         let e = &mut self.engine;
-        let old = e.system.linearize(e.graph, &e.values)?;
+        let old = e.linearize()?;
         e.system.factorize(0.0)?;
         let delta = e.system.solve();
         e.note_step(&delta);

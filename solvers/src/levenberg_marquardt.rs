@@ -82,7 +82,7 @@ impl Optimizer for LevenbergMarquardt<'_> {
             return Ok(r);
         }
         let e = &mut self.engine;
-        let old = e.system.linearize(e.graph, &e.values)?;
+        let old = e.linearize()?;
         let mut inner = 0;
         let mut model = None;
         let stop = loop {

@@ -194,6 +194,8 @@ pub(crate) struct Engine<'g> {
     pub rank_deficient: bool,
     /// Variables in the values that no factor touches (and are not fixed).
     untouched: Vec<Key>,
+    /// The system holds the linearisation at `values` (made by [`Engine::new`]).
+    linearized: bool,
 }
 
 impl<'g> Engine<'g> {
@@ -209,13 +211,6 @@ impl<'g> Engine<'g> {
             &params.ordering,
             params.threads,
         )?;
-        let error = system.evaluate(graph, &values)?;
-        // keys the layout does not estimate are either fixed or in no factor
-        let layout = system.layout();
-        let untouched = values
-            .keys()
-            .filter(|k| layout.block(*k).is_none() && !params.fixed.contains(k))
-            .collect();
         let stop = if system.layout().is_empty() {
             Some(StopReason::NothingToEstimate)
         } else if params.max_iterations == 0 {
@@ -223,6 +218,17 @@ impl<'g> Engine<'g> {
         } else {
             None
         };
+        // the first iteration linearises here anyway: do it now, and take the error from it
+        let error = match stop {
+            None => system.linearize(graph, &values)?,
+            Some(_) => system.evaluate(graph, &values)?,
+        };
+        // keys the layout does not estimate are either fixed or in no factor
+        let layout = system.layout();
+        let untouched = values
+            .keys()
+            .filter(|k| layout.block(*k).is_none() && !params.fixed.contains(k))
+            .collect();
         Ok(Engine {
             graph,
             params,
@@ -232,10 +238,18 @@ impl<'g> Engine<'g> {
             error,
             errors: vec![error],
             iterations: 0,
+            linearized: stop.is_none(),
             stop,
             rank_deficient: false,
             untouched,
         })
+    }
+    /// Linearise at the current estimate (unless that was just done); returns its error.
+    pub fn linearize(&mut self) -> Result<f64, SolverError> {
+        if std::mem::take(&mut self.linearized) {
+            return Ok(self.error);
+        }
+        self.system.linearize(self.graph, &self.values)
     }
     /// Record an accepted (or final) error and decide whether to stop. `model` is the accepted
     /// step's predicted decrease and damping term, for [`NonlinearParams::model_convergence`].

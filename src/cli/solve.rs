@@ -24,6 +24,16 @@ pub(crate) fn solve_online(
         write_graph(out, doc, &run.estimate)?;
     }
     let r = &run.report;
+    if let Some(path) = &a.latencies {
+        write_atomically(path, |w| {
+            writeln!(w, "# pose\twall_seconds\tcpu_seconds\titerations")?;
+            for u in &r.updates {
+                let (wall, cpu) = (u.wall.as_secs_f64(), u.cpu.as_secs_f64());
+                writeln!(w, "{}\t{wall:.9}\t{cpu:.9}\t{}", u.pose, u.iterations)?;
+            }
+            Ok(())
+        })?;
+    }
     if a.json {
         let lat = |l: &flatsam::online::Latency| json!({"count": l.count, "mean": l.mean, "p50": l.p50, "p99": l.p99, "max": l.max, "total": l.total});
         let p = &r.max_prior;

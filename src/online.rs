@@ -114,6 +114,8 @@ pub struct OnlineReport {
     /// iterations, the optimizer's stages summed over them, and the marginalisation time.
     pub optimized_updates: usize,
     pub iterations: usize,
+    /// Optimized updates that reused the previous update's analysis (same shape of graph).
+    pub reused_analyses: usize,
     pub stages: Timings,
     pub marginalize_seconds: f64,
     /// Every update, in replay order.
@@ -273,6 +275,7 @@ pub fn replay(
     report.marginalized = stats.marginalized;
     report.optimized_updates = stats.optimized_updates;
     report.iterations = stats.iterations;
+    report.reused_analyses = stats.reused_analyses;
     report.stages = stats.timings;
     report.marginalize_seconds = stats.marginalize_time.as_secs_f64();
     report.total_seconds = t_start.elapsed().as_secs_f64();
@@ -348,8 +351,8 @@ impl OnlineReport {
                 ms(self.latency_cpu.mean), ms(self.latency_cpu.p50), ms(self.latency_cpu.p99), ms(self.latency_cpu.max)
             ),
             format!(
-                "optimizer   {} of {} updates iterated ({} iterations): setup {:.1} ms, linearize {:.1}, assemble {:.1}, factorize {:.1}, solve {:.1}, evaluate {:.1}; marginalize {:.1} ms (totals)",
-                self.optimized_updates, self.latency.count, self.iterations,
+                "optimizer   {} of {} updates iterated ({} iterations, {} reused the analysis): setup {:.1} ms, linearize {:.1}, assemble {:.1}, factorize {:.1}, solve {:.1}, evaluate {:.1}; marginalize {:.1} ms (totals)",
+                self.optimized_updates, self.latency.count, self.iterations, self.reused_analyses,
                 ms(self.stages.setup.as_secs_f64()), ms(self.stages.linearize.as_secs_f64()),
                 ms(self.stages.assemble.as_secs_f64()), ms(self.stages.factorize.as_secs_f64()),
                 ms(self.stages.solve.as_secs_f64()), ms(self.stages.evaluate.as_secs_f64()),

@@ -83,6 +83,10 @@ impl SparseCholesky {
             factorized: false,
         })
     }
+    /// Forget the last numeric factorisation (the system it was for has changed).
+    pub fn invalidate(&mut self) {
+        self.factorized = false;
+    }
     /// Non-zeros of the factor `L`.
     pub fn factor_nnz(&self) -> usize {
         self.l_values.len()

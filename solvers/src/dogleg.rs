@@ -7,7 +7,7 @@
 //! (`ϱ < ¼`) the radius; a rejected step shrinks it and reuses the factorisation.
 
 use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
-use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
+use crate::{IterationRecord, LinearSystem, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
 /// Parameters of [`Dogleg`].
@@ -43,8 +43,18 @@ impl<'g> Dogleg<'g> {
         initial: Values,
         params: DoglegParams,
     ) -> Result<Self, SolverError> {
+        Self::with_system(graph, initial, params, None)
+    }
+    /// As [`Dogleg::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
+    /// analysis ([`LinearSystem::reanalyze`]); see [`Dogleg::into_parts`].
+    pub fn with_system(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: DoglegParams,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
         Ok(Dogleg {
-            engine: Engine::new(graph, initial, params.common)?,
+            engine: Engine::new(graph, initial, params.common, previous)?,
             radius: params.radius_initial,
             radius_min: params.radius_min,
         })
@@ -54,6 +64,10 @@ impl<'g> Dogleg<'g> {
     }
     pub fn into_values(self) -> Values {
         self.engine.values
+    }
+    /// The estimate and the linear system, to hand to the next solve of a similar graph.
+    pub fn into_parts(self) -> (Values, LinearSystem) {
+        (self.engine.values, self.engine.system)
     }
 }
 

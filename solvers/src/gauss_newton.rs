@@ -7,7 +7,7 @@
 //! [`crate::SolveReport::rank_deficient`].
 
 use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
-use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
+use crate::{IterationRecord, LinearSystem, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
 /// Parameters of [`GaussNewton`].
@@ -27,12 +27,26 @@ impl<'g> GaussNewton<'g> {
         initial: Values,
         params: GaussNewtonParams,
     ) -> Result<Self, SolverError> {
+        Self::with_system(graph, initial, params, None)
+    }
+    /// As [`GaussNewton::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
+    /// analysis ([`LinearSystem::reanalyze`]); see [`GaussNewton::into_parts`].
+    pub fn with_system(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: GaussNewtonParams,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
         Ok(GaussNewton {
-            engine: Engine::new(graph, initial, params.common)?,
+            engine: Engine::new(graph, initial, params.common, previous)?,
         })
     }
     pub fn into_values(self) -> Values {
         self.engine.values
+    }
+    /// The estimate and the linear system, to hand to the next solve of a similar graph.
+    pub fn into_parts(self) -> (Values, LinearSystem) {
+        (self.engine.values, self.engine.system)
     }
 }
 

@@ -7,7 +7,7 @@
 //! refactorise; the linearisation is reused.
 
 use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
-use crate::{IterationRecord, NonlinearParams, Optimizer, SolverError, StopReason};
+use crate::{IterationRecord, LinearSystem, NonlinearParams, Optimizer, SolverError, StopReason};
 use flatsam_factors::{FactorGraph, Values};
 
 /// The damping matrix `D` of `(H + λ D) δ = −g`.
@@ -59,8 +59,18 @@ impl<'g> LevenbergMarquardt<'g> {
         initial: Values,
         params: LevenbergMarquardtParams,
     ) -> Result<Self, SolverError> {
+        Self::with_system(graph, initial, params, None)
+    }
+    /// As [`LevenbergMarquardt::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
+    /// analysis ([`LinearSystem::reanalyze`]); see [`LevenbergMarquardt::into_parts`].
+    pub fn with_system(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: LevenbergMarquardtParams,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
         Ok(LevenbergMarquardt {
-            engine: Engine::new(graph, initial, params.common)?,
+            engine: Engine::new(graph, initial, params.common, previous)?,
             lambda: params.lambda_initial,
             nu: 2.0,
             lambda_max: params.lambda_max,
@@ -73,6 +83,10 @@ impl<'g> LevenbergMarquardt<'g> {
     }
     pub fn into_values(self) -> Values {
         self.engine.values
+    }
+    /// The estimate and the linear system, to hand to the next solve of a similar graph.
+    pub fn into_parts(self) -> (Values, LinearSystem) {
+        (self.engine.values, self.engine.system)
     }
 }
 

@@ -199,18 +199,19 @@ pub(crate) struct Engine<'g> {
 }
 
 impl<'g> Engine<'g> {
+    /// The engine on `graph` from `values`; `previous` is a system to reuse (see
+    /// [`LinearSystem::reanalyze`]).
     pub fn new(
         graph: &'g FactorGraph,
         values: Values,
         params: NonlinearParams,
+        previous: Option<LinearSystem>,
     ) -> Result<Self, SolverError> {
-        let mut system = LinearSystem::new(
-            graph,
-            &values,
-            &params.fixed,
-            &params.ordering,
-            params.threads,
-        )?;
+        let (fixed, ordering, threads) = (&params.fixed, &params.ordering, params.threads);
+        let mut system = match previous {
+            Some(p) => p.reanalyze(graph, &values, fixed, ordering, threads)?,
+            None => LinearSystem::new(graph, &values, fixed, ordering, threads)?,
+        };
         let stop = if system.layout().is_empty() {
             Some(StopReason::NothingToEstimate)
         } else if params.max_iterations == 0 {

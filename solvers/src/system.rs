@@ -47,6 +47,12 @@ const MIN_DIAGONAL: f64 = 1e-6;
 /// The normal equations of a graph on a fixed pattern, refilled at each linearisation point.
 pub struct LinearSystem {
     layout: Layout,
+    /// The graph's shape: the blocks' dims and the block pattern of `H` in key order (see
+    /// [`LinearSystem::reanalyze`]).
+    structure: Vec<u64>,
+    ordering: Ordering,
+    /// Block elimination order (blocks of the key-ordered layout).
+    order: Vec<usize>,
     pattern: HessianPattern,
     chol: SparseCholesky,
     lins: Vec<LinearizedFactor>,
@@ -56,7 +62,41 @@ pub struct LinearSystem {
     diag: Vec<f64>,
     errors: Vec<f64>,
     threads: usize,
+    reused: bool,
     pub timings: Timings,
+}
+
+/// The shape of `graph` on `layout`: the blocks' dims, then the block pattern of `H` (the sorted,
+/// distinct pairs of blocks that share a factor, packed `col << 32 | row`). The ordering and the
+/// symbolic factorisation depend on nothing else.
+fn shape(graph: &FactorGraph, layout: &Layout) -> Vec<u64> {
+    let nb = layout.len();
+    let mut s: Vec<u64> = Vec::with_capacity(2 * nb + 3 * graph.len());
+    s.push(nb as u64);
+    s.extend(layout.dims().iter().map(|&d| d as u64));
+    let head = s.len();
+    s.extend((0..nb as u64).map(|b| (b << 32) | b));
+    let mut blocks = Vec::new();
+    for f in graph.iter() {
+        blocks.clear();
+        blocks.extend(f.keys().iter().filter_map(|k| layout.block(*k)));
+        for (a, &ba) in blocks.iter().enumerate() {
+            for &bb in &blocks[a + 1..] {
+                let (c, r) = (ba.min(bb) as u64, ba.max(bb) as u64);
+                s.push((c << 32) | r);
+            }
+        }
+    }
+    s[head..].sort_unstable();
+    let mut n = head;
+    for i in head..s.len() {
+        if i == head || s[i] != s[n - 1] {
+            s[n] = s[i];
+            n += 1;
+        }
+    }
+    s.truncate(n);
+    s
 }
 
 impl std::fmt::Debug for LinearSystem {
@@ -80,27 +120,93 @@ impl LinearSystem {
         ordering: &Ordering,
         threads: usize,
     ) -> Result<Self, SolverError> {
+        Self::build(graph, values, fixed, ordering, threads, None)
+    }
+
+    /// The system of another graph, reusing what it can of `self`: its buffers always, and its
+    /// ordering and symbolic factorisation when the new graph has the same shape — variables of
+    /// the same dimensions at the same places in key order, coupled in the same pairs, whatever
+    /// their names and however the factors are listed. A window that slid by one pose without
+    /// changing shape is the typical case. A [`Ordering::Custom`] ordering names keys, so it is
+    /// recomputed.
+    pub fn reanalyze(
+        self,
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+        ordering: &Ordering,
+        threads: usize,
+    ) -> Result<Self, SolverError> {
+        Self::build(graph, values, fixed, ordering, threads, Some(self))
+    }
+
+    /// Whether the last [`LinearSystem::reanalyze`] (or `new`) found the previous analysis reusable.
+    pub fn reused_analysis(&self) -> bool {
+        self.reused
+    }
+
+    fn build(
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+        ordering: &Ordering,
+        threads: usize,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
         let t0 = Instant::now();
         let natural = Layout::new(graph, values, fixed)?;
-        let order = ordering.block_order(&natural, graph)?;
+        let structure = shape(graph, &natural);
+        // the same shape under other names: the ordering and the symbolic analysis carry over
+        let (order, chol, lins, errors, reused) = match previous {
+            Some(p)
+                if p.structure == structure
+                    && p.ordering == *ordering
+                    && !matches!(ordering, Ordering::Custom(_)) =>
+            {
+                let mut chol = p.chol;
+                chol.invalidate();
+                (p.order, Some(chol), p.lins, p.errors, true)
+            }
+            Some(p) => (
+                ordering.block_order(&natural, graph)?,
+                None,
+                p.lins,
+                p.errors,
+                false,
+            ),
+            None => (
+                ordering.block_order(&natural, graph)?,
+                None,
+                Vec::new(),
+                Vec::new(),
+                false,
+            ),
+        };
         // lay the tangent vector out in elimination order: no permutation at factorisation time
         let layout = natural.permuted(&order);
         let pattern = HessianPattern::new(graph, &layout);
-        let chol = SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), Par::Seq)?;
+        let chol = match chol {
+            Some(c) => c,
+            None => SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), Par::Seq)?,
+        };
         let n = layout.dim();
         let diag_pos = pattern.diagonal_positions();
         let nnz = pattern.nnz();
         Ok(LinearSystem {
             layout,
+            structure,
+            ordering: ordering.clone(),
+            order,
             pattern,
             chol,
-            lins: Vec::new(),
+            lins,
             h: vec![0.0; nnz],
             g: vec![0.0; n],
             diag_pos,
             diag: vec![0.0; n],
-            errors: Vec::new(),
+            errors,
             threads: threads.max(1),
+            reused,
             timings: Timings {
                 setup: t0.elapsed(),
                 ..Default::default()

@@ -434,3 +434,79 @@ fn model_convergence_saves_iterations_on_a_pose_graph_not_accuracy() {
         gtsam_rule.final_error
     );
 }
+
+/// A pose chain on keys `first..first + n` with a prior, odometry and, optionally, one loop
+/// closure; the same measurements whatever `first`.
+fn renamed_chain(first: u64, n: u64, with_loop: bool) -> (FactorGraph, Values) {
+    let noise = NoiseModel::from_sigmas(&[0.1, 0.1, 0.02]).unwrap();
+    let mut g = FactorGraph::new();
+    let mut v = Values::new();
+    let mut rng = common::Lcg(5);
+    let key = |i: u64| Key::pose(first + i);
+    g.add(PriorFactor::new(key(0), Pose2::identity(), noise.clone()).unwrap());
+    let mut x = Pose2::identity();
+    for i in 0..n {
+        v.insert(key(i), x).unwrap();
+        let z = Pose2::new(
+            1.0 + 0.1 * rng.next(),
+            0.1 * rng.next(),
+            0.2 + 0.05 * rng.next(),
+        );
+        if i + 1 < n {
+            g.add(BetweenFactor::new(key(i), key(i + 1), z, noise.clone()).unwrap());
+            x = x.compose(&Pose2::new(1.0, 0.0, 0.2));
+        }
+    }
+    if with_loop {
+        let z = Pose2::new(0.5, 2.0, 1.0);
+        g.add(BetweenFactor::new(key(n - 1), key(1), z, noise).unwrap());
+    }
+    (g, v)
+}
+
+fn gauss_newton_step(sys: &mut LinearSystem, g: &FactorGraph, v: &Values) -> Vec<f64> {
+    sys.linearize(g, v).unwrap();
+    sys.factorize(0.0).unwrap();
+    sys.solve()
+}
+
+#[test]
+fn reanalysis_reuses_the_symbolic_factorisation_only_for_the_same_shape() {
+    let fixed = BTreeSet::new();
+    let (ga, va) = renamed_chain(0, 30, true);
+    let (gb, vb) = renamed_chain(7, 30, true);
+    let (gc, vc) = renamed_chain(7, 30, false);
+    let fresh = |g: &FactorGraph, v: &Values| {
+        let mut s = LinearSystem::new(g, v, &fixed, &Ordering::Amd, 1).unwrap();
+        gauss_newton_step(&mut s, g, v)
+    };
+    let close = |a: &[f64], b: &[f64]| {
+        assert_eq!(a.len(), b.len());
+        let d = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(d < 1e-12, "steps differ by {d}");
+    };
+    let mut a = LinearSystem::new(&ga, &va, &fixed, &Ordering::Amd, 1).unwrap();
+    assert!(!a.reused_analysis());
+    let step_a = gauss_newton_step(&mut a, &ga, &va);
+    // the same graph under other keys: reused, and the same step
+    let mut b = a.reanalyze(&gb, &vb, &fixed, &Ordering::Amd, 1).unwrap();
+    assert!(b.reused_analysis());
+    assert!(b.layout().keys().iter().all(|k| vb.contains(*k)));
+    let step_b = gauss_newton_step(&mut b, &gb, &vb);
+    close(&step_b, &step_a);
+    close(&step_b, &fresh(&gb, &vb));
+    // without the loop closure the shape differs: analysed afresh, still right
+    let mut c = b.reanalyze(&gc, &vc, &fixed, &Ordering::Amd, 1).unwrap();
+    assert!(!c.reused_analysis());
+    close(&gauss_newton_step(&mut c, &gc, &vc), &fresh(&gc, &vc));
+    // an ordering that names keys is never carried over
+    let keys: Vec<Key> = (0..30).rev().map(|i| Key::pose(7 + i)).collect();
+    let d = c
+        .reanalyze(&gc, &vc, &fixed, &Ordering::Custom(keys), 1)
+        .unwrap();
+    assert!(!d.reused_analysis());
+}

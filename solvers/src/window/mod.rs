@@ -35,7 +35,8 @@ pub use global::{GlobalCorrection, GlobalJob, GlobalSolution};
 pub use marginalize::PriorStats;
 
 use crate::{
-    LevenbergMarquardtParams, Marginals, NonlinearParams, SolverError, StopReason, Timings,
+    LevenbergMarquardtParams, LinearSystem, Marginals, NonlinearParams, SolverError, StopReason,
+    Timings,
 };
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::{
@@ -192,6 +193,9 @@ pub struct WindowStats {
     /// Updates that ran the optimizer, their iterations, and its stages summed over them.
     pub optimized_updates: usize,
     pub iterations: usize,
+    /// Optimized updates whose graph had the previous one's shape, so that the ordering, pattern
+    /// and symbolic factorisation were reused.
+    pub reused_analyses: usize,
     pub timings: Timings,
     /// Time spent marginalising, summed.
     pub marginalize_time: Duration,
@@ -230,6 +234,8 @@ pub struct Window {
     settled: bool,
     /// The window's error after the last update.
     last_error: f64,
+    /// The last update's linear system, reused by the next.
+    system: Option<LinearSystem>,
 }
 
 impl Window {
@@ -264,6 +270,7 @@ impl Window {
             fresh: Vec::new(),
             settled: false,
             last_error: 0.0,
+            system: None,
         })
     }
     pub fn params(&self) -> &WindowParams {

@@ -32,27 +32,31 @@ impl Window {
                 }
             }
         }
-        let (values, (iterations, initial_error, error, stop, timings)) =
+        let ((values, system), (iterations, initial_error, error, stop, timings)) =
             match self.params.optimizer {
                 WindowOptimizer::GaussNewton => {
                     let p = GaussNewtonParams {
                         common: self.params.common.clone(),
                     };
-                    let mut o = GaussNewton::new(&graph, init, p)?;
+                    let mut o = GaussNewton::with_system(&graph, init, p, self.system.take())?;
                     let r = run(&mut o)?;
-                    (o.into_values(), r)
+                    (o.into_parts(), r)
                 }
                 WindowOptimizer::LevenbergMarquardt => {
                     let p = LevenbergMarquardtParams {
                         common: self.params.common.clone(),
                         ..Default::default()
                     };
-                    let mut o = LevenbergMarquardt::new(&graph, init, p)?;
+                    let mut o =
+                        LevenbergMarquardt::with_system(&graph, init, p, self.system.take())?;
                     let r = run(&mut o)?;
-                    (o.into_values(), r)
+                    (o.into_parts(), r)
                 }
             };
         drop(graph);
+        self.stats.reused_analyses += usize::from(system.reused_analysis());
+        // kept for the next update: its buffers, and its analysis if the window keeps its shape
+        self.system = Some(system);
         self.values = values;
         self.settled = stop.converged();
         self.last_error = error;

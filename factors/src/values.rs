@@ -172,6 +172,25 @@ impl Values {
         }
         Ok(())
     }
+    /// `self[k] ← base[k]` for each key, in place when `self` already holds a value of the same
+    /// type (no allocation), inserted otherwise.
+    pub fn assign_copies(
+        &mut self,
+        base: &Values,
+        keys: impl IntoIterator<Item = Key>,
+    ) -> Result<(), FactorError> {
+        for key in keys {
+            let b = base.get_dyn(key).ok_or(FactorError::MissingVariable(key))?;
+            let done = match self.find(key) {
+                Ok(i) => self.vars[i].assign_from(b),
+                Err(_) => false,
+            };
+            if !done {
+                self.set_boxed(key, b.clone_box());
+            }
+        }
+        Ok(())
+    }
     /// Retract many variables: `delta[offset..offset + dim]` for each `(key, offset)`.
     pub fn retract_slices(
         &mut self,

@@ -32,6 +32,8 @@ pub trait DynVariable: Debug + Send + Sync {
     fn retract_in_place(&mut self, delta: &[f64]);
     /// `self ← base ⊕ δ` without allocating; `false` if `base` is of another type.
     fn assign_retracted(&mut self, base: &dyn DynVariable, delta: &[f64]) -> bool;
+    /// `self ← other` without allocating; `false` if `other` is of another type.
+    fn assign_from(&mut self, other: &dyn DynVariable) -> bool;
     fn clone_box(&self) -> Box<dyn DynVariable>;
     fn as_any(&self) -> &dyn Any;
     fn as_any_mut(&mut self) -> &mut dyn Any;
@@ -53,6 +55,15 @@ impl<V: Variable> DynVariable for V {
         match base.as_any().downcast_ref::<V>() {
             Some(b) => {
                 *self = b.retract(delta);
+                true
+            }
+            None => false,
+        }
+    }
+    fn assign_from(&mut self, other: &dyn DynVariable) -> bool {
+        match other.as_any().downcast_ref::<V>() {
+            Some(o) => {
+                self.clone_from(o);
                 true
             }
             None => false,

@@ -262,4 +262,23 @@ fn values_are_typed_and_ordered() {
     assert_eq!(w.get::<Pose2>(Key::pose(5)).unwrap().x(), 5.0);
     assert!(w.remove(Key::pose(3)).is_some() && !w.contains(Key::pose(3)));
     assert_eq!(Key::landmark(3).chr(), 'l');
+    // copies: in place for the same type, replaced for another type, inserted when missing
+    let mut c = Values::new();
+    c.set(Key::pose(1), Pose2::identity());
+    c.set(Key::pose(5), Point2::new(0.0, 0.0));
+    c.assign_copies(&w, [Key::pose(1), Key::pose(5)]).unwrap();
+    c.assign_copies(&v, [Key::landmark(0)]).unwrap();
+    assert_eq!(
+        *c.get::<Pose2>(Key::pose(1)).unwrap(),
+        Pose2::new(1.0, 0.0, 0.0)
+    );
+    assert_eq!(c.get::<Pose2>(Key::pose(5)).unwrap().x(), 5.0);
+    assert_eq!(
+        *c.get::<Point2>(Key::landmark(0)).unwrap(),
+        Point2::new(5.0, 4.0)
+    );
+    assert!(matches!(
+        c.assign_copies(&w, [Key::pose(3)]),
+        Err(FactorError::MissingVariable(_))
+    ));
 }

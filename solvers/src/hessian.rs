@@ -245,35 +245,60 @@ fn unpack(p: u64) -> (usize, usize) {
     ((p >> 32) as usize, (p & 0xffff_ffff) as usize)
 }
 
-/// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in
-/// CSC form, for fill-reducing orderings.
-pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec<usize>) {
+/// The block pattern of the lower triangle of `H` for `graph` under `layout`: the distinct pairs
+/// of estimated blocks that share a factor, diagonal included, packed `col << 32 | row` with
+/// `col ≤ row`, sorted (column-major order).
+pub(crate) fn lower_block_pairs(graph: &FactorGraph, layout: &Layout) -> Vec<u64> {
     let nb = layout.len();
-    // (column, row) packed in one u64 so the sort compares integers
-    let mut pairs: Vec<u64> = Vec::with_capacity(2 * graph.len());
+    let mut pairs: Vec<u64> = (0..nb).map(|b| pack(b, b)).collect();
     let mut blocks = Vec::new();
     for f in graph.iter() {
         blocks.clear();
         blocks.extend(f.keys().iter().filter_map(|k| layout.block(*k)));
         for (a, &ba) in blocks.iter().enumerate() {
             for &bb in &blocks[a + 1..] {
-                if ba != bb {
-                    pairs.push(pack(ba, bb));
-                    pairs.push(pack(bb, ba));
-                }
+                pairs.push(pack(ba.min(bb), ba.max(bb)));
             }
         }
     }
     pairs.sort_unstable();
     pairs.dedup();
+    pairs
+}
+
+/// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in
+/// CSC form, for fill-reducing orderings.
+pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec<usize>) {
+    adjacency_from_lower_pairs(layout.len(), &lower_block_pairs(graph, layout))
+}
+
+/// [`block_adjacency`] from [`lower_block_pairs`], without sorting: walking the pairs in
+/// column-major order, column `j` receives first its rows `c < j` (from pairs `(c, j)`, by
+/// increasing `c`), then its rows `r > j` (from pairs `(j, r)`, by increasing `r`).
+pub(crate) fn adjacency_from_lower_pairs(nb: usize, pairs: &[u64]) -> (Vec<usize>, Vec<usize>) {
     let mut ptr = vec![0; nb + 1];
-    for &p in &pairs {
-        ptr[unpack(p).0 + 1] += 1;
+    for &p in pairs {
+        let (c, r) = unpack(p);
+        if c != r {
+            ptr[c + 1] += 1;
+            ptr[r + 1] += 1;
+        }
     }
     for j in 0..nb {
         ptr[j + 1] += ptr[j];
     }
-    (ptr, pairs.into_iter().map(|p| unpack(p).1).collect())
+    let mut next = ptr.clone();
+    let mut idx = vec![0; ptr[nb]];
+    for &p in pairs {
+        let (c, r) = unpack(p);
+        if c != r {
+            idx[next[r]] = c;
+            next[r] += 1;
+            idx[next[c]] = r;
+            next[c] += 1;
+        }
+    }
+    (ptr, idx)
 }
 
 /// Linearise every factor of `graph` at `values` into `lins` (buffers reused), in parallel over

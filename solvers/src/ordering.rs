@@ -32,6 +32,16 @@ impl Ordering {
         layout: &Layout,
         graph: &flatsam_factors::FactorGraph,
     ) -> Result<Vec<usize>, SolverError> {
+        self.block_order_from_pairs(layout, || crate::hessian::lower_block_pairs(graph, layout))
+    }
+
+    /// [`Ordering::block_order`] from the lower block pattern (see
+    /// [`crate::hessian::lower_block_pairs`]), computed only if the ordering needs it.
+    pub(crate) fn block_order_from_pairs<P: AsRef<[u64]>>(
+        &self,
+        layout: &Layout,
+        pairs: impl FnOnce() -> P,
+    ) -> Result<Vec<usize>, SolverError> {
         let nb = layout.len();
         match self {
             Ordering::Natural => Ok((0..nb).collect()),
@@ -59,7 +69,7 @@ impl Ordering {
                 if nb == 0 {
                     return Ok(Vec::new());
                 }
-                let (ptr, idx) = crate::hessian::block_adjacency(graph, layout);
+                let (ptr, idx) = crate::hessian::adjacency_from_lower_pairs(nb, pairs().as_ref());
                 let sym = SymbolicSparseColMatRef::new_checked(nb, nb, &ptr, None, &idx);
                 let mut perm = vec![0usize; nb];
                 let mut perm_inv = vec![0usize; nb];

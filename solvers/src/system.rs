@@ -1,6 +1,6 @@
 //! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
 
-use crate::hessian::linearize_all;
+use crate::hessian::{linearize_all, lower_block_pairs};
 use crate::{HessianPattern, Layout, Ordering, SolverError, SparseCholesky};
 use faer::Par;
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
@@ -49,7 +49,7 @@ pub struct LinearSystem {
     layout: Layout,
     /// The graph's shape: the blocks' dims and the block pattern of `H` in key order (see
     /// [`LinearSystem::reanalyze`]).
-    structure: Vec<u64>,
+    structure: Shape,
     ordering: Ordering,
     /// Block elimination order (blocks of the key-ordered layout).
     order: Vec<usize>,
@@ -66,37 +66,21 @@ pub struct LinearSystem {
     pub timings: Timings,
 }
 
-/// The shape of `graph` on `layout`: the blocks' dims, then the block pattern of `H` (the sorted,
-/// distinct pairs of blocks that share a factor, packed `col << 32 | row`). The ordering and the
-/// symbolic factorisation depend on nothing else.
-fn shape(graph: &FactorGraph, layout: &Layout) -> Vec<u64> {
-    let nb = layout.len();
-    let mut s: Vec<u64> = Vec::with_capacity(2 * nb + 3 * graph.len());
-    s.push(nb as u64);
-    s.extend(layout.dims().iter().map(|&d| d as u64));
-    let head = s.len();
-    s.extend((0..nb as u64).map(|b| (b << 32) | b));
-    let mut blocks = Vec::new();
-    for f in graph.iter() {
-        blocks.clear();
-        blocks.extend(f.keys().iter().filter_map(|k| layout.block(*k)));
-        for (a, &ba) in blocks.iter().enumerate() {
-            for &bb in &blocks[a + 1..] {
-                let (c, r) = (ba.min(bb) as u64, ba.max(bb) as u64);
-                s.push((c << 32) | r);
-            }
+/// The shape of a graph on a layout: the blocks' dims and the block pattern of `H`
+/// ([`lower_block_pairs`]). The ordering and the symbolic factorisation depend on nothing else.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+struct Shape {
+    dims: Vec<usize>,
+    pairs: Vec<u64>,
+}
+
+impl Shape {
+    fn new(graph: &FactorGraph, layout: &Layout) -> Self {
+        Shape {
+            dims: layout.dims().to_vec(),
+            pairs: lower_block_pairs(graph, layout),
         }
     }
-    s[head..].sort_unstable();
-    let mut n = head;
-    for i in head..s.len() {
-        if i == head || s[i] != s[n - 1] {
-            s[n] = s[i];
-            n += 1;
-        }
-    }
-    s.truncate(n);
-    s
 }
 
 impl std::fmt::Debug for LinearSystem {
@@ -155,7 +139,7 @@ impl LinearSystem {
     ) -> Result<Self, SolverError> {
         let t0 = Instant::now();
         let natural = Layout::new(graph, values, fixed)?;
-        let structure = shape(graph, &natural);
+        let structure = Shape::new(graph, &natural);
         // the same shape under other names: the ordering and the symbolic analysis carry over
         let (order, chol, lins, errors, reused) = match previous {
             Some(p)
@@ -168,14 +152,14 @@ impl LinearSystem {
                 (p.order, Some(chol), p.lins, p.errors, true)
             }
             Some(p) => (
-                ordering.block_order(&natural, graph)?,
+                ordering.block_order_from_pairs(&natural, || &structure.pairs)?,
                 None,
                 p.lins,
                 p.errors,
                 false,
             ),
             None => (
-                ordering.block_order(&natural, graph)?,
+                ordering.block_order_from_pairs(&natural, || &structure.pairs)?,
                 None,
                 Vec::new(),
                 Vec::new(),

@@ -72,13 +72,11 @@ impl AnchoredFactor {
         values: &Values,
         f: impl FnOnce(&Values) -> Result<R, FactorError>,
     ) -> Result<R, FactorError> {
-        const ZERO: [f64; 64] = [0.0; 64];
         let mut merged = self
             .merged
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        // a zero step from each active value: a copy into the existing slot
-        merged.assign_retracted(values, self.keys.iter().map(|&k| (k, 0)), &ZERO)?;
+        merged.assign_copies(values, self.keys.iter().copied())?;
         f(&merged)
     }
 }

@@ -85,6 +85,7 @@ impl Latency {
 
 /// The account of a replay.
 #[derive(Clone, Debug, Default)]
+#[non_exhaustive]
 pub struct OnlineReport {
     pub poses: usize,
     pub edges: usize,
@@ -95,7 +96,7 @@ pub struct OnlineReport {
     /// the thread waited for a core (on a shared or virtual machine, wall-clock maxima are often
     /// the host's, not the algorithm's).
     pub latency_cpu: Latency,
-    /// Position (in pose order) of the slowest update by wall-clock time.
+    /// Position (0-based, in replay order) of the slowest update by wall-clock time.
     pub slowest_update: usize,
     /// Pose-pose edges between poses that are not consecutive, by where they went.
     pub loop_closures_window: usize,
@@ -110,13 +111,15 @@ pub struct OnlineReport {
     pub dense_updates: usize,
     pub marginalized: usize,
     pub total_seconds: f64,
-    /// Updates that ran the optimizer (the others found the estimate still optimal), their
-    /// iterations, the optimizer's stages summed over them, and the marginalisation time.
+    /// Updates that ran the optimizer (the others found the estimate still optimal).
     pub optimized_updates: usize,
+    /// Optimizer iterations, summed over the updates.
     pub iterations: usize,
-    /// Optimized updates that reused the previous update's analysis (same shape of graph).
+    /// Optimized updates that reused the previous one's ordering and symbolic factorisation.
     pub reused_analyses: usize,
-    pub stages: Timings,
+    /// The optimizer's stages, summed over the updates.
+    pub timings: Timings,
+    /// Time spent marginalising, summed over the updates.
     pub marginalize_seconds: f64,
     /// Every update, in replay order.
     pub updates: Vec<UpdateSample>,
@@ -276,7 +279,7 @@ pub fn replay(
     report.optimized_updates = stats.optimized_updates;
     report.iterations = stats.iterations;
     report.reused_analyses = stats.reused_analyses;
-    report.stages = stats.timings;
+    report.timings = stats.timings;
     report.marginalize_seconds = stats.marginalize_time.as_secs_f64();
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(OnlineRun {
@@ -345,7 +348,10 @@ impl OnlineReport {
             format!(
                 "latency     per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms ({} updates)",
                 ms(self.latency.mean), ms(self.latency.p50), ms(self.latency.p99), ms(self.latency.max), self.latency.count
-            ) + &format!(", slowest at pose {}", self.slowest_update),
+            ) + &match self.updates.get(self.slowest_update) {
+                Some(u) => format!(", slowest: update {} (pose {})", self.slowest_update, u.pose),
+                None => String::new(),
+            },
             format!(
                 "cpu         per update: mean {:.3} ms, p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (the updating thread's CPU time)",
                 ms(self.latency_cpu.mean), ms(self.latency_cpu.p50), ms(self.latency_cpu.p99), ms(self.latency_cpu.max)
@@ -353,9 +359,9 @@ impl OnlineReport {
             format!(
                 "optimizer   {} of {} updates iterated ({} iterations, {} reused the analysis): setup {:.1} ms, linearize {:.1}, assemble {:.1}, factorize {:.1}, solve {:.1}, evaluate {:.1}; marginalize {:.1} ms (totals)",
                 self.optimized_updates, self.latency.count, self.iterations, self.reused_analyses,
-                ms(self.stages.setup.as_secs_f64()), ms(self.stages.linearize.as_secs_f64()),
-                ms(self.stages.assemble.as_secs_f64()), ms(self.stages.factorize.as_secs_f64()),
-                ms(self.stages.solve.as_secs_f64()), ms(self.stages.evaluate.as_secs_f64()),
+                ms(self.timings.setup.as_secs_f64()), ms(self.timings.linearize.as_secs_f64()),
+                ms(self.timings.assemble.as_secs_f64()), ms(self.timings.factorize.as_secs_f64()),
+                ms(self.timings.solve.as_secs_f64()), ms(self.timings.evaluate.as_secs_f64()),
                 ms(self.marginalize_seconds)
             ),
             format!(

@@ -265,7 +265,7 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"- {r['dataset']} {r['method']}: mean per run "
               + ", ".join(ms(x) for x in r["latency_mean_runs"]) + " ms; max per run "
-              + ", ".join(ms(x) for x in r["latency_max_runs"]) + " ms; fastest-run max at update "
+              + ", ".join(ms(x) for x in r["latency_max_runs"]) + " ms; fastest-run max at update #"
               + str(r["intrinsic"]["argmax"]))
     for name in args.datasets.split(","):
         isam = [r for r in rows if r["dataset"] == name and r["method"] == "GTSAM iSAM2"]

@@ -172,8 +172,8 @@ impl Values {
         }
         Ok(())
     }
-    /// `self[k] ← base[k]` for each key, in place when `self` already holds a value of the same
-    /// type (no allocation), inserted otherwise.
+    /// `self[k] ← base[k]` for each key: in place when `self` already holds a value of the same
+    /// type (no allocation), otherwise replaced or inserted.
     pub fn assign_copies(
         &mut self,
         base: &Values,

@@ -83,6 +83,10 @@ impl SparseCholesky {
             factorized: false,
         })
     }
+    /// Was this analysis made for the pattern `(col_ptr, row_idx)`?
+    pub fn has_pattern(&self, col_ptr: &[usize], row_idx: &[usize]) -> bool {
+        self.pattern.col_ptr() == col_ptr && self.pattern.row_idx() == row_idx
+    }
     /// Forget the last numeric factorisation (the system it was for has changed).
     pub fn invalidate(&mut self) {
         self.factorized = false;

@@ -35,34 +35,23 @@ pub struct HessianPattern {
 const FIXED: usize = usize::MAX;
 
 impl HessianPattern {
+    /// The pattern of `graph`'s Hessian on `layout`, with every factor's scatter positions.
     pub fn new(graph: &FactorGraph, layout: &Layout) -> Self {
+        Self::from_lower_pairs(graph, layout, &lower_block_pairs(graph, layout))
+    }
+    /// The pattern from its block pattern `pairs` ([`lower_block_pairs`] of `graph` on `layout`).
+    pub(crate) fn from_lower_pairs(graph: &FactorGraph, layout: &Layout, pairs: &[u64]) -> Self {
         let nb = layout.len();
         let mut factor_blocks = Vec::with_capacity(2 * graph.len());
         let mut block_start = Vec::with_capacity(graph.len() + 1);
         block_start.push(0);
-        let mut pairs: Vec<u64> = (0..nb).map(|j| pack(j, j)).collect();
         for f in graph.iter() {
-            let s = factor_blocks.len();
             factor_blocks.extend(f.keys().iter().map(|k| layout.block(*k).unwrap_or(FIXED)));
             block_start.push(factor_blocks.len());
-            let blocks = &factor_blocks[s..];
-            for (a, &ba) in blocks.iter().enumerate() {
-                if ba == FIXED {
-                    continue;
-                }
-                for &bb in &blocks[a..] {
-                    if bb != FIXED {
-                        pairs.push(pack(ba.min(bb), ba.max(bb)));
-                    }
-                }
-            }
         }
-        // (col, row) sorted: column-major order of the lower triangle.
-        pairs.sort_unstable();
-        pairs.dedup();
         let mut block_col_ptr = vec![0; nb + 1];
         let mut block_rows = Vec::with_capacity(pairs.len());
-        for &p in &pairs {
+        for &p in pairs {
             let (c, r) = unpack(p);
             block_col_ptr[c + 1] += 1;
             block_rows.push(r);
@@ -264,6 +253,20 @@ pub(crate) fn lower_block_pairs(graph: &FactorGraph, layout: &Layout) -> Vec<u64
     pairs.sort_unstable();
     pairs.dedup();
     pairs
+}
+
+/// [`lower_block_pairs`] after renumbering the blocks: block `b` becomes `position[b]`.
+pub(crate) fn renumbered_pairs(pairs: &[u64], position: &[usize]) -> Vec<u64> {
+    let mut out: Vec<u64> = pairs
+        .iter()
+        .map(|&p| {
+            let (c, r) = unpack(p);
+            let (c, r) = (position[c], position[r]);
+            pack(c.min(r), c.max(r))
+        })
+        .collect();
+    out.sort_unstable();
+    out
 }
 
 /// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in

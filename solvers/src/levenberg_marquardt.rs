@@ -48,6 +48,7 @@ pub struct LevenbergMarquardt<'g> {
     engine: Engine<'g>,
     lambda: f64,
     nu: f64,
+    lambda_initial: f64,
     lambda_max: f64,
     lambda_min: f64,
     damping: Damping,
@@ -72,6 +73,7 @@ impl<'g> LevenbergMarquardt<'g> {
         Ok(LevenbergMarquardt {
             engine: Engine::new(graph, initial, params.common, previous)?,
             lambda: params.lambda_initial,
+            lambda_initial: params.lambda_initial,
             nu: 2.0,
             lambda_max: params.lambda_max,
             lambda_min: params.lambda_min,
@@ -113,7 +115,10 @@ impl Optimizer for LevenbergMarquardt<'_> {
             let predicted = 0.5 * (self.lambda * d_norm - g_dot);
             let new = e.evaluate_step(&delta)?;
             if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
-                model = Some((predicted, self.lambda * d_norm));
+                // the model test only for a step taken at once with the usual damping
+                if inner == 1 && self.lambda <= self.lambda_initial {
+                    model = Some((predicted, self.lambda * d_norm));
+                }
                 let rho = if predicted > 0.0 {
                     (old - new) / predicted
                 } else {

@@ -11,12 +11,24 @@ use std::fmt;
 /// iteration lowers it by less than `relative_tolerance · error` or by less than
 /// `absolute_tolerance`, or after `max_iterations`.
 ///
-/// With `model_convergence`, an iteration whose step the quadratic model predicted well also stops:
-/// when the actual decrease `a` and the model's `p` (plus the damping share of `p`, which a
-/// damped step leaves unused) satisfy `|a − p| + λ δᵀDδ ≤ max(absolute_tolerance,
-/// relative_tolerance · error)`, the gradient left at the new point is of the order of the model's
-/// misfit, and the next iteration would lower the error by less than the tolerance: it is not run
-/// ([`StopReason::ModelAgreement`]). This saves the confirming iteration GTSAM's rule needs. Off by
+/// `model_convergence` adds a heuristic test that saves the confirming iteration GTSAM's rule needs
+/// after a step that already reached the optimum ([`StopReason::ModelAgreement`]). After an
+/// accepted step with actual decrease `a`, model decrease `p` and damping term `λ δᵀDδ` (zero for
+/// Gauss-Newton and dogleg), it stops when
+///
+/// ```text
+/// |a − p| + λ δᵀDδ ≤ max(absolute_tolerance, relative_tolerance · error).
+/// ```
+///
+/// The reasoning: where the cost is quadratic the Gauss-Newton step is exact and `a = p`; the
+/// misfit `|a − p|` measures the nonlinearity the step met, and the model gradient a damped step
+/// leaves, `−λDδ`, is bounded through `λ δᵀDδ`. It is a test of the model at one point, not a
+/// bound on the next iteration's gain: a strongly curved cost could agree with its model along the
+/// step and still leave a gradient. Levenberg-Marquardt applies it only to a step accepted at
+/// once with `λ` at most its initial value, so that a step shortened by raised damping never
+/// stops the solve; a dogleg step cut by the trust radius never does either. Measured on the
+/// window's loop-closure updates (intel and city10000, lags 50 and 200, about 16 000 updates),
+/// the second iteration it skipped would have lowered the error by at most 1.1e-4. Off by
 /// default, so that batch solves follow GTSAM's rule exactly.
 #[derive(Clone, Debug)]
 #[non_exhaustive]
@@ -59,8 +71,8 @@ pub enum StopReason {
     RelativeDecrease,
     /// The last iteration's decrease was below the absolute tolerance.
     AbsoluteDecrease,
-    /// The quadratic model predicted the last decrease to within the tolerances, so the next
-    /// iteration would gain less than them ([`NonlinearParams::model_convergence`]).
+    /// The quadratic model predicted the last decrease to within the tolerances
+    /// ([`NonlinearParams::model_convergence`], a heuristic).
     ModelAgreement,
     /// The iteration limit was reached.
     MaxIterations,
@@ -349,8 +361,11 @@ pub trait Optimizer {
     fn error(&self) -> f64;
     /// The report so far.
     fn report(&self) -> SolveReport;
-    /// Time spent in each stage so far (cheaper than the whole [`Optimizer::report`]).
-    fn timings(&self) -> crate::Timings;
+    /// Time spent in each stage so far (the built-in optimizers answer without building the whole
+    /// [`Optimizer::report`]).
+    fn timings(&self) -> crate::Timings {
+        self.report().timings
+    }
     /// Iterate until a stopping rule fires.
     fn optimize(&mut self) -> Result<SolveReport, SolverError> {
         loop {

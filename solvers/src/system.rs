@@ -1,6 +1,6 @@
 //! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
 
-use crate::hessian::{linearize_all, lower_block_pairs};
+use crate::hessian::{linearize_all, lower_block_pairs, renumbered_pairs};
 use crate::{HessianPattern, Layout, Ordering, SolverError, SparseCholesky};
 use faer::Par;
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
@@ -49,7 +49,7 @@ pub struct LinearSystem {
     layout: Layout,
     /// The graph's shape: the blocks' dims and the block pattern of `H` in key order (see
     /// [`LinearSystem::reanalyze`]).
-    structure: Shape,
+    shape: Shape,
     ordering: Ordering,
     /// Block elimination order (blocks of the key-ordered layout).
     order: Vec<usize>,
@@ -81,6 +81,16 @@ impl Shape {
             pairs: lower_block_pairs(graph, layout),
         }
     }
+}
+
+/// The allocations a system hands to the next one.
+#[derive(Default)]
+struct Buffers {
+    lins: Vec<LinearizedFactor>,
+    errors: Vec<f64>,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    diag: Vec<f64>,
 }
 
 impl std::fmt::Debug for LinearSystem {
@@ -139,56 +149,75 @@ impl LinearSystem {
     ) -> Result<Self, SolverError> {
         let t0 = Instant::now();
         let natural = Layout::new(graph, values, fixed)?;
-        let structure = Shape::new(graph, &natural);
-        // the same shape under other names: the ordering and the symbolic analysis carry over
-        let (order, chol, lins, errors, reused) = match previous {
-            Some(p)
-                if p.structure == structure
+        let shape = Shape::new(graph, &natural);
+        // buffers to refill, and the analysis when the shape is the same under other names
+        let (previous, mut buffers) = match previous {
+            Some(p) => {
+                let buffers = Buffers {
+                    lins: p.lins,
+                    errors: p.errors,
+                    h: p.h,
+                    g: p.g,
+                    diag: p.diag,
+                };
+                let reusable = p.shape == shape
                     && p.ordering == *ordering
-                    && !matches!(ordering, Ordering::Custom(_)) =>
-            {
-                let mut chol = p.chol;
-                chol.invalidate();
-                (p.order, Some(chol), p.lins, p.errors, true)
+                    && !matches!(ordering, Ordering::Custom(_));
+                (reusable.then_some((p.order, p.chol)), buffers)
             }
-            Some(p) => (
-                ordering.block_order_from_pairs(&natural, || &structure.pairs)?,
-                None,
-                p.lins,
-                p.errors,
-                false,
-            ),
+            None => (None, Buffers::default()),
+        };
+        let reused = previous.is_some();
+        let (order, chol) = match previous {
+            Some((order, chol)) => (order, Some(chol)),
             None => (
-                ordering.block_order_from_pairs(&natural, || &structure.pairs)?,
+                ordering.block_order_from_pairs(&natural, || &shape.pairs)?,
                 None,
-                Vec::new(),
-                Vec::new(),
-                false,
             ),
         };
         // lay the tangent vector out in elimination order: no permutation at factorisation time
         let layout = natural.permuted(&order);
-        let pattern = HessianPattern::new(graph, &layout);
+        let mut position = vec![0; order.len()];
+        for (i, &b) in order.iter().enumerate() {
+            position[b] = i;
+        }
+        let pattern = HessianPattern::from_lower_pairs(
+            graph,
+            &layout,
+            &renumbered_pairs(&shape.pairs, &position),
+        );
         let chol = match chol {
-            Some(c) => c,
+            Some(mut c) => {
+                debug_assert!(c.has_pattern(pattern.col_ptr(), pattern.row_idx()));
+                c.invalidate();
+                c
+            }
             None => SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), Par::Seq)?,
         };
         let n = layout.dim();
         let diag_pos = pattern.diagonal_positions();
         let nnz = pattern.nnz();
+        for (v, len) in [
+            (&mut buffers.h, nnz),
+            (&mut buffers.g, n),
+            (&mut buffers.diag, n),
+        ] {
+            v.clear();
+            v.resize(len, 0.0);
+        }
         Ok(LinearSystem {
             layout,
-            structure,
+            shape,
             ordering: ordering.clone(),
             order,
             pattern,
             chol,
-            lins,
-            h: vec![0.0; nnz],
-            g: vec![0.0; n],
+            lins: buffers.lins,
+            h: buffers.h,
+            g: buffers.g,
             diag_pos,
-            diag: vec![0.0; n],
-            errors,
+            diag: buffers.diag,
+            errors: buffers.errors,
             threads: threads.max(1),
             reused,
             timings: Timings {

@@ -510,3 +510,25 @@ fn reanalysis_reuses_the_symbolic_factorisation_only_for_the_same_shape() {
         .unwrap();
     assert!(!d.reused_analysis());
 }
+
+#[test]
+fn model_convergence_in_dogleg_and_gauss_newton_on_a_pose_graph() {
+    let (g, v) = renamed_chain(0, 40, true);
+    let tol = |e: f64| 1e-5f64.max(1e-5 * e);
+    let mut p = DoglegParams::default();
+    let mut plain = Dogleg::new(&g, v.clone(), p.clone()).unwrap();
+    let plain = plain.optimize().unwrap();
+    p.common.model_convergence = true;
+    let mut dl = Dogleg::new(&g, v.clone(), p).unwrap();
+    let r = dl.optimize().unwrap();
+    assert!(r.stop_reason.converged() && r.iterations <= plain.iterations);
+    assert!(r.final_error - plain.final_error <= tol(plain.final_error));
+    let mut p = GaussNewtonParams::default();
+    let mut plain = GaussNewton::new(&g, v.clone(), p.clone()).unwrap();
+    let plain = plain.optimize().unwrap();
+    p.common.model_convergence = true;
+    let mut gn = GaussNewton::new(&g, v, p).unwrap();
+    let r = gn.optimize().unwrap();
+    assert!(r.stop_reason.converged() && r.iterations <= plain.iterations);
+    assert!(r.final_error - plain.final_error <= tol(plain.final_error));
+}

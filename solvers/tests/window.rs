@@ -438,3 +438,37 @@ fn seconds_lag_and_input_errors() {
     ));
     assert!(Window::new(WindowParams::with_lag(Lag::Poses(0))).is_err());
 }
+
+#[test]
+fn sliding_window_reuses_its_analysis_and_the_model_rule_costs_no_accuracy() {
+    // loop closures inside the window; the window slides by one pose per update
+    let closures: Vec<(usize, usize)> = (30..150).step_by(7).map(|j| (j - 12, j)).collect();
+    let t = trajectory(150, 17, &closures, 0.05);
+    let run = |model: bool| {
+        let mut p = WindowParams::with_lag(Lag::Poses(25));
+        p.common.model_convergence = model;
+        let mut w = Window::new(p).unwrap();
+        let (graph, init) = stream(&mut w, &t, true);
+        (
+            graph.error(&w.estimate()).unwrap(),
+            w.stats().clone(),
+            graph,
+            init,
+        )
+    };
+    let (with_rule, stats, graph, init) = run(true);
+    let (without, plain, _, _) = run(false);
+    // a chain that slides without changing shape: the analysis carries over between updates
+    assert!(stats.reused_analyses > 0, "{stats:?}");
+    assert!(
+        stats.iterations < plain.iterations,
+        "{stats:?} vs {plain:?}"
+    );
+    // the estimates differ a little (the prior's first estimates follow the path taken), but
+    // the rule's is no worse
+    let optimum = graph.error(&batch(&graph, init)).unwrap();
+    assert!(
+        with_rule <= 1.01 * without && optimum <= with_rule,
+        "{with_rule} vs {without} (optimum {optimum})"
+    );
+}

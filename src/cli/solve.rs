@@ -37,6 +37,7 @@ pub(crate) fn solve_online(
     if a.json {
         let lat = |l: &flatsam::online::Latency| json!({"count": l.count, "mean": l.mean, "p50": l.p50, "p99": l.p99, "max": l.max, "total": l.total});
         let p = &r.max_prior;
+        let t = &r.timings;
         println!(
             "{}",
             json!({
@@ -48,6 +49,14 @@ pub(crate) fn solve_online(
                 "final_error": r.final_error, "marginalized": r.marginalized,
                 "max_prior": {"variables": p.variables, "dimension": p.dimension, "nonzeros": p.nonzeros, "fill": p.fill, "dense": p.dense},
                 "dense_updates": r.dense_updates, "total_seconds": r.total_seconds,
+                "slowest_update": r.slowest_update,
+                "optimized_updates": r.optimized_updates, "iterations": r.iterations,
+                "reused_analyses": r.reused_analyses, "marginalize_seconds": r.marginalize_seconds,
+                "stage_seconds": {
+                    "setup": t.setup.as_secs_f64(), "linearize": t.linearize.as_secs_f64(),
+                    "assemble": t.assemble.as_secs_f64(), "factorize": t.factorize.as_secs_f64(),
+                    "solve": t.solve.as_secs_f64(), "evaluate": t.evaluate.as_secs_f64(),
+                },
                 "output": a.output.as_ref().map(|p| p.display().to_string()),
             })
         );

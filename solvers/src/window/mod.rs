@@ -153,6 +153,7 @@ pub enum Placement {
 
 /// The account of one [`Window::update`].
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct UpdateReport {
     /// Iterations run: 0 when the update had nothing to do (the last update converged and the new
     /// factors are met at the current estimate, as a new pose predicted by its odometry is).
@@ -176,6 +177,7 @@ pub struct UpdateReport {
 
 /// Counters over the window's life.
 #[derive(Clone, Debug, Default)]
+#[non_exhaustive]
 pub struct WindowStats {
     pub updates: usize,
     pub marginalized: usize,
@@ -190,12 +192,14 @@ pub struct WindowStats {
     pub max_prior: PriorStats,
     /// Updates after which the prior was dense.
     pub dense_updates: usize,
-    /// Updates that ran the optimizer, their iterations, and its stages summed over them.
+    /// Updates that ran the optimizer (the others found the estimate still optimal).
     pub optimized_updates: usize,
+    /// Optimizer iterations, summed over the updates.
     pub iterations: usize,
-    /// Optimized updates whose graph had the previous one's shape, so that the ordering, pattern
-    /// and symbolic factorisation were reused.
+    /// Optimized updates whose graph had the previous optimized one's shape, so that the ordering
+    /// and the symbolic factorisation were reused ([`crate::LinearSystem::reanalyze`]).
     pub reused_analyses: usize,
+    /// The optimizer's stages, summed over the updates.
     pub timings: Timings,
     /// Time spent marginalising, summed.
     pub marginalize_time: Duration,

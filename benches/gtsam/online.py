@@ -277,7 +277,7 @@ def main(argv=None) -> int:
     for r in rows:
         if "global" in r:
             g, p = r["global"], r["prior"]
-            print(f"- {r['dataset']} {r['method']}: {g['count']} global solves (mean {ms(g['mean'])} ms, "
+            print(f"- {r['dataset']} {r['method']}: {int(g['count'])} global solves (mean {ms(g['mean'])} ms, "
                   f"max {ms(g['max'])} ms, outside the updates); largest prior {p['variables']} variables "
                   f"({p['nonzeros']} non-zeros, dense: {p['dense']}), dense after {r['dense_updates']} updates")
     j = machine_jitter()

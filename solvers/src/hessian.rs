@@ -208,6 +208,22 @@ impl HessianPattern {
         }
     }
 
+    /// The smallest eigenvalue of the diagonal block of variable `b` (without allocating for the
+    /// usual dimensions 1 to 3).
+    pub fn diagonal_block_min_eigenvalue(&self, h: &[f64], b: usize) -> f64 {
+        let (d, o) = (self.dims[b], self.offsets[b]);
+        // lower-triangle entry (r, t), r ≥ t, of the block
+        let at = |r: usize, t: usize| h[self.col_ptr[o + t] + r - t];
+        let entry = |r: usize, c: usize| at(r.max(c), r.min(c));
+        let min = |ev: &[f64]| ev.iter().cloned().fold(f64::INFINITY, f64::min);
+        match d {
+            1 => at(0, 0),
+            2 => min(nalgebra::Matrix2::from_fn(entry).symmetric_eigenvalues().as_slice()),
+            3 => min(nalgebra::Matrix3::from_fn(entry).symmetric_eigenvalues().as_slice()),
+            _ => min(self.diagonal_block(h, b).symmetric_eigenvalues().as_slice()),
+        }
+    }
+
     /// The dense diagonal block of variable `b` from the values `h`.
     pub fn diagonal_block(&self, h: &[f64], b: usize) -> nalgebra::DMatrix<f64> {
         let d = self.dims[b];

@@ -390,10 +390,7 @@ impl LinearSystem {
             .max(f64::MIN_POSITIVE);
         (0..self.layout.len())
             .filter(|&b| {
-                let m = self.pattern.diagonal_block(&self.h, b);
-                let ev = m.symmetric_eigenvalues();
-                let min = ev.iter().cloned().fold(f64::INFINITY, f64::min);
-                min <= 1e-12 * max_diag
+                self.pattern.diagonal_block_min_eigenvalue(&self.h, b) <= 1e-12 * max_diag
             })
             .map(|b| self.layout.keys()[b])
             .collect()

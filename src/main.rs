@@ -141,6 +141,9 @@ struct SolveArgs {
     /// With --online: re-solve the global graph at most every N poses (when a loop closure is pending).
     #[arg(long, default_value_t = 100, requires = "online")]
     global_every: usize,
+    /// With --online: solve the global graph on a background thread while the updates go on.
+    #[arg(long, requires = "online")]
+    global_thread: bool,
     /// With --online: at most this many iterations per update (the optimizer is --optimizer:
     /// lm or gn).
     #[arg(long, default_value_t = 3, requires = "online")]

@@ -9,7 +9,9 @@
 //! One *update* (what the latency counts) is: add the pose and its edges, [`Window::update`], read
 //! the pose's estimate. Every `global_every` poses, when some loop closure went to the global graph
 //! since its last solve, the global graph is re-solved and fed back ([`Window::solve_global`]),
-//! outside the timed update; once more at the end. The final error is over every edge of the file
+//! outside the timed update; once more at the end. With [`OnlineOptions::global_thread`] the solve
+//! runs on another thread ([`Window::global_job`]) while the updates go on, and its solution is
+//! applied ([`Window::apply_global`]) between the updates once it is ready. The final error is over every edge of the file
 //! (GTSAM's `½ Σ ‖whitened residual‖²`), on [`Window::estimate`].
 
 use crate::io::{EdgeKind, GraphFile};
@@ -17,8 +19,8 @@ use crate::keys::{point_key, pose_key};
 use crate::problem::Problem;
 use flatsam_factors::{Chart, Factor, FactorError, Pose2, Values};
 use flatsam_solvers::{
-    Lag, Placement, PriorStats, SolverError, Timings, Window, WindowError, WindowOptimizer,
-    WindowParams,
+    GlobalSolution, Lag, Placement, PriorStats, SolverError, Timings, Window, WindowError,
+    WindowOptimizer, WindowParams,
 };
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -31,6 +33,9 @@ pub struct OnlineOptions {
     pub window: usize,
     /// Re-solve the global graph at most every this many poses (when a loop closure is pending).
     pub global_every: usize,
+    /// Solve the global graph on a background thread while the updates go on, and apply each
+    /// solution at the first update after it is ready (instead of solving between two updates).
+    pub global_thread: bool,
     /// Iterations per update.
     pub iterations: usize,
     pub optimizer: WindowOptimizer,
@@ -43,6 +48,7 @@ impl Default for OnlineOptions {
         OnlineOptions {
             window: 100,
             global_every: 100,
+            global_thread: false,
             iterations: 3,
             optimizer: WindowOptimizer::default(),
             anchor_late_factors: true,
@@ -105,6 +111,11 @@ pub struct OnlineReport {
     pub late_point_edges: usize,
     /// Global solves and their times (outside the updates).
     pub global: Latency,
+    /// The global solves ran on a background thread.
+    pub global_thread: bool,
+    /// With a background thread: the time the updating thread spent applying each solution
+    /// (between updates).
+    pub global_apply: Latency,
     pub final_error: f64,
     pub max_prior: PriorStats,
     /// Updates after which the prior was dense.
@@ -164,6 +175,8 @@ pub enum OnlineError {
     Factor(#[from] FactorError),
     #[error("--window must be at least 1")]
     EmptyWindow,
+    #[error("the global solve's thread panicked")]
+    GlobalThread,
 }
 
 /// Replay `doc` (with `problem` built from it: initial values, gauge, the batch graph for the
@@ -203,7 +216,9 @@ pub fn replay(
     };
     let mut updates = Vec::with_capacity(ids.len());
     let mut global_times = Vec::new();
+    let mut apply_times = Vec::new();
     let mut since_global = 0;
+    let mut running: Option<GlobalThread> = None;
     for (i, &id) in ids.iter().enumerate() {
         let factors: Vec<(usize, Box<dyn Factor>)> = arriving[i]
             .iter()
@@ -242,11 +257,32 @@ pub fn replay(
             iterations: u.iterations,
         });
         since_global += 1;
-        if w.pending_late_factors() > 0 && since_global >= opts.global_every {
+        if opts.global_thread {
+            if running.as_ref().is_some_and(|h| h.is_finished()) {
+                let t = Instant::now();
+                let c = w.apply_global(join(running.take())?)?;
+                apply_times.push(t.elapsed());
+                global_times.push(c.elapsed);
+            }
+            if running.is_none()
+                && w.pending_late_factors() > 0
+                && since_global >= opts.global_every
+            {
+                let job = w.global_job();
+                running = Some(std::thread::spawn(move || job.solve()));
+                since_global = 0;
+            }
+        } else if w.pending_late_factors() > 0 && since_global >= opts.global_every {
             let c = w.solve_global()?;
             global_times.push(c.elapsed);
             since_global = 0;
         }
+    }
+    if running.is_some() {
+        let t = Instant::now();
+        let c = w.apply_global(join(running.take())?)?;
+        apply_times.push(t.elapsed());
+        global_times.push(c.elapsed);
     }
     if w.pending_late_factors() > 0 {
         let c = w.solve_global()?;
@@ -271,6 +307,8 @@ pub fn replay(
         .map_or(0, |x| x.0);
     report.updates = updates;
     report.global = Latency::from_durations(&global_times);
+    report.global_thread = opts.global_thread;
+    report.global_apply = Latency::from_durations(&apply_times);
     report.final_error = problem.graph.error(&estimate)?;
     report.max_prior = w.stats().max_prior.clone();
     report.dense_updates = w.stats().dense_updates;
@@ -287,6 +325,14 @@ pub fn replay(
         estimate,
         report,
     })
+}
+
+type GlobalThread = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
+
+/// The solution of a global solve that ran on its own thread.
+fn join(h: Option<GlobalThread>) -> Result<GlobalSolution, OnlineError> {
+    let h = h.ok_or(OnlineError::GlobalThread)?;
+    Ok(h.join().map_err(|_| OnlineError::GlobalThread)??)
 }
 
 fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Factor>, OnlineError> {
@@ -368,10 +414,17 @@ impl OnlineReport {
                 "loops       {} loop closures handled in the window, {} by the global graph (+{} late point edges)",
                 self.loop_closures_window, self.loop_closures_global, self.late_point_edges
             ),
-            format!(
-                "global      {} solves: mean {:.1} ms, max {:.1} ms, total {:.1} ms (outside the updates)",
-                self.global.count, ms(self.global.mean), ms(self.global.max), ms(self.global.total)
-            ),
+            if self.global_thread {
+                format!(
+                    "global      {} solves on a background thread: mean {:.1} ms, max {:.1} ms, total {:.1} ms; applied between updates in {:.2} ms (mean), {:.2} ms (max)",
+                    self.global.count, ms(self.global.mean), ms(self.global.max), ms(self.global.total), ms(self.global_apply.mean), ms(self.global_apply.max)
+                )
+            } else {
+                format!(
+                    "global      {} solves: mean {:.1} ms, max {:.1} ms, total {:.1} ms (outside the updates)",
+                    self.global.count, ms(self.global.mean), ms(self.global.max), ms(self.global.total)
+                )
+            },
             format!(
                 "prior       largest: {} variables, dimension {}, {} non-zeros (fill {:.2}); dense after {} updates",
                 self.max_prior.variables, self.max_prior.dimension, self.max_prior.nonzeros, self.max_prior.fill, self.dense_updates

@@ -60,6 +60,42 @@ fn short_window_uses_every_loop_closure() {
 }
 
 #[test]
+fn global_solves_on_a_background_thread_use_every_loop_closure() {
+    let (doc, problem) = load("ring.g2o");
+    let mut o = options(20);
+    o.global_every = 10;
+    o.global_thread = true;
+    let r = replay(&doc, &problem, &o).unwrap().report;
+    assert!(r.global_thread && r.global.count > 0, "{r:?}");
+    // the thread's solutions were applied between updates (the last solve, after the last
+    // pose, runs inline)
+    assert!(r.global_apply.count >= 1 && r.global_apply.count <= r.global.count);
+    assert_eq!(r.loop_closures_window + r.loop_closures_global, 459 - 433);
+    let batch = gtsam_error("ring", "lm-qr");
+    assert!(
+        r.final_error <= 1.01 * batch,
+        "{} vs {batch}",
+        r.final_error
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_flatsam"))
+        .args([
+            "solve",
+            "--online",
+            "--window",
+            "20",
+            "--global-thread",
+            "--json",
+        ])
+        .arg(data("ring.g2o"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["global_thread"], true);
+    assert!(v["final_error"].as_f64().unwrap() <= 1.01 * batch);
+}
+
+#[test]
 fn cli_online_json_and_output() {
     let dir = temp_dir("cli-online");
     let out = dir.join("ring-online.g2o");

@@ -218,8 +218,12 @@ impl HessianPattern {
         let min = |ev: &[f64]| ev.iter().cloned().fold(f64::INFINITY, f64::min);
         match d {
             1 => at(0, 0),
-            2 => min(nalgebra::Matrix2::from_fn(entry).symmetric_eigenvalues().as_slice()),
-            3 => min(nalgebra::Matrix3::from_fn(entry).symmetric_eigenvalues().as_slice()),
+            2 => min(nalgebra::Matrix2::from_fn(entry)
+                .symmetric_eigenvalues()
+                .as_slice()),
+            3 => min(nalgebra::Matrix3::from_fn(entry)
+                .symmetric_eigenvalues()
+                .as_slice()),
             _ => min(self.diagonal_block(h, b).symmetric_eigenvalues().as_slice()),
         }
     }

@@ -472,3 +472,88 @@ fn sliding_window_reuses_its_analysis_and_the_model_rule_costs_no_accuracy() {
         "{with_rule} vs {without} (optimum {optimum})"
     );
 }
+
+#[test]
+fn global_solves_on_another_thread_reach_the_map_and_keep_rotations_unit() {
+    // a trajectory that keeps closing loops to poses long gone from a 15-pose window
+    let n = 400;
+    let closures: Vec<(usize, usize)> = (40..n).step_by(3).map(|j| (j % 29, j)).collect();
+    let t = trajectory(n, 5, &closures, 0.01);
+    let mut w = Window::new(WindowParams::with_lag(Lag::Poses(15))).unwrap();
+    let mut graph = FactorGraph::new();
+    let mut init = Values::new();
+    let tight = NoiseModel::from_sigmas(&[1e-3, 1e-3, 1e-3]).unwrap();
+    type Job = std::thread::JoinHandle<
+        Result<flatsam_solvers::GlobalSolution, flatsam_solvers::SolverError>,
+    >;
+    let mut running: Option<(usize, Job)> = None;
+    let mut applied = 0;
+    for i in 0..n {
+        let k = Key::pose(i as u64);
+        let guess = match i {
+            0 => Pose2::identity(),
+            _ => w
+                .value::<Pose2>(Key::pose(i as u64 - 1))
+                .unwrap()
+                .compose(&t.odometry[i - 1]),
+        };
+        let odo = match i {
+            0 => Pose2::identity(),
+            _ => init
+                .get::<Pose2>(Key::pose(i as u64 - 1))
+                .unwrap()
+                .compose(&t.odometry[i - 1]),
+        };
+        init.insert(k, odo).unwrap();
+        w.add_pose(k, guess, None).unwrap();
+        fn add<F: Factor + Clone + 'static>(f: F, g: &mut FactorGraph, w: &mut Window) {
+            g.add(f.clone());
+            w.add_factor(f).unwrap();
+        }
+        if i == 0 {
+            let f = PriorFactor::new(k, Pose2::identity(), tight.clone()).unwrap();
+            add(f, &mut graph, &mut w);
+        } else {
+            let f = BetweenFactor::new(Key::pose(i as u64 - 1), k, t.odometry[i - 1], noise());
+            add(f.unwrap(), &mut graph, &mut w);
+        }
+        for &(a, b, z) in t.loops.iter().filter(|l| l.1 == i) {
+            let f = BetweenFactor::new(Key::pose(a as u64), Key::pose(b as u64), z, noise());
+            add(f.unwrap(), &mut graph, &mut w);
+        }
+        w.update().unwrap();
+        // a solve taken 4 updates ago is applied now: the window has moved on meanwhile
+        if running.as_ref().is_some_and(|(at, _)| i >= at + 4) {
+            let solution = running.take().unwrap().1.join().unwrap().unwrap();
+            w.apply_global(solution).unwrap();
+            applied += 1;
+        }
+        if running.is_none() && w.pending_late_factors() > 0 {
+            let job = w.global_job();
+            running = Some((i, std::thread::spawn(move || job.solve())));
+        }
+    }
+    if let Some((_, h)) = running {
+        w.apply_global(h.join().unwrap().unwrap()).unwrap();
+    }
+    w.solve_global().unwrap();
+    w.update().unwrap();
+    assert!(applied > 50, "{applied} solutions applied");
+    let estimate = w.estimate();
+    let optimum = graph.error(&batch(&graph, init)).unwrap();
+    let e = graph.error(&estimate).unwrap();
+    assert!(e <= 1.01 * optimum, "{e} vs optimum {optimum}");
+    assert!(
+        optimum < 3.0 * graph.len() as f64,
+        "the batch is not at the optimum: {optimum}"
+    );
+    // every correction moved the window again: rounding must not have piled up
+    for (k, p) in estimate.iter_typed::<Pose2>() {
+        let (c, s) = (p.r.cos(), p.r.sin());
+        assert!(
+            (c * c + s * s - 1.0).abs() < 1e-12,
+            "{k}: |R|² = {}",
+            c * c + s * s
+        );
+    }
+}

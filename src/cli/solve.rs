@@ -12,6 +12,7 @@ pub(crate) fn solve_online(
     let mut opts = flatsam::online::OnlineOptions::default();
     opts.window = a.window;
     opts.global_every = a.global_every;
+    opts.global_thread = a.global_thread;
     opts.iterations = a.window_iterations;
     opts.optimizer = match a.optimizer {
         OptimizerArg::Lm => flatsam_solvers::WindowOptimizer::LevenbergMarquardt,
@@ -46,6 +47,7 @@ pub(crate) fn solve_online(
                 "latency_cpu_seconds": lat(&r.latency_cpu),
                 "loop_closures_window": r.loop_closures_window, "loop_closures_global": r.loop_closures_global,
                 "late_point_edges": r.late_point_edges, "global_solve_seconds": lat(&r.global),
+                "global_thread": r.global_thread, "global_apply_seconds": lat(&r.global_apply),
                 "final_error": r.final_error, "marginalized": r.marginalized,
                 "max_prior": {"variables": p.variables, "dimension": p.dimension, "nonzeros": p.nonzeros, "fill": p.fill, "dense": p.dense},
                 "dense_updates": r.dense_updates, "total_seconds": r.total_seconds,

@@ -60,6 +60,13 @@ impl Pose2 {
         Vector3::new(self.t.x, self.t.y, self.theta())
     }
 
+    /// The same pose with its rotation back on the unit circle ([`Rot2::normalized`]).
+    pub fn normalized(&self) -> Pose2 {
+        Pose2 {
+            t: self.t,
+            r: self.r.normalized(),
+        }
+    }
     #[inline]
     pub fn compose(&self, o: &Pose2) -> Pose2 {
         Pose2 {

@@ -30,6 +30,11 @@ impl Rot2 {
         let n = c.hypot(s);
         (n > 0.0 && n.is_finite()).then(|| Rot2 { c: c / n, s: s / n })
     }
+    /// Back onto the unit circle: products of rotations drift off it by rounding, and a rotation
+    /// composed with itself many times (a correction applied again and again) drifts further.
+    pub fn normalized(&self) -> Rot2 {
+        Self::try_from_cos_sin(self.c, self.s).unwrap_or_default()
+    }
     #[inline]
     pub fn cos(&self) -> f64 {
         self.c

@@ -274,7 +274,7 @@ impl crate::Window {
             }
         }
         if let Some((k, p)) = self.global.reference {
-            self.global.reference = Some((k, t.compose(&p)));
+            self.global.reference = Some((k, t.compose(&p).normalized()));
         }
         if let Some(prior) = self.prior.take() {
             self.prior = Some(Arc::new(moved_prior(&prior, t)?));

@@ -17,7 +17,7 @@ pub(crate) fn transform(
 ) -> Option<(Box<dyn DynVariable>, DMatrix<f64>)> {
     let any = x.as_any();
     if let Some(p) = any.downcast_ref::<Pose2>() {
-        return Some((Box::new(t.compose(p)), DMatrix::identity(3, 3)));
+        return Some((Box::new(t.compose(p).normalized()), DMatrix::identity(3, 3)));
     }
     if let Some(p) = any.downcast_ref::<Point2>() {
         let q: Point2 = t.transform_from(p);
@@ -36,7 +36,10 @@ pub(crate) fn transform(
     None
 }
 
-/// The correction `T` with `T · from = to`.
+/// The correction `T` with `T · from = to`, its rotation normalised: the window is moved by it
+/// again at every global solve, so rounding must not accumulate in it.
 pub(crate) fn correction(from: &Pose2, to: &Pose2) -> Pose2 {
-    to.compose(&from.inverse())
+    to.normalized()
+        .compose(&from.normalized().inverse())
+        .normalized()
 }

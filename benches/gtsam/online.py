@@ -156,11 +156,12 @@ def run_ifls(s: Stream, lag: int) -> dict:
             "updates": lat}
 
 
-def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int) -> dict:
+def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int, thread: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         trace = Path(tmp) / "latencies.tsv"
         out = subprocess.run([str(flatsam), "solve", "--online", "--window", str(lag), "--global-every",
-                              str(global_every), "--json", "--latencies", str(trace), str(path)],
+                              str(global_every), "--json", "--latencies", str(trace), str(path)]
+                             + (["--global-thread"] if thread else []),
                              capture_output=True, text=True, check=True)
         updates = [float(line.split("\t")[1]) for line in trace.read_text().splitlines()
                    if not line.startswith("#")]
@@ -222,6 +223,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", type=Path, default=DEFAULT_REFERENCE)
     ap.add_argument("--json-out", type=Path)
     ap.add_argument("--skip-isam2", action="store_true")
+    ap.add_argument("--global-thread", action="store_true",
+                    help="also run flatsam with its global solves on a background thread")
     ap.add_argument("--repeat", type=int, default=3, help="runs per method (medians are reported)")
     args = ap.parse_args(argv)
     ref = json.loads(args.reference.read_text())["datasets"]
@@ -236,6 +239,9 @@ def main(argv=None) -> int:
         methods = []
         for lag in lags:
             methods.append((f"flatsam window {lag}", lambda lag=lag: run_flatsam(args.flatsam, path, lag, args.global_every)))
+            if args.global_thread:
+                methods.append((f"flatsam window {lag}, global thread",
+                                lambda lag=lag: run_flatsam(args.flatsam, path, lag, args.global_every, True)))
             methods.append((f"GTSAM IncrementalFixedLagSmoother {lag}", lambda lag=lag: run_ifls(s, lag)))
         if not args.skip_isam2:
             methods.append(("GTSAM iSAM2", lambda: run_isam2(s)))

@@ -169,7 +169,8 @@ def run_flatsam(flatsam: Path, path: Path, lag: int, global_every: int, thread: 
     return {"latency": v["latency_seconds"], "cpu": v["latency_cpu_seconds"], "final_error": v["final_error"],
             "updates": updates,
             "window_loops": v["loop_closures_window"], "global_loops": v["loop_closures_global"],
-            "global": v["global_solve_seconds"], "prior": v["max_prior"], "dense_updates": v["dense_updates"]}
+            "global": v["global_solve_seconds"], "prior": v["max_prior"], "dense_updates": v["dense_updates"],
+            "thread": v["global_thread"], "apply": v["global_apply_seconds"]}
 
 
 def machine_jitter(n: int = 4000) -> dict:
@@ -196,7 +197,7 @@ def median_run(runs: list[dict]) -> dict:
     its cost with the least interference; a stall of the host lands on a different update in each
     run, so it does not survive the minimum unless it hits the same update every time."""
     out = dict(runs[0])
-    for key in ("latency", "cpu", "global"):
+    for key in ("latency", "cpu", "global", "apply"):
         if key in out:
             out[key] = {k: float(np.median([r[key][k] for r in runs])) for k in out[key]}
     out["latency_mean_runs"] = [r["latency"]["mean"] for r in runs]
@@ -283,8 +284,10 @@ def main(argv=None) -> int:
     for r in rows:
         if "global" in r:
             g, p = r["global"], r["prior"]
+            where = (f"on a background thread, applied between updates in {ms(r['apply']['mean'])} ms mean, "
+                     f"{ms(r['apply']['max'])} ms max" if r.get("thread") else "outside the updates")
             print(f"- {r['dataset']} {r['method']}: {int(g['count'])} global solves (mean {ms(g['mean'])} ms, "
-                  f"max {ms(g['max'])} ms, outside the updates); largest prior {p['variables']} variables "
+                  f"max {ms(g['max'])} ms, {where}); largest prior {p['variables']} variables "
                   f"({p['nonzeros']} non-zeros, dense: {p['dense']}), dense after {r['dense_updates']} updates")
     j = machine_jitter()
     print(f"\nMachine jitter (the same ~1 ms of pure computation, {j['count']} times, in this run): "

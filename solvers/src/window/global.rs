@@ -205,11 +205,14 @@ impl crate::Window {
         let t = s.correction();
         // variables that left before the snapshot or since: solved values; left after the
         // snapshot without being in it: moved with the window
-        let left_keys: Vec<Key> = self.global.values.keys().collect();
-        for k in left_keys {
-            if let Some(x) = s.values.get_dyn(k) {
-                self.global.values.set_boxed(k, x.clone_box());
-            } else if let Some(x) = self.global.values.get_dyn(k) {
+        let (solved, since): (Vec<Key>, Vec<Key>) = self
+            .global
+            .values
+            .keys()
+            .partition(|&k| s.values.contains(k));
+        self.global.values.assign_copies(&s.values, solved)?;
+        for k in since {
+            if let Some(x) = self.global.values.get_dyn(k) {
                 if let Some((moved, _)) = super::rigid::transform(&t, x) {
                     self.global.values.set_boxed(k, moved);
                 }
@@ -218,15 +221,13 @@ impl crate::Window {
         self.reanchor(&t)?;
         // warm start from the map, and centre the prior on it (same information, same
         // first-estimate Jacobians and linearisation points)
-        let active: Vec<Key> = self.values.keys().collect();
-        for k in active {
-            if self.params.common.fixed.contains(&k) {
-                continue;
-            }
-            if let Some(x) = s.values.get_dyn(k) {
-                self.values.set_boxed(k, x.clone_box());
-            }
-        }
+        let fixed = &self.params.common.fixed;
+        let solved: Vec<Key> = self
+            .values
+            .keys()
+            .filter(|k| !fixed.contains(k) && s.values.contains(*k))
+            .collect();
+        self.values.assign_copies(&s.values, solved)?;
         if let Some(prior) = self.prior.take() {
             // with the late factors in the window, the map is then a stationary point of the
             // window's problem; without them, the prior's minimum is put on the map

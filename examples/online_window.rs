@@ -1,5 +1,7 @@
 //! Stream a g2o pose graph through the fixed-lag window, pose by pose, with the global pose graph
-//! re-solved every 100 poses when a loop closure to an old pose is pending.
+//! re-solved on a background thread whenever a loop closure to an old pose is pending: the
+//! snapshot ([`Window::global_job`]) is solved on its own thread while the updates go on, and the
+//! solution is applied ([`Window::apply_global`]) at the first update after it is ready.
 //!
 //! ```sh
 //! cargo run --release --example online_window -- tests/data/intel.g2o 50
@@ -24,6 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ids: Vec<u64> = doc.pose_ids().into_iter().collect();
     let mut slowest = (Duration::ZERO, 0u64, String::new());
     let (mut in_window, mut to_global) = (0, 0);
+    let mut running: Option<std::thread::JoinHandle<_>> = None;
     for (i, &id) in ids.iter().enumerate() {
         let t0 = Instant::now();
         // the new pose, predicted from the previous estimate and the file's relative offset
@@ -82,8 +85,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 ),
             );
         }
-        if window.pending_late_factors() > 0 && i % 100 == 99 {
-            let c = window.solve_global()?;
+        if running.as_ref().is_some_and(|h| h.is_finished()) {
+            let solution = running
+                .take()
+                .expect("checked")
+                .join()
+                .expect("solver thread")?;
+            let c = window.apply_global(solution)?;
             println!(
                 "pose {id:5}: global solve over {} factors, error {:.4}, {:.1} ms, correction ({:.3}, {:.3}, {:.4})",
                 c.factors,
@@ -94,6 +102,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 c.correction.theta()
             );
         }
+        if running.is_none() && window.pending_late_factors() > 0 {
+            let job = window.global_job();
+            running = Some(std::thread::spawn(move || job.solve()));
+        }
+    }
+    if let Some(h) = running {
+        window.apply_global(h.join().expect("solver thread")?)?;
     }
     if window.pending_late_factors() > 0 {
         window.solve_global()?;

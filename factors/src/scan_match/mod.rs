@@ -141,8 +141,8 @@ pub struct MatchParams {
     /// ... and turns less than this (radians), with the gate at its final size.
     pub rotation_tolerance: f64,
     /// Before iterating, correct the initial rotation by up to this much (radians; 0: off) from
-    /// the orientation histograms of both scans (see [`histogram`]); keep it below 45°, where
-    /// the peaks of a rectilinear room repeat.
+    /// the orientation histograms of both scans (each point's surface direction, binned modulo π,
+    /// cross-correlated); keep it below 45°, where the peaks of a rectilinear room repeat.
     pub rotation_search: f64,
     /// The histogram's best rotation must beat the initial one's correlation by this fraction.
     pub rotation_search_margin: f64,

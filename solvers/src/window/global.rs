@@ -185,8 +185,8 @@ impl crate::Window {
         )
     }
 
-    /// Solve the global graph now and feed the correction back ([`Window::global_job`],
-    /// [`GlobalJob::solve`], [`Window::apply_global`] in one step).
+    /// Solve the global graph now and feed the correction back ([`crate::Window::global_job`],
+    /// [`GlobalJob::solve`], [`crate::Window::apply_global`] in one step).
     pub fn solve_global(&mut self) -> Result<GlobalCorrection, super::WindowError> {
         let solution = self.global_job().solve()?;
         self.apply_global(solution)

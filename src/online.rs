@@ -259,10 +259,7 @@ pub fn replay(
         since_global += 1;
         if opts.global_thread {
             if running.as_ref().is_some_and(|h| h.is_finished()) {
-                let t = Instant::now();
-                let c = w.apply_global(join(running.take())?)?;
-                apply_times.push(t.elapsed());
-                global_times.push(c.elapsed);
+                apply(&mut w, running.take(), &mut global_times, &mut apply_times)?;
             }
             if running.is_none()
                 && w.pending_late_factors() > 0
@@ -279,10 +276,7 @@ pub fn replay(
         }
     }
     if running.is_some() {
-        let t = Instant::now();
-        let c = w.apply_global(join(running.take())?)?;
-        apply_times.push(t.elapsed());
-        global_times.push(c.elapsed);
+        apply(&mut w, running.take(), &mut global_times, &mut apply_times)?;
     }
     if w.pending_late_factors() > 0 {
         let c = w.solve_global()?;
@@ -329,10 +323,21 @@ pub fn replay(
 
 type GlobalThread = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
 
-/// The solution of a global solve that ran on its own thread.
-fn join(h: Option<GlobalThread>) -> Result<GlobalSolution, OnlineError> {
+/// Apply the solution of a global solve that ran on its own thread; records its solve and apply
+/// times.
+fn apply(
+    w: &mut Window,
+    h: Option<GlobalThread>,
+    solve_times: &mut Vec<Duration>,
+    apply_times: &mut Vec<Duration>,
+) -> Result<(), OnlineError> {
     let h = h.ok_or(OnlineError::GlobalThread)?;
-    Ok(h.join().map_err(|_| OnlineError::GlobalThread)??)
+    let solution = h.join().map_err(|_| OnlineError::GlobalThread)??;
+    let t = Instant::now();
+    let c = w.apply_global(solution)?;
+    apply_times.push(t.elapsed());
+    solve_times.push(c.elapsed);
+    Ok(())
 }
 
 fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Factor>, OnlineError> {

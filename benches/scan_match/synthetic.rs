@@ -31,12 +31,7 @@ pub fn run(matchers: &[(&'static str, Box<dyn ScanMatcher>)], trials: usize) -> 
     let mut match_time = vec![0.0; matchers.len()];
     let mut prepare_time = 0.0;
     for _ in 0..trials {
-        let a = room.free_pose(5.0, 3.5, 0.8, &mut rng);
-        let b = a.compose(&Pose2::new(
-            rng.symmetric(0.3),
-            rng.symmetric(0.3),
-            rng.symmetric(0.2),
-        ));
+        let (a, b) = room.free_pair(5.0, 3.5, 0.8, 0.3, 0.2, &mut rng);
         let truth = a.between(&b);
         let sa = room.scan(&a, &sensor, &mut rng);
         let sbs = room.scan(&b, &sensor, &mut rng);

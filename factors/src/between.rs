@@ -134,3 +134,29 @@ impl Factor for BetweenFactor {
         Ok(self.noise.loss(r.norm_squared()))
     }
 }
+
+/// `impl Factor` for a type that is a [`BetweenFactor`] underneath (field `$inner`), with a
+/// measurement and noise of its own making (odometry, scan matching).
+macro_rules! impl_factor_via_between {
+    ($t:ty, $inner:ident) => {
+        impl $crate::Factor for $t {
+            fn keys(&self) -> &[$crate::Key] {
+                $crate::Factor::keys(&self.$inner)
+            }
+            fn dim(&self) -> usize {
+                3
+            }
+            fn linearize(
+                &self,
+                values: &$crate::Values,
+                out: &mut $crate::LinearizedFactor,
+            ) -> Result<(), $crate::FactorError> {
+                $crate::Factor::linearize(&self.$inner, values, out)
+            }
+            fn error(&self, values: &$crate::Values) -> Result<f64, $crate::FactorError> {
+                $crate::Factor::error(&self.$inner, values)
+            }
+        }
+    };
+}
+pub(crate) use impl_factor_via_between;

@@ -102,12 +102,7 @@ fn mean_nees(matcher: &dyn ScanMatcher, trials: usize, seed: u64) -> f64 {
     let room = Room::office();
     let mut nees = 0.0;
     for _ in 0..trials {
-        let a = room.free_pose(5.0, 3.5, 0.8, &mut rng);
-        let b = a.compose(&Pose2::new(
-            rng.symmetric(0.3),
-            rng.symmetric(0.3),
-            rng.symmetric(0.2),
-        ));
+        let (a, b) = room.free_pair(5.0, 3.5, 0.8, 0.3, 0.2, &mut rng);
         let truth = a.between(&b);
         let (sa, sb) = pair(&a, &b, 0.01, 0.1f64.to_radians(), &mut rng);
         let r = matcher

@@ -289,13 +289,8 @@ pub(crate) fn renumbered_pairs(pairs: &[u64], position: &[usize]) -> Vec<u64> {
     out
 }
 
-/// The variable adjacency of `graph` under `layout` (both triangles, no diagonal, sorted rows) in
-/// CSC form, for fill-reducing orderings.
-pub fn block_adjacency(graph: &FactorGraph, layout: &Layout) -> (Vec<usize>, Vec<usize>) {
-    adjacency_from_lower_pairs(layout.len(), &lower_block_pairs(graph, layout))
-}
-
-/// [`block_adjacency`] from [`lower_block_pairs`], without sorting: walking the pairs in
+/// The variable adjacency (both triangles, no diagonal, sorted rows, CSC) for fill-reducing
+/// orderings, from [`lower_block_pairs`] without sorting: walking the pairs in
 /// column-major order, column `j` receives first its rows `c < j` (from pairs `(c, j)`, by
 /// increasing `c`), then its rows `r > j` (from pairs `(j, r)`, by increasing `r`).
 pub(crate) fn adjacency_from_lower_pairs(nb: usize, pairs: &[u64]) -> (Vec<usize>, Vec<usize>) {

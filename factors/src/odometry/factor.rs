@@ -7,9 +7,7 @@
 
 use super::increment::check_covariance;
 use super::OdometryIncrement;
-use crate::{
-    BetweenFactor, Factor, FactorError, Key, LinearizedFactor, NoiseModel, RobustKernel, Values,
-};
+use crate::{BetweenFactor, FactorError, Key, NoiseModel, RobustKernel};
 use nalgebra::DMatrix;
 
 /// A [`BetweenFactor`] whose measurement and noise come from an [`OdometryIncrement`].
@@ -67,20 +65,7 @@ impl OdometryFactor {
     }
 }
 
-impl Factor for OdometryFactor {
-    fn keys(&self) -> &[Key] {
-        self.inner.keys()
-    }
-    fn dim(&self) -> usize {
-        3
-    }
-    fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        self.inner.linearize(values, out)
-    }
-    fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        self.inner.error(values)
-    }
-}
+crate::between::impl_factor_via_between!(OdometryFactor, inner);
 
 impl From<OdometryFactor> for BetweenFactor {
     fn from(f: OdometryFactor) -> Self {

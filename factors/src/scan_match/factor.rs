@@ -1,10 +1,7 @@
 //! A between factor whose measurement and covariance come from a scan matcher.
 
 use super::MatchResult;
-use crate::{
-    BetweenFactor, Factor, FactorError, Key, LinearizedFactor, NoiseModel, Pose2, RobustKernel,
-    Values,
-};
+use crate::{BetweenFactor, Factor, FactorError, Key, NoiseModel, Pose2, RobustKernel};
 use nalgebra::{DMatrix, Matrix3};
 
 /// The relative pose of two robot poses measured by matching their scans.
@@ -75,17 +72,4 @@ impl ScanMatchFactor {
     }
 }
 
-impl Factor for ScanMatchFactor {
-    fn keys(&self) -> &[Key] {
-        self.inner.keys()
-    }
-    fn dim(&self) -> usize {
-        3
-    }
-    fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        self.inner.linearize(values, out)
-    }
-    fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        self.inner.error(values)
-    }
-}
+crate::between::impl_factor_via_between!(ScanMatchFactor, inner);

@@ -137,10 +137,6 @@ impl ScanMatcher for PointToLineIcp {
         let mut pairs = Vec::with_capacity(current.len());
         let mut converged = false;
         let mut iterations = 0;
-        let too_few = |n: usize| ScanMatchError::TooFewCorrespondences {
-            found: n,
-            required: mp.min_correspondences,
-        };
         for it in 0..mp.max_iterations {
             iterations = it + 1;
             let gate = mp.gate(it);
@@ -152,9 +148,7 @@ impl ScanMatcher for PointToLineIcp {
                 gate,
                 &mut pairs,
             );
-            if pairs.len() < mp.min_correspondences {
-                return Err(too_few(pairs.len()));
-            }
+            mp.enough_pairs(pairs.len())?;
             let (h, g, _) = Self::normal_equations(&pairs);
             let Some(step) = h.cholesky().map(|c| -c.solve(&g)) else {
                 let e = h.symmetric_eigen().eigenvalues;
@@ -163,10 +157,7 @@ impl ScanMatcher for PointToLineIcp {
             let dphi = step.z.clamp(-0.5, 0.5);
             p += Vector2::new(step.x, step.y);
             phi += dphi;
-            if gate <= mp.final_gate
-                && step.xy().norm() < mp.translation_tolerance
-                && dphi.abs() < mp.rotation_tolerance
-            {
+            if mp.converged(gate, step.xy().norm(), dphi) {
                 converged = true;
                 break;
             }
@@ -179,9 +170,7 @@ impl ScanMatcher for PointToLineIcp {
             mp.final_gate,
             &mut pairs,
         );
-        if pairs.len() < mp.min_correspondences {
-            return Err(too_few(pairs.len()));
-        }
+        mp.enough_pairs(pairs.len())?;
         // A reference point paired with several current points lends them one and the same noise:
         // for the covariance, its share of each pair's variance counts once per pairing.
         let mut uses = vec![0u32; reference.len()];

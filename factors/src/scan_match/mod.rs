@@ -208,6 +208,23 @@ impl MatchParams {
     pub(crate) fn gate(&self, iteration: usize) -> f64 {
         (self.initial_gate * self.gate_shrink.powi(iteration as i32)).max(self.final_gate)
     }
+    /// `Ok` when `found` pairs are enough to estimate a pose.
+    pub(crate) fn enough_pairs(&self, found: usize) -> Result<(), ScanMatchError> {
+        if found < self.min_correspondences {
+            return Err(ScanMatchError::TooFewCorrespondences {
+                found,
+                required: self.min_correspondences,
+            });
+        }
+        Ok(())
+    }
+    /// The iterations may stop: the gate has shrunk to its final size and the last step
+    /// (translation `dp`, rotation `dphi`) is below the tolerances.
+    pub(crate) fn converged(&self, gate: f64, dp: f64, dphi: f64) -> bool {
+        gate <= self.final_gate
+            && dp < self.translation_tolerance
+            && dphi.abs() < self.rotation_tolerance
+    }
 }
 
 /// The outcome of a match.

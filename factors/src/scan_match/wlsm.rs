@@ -192,12 +192,7 @@ impl ScanMatcher for Wlsm {
             let gate = mp.gate(it);
             let rot = Rot2::from_angle(phi);
             self.pairs(reference, current, &rot, &p, gate, &mut pairs);
-            if pairs.len() < mp.min_correspondences {
-                return Err(ScanMatchError::TooFewCorrespondences {
-                    found: pairs.len(),
-                    required: mp.min_correspondences,
-                });
-            }
+            mp.enough_pairs(pairs.len())?;
             // Closed-form position for the current rotation.
             let mut sw = Matrix2::zeros();
             let mut swb = Vector2::zeros();
@@ -232,10 +227,7 @@ impl ScanMatcher for Wlsm {
             let dp = (p_new - p).norm();
             p = p_new;
             phi += dphi;
-            if gate <= mp.final_gate
-                && dp < mp.translation_tolerance
-                && dphi.abs() < mp.rotation_tolerance
-            {
+            if mp.converged(gate, dp, dphi) {
                 converged = true;
                 break;
             }
@@ -243,12 +235,7 @@ impl ScanMatcher for Wlsm {
         // Information at the solution, from the final pairs.
         let rot = Rot2::from_angle(phi);
         self.pairs(reference, current, &rot, &p, mp.final_gate, &mut pairs);
-        if pairs.len() < mp.min_correspondences {
-            return Err(ScanMatchError::TooFewCorrespondences {
-                found: pairs.len(),
-                required: mp.min_correspondences,
-            });
-        }
+        mp.enough_pairs(pairs.len())?;
         if self.params.weighted {
             // Errors shared between pairs count once: a reference point paired with several
             // current points lends each the same noise, and (with `correlated_correspondence`)

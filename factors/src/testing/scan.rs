@@ -104,6 +104,26 @@ impl Room {
         }
     }
 
+    /// A [`Room::free_pose`] `a` and `b = a · δ`, with `δ` uniform in `±max_t` (each of x, y) and
+    /// `±max_r` (heading): a pair of sensor poses for a matching trial.
+    pub fn free_pair(
+        &self,
+        hx: f64,
+        hy: f64,
+        clearance: f64,
+        max_t: f64,
+        max_r: f64,
+        rng: &mut Rng,
+    ) -> (Pose2, Pose2) {
+        let a = self.free_pose(hx, hy, clearance, rng);
+        let (dx, dy, dr) = (
+            rng.symmetric(max_t),
+            rng.symmetric(max_t),
+            rng.symmetric(max_r),
+        );
+        (a, a.compose(&Pose2::new(dx, dy, dr)))
+    }
+
     /// Exact range along the ray from `origin` in direction `angle` (world frame), or `None`.
     pub fn cast(&self, origin: &Point2, angle: f64) -> Option<f64> {
         let d = Point2::new(angle.cos(), angle.sin());

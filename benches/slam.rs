@@ -57,6 +57,21 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "keyframe" => {
                 params.front.keyframes = KeyframeSelector::new(f, f, None).expect("keyframe")
             }
+            "search" => {
+                if f == 0.0 {
+                    params.front.search = None
+                }
+            }
+            "search_min_angle" => {
+                if let Some(s) = &mut params.front.search {
+                    s.min_window.1 = f.to_radians()
+                }
+            }
+            "search_max_angle" => {
+                if let Some(s) = &mut params.front.search {
+                    s.max_window.1 = f.to_radians()
+                }
+            }
             "appearance" => *appearance = f != 0.0,
             "geometric" => l.geometric = f != 0.0,
             other => panic!("unknown parameter {other}"),

@@ -38,7 +38,9 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod calibration;
+mod search;
 pub use calibration::OdometryCalibration;
+pub use search::{match_with_search, FrontSearchParams};
 
 /// Which scan matcher to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -113,6 +115,9 @@ pub struct ScanOdometryParams {
     /// against 0.154 m), as its long spans rest on the odometry the scale loosens; `slam`, whose
     /// loop closures hold the long spans, turns it on.
     pub calibrate_odometry: bool,
+    /// A global search behind each consecutive match ([`match_with_search`]); off (`None`) by
+    /// default here, `slam` turns it on.
+    pub search: Option<FrontSearchParams>,
 }
 
 impl Default for ScanOdometryParams {
@@ -131,6 +136,7 @@ impl Default for ScanOdometryParams {
             extra_neighbors: 10,
             wheels: None,
             calibrate_odometry: false,
+            search: None,
         }
     }
 }
@@ -446,7 +452,7 @@ pub fn scan_odometry_with(
     let prepared = prepare(log, params, &chosen);
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let matched = consecutive_matches(log, matcher, &chosen, &increments, &prepared);
+    let matched = consecutive_matches(log, params, matcher, &chosen, &increments, &prepared);
     // How far the odometry is from the matches, to set its covariance's scale
     let calibration = if params.calibrate_odometry {
         let pairs: Vec<(OdometryIncrement, Pose2, Matrix3<f64>)> = matched
@@ -548,6 +554,7 @@ fn prepare(
 /// parallel (in order).
 fn consecutive_matches(
     log: &LaserLog,
+    params: &ScanOdometryParams,
     matcher: &dyn ScanMatcher,
     chosen: &[usize],
     increments: &[OdometryIncrement],
@@ -562,7 +569,14 @@ fn consecutive_matches(
             match (&prepared[k - 1], &prepared[k]) {
                 (Ok(a), Ok(b)) => {
                     let guess = l.inverse().compose(&inc.delta).compose(&l);
-                    matcher.match_scans(a, b, &guess)
+                    match &params.search {
+                        Some(search) => {
+                            let to_sensor = l.inverse().adjoint();
+                            let cov = to_sensor * inc.covariance * to_sensor.transpose();
+                            match_with_search(matcher, search, a, b, &guess, &cov)
+                        }
+                        None => matcher.match_scans(a, b, &guess),
+                    }
                 }
                 (Err(e), _) | (_, Err(e)) => Err(e.clone()),
             }

@@ -98,6 +98,7 @@ impl Default for SlamParams {
                 max_extra_disagreement: 16.27,
                 max_chain_disagreement: 16.27,
                 calibrate_odometry: true,
+                search: Some(Default::default()),
                 ..ScanOdometryParams::default()
             },
             loops: LoopParams::default(),

@@ -44,6 +44,34 @@ pub fn angular_step(resolution: f64, max_range: f64) -> f64 {
     (1.0 - resolution * resolution / (2.0 * d * d)).acos()
 }
 
+/// The points of `points` (a scan's, in its own frame) within `max_range`, one per grid cell of
+/// `resolution`: what a search scores (the first point of each cell, in order).
+pub fn search_points(
+    points: impl Iterator<Item = Point2>,
+    resolution: f64,
+    max_range: f64,
+) -> Vec<Point2> {
+    let r = resolution;
+    let mut seen = std::collections::BTreeSet::new();
+    points
+        .filter(|q| q.norm() <= max_range)
+        .filter(|q| seen.insert(((q.x / r).floor() as i64, (q.y / r).floor() as i64)))
+        .collect()
+}
+
+/// The mean field value of `points` placed at `pose` (the score the search maximises, at one
+/// pose, without discretisation of the pose).
+pub fn score_at(grid: &LikelihoodGrid, points: &[Point2], pose: &Pose2) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let sum: f64 = points
+        .iter()
+        .map(|p| grid.at(&pose.transform_from(p)) as f64)
+        .sum();
+    sum / points.len() as f64
+}
+
 struct Node {
     x: i64,
     y: i64,

@@ -236,12 +236,7 @@ impl Verifier {
     /// The points the search uses: those of `points` (in the current sensor frame) within
     /// `max_range`, one per grid cell.
     pub fn search_points(&self, points: impl Iterator<Item = Point2>) -> Vec<Point2> {
-        let r = self.params.resolution;
-        let mut seen = std::collections::BTreeSet::new();
-        points
-            .filter(|q| q.norm() <= self.params.max_range)
-            .filter(|q| seen.insert(((q.x / r).floor() as i64, (q.y / r).floor() as i64)))
-            .collect()
+        super::search::search_points(points, self.params.resolution, self.params.max_range)
     }
 
     /// The search window for `candidate` (sensor frames): around the prediction moved into the

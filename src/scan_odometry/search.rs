@@ -7,11 +7,14 @@
 //! bound (Olson 2009; Hess et al. 2016, as the loop closures use it) finds the pose of the current
 //! scan's points that scores best over a window around the odometry's guess, sized by the
 //! odometry's covariance (`window_sigmas` standard deviations, clamped). The local matcher then
-//! refines from that pose too, and of the two refined matches the one whose points score higher
-//! in the field is kept: the local match from the odometry wherever it was already in the best
-//! basin, the one from the search where it was not.
+//! refines from that pose too, and of the two refined matches the one nearer the odometry (the
+//! squared Mahalanobis distance under the odometry's covariance) is kept: where the local match
+//! jumped to another basin, the search's lands back near the odometry. The field's score alone
+//! does not choose: in a corridor it prefers the poses that keep more of the scan inside the
+//! reference's field, and so too short a step (on ACES, 6 of the 28 consecutive matches where the
+//! two differ would have taken a step 0.2–0.6 m shorter than the odometry's, against it).
 
-use flatsam_factors::loop_closure::search::{branch_and_bound, score_at, search_points, Window};
+use flatsam_factors::loop_closure::search::{branch_and_bound, search_points, Window};
 use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier};
 use flatsam_factors::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatcher};
 use flatsam_factors::Pose2;
@@ -80,8 +83,8 @@ impl FrontSearchParams {
 }
 
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
-/// from the best pose of a global search around it; the refined match whose points score higher
-/// in the reference's field (see the module notes). Fails only when both refinements fail.
+/// from the best pose of a global search around it; the refined match nearer the guess (see the
+/// module notes). Fails only when both refinements fail.
 pub fn match_with_search(
     matcher: &dyn ScanMatcher,
     params: &FrontSearchParams,
@@ -113,11 +116,12 @@ pub fn match_with_search(
     let searched = matcher.match_scans(reference, current, &best.pose);
     match (local, searched) {
         (Ok(a), Ok(b)) => {
-            let (sa, sb) = (
-                score_at(&grid, &points, &a.delta),
-                score_at(&grid, &points, &b.delta),
-            );
-            Ok(if sb > sa { b } else { a })
+            let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
+            let d2 = |m: &MatchResult| {
+                let e = guess.between(&m.delta).log();
+                e.dot(&(info * e))
+            };
+            Ok(if d2(&b) < d2(&a) { b } else { a })
         }
         (Ok(a), Err(_)) => Ok(a),
         (Err(_), Ok(b)) => Ok(b),

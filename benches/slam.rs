@@ -45,6 +45,7 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "separation" => l.candidate_separation = f as usize,
             "min_window" => l.verify.min_window = (f, (10.0 * f).to_radians().min(0.35)),
             "extra" => params.front.extra_neighbors = f as usize,
+            "prune" => params.prune_weight = f,
             "disagreement" => params.front.max_disagreement = f,
             "extra_disagreement" => params.front.max_extra_disagreement = f,
             "surface" => {
@@ -87,7 +88,7 @@ fn closures(slam: &Slam) -> Vec<ClosureCheck> {
             reference_stamp: stamp(c.closure.reference),
             current_stamp: stamp(c.closure.current),
             measured: c.closure.measured,
-            in_graph: c.added,
+            in_graph: c.added && !c.pruned,
         })
         .collect()
 }

@@ -209,7 +209,7 @@ fn write_outputs(outputs: &mut Outputs, paths: &Paths, slam: &Slam) -> CliResult
                 c.closure.reference,
                 c.closure.current,
                 c.closure.source.as_str(),
-                u8::from(c.added),
+                u8::from(c.added && !c.pruned),
                 c.closure.score,
                 c.prediction_chi2,
                 z.x(),
@@ -260,8 +260,14 @@ fn print_text(r: &SlamReport, paths: &Paths) {
         l.candidate_seconds, l.grid_seconds, l.verify_seconds, l.consistency_seconds
     );
     println!(
-        "graph       {} closures; final error {:.4e} after {} iterations; {} global solves",
-        r.closures, r.final_error, r.final_iterations, r.global_solves
+        "graph       {} closures; final error {:.4e} after {} iterations; {} global solves; \
+         dropped by the final solve: {} scan-match and {} closure edges",
+        r.closures,
+        r.final_error,
+        r.final_iterations,
+        r.global_solves,
+        r.pruned.scan_match,
+        r.pruned.loop_closure
     );
     for (name, c) in [
         ("odometry", &r.chi2_odometry),

@@ -506,6 +506,7 @@ impl LoopDetector {
             self.closures.push(ClosureRecord {
                 closure: v.closure.clone(),
                 added: false,
+                pruned: false,
                 prediction_chi2: v.prediction_chi2,
             });
             let clique = self.consistency.add(&consistent);

@@ -22,6 +22,7 @@
 
 pub mod chain;
 pub mod loops;
+mod prune;
 mod records;
 
 use crate::io::LaserLog;
@@ -33,13 +34,13 @@ use crate::scan_odometry::{
 };
 use chain::Chain;
 use flatsam_factors::loop_closure::{LoopClosure, LoopClosureError, Vocabulary};
-use flatsam_factors::{Dcs, FactorError, FactorGraph, Pose2, RobustKernel, Values};
+use flatsam_factors::{Dcs, FactorError, Pose2, RobustKernel};
 use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
 use flatsam_solvers::{
-    GlobalSolution, Lag, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, SolveReport,
-    SolverError, Window, WindowError, WindowParams,
+    GlobalSolution, Lag, SolveReport, SolverError, Window, WindowError, WindowParams,
 };
 use loops::{LoopCounts, LoopDetector, LoopParams};
+pub use prune::Pruned;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -86,6 +87,10 @@ pub struct SlamParams {
     pub closure_kernel: f64,
     /// Iterations of the final solve.
     pub final_iterations: usize,
+    /// After the final solve, a scan-match or closure edge its kernel weighs below this is
+    /// dropped from the graph, and the graph solved again (0: every edge stays; see
+    /// [`Pruned`]).
+    pub prune_weight: f64,
     /// The occupancy grid.
     pub map: MapParams,
 }
@@ -109,6 +114,7 @@ impl Default for SlamParams {
             scan_match_kernel: 11.34,
             closure_kernel: 11.34,
             final_iterations: 50,
+            prune_weight: 0.05,
             map: MapParams::default(),
         }
     }
@@ -211,6 +217,8 @@ pub struct SlamReport {
     pub loops: LoopCounts,
     /// Closures in the final graph.
     pub closures: usize,
+    /// Edges the final solve dropped.
+    pub pruned: Pruned,
     /// Global solves during the run.
     pub global_solves: usize,
     /// The final solve.
@@ -440,13 +448,20 @@ pub fn run(
     let t = Instant::now();
     let estimate = w.estimate();
     graph.set_values(&estimate);
-    let factors = graph.factor_graph(|e| match e.source {
-        EdgeSource::Odometry => None,
-        EdgeSource::ScanMatch => scan_kernel.clone(),
-        EdgeSource::LoopClosure => closure_kernel.clone(),
-    })?;
-    let (values, final_solve) = final_solve(&factors, graph.values(), params.final_iterations)?;
-    graph.set_values(&values);
+    let kernels = prune::Kernels {
+        scan_match: scan_kernel.clone(),
+        loop_closure: closure_kernel.clone(),
+    };
+    let (values, final_solve, pruned) = prune::solve_and_prune(
+        &mut graph,
+        &kernels,
+        params.final_iterations,
+        params.prune_weight,
+    )?;
+    for c in &mut detector.closures {
+        let pair = (c.closure.reference, c.closure.current);
+        c.pruned = c.added && pruned.closures.contains(&pair);
+    }
     seconds.final_solve = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -491,6 +506,7 @@ pub fn run(
             .iter()
             .filter(|e| e.source == EdgeSource::LoopClosure)
             .count(),
+        pruned,
         global_solves,
         final_error: final_solve.final_error,
         final_iterations: final_solve.iterations,
@@ -556,17 +572,4 @@ fn apply(w: &mut Window, job: Job) -> Result<(), SlamError> {
     let solution = job.join().map_err(|_| SlamError::GlobalThread)??;
     w.apply_global(solution)?;
     Ok(())
-}
-
-fn final_solve(
-    graph: &FactorGraph,
-    values: &Values,
-    iterations: usize,
-) -> Result<(Values, SolveReport), SlamError> {
-    let mut p = LevenbergMarquardtParams::default();
-    p.common.max_iterations = iterations;
-    p.common.fixed.insert(pose_key(0));
-    let mut lm = LevenbergMarquardt::new(graph, values.clone(), p)?;
-    let report = lm.optimize()?;
-    Ok((lm.into_values(), report))
 }

@@ -68,6 +68,8 @@ pub struct ClosureRecord {
     pub closure: LoopClosure,
     /// It entered the graph.
     pub added: bool,
+    /// ... and the final solve dropped it again ([`super::Pruned`]).
+    pub pruned: bool,
     /// Squared Mahalanobis distance from the graph's prediction.
     pub prediction_chi2: f64,
 }

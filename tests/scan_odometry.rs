@@ -174,3 +174,76 @@ fn wheel_encoder_counts_become_odometry() {
         assert!(o.y().abs() < 1e-12 && o.theta().abs() < 1e-12);
     }
 }
+
+/// A guess 20–24° and up to 0.4 m (in x and y) off, and a local matcher of narrow basin (WLSM
+/// without its rotation histogram, with a tight correspondence gate): from the guess alone it
+/// lands in another basin most of the time; with the global search behind it (a window of 3σ of
+/// the guess's covariance), the match is found from nearly every such guess.
+#[test]
+fn the_global_search_rescues_matches_from_a_wrong_basin() {
+    use flatsam::scan_odometry::{match_with_search, FrontSearchParams};
+    use flatsam_factors::nalgebra::Matrix3;
+    use flatsam_factors::scan_match::{PreparedScan, RangeBearingNoise, SurfaceParams};
+    use flatsam_factors::testing::scan::{Room, Sensor};
+    use flatsam_factors::testing::Rng;
+
+    let room = Room::office();
+    let sensor = Sensor::lms();
+    use flatsam_factors::scan_match::{Wlsm, WlsmParams};
+    let mut wp = WlsmParams::default();
+    wp.matching.rotation_search = 0.0;
+    wp.matching.initial_gate = 0.25;
+    let matcher: Box<dyn flatsam_factors::scan_match::ScanMatcher> =
+        Box::new(Wlsm::try_new(wp).expect("valid parameters"));
+    let noise = RangeBearingNoise::default();
+    let surface = SurfaceParams::default();
+    let cov = Matrix3::from_diagonal(&flatsam_factors::nalgebra::Vector3::new(
+        0.15f64.powi(2),
+        0.15f64.powi(2),
+        0.15f64.powi(2),
+    ));
+    let search = FrontSearchParams::default();
+    let mut rng = Rng::new(7);
+    let trials = 40;
+    let (mut local_ok, mut search_ok) = (0, 0);
+    for _ in 0..trials {
+        let (a, b) = room.free_pair(4.0, 2.5, 0.8, 0.3, 0.4, &mut rng);
+        let truth = a.between(&b);
+        let sign = if rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+        let err_r = sign * (20.0 + 4.0 * rng.uniform()).to_radians();
+        let err_t = (rng.symmetric(0.4), rng.symmetric(0.4));
+        let guess = Pose2::new(
+            truth.x() + err_t.0,
+            truth.y() + err_t.1,
+            truth.theta() + err_r,
+        );
+        let prep = |p: &Pose2, rng: &mut Rng| {
+            PreparedScan::try_new(&room.scan(p, &sensor, rng), &noise, &surface, 30)
+                .expect("a dense scan")
+        };
+        let (ra, rb) = (prep(&a, &mut rng), prep(&b, &mut rng));
+        let close = |z: &Pose2| {
+            let e = truth.between(z);
+            e.t.norm() < 0.02 && e.theta().abs() < 0.5f64.to_radians()
+        };
+        if matcher
+            .match_scans(&ra, &rb, &guess)
+            .is_ok_and(|m| close(&m.delta))
+        {
+            local_ok += 1;
+        }
+        if match_with_search(matcher.as_ref(), &search, &ra, &rb, &guess, &cov)
+            .is_ok_and(|m| close(&m.delta))
+        {
+            search_ok += 1;
+        }
+    }
+    assert!(
+        search_ok >= trials * 95 / 100,
+        "with the search: {search_ok} of {trials}"
+    );
+    assert!(
+        local_ok + 8 <= search_ok,
+        "the local matcher alone: {local_ok} of {trials} (with the search {search_ok})"
+    );
+}

@@ -7,14 +7,17 @@
 //! bound (Olson 2009; Hess et al. 2016, as the loop closures use it) finds the pose of the current
 //! scan's points that scores best over a window around the odometry's guess, sized by the
 //! odometry's covariance (`window_sigmas` standard deviations, clamped). The local matcher then
-//! refines from that pose too, and of the two refined matches the one nearer the odometry (the
-//! squared Mahalanobis distance under the odometry's covariance) is kept: where the local match
-//! jumped to another basin, the search's lands back near the odometry. The field's score alone
-//! does not choose: in a corridor it prefers the poses that keep more of the scan inside the
-//! reference's field, and so too short a step (on ACES, 6 of the 28 consecutive matches where the
-//! two differ would have taken a step 0.2–0.6 m shorter than the odometry's, against it).
-
-use flatsam_factors::loop_closure::search::{branch_and_bound, search_points, Window};
+//! refines from that pose too, and of the two refined matches the more probable is kept: the
+//! scan's log-likelihood in the field (a likelihood-field model, one point per cell, with a
+//! floor for readings the reference does not explain) plus the odometry's log-prior, `−½ d²`
+//! with `d²` the squared Mahalanobis distance from the guess. Neither alone will do: the field
+//! alone, in a corridor, prefers the poses that keep more of the scan inside the reference's
+//! field, so too short a step (on ACES, 6 of the 28 consecutive matches where the two differ
+//! took a step 0.2–0.6 m shorter than the odometry's, against it); the prior alone keeps a local
+//! match that stuck near the guess in a wrong basin.
+use flatsam_factors::loop_closure::search::{
+    branch_and_bound, log_likelihood_at, search_points, Window,
+};
 use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier};
 use flatsam_factors::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatcher};
 use flatsam_factors::Pose2;
@@ -37,11 +40,13 @@ pub struct FrontSearchParams {
     pub max_window: (f64, f64),
     /// Points farther than this from the sensor (metres) are left out of the search.
     pub max_range: f64,
+    /// The likelihood of a point the reference's field does not explain, in `(0, 1]`.
+    pub outlier_floor: f64,
 }
 
 impl Default for FrontSearchParams {
     /// The loop closures' field (5 cm cells and kernel), a window of 3σ of the odometry, at
-    /// least 0.2 m and 10°, at most 0.5 m and 25°.
+    /// least 0.2 m and 10°, at most 0.5 m and 25°; a point's likelihood at least 0.1.
     fn default() -> Self {
         FrontSearchParams {
             resolution: 0.05,
@@ -51,6 +56,7 @@ impl Default for FrontSearchParams {
             min_window: (0.2, 10f64.to_radians()),
             max_window: (0.5, 25f64.to_radians()),
             max_range: 15.0,
+            outlier_floor: 0.1,
         }
     }
 }
@@ -83,7 +89,7 @@ impl FrontSearchParams {
 }
 
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
-/// from the best pose of a global search around it; the refined match nearer the guess (see the
+/// from the best pose of a global search around it; the more probable refined match (see the
 /// module notes). Fails only when both refinements fail.
 pub fn match_with_search(
     matcher: &dyn ScanMatcher,
@@ -117,11 +123,16 @@ pub fn match_with_search(
     match (local, searched) {
         (Ok(a), Ok(b)) => {
             let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
-            let d2 = |m: &MatchResult| {
+            let log_posterior = |m: &MatchResult| {
                 let e = guess.between(&m.delta).log();
-                e.dot(&(info * e))
+                log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor)
+                    - 0.5 * e.dot(&(info * e))
             };
-            Ok(if d2(&b) < d2(&a) { b } else { a })
+            Ok(if log_posterior(&b) > log_posterior(&a) {
+                b
+            } else {
+                a
+            })
         }
         (Ok(a), Err(_)) => Ok(a),
         (Err(_), Ok(b)) => Ok(b),

@@ -104,3 +104,81 @@ pub(super) fn solve_and_prune(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use flatsam_factors::nalgebra::{Matrix3, Vector3};
+    use flatsam_factors::{Dcs, Pose2};
+
+    /// A straight line of keyframes 1 m apart with loose odometry and tight matches, one of them
+    /// (from keyframe 2 to 4) a metre and 20° off, and the estimate started a little off.
+    fn line_with_a_wrong_match() -> (KeyframeGraph, Vec<Pose2>) {
+        let truth: Vec<Pose2> = (0..8).map(|k| Pose2::new(k as f64, 0.0, 0.0)).collect();
+        let mut g = KeyframeGraph::default();
+        for (k, p) in truth.iter().enumerate() {
+            let start = Pose2::new(p.x() + 0.05 * k as f64, 0.02 * k as f64, 0.01 * k as f64);
+            g.add_pose(pose_key(k as u64), start, k as f64);
+        }
+        let edge = |i: usize, j: usize, z: Pose2, sigma: f64, source| PoseEdge {
+            i: pose_key(i as u64),
+            j: pose_key(j as u64),
+            measured: z,
+            covariance: Matrix3::from_diagonal(&Vector3::new(sigma * sigma, sigma * sigma, 1e-4)),
+            source,
+        };
+        for k in 1..truth.len() {
+            let z = truth[k - 1].between(&truth[k]);
+            g.edges.push(edge(k - 1, k, z, 0.1, EdgeSource::Odometry));
+            g.edges.push(edge(k - 1, k, z, 0.01, EdgeSource::ScanMatch));
+            if k >= 2 {
+                let z2 = truth[k - 2].between(&truth[k]);
+                g.edges
+                    .push(edge(k - 2, k, z2, 0.01, EdgeSource::ScanMatch));
+            }
+        }
+        let wrong = Pose2::new(3.0, 0.3, 0.35);
+        g.edges.push(edge(2, 5, wrong, 0.01, EdgeSource::ScanMatch));
+        (g, truth)
+    }
+
+    fn kernels() -> Kernels {
+        Kernels {
+            scan_match: Some(Arc::new(Dcs(11.34))),
+            loop_closure: Some(Arc::new(Dcs(11.34))),
+        }
+    }
+
+    #[test]
+    fn the_edge_the_solve_rejects_is_dropped_and_the_rest_kept() {
+        let (mut g, truth) = line_with_a_wrong_match();
+        let n = g.edges.len();
+        let (values, _, pruned) = solve_and_prune(&mut g, &kernels(), 50, 0.05).unwrap();
+        assert_eq!(pruned.scan_match, 1);
+        assert_eq!(pruned.loop_closure, 0);
+        assert_eq!(g.edges.len(), n - 1);
+        assert!(!g
+            .edges
+            .iter()
+            .any(|e| e.i == pose_key(2) && e.j == pose_key(5)));
+        for (k, t) in truth.iter().enumerate() {
+            let x = values.get::<Pose2>(pose_key(k as u64)).unwrap();
+            assert!(t.between(x).t.norm() < 1e-3, "keyframe {k} at {x:?}");
+        }
+        // what is left is consistent: every edge's χ² is small
+        for e in &g.edges {
+            assert!(e.chi2(g.values()).unwrap() < 1.0);
+        }
+    }
+
+    #[test]
+    fn with_a_weight_of_zero_every_edge_stays() {
+        let (mut g, _) = line_with_a_wrong_match();
+        let n = g.edges.len();
+        let (_, _, pruned) = solve_and_prune(&mut g, &kernels(), 50, 0.0).unwrap();
+        assert_eq!(pruned, Pruned::default());
+        assert_eq!(g.edges.len(), n);
+        let wrong = g.edges.last().unwrap();
+        assert!(wrong.chi2(g.values()).unwrap() > 90.0);
+    }
+}

@@ -59,17 +59,21 @@ pub fn search_points(
         .collect()
 }
 
-/// The mean field value of `points` placed at `pose` (the score the search maximises, at one
-/// pose, without discretisation of the pose).
-pub fn score_at(grid: &LikelihoodGrid, points: &[Point2], pose: &Pose2) -> f64 {
-    if points.is_empty() {
-        return 0.0;
-    }
-    let sum: f64 = points
+/// The log-likelihood of `points` placed at `pose` under the field read as a likelihood-field
+/// sensor model (Thrun et al., *Probabilistic Robotics* 6.4): each point independently,
+/// `p = floor + (1 − floor) f(point)`, the floor standing for readings the reference does not
+/// explain (clutter, things that moved); `Σ ln p`. At one pose, without discretisation.
+pub fn log_likelihood_at(
+    grid: &LikelihoodGrid,
+    points: &[Point2],
+    pose: &Pose2,
+    floor: f64,
+) -> f64 {
+    let floor = floor.clamp(1e-6, 1.0);
+    points
         .iter()
-        .map(|p| grid.at(&pose.transform_from(p)) as f64)
-        .sum();
-    sum / points.len() as f64
+        .map(|p| (floor + (1.0 - floor) * grid.at(&pose.transform_from(p)) as f64).ln())
+        .sum()
 }
 
 struct Node {

@@ -1,8 +1,8 @@
 //! `slam`: from a raw laser log to one consistent map, in one pass.
 //!
 //! 1. **Front end** ([`crate::scan_odometry`]): the odometry at each scan, preintegrated between
-//!    keyframes; each keyframe's scan matched against the previous keyframe's and a few before
-//!    it. Every result for keyframe `k` depends on the log up to `k` only, so these run ahead of
+//!    keyframes; each keyframe's scan matched against the previous keyframe's (behind a global
+//!    search, [`crate::scan_odometry::match_with_search`]) and a few before it. Every result for keyframe `k` depends on the log up to `k` only, so these run ahead of
 //!    the back end, in parallel, and the back end sees what an online run would.
 //! 2. **Back end**, keyframe by keyframe:
 //!    - the keyframe's pose and its odometry and scan-match factors enter the fixed-lag
@@ -16,7 +16,9 @@
 //!      background thread and its solution applied `global_delay` keyframes later (waiting for
 //!      it if need be: when a solution lands depends on the keyframes, never on timing, so the
 //!      same log gives the same map bit for bit).
-//! 3. **Final solve**: every factor, from the window's estimate, by Levenberg-Marquardt.
+//! 3. **Final solve**: every factor, from the window's estimate, by Levenberg-Marquardt; the
+//!    scan-match and closure edges it rejects (weight under its kernel below
+//!    [`SlamParams::prune_weight`]) leave the graph, which is solved again ([`Pruned`]).
 //! 4. **Outputs** ([`Slam`]): the keyframe graph with its stamps, the closures, an occupancy grid
 //!    ([`crate::map`]) and a report ([`SlamReport`]).
 

@@ -46,6 +46,7 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "min_window" => l.verify.min_window = (f, (10.0 * f).to_radians().min(0.35)),
             "extra" => params.front.extra_neighbors = f as usize,
             "prune" => params.prune_weight = f,
+            "local_map" => params.front.dense_local_map = f as usize,
             "disagreement" => params.front.max_disagreement = f,
             "extra_disagreement" => params.front.max_extra_disagreement = f,
             "surface" => {

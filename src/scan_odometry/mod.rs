@@ -38,6 +38,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod calibration;
+mod dense;
 mod search;
 pub use calibration::OdometryCalibration;
 pub use search::{match_with_search, FrontSearchParams};
@@ -118,6 +119,9 @@ pub struct ScanOdometryParams {
     /// A global search behind each consecutive match ([`match_with_search`]); off (`None`) by
     /// default here, `slam` turns it on.
     pub search: Option<FrontSearchParams>,
+    /// [`ScanOdometry::dense_trajectory`] places each scan by a match against its keyframe's
+    /// scan joined with this many keyframes' on either side (0: its keyframe's alone).
+    pub dense_local_map: usize,
 }
 
 impl Default for ScanOdometryParams {
@@ -137,6 +141,7 @@ impl Default for ScanOdometryParams {
             wheels: None,
             calibrate_odometry: false,
             search: None,
+            dense_local_map: 1,
         }
     }
 }
@@ -245,72 +250,6 @@ pub enum ScanOdometryError {
 }
 
 impl ScanOdometry {
-    /// A pose for every scan of `log` from the first keyframe on, from the keyframes' poses
-    /// `keyframe_pose(k)`: each scan between keyframe `k` and the next is matched against `k`'s
-    /// scan (starting from the odometry) and placed by the match fused with the odometry since
-    /// `k` by their covariances (`x = A ⊕ Σ_A (Σ_A + Σ_B)⁻¹ (B ⊖ A)`: the odometry fills in what
-    /// the scans leave unobserved, along a corridor); where the match fails or disagrees with the
-    /// odometry, the odometry alone places it. (Matching against the next
-    /// keyframe too and fusing both placements was measured worse on ACES: 6.3 against 4.7 cm
-    /// mean error on the relations under 2 s.) In parallel; the order of the result is the log's.
-    pub fn dense_trajectory(
-        &self,
-        log: &LaserLog,
-        params: &ScanOdometryParams,
-        matcher: &dyn ScanMatcher,
-        keyframe_pose: impl Fn(usize) -> Pose2 + Sync,
-    ) -> Vec<(f64, Pose2)> {
-        let model = PoseOdometryModel::try_new(params.odometry).ok();
-        let spans: Vec<(usize, usize, usize)> = self
-            .keyframes
-            .iter()
-            .enumerate()
-            .map(|(k, kf)| {
-                let end = self
-                    .keyframes
-                    .get(k + 1)
-                    .map_or(log.scans.len(), |n| n.scan);
-                (k, kf.scan, end)
-            })
-            .collect();
-        let per_keyframe: Vec<Vec<(f64, Pose2)>> = spans
-            .par_iter()
-            .map(|&(k, first, end)| {
-                let xk = keyframe_pose(k);
-                let l = log.scans[first].laser_offset;
-                (first..end)
-                    .map(|i| {
-                        let s = &log.scans[i];
-                        let odo = self.odometry[first].between(&self.odometry[i]);
-                        let matched = (i != first)
-                            .then(|| {
-                                let reference = self.prepared[k].as_ref().ok()?;
-                                let current = PreparedScan::try_new(
-                                    &s.scan,
-                                    &params.sensor_noise,
-                                    &params.surface,
-                                    params.min_points,
-                                )
-                                .ok()?;
-                                let guess = l.inverse().compose(&odo).compose(&l);
-                                let r = matcher.match_scans(reference, &current, &guess).ok()?;
-                                let mut inc = model.as_ref()?.increment_from_delta(&odo).ok()?;
-                                inc.covariance = self.odometry_calibration.apply(&inc.covariance);
-                                let (z, cov, _) =
-                                    robot_frame(&r, &l, &inc, params.max_disagreement).ok()?;
-                                // where the scans leave a direction unobserved (a corridor),
-                                // the odometry tells it
-                                Some(fuse(&(z, cov), &(odo, inc.covariance)))
-                            })
-                            .flatten();
-                        (s.stamp, xk.compose(&matched.unwrap_or(odo)))
-                    })
-                    .collect()
-            })
-            .collect();
-        per_keyframe.into_iter().flatten().collect()
-    }
-
     /// Consecutive matches used.
     pub fn used_matches(&self) -> usize {
         self.links.iter().filter(|l| l.scan_match.is_ok()).count()

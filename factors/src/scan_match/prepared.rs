@@ -120,6 +120,61 @@ impl PreparedScan {
         Ok(prepared)
     }
 
+    /// Several prepared scans as one reference, each moved into a common frame by its pose there
+    /// (a local map: the keyframes around a scan, placed by the solved graph). Each point keeps
+    /// its own scan's surface fit (rotated with it), range, bearing and noise (its covariance
+    /// rotated, `R Σ Rᵀ`); runs and segments stay per scan (renumbered, so none spans two
+    /// scans); the surface variance and angular step are the first part's. `None` without parts.
+    pub fn merged(parts: &[(&PreparedScan, crate::Pose2)]) -> Option<PreparedScan> {
+        let first = parts.first()?.0;
+        let n: usize = parts.iter().map(|(p, _)| p.len()).sum();
+        let mut out = PreparedScan {
+            points: Vec::with_capacity(n),
+            ranges: Vec::with_capacity(n),
+            bearings: Vec::with_capacity(n),
+            surfaces: Vec::with_capacity(n),
+            noise_cov: Vec::with_capacity(n),
+            surface_variance: first.surface_variance,
+            segments: Vec::with_capacity(n),
+            surface_runs: Vec::with_capacity(n),
+            histogram: Vec::new(),
+            angular_step: first.angular_step,
+            tree: ImmutableKdTree::new_from_slice(&[[0.0, 0.0]]),
+        };
+        let (mut segment_base, mut run_base) = (0u32, 0u32);
+        for (scan, pose) in parts {
+            let r = pose.r.matrix();
+            out.points
+                .extend(scan.points.iter().map(|p| pose.transform_from(p)));
+            out.ranges.extend_from_slice(&scan.ranges);
+            out.bearings.extend_from_slice(&scan.bearings);
+            out.surfaces.extend(scan.surfaces.iter().map(|s| {
+                s.map(|s| Surface {
+                    tangent: r * s.tangent,
+                    normal: r * s.normal,
+                    ..s
+                })
+            }));
+            out.noise_cov
+                .extend(scan.noise_cov.iter().map(|c| r * c * r.transpose()));
+            out.segments
+                .extend(scan.segments.iter().map(|g| g + segment_base));
+            out.surface_runs
+                .extend(scan.surface_runs.iter().map(|u| u.map(|u| u + run_base)));
+            segment_base += scan.segments.last().map_or(0, |g| g + 1);
+            run_base += scan
+                .surface_runs
+                .iter()
+                .flatten()
+                .max()
+                .map_or(0, |u| u + 1);
+        }
+        let coords: Vec<[f64; 2]> = out.points.iter().map(|p| [p.x, p.y]).collect();
+        out.tree = ImmutableKdTree::new_from_slice(&coords);
+        out.histogram = super::histogram::histogram(&out, 0.0);
+        Some(out)
+    }
+
     /// The orientation histogram of the scan's surfaces (see [`super::histogram`]).
     pub(crate) fn histogram(&self) -> &[f64] {
         &self.histogram
@@ -302,5 +357,87 @@ impl std::fmt::Debug for PreparedScan {
             .field("points", &self.points.len())
             .field("angular_step", &self.angular_step)
             .finish_non_exhaustive()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scan_match::{ScanMatcher, Wlsm};
+    use crate::testing::scan::{Room, Sensor};
+    use crate::testing::Rng;
+    use crate::Pose2;
+
+    fn prepared(room: &Room, at: &Pose2, rng: &mut Rng) -> PreparedScan {
+        let scan = room.scan(at, &Sensor::lms(), rng);
+        PreparedScan::try_new(
+            &scan,
+            &RangeBearingNoise::default(),
+            &SurfaceParams::default(),
+            30,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_merged_scan_holds_each_part_moved_and_keeps_runs_apart() {
+        let room = Room::office();
+        let mut rng = Rng::new(3);
+        let a = prepared(&room, &Pose2::new(-2.0, 0.5, 0.3), &mut rng);
+        let b = prepared(&room, &Pose2::new(1.0, -0.5, 2.0), &mut rng);
+        let t = Pose2::new(0.4, -0.2, 0.7);
+        let m = PreparedScan::merged(&[(&a, Pose2::identity()), (&b, t)]).unwrap();
+        assert_eq!(m.len(), a.len() + b.len());
+        for k in 0..b.len() {
+            let j = a.len() + k;
+            assert!((m.point(j) - t.transform_from(b.point(k))).norm() < 1e-12);
+            assert_eq!(m.range(j), b.range(k));
+            if let (Some(sm), Some(sb)) = (m.surface(j), b.surface(k)) {
+                assert!((sm.normal - t.r.matrix() * sb.normal).norm() < 1e-12);
+                assert_eq!(sm.incidence, sb.incidence);
+            }
+            let c = t.r.matrix() * b.noise_covariance(k) * t.r.matrix().transpose();
+            assert!((m.noise_covariance(j) - c).norm() < 1e-15);
+        }
+        // no segment or run joins the two parts
+        let last_a = m.segment(a.len() - 1);
+        assert!((a.len()..m.len()).all(|j| m.segment(j) > last_a));
+        let runs_a: Vec<u32> = (0..a.len()).filter_map(|j| m.surface_run(j)).collect();
+        let runs_b: Vec<u32> = (a.len()..m.len())
+            .filter_map(|j| m.surface_run(j))
+            .collect();
+        assert!(runs_b.iter().all(|r| !runs_a.contains(r)));
+        // the nearest point of a moved point of b is itself
+        let q = t.transform_from(b.point(5));
+        assert_eq!(m.nearest(&q).0, a.len() + 5);
+        assert!(PreparedScan::merged(&[]).is_none());
+    }
+
+    #[test]
+    fn a_scan_matched_against_a_local_map_finds_its_pose() {
+        let room = Room::office();
+        let mut rng = Rng::new(11);
+        let poses = [
+            Pose2::new(-1.0, 0.0, 0.0),
+            Pose2::new(-0.4, 0.1, 0.25),
+            Pose2::new(0.2, 0.2, 0.5),
+        ];
+        let scans: Vec<PreparedScan> = poses.iter().map(|p| prepared(&room, p, &mut rng)).collect();
+        // the local map in the frame of the middle keyframe
+        let parts: Vec<(&PreparedScan, Pose2)> = [1, 0, 2]
+            .iter()
+            .map(|&j| (&scans[j], poses[1].between(&poses[j])))
+            .collect();
+        let map = PreparedScan::merged(&parts).unwrap();
+        let at = Pose2::new(-0.1, 0.15, 0.4);
+        let current = prepared(&room, &at, &mut rng);
+        let truth = poses[1].between(&at);
+        let guess = truth.compose(&Pose2::new(0.05, -0.04, 0.03));
+        let r = Wlsm::default().match_scans(&map, &current, &guess).unwrap();
+        let e = truth.between(&r.delta);
+        assert!(
+            e.t.norm() < 0.01 && e.theta().abs() < 0.2f64.to_radians(),
+            "{e:?}"
+        );
     }
 }

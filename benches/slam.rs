@@ -47,6 +47,7 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "extra" => params.front.extra_neighbors = f as usize,
             "prune" => params.prune_weight = f,
             "local_map" => params.front.dense_local_map = f as usize,
+            "refine_map" => params.loops.refine_local_map = f as usize,
             "disagreement" => params.front.max_disagreement = f,
             "extra_disagreement" => params.front.max_extra_disagreement = f,
             "surface" => {

@@ -78,6 +78,9 @@ pub struct LoopParams {
     /// The likelihood field of a candidate holds its scan and those of this many keyframes on
     /// either side of it.
     pub neighbourhood: usize,
+    /// The accepted match is refined once more against the candidate's scan joined with those of
+    /// this many keyframes on either side (0: not at all; see [`Verifier::verify_with_map`]).
+    pub refine_local_map: usize,
     /// Two closures are consistent when the cycle they close with the sequential chain is within
     /// this χ²₃ quantile (11.34: 99%).
     pub consistency_chi2: f64,
@@ -106,6 +109,7 @@ impl Default for LoopParams {
             max_candidates: 6,
             candidate_separation: 3,
             neighbourhood: 3,
+            refine_local_map: 1,
             consistency_chi2: 11.34,
             min_consistent: 2,
             consistency_window: 50,
@@ -128,6 +132,15 @@ fn prior(xk: &Pose2, xi: &Pose2, c: &Matrix3<f64>) -> Uncertain {
     }
 }
 
+/// A candidate's surroundings, in its sensor frame: the likelihood field the search scores, its
+/// scan and the local map the refining match uses.
+#[derive(Clone)]
+struct Neighbourhood {
+    grid: Arc<LikelihoodGrid>,
+    scan: Arc<PreparedScan>,
+    map: Option<Arc<PreparedScan>>,
+}
+
 /// Finds loop closures keyframe by keyframe.
 pub struct LoopDetector {
     params: LoopParams,
@@ -137,7 +150,7 @@ pub struct LoopDetector {
     offset: Pose2,
     words: Vec<Vec<(usize, Keypoint)>>,
     database: Database,
-    grids: BTreeMap<usize, Arc<LikelihoodGrid>>,
+    grids: BTreeMap<usize, Neighbourhood>,
     grid_order: VecDeque<usize>,
     consistency: ConsistencySet,
     /// Every verified closure, in order.
@@ -208,30 +221,47 @@ impl LoopDetector {
             .collect();
     }
 
-    /// The likelihood field of keyframe `i`'s neighbourhood, in its sensor frame.
-    fn grid(&mut self, i: usize, estimate: Estimate) -> Option<Arc<LikelihoodGrid>> {
+    /// The likelihood field of keyframe `i`'s neighbourhood, and the local map the refining
+    /// match uses (its scan joined with `refine_local_map` keyframes' on either side), both in
+    /// its sensor frame and placed by `estimate`.
+    fn neighbourhood(&mut self, i: usize, estimate: Estimate) -> Option<Neighbourhood> {
         if let Some(g) = self.grids.get(&i) {
             return Some(g.clone());
         }
-        let n = self.params.neighbourhood;
         let si = estimate(i).compose(&self.offset);
+        let to_i = |j: usize| si.between(&estimate(j).compose(&self.offset));
+        let around =
+            |n: usize| i.saturating_sub(n)..=(i + n).min(self.scans.len().saturating_sub(1));
         let mut lines: Vec<Vec<Point2>> = Vec::new();
-        let lo = i.saturating_sub(n);
-        let hi = (i + n).min(self.scans.len().saturating_sub(1));
-        for j in lo..=hi {
+        for j in around(self.params.neighbourhood) {
             let Some(scan) = &self.scans[j] else { continue };
-            let to_i = si.between(&estimate(j).compose(&self.offset));
-            lines.extend(Verifier::polylines(scan, &to_i));
+            lines.extend(Verifier::polylines(scan, &to_i(j)));
         }
-        let g = Arc::new(self.verifier.grid(&lines)?);
-        self.grids.insert(i, g.clone());
+        let grid = Arc::new(self.verifier.grid(&lines)?);
+        let own = self.scans[i].clone()?;
+        let map = (self.params.refine_local_map > 0).then(|| {
+            // `i` first: the local map takes its surface variance and angular step
+            let mut parts = vec![(own.as_ref(), Pose2::identity())];
+            for j in around(self.params.refine_local_map).filter(|&j| j != i) {
+                if let Some(scan) = &self.scans[j] {
+                    parts.push((scan.as_ref(), to_i(j)));
+                }
+            }
+            PreparedScan::merged(&parts).map(Arc::new)
+        });
+        let n = Neighbourhood {
+            grid,
+            scan: own,
+            map: map.flatten(),
+        };
+        self.grids.insert(i, n.clone());
         self.grid_order.push_back(i);
         while self.grid_order.len() > self.params.cache {
             if let Some(old) = self.grid_order.pop_front() {
                 self.grids.remove(&old);
             }
         }
-        Some(g)
+        Some(n)
     }
 
     /// Candidates for keyframe `k` from geometry.
@@ -404,12 +434,11 @@ impl LoopDetector {
         }
         let ranked = chosen;
         let t = std::time::Instant::now();
-        let jobs: Vec<(Candidate, Arc<LikelihoodGrid>, Arc<PreparedScan>)> = ranked
+        let jobs: Vec<(Candidate, Neighbourhood)> = ranked
             .into_iter()
             .filter_map(|(c, _, _)| {
-                let grid = self.grid(c.reference, estimate)?;
-                let reference = self.scans[c.reference].clone()?;
-                Some((c, grid, reference))
+                let n = self.neighbourhood(c.reference, estimate)?;
+                Some((c, n))
             })
             .collect();
         // the query: the current scan and those of the keyframes just before it, in its frame
@@ -426,10 +455,16 @@ impl LoopDetector {
         let t = std::time::Instant::now();
         let results: Vec<(&Candidate, Result<Verification, Rejection>)> = jobs
             .par_iter()
-            .map(|(c, grid, reference)| {
-                let r = self
-                    .verifier
-                    .verify(c, grid, reference, &points, &current, &self.offset);
+            .map(|(c, n)| {
+                let r = self.verifier.verify_with_map(
+                    c,
+                    &n.grid,
+                    &n.scan,
+                    n.map.as_deref(),
+                    &points,
+                    &current,
+                    &self.offset,
+                );
                 (c, r)
             })
             .collect();

@@ -282,6 +282,25 @@ impl Verifier {
         current: &PreparedScan,
         offset: &Pose2,
     ) -> Result<Verification, Rejection> {
+        self.verify_with_map(candidate, grid, reference, None, points, current, offset)
+    }
+
+    /// [`Verifier::verify`], the accepted match then refined once more against `local_map` (the
+    /// reference's scan joined with its neighbours', [`PreparedScan::merged`]) when one is
+    /// given: the tests (divergence, overlap) are those of the reference's scan alone, which
+    /// they are set for; the measurement, and its covariance, are the local map's, which sees
+    /// more of the place (kept when it moves at most `max_refinement` from the first).
+    #[allow(clippy::too_many_arguments)]
+    pub fn verify_with_map(
+        &self,
+        candidate: &Candidate,
+        grid: &LikelihoodGrid,
+        reference: &PreparedScan,
+        local_map: Option<&PreparedScan>,
+        points: &[Point2],
+        current: &PreparedScan,
+        offset: &Pose2,
+    ) -> Result<Verification, Rejection> {
         let p = &self.params;
         let window = self.window(candidate, offset);
         let best =
@@ -312,6 +331,13 @@ impl Verifier {
         if m.overlap < p.min_overlap {
             return Err(Rejection::LowOverlap(m.overlap));
         }
+        let m = local_map
+            .and_then(|map| self.matcher.match_scans(map, current, &m.delta).ok())
+            .filter(|r| {
+                let d = m.delta.between(&r.delta);
+                d.t.norm() <= p.max_refinement.0 && d.theta().abs() <= p.max_refinement.1
+            })
+            .unwrap_or(m);
         let (measured, covariance) = ScanMatchFactor::robot_motion(&m, offset);
         let innovation = Uncertain {
             pose: candidate.prior.pose.between(&measured),

@@ -362,3 +362,90 @@ impl Verifier {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::loop_closure::CandidateSource;
+    use crate::scan_match::{RangeBearingNoise, SurfaceParams, Wlsm};
+    use crate::testing::scan::{Room, Sensor};
+    use crate::testing::Rng;
+    use nalgebra::Matrix3;
+
+    #[test]
+    fn a_local_map_refines_the_closure_and_leaves_the_decision_alone() {
+        let room = Room::office();
+        let sensor = Sensor::lms().with_surface_error(0.01);
+        let noise = RangeBearingNoise::default();
+        let surface = SurfaceParams::default();
+        let mut rng = Rng::new(5);
+        let mut prepare = |p: &Pose2| {
+            PreparedScan::try_new(&room.scan(p, &sensor, &mut rng), &noise, &surface, 30).unwrap()
+        };
+        let verifier =
+            Verifier::try_new(VerifyParams::default(), Box::new(Wlsm::default())).unwrap();
+        let (mut plain, mut mapped) = (0.0, 0.0);
+        let trials = 12;
+        for t in 0..trials {
+            let a = Pose2::new(-2.0 + 0.3 * t as f64, 0.2, 0.1 * t as f64);
+            let around = [
+                a.compose(&Pose2::new(-0.5, 0.0, -0.2)),
+                a,
+                a.compose(&Pose2::new(0.5, 0.0, 0.2)),
+            ];
+            let scans: Vec<PreparedScan> = around.iter().map(&mut prepare).collect();
+            let to_a: Vec<Pose2> = around.iter().map(|p| a.between(p)).collect();
+            let lines: Vec<Vec<Point2>> = scans
+                .iter()
+                .zip(&to_a)
+                .flat_map(|(s, t)| Verifier::polylines(s, t))
+                .collect();
+            let grid = verifier.grid(&lines).unwrap();
+            let map = PreparedScan::merged(&[
+                (&scans[1], to_a[1]),
+                (&scans[0], to_a[0]),
+                (&scans[2], to_a[2]),
+            ])
+            .unwrap();
+            let b = a.compose(&Pose2::new(0.3, -0.25, 0.4));
+            let current = prepare(&b);
+            let truth = a.between(&b);
+            let candidate = Candidate {
+                reference: 0,
+                current: 1,
+                prior: Uncertain {
+                    pose: truth.compose(&Pose2::new(0.15, 0.1, 0.05)),
+                    covariance: Matrix3::from_diagonal(&nalgebra::Vector3::new(0.04, 0.04, 0.01)),
+                },
+                initial: None,
+                source: CandidateSource::Geometric,
+            };
+            let points = verifier.search_points(current.points().iter().copied());
+            let id = Pose2::identity();
+            let one = verifier.verify(&candidate, &grid, &scans[1], &points, &current, &id);
+            let two = verifier.verify_with_map(
+                &candidate,
+                &grid,
+                &scans[1],
+                Some(&map),
+                &points,
+                &current,
+                &id,
+            );
+            let (one, two) = (
+                one.expect("verified"),
+                two.expect("verified with the map too"),
+            );
+            assert_eq!(one.closure.score, two.closure.score);
+            plain += truth.between(&one.closure.measured).t.norm();
+            mapped += truth.between(&two.closure.measured).t.norm();
+        }
+        let (plain, mapped) = (plain / trials as f64, mapped / trials as f64);
+        // (1.06 against 1.55 cm here)
+        assert!(
+            mapped < 0.8 * plain,
+            "mean error with the local map {mapped} against {plain}"
+        );
+        assert!(mapped < 0.015, "{mapped}");
+    }
+}

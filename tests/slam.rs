@@ -33,12 +33,13 @@ fn error(a: &Pose2, b: &Pose2) -> (f64, f64) {
     (d.x().hypot(d.y()), d.theta().abs().to_degrees())
 }
 
-/// Every accepted closure against the truth: the largest translation and rotation errors.
+/// Every closure in the final graph (accepted, not dropped by the final solve) against the
+/// truth: the largest translation and rotation errors.
 fn closure_errors(s: &Slam, truth: &[Pose2]) -> (f64, f64) {
     let kf = |k: usize| truth[s.front.keyframes[k].scan];
     s.closures
         .iter()
-        .filter(|c| c.added)
+        .filter(|c| c.added && !c.pruned)
         .map(|c| {
             let t = kf(c.closure.reference).between(&kf(c.closure.current));
             error(&t, &c.closure.measured)
@@ -121,8 +122,8 @@ fn a_loop_around_the_block_closes_and_runs_bit_for_bit() {
     );
     let stamps: Vec<f64> = log.scans.iter().map(|s| s.stamp).collect();
     let s = slam(&log);
-    let added = s.closures.iter().filter(|c| c.added).count();
-    assert!(added >= 3, "{added} closures entered the graph");
+    let added = s.closures.iter().filter(|c| c.added && !c.pruned).count();
+    assert!(added >= 3, "{added} closures in the final graph");
     let (dt, dr) = closure_errors(&s, &truth);
     assert!(
         dt < 0.1 && dr < 1.0,

@@ -15,6 +15,7 @@
 //! field, so too short a step (on ACES, 6 of the 28 consecutive matches where the two differ
 //! took a step 0.2–0.6 m shorter than the odometry's, against it); the prior alone keeps a local
 //! match that stuck near the guess in a wrong basin.
+
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, search_points, Window,
 };

@@ -62,33 +62,6 @@ impl Default for FrontSearchParams {
     }
 }
 
-impl FrontSearchParams {
-    /// The window around `guess` (sensor frames) for a guess of covariance `cov` (sensor frames).
-    fn window(&self, guess: &Pose2, cov: &Matrix3<f64>) -> Window {
-        let sigma_t = cov
-            .fixed_view::<2, 2>(0, 0)
-            .symmetric_eigenvalues()
-            .max()
-            .max(0.0)
-            .sqrt();
-        let sigma_r = cov[(2, 2)].max(0.0).sqrt();
-        let clamp = |v: f64, lo: f64, hi: f64| v.max(lo).min(hi);
-        Window {
-            center: *guess,
-            linear: clamp(
-                self.window_sigmas * sigma_t,
-                self.min_window.0,
-                self.max_window.0,
-            ),
-            angular: clamp(
-                self.window_sigmas * sigma_r,
-                self.min_window.1,
-                self.max_window.1,
-            ),
-        }
-    }
-}
-
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
 /// from the best pose of a global search around it; the more probable refined match (see the
 /// module notes). Fails only when both refinements fail.
@@ -116,7 +89,13 @@ pub fn match_with_search(
         params.resolution,
         params.max_range,
     );
-    let window = params.window(guess, cov);
+    let window = Window::covering(
+        *guess,
+        cov,
+        params.window_sigmas,
+        params.min_window,
+        params.max_window,
+    );
     let Some(best) = branch_and_bound(&grid, &points, &window, 0.0, None) else {
         return local;
     };

@@ -13,6 +13,7 @@
 
 use super::LikelihoodGrid;
 use crate::{Point2, Pose2, Rot2};
+use nalgebra::Matrix3;
 
 /// A search window around a centre pose.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -23,6 +24,44 @@ pub struct Window {
     pub linear: f64,
     /// Half-width in rotation (radians).
     pub angular: f64,
+}
+
+impl Window {
+    /// A window of half-widths `linear` (metres) and `angular` (radians), each clamped to
+    /// `[min, max]` (metres, radians).
+    pub fn clamped(
+        center: Pose2,
+        linear: f64,
+        angular: f64,
+        min: (f64, f64),
+        max: (f64, f64),
+    ) -> Window {
+        Window {
+            center,
+            linear: linear.max(min.0).min(max.0),
+            angular: angular.max(min.1).min(max.1),
+        }
+    }
+
+    /// The window covering `sigmas` standard deviations of a pose at `center` with covariance
+    /// `cov` (right tangent, the frames of the search): the larger translational one in x and
+    /// y, the rotational one in rotation; clamped as [`Window::clamped`].
+    pub fn covering(
+        center: Pose2,
+        cov: &Matrix3<f64>,
+        sigmas: f64,
+        min: (f64, f64),
+        max: (f64, f64),
+    ) -> Window {
+        let sigma_t = cov
+            .fixed_view::<2, 2>(0, 0)
+            .symmetric_eigenvalues()
+            .max()
+            .max(0.0)
+            .sqrt();
+        let sigma_r = cov[(2, 2)].max(0.0).sqrt();
+        Window::clamped(center, sigmas * sigma_t, sigmas * sigma_r, min, max)
+    }
 }
 
 /// The best pose found and its score.

@@ -244,31 +244,17 @@ impl Verifier {
     /// initial pose when it has one.
     fn window(&self, candidate: &Candidate, offset: &Pose2) -> Window {
         let p = &self.params;
-        let clamp = |v: f64, lo: f64, hi: f64| v.max(lo).min(hi);
         if let Some((pose, linear, angular)) = candidate.initial {
-            return Window {
-                center: offset.inverse().compose(&pose).compose(offset),
-                linear: clamp(linear, p.min_window.0, p.max_window.0),
-                angular: clamp(angular, p.min_window.1, p.max_window.1),
-            };
+            let center = offset.inverse().compose(&pose).compose(offset);
+            return Window::clamped(center, linear, angular, p.min_window, p.max_window);
         }
         let to_sensor = offset.inverse().adjoint();
         let cov = to_sensor * candidate.prior.covariance * to_sensor.transpose();
-        let sigma_t = cov
-            .fixed_view::<2, 2>(0, 0)
-            .symmetric_eigenvalues()
-            .max()
-            .max(0.0)
-            .sqrt();
-        let sigma_r = cov[(2, 2)].max(0.0).sqrt();
-        Window {
-            center: offset
-                .inverse()
-                .compose(&candidate.prior.pose)
-                .compose(offset),
-            linear: clamp(p.window_sigmas * sigma_t, p.min_window.0, p.max_window.0),
-            angular: clamp(p.window_sigmas * sigma_r, p.min_window.1, p.max_window.1),
-        }
+        let center = offset
+            .inverse()
+            .compose(&candidate.prior.pose)
+            .compose(offset);
+        Window::covering(center, &cov, p.window_sigmas, p.min_window, p.max_window)
     }
 
     /// Verify `candidate`: the reference keyframe's neighbourhood `grid` and prepared scan, the

@@ -10,16 +10,17 @@
 
 use crate::io::{Edge, EdgeKind, GraphFile};
 use crate::keys::{point_key, pose_key};
+use crate::robust::{is_loop, Doubted, RobustMethod, Robustness};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
-    BetweenFactor, Chart, Factor, FactorError, FactorGraph, Key, NoiseModel, Point2, Pose2,
-    RobustKernel, Values,
+    switch, switch_prior, BetweenFactor, Chart, Factor, FactorError, FactorGraph, Key, NoiseModel,
+    Point2, Pose2, RobustKernel, Switchable, Values,
 };
 use flatsam_solvers::certify::{
     chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
 };
-use flatsam_solvers::tree::spanning_forest;
+use flatsam_solvers::tree::spanning_forest_preferring;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
@@ -103,9 +104,9 @@ pub struct ProblemOptions {
     pub chart: Chart,
     /// How to obtain the initial estimate.
     pub init: Init,
-    /// A robust kernel on every edge (for graphs that may hold wrong measurements); the error
-    /// reported is then the robust loss.
-    pub robust: Option<Arc<dyn RobustKernel>>,
+    /// The edges to doubt and how (for graphs that may hold wrong loop closures); the error
+    /// reported is then the robust cost.
+    pub robust: Option<Robustness>,
 }
 
 /// A connected component of the graph.
@@ -138,6 +139,10 @@ pub struct Problem {
     pub init: Init,
     /// Human-readable notes about choices made (gauge, initialisation).
     pub notes: Vec<String>,
+    /// The doubted edges (none without [`ProblemOptions::robust`]).
+    pub doubted: Vec<Doubted>,
+    /// The robustness the problem was built with.
+    pub robust: Option<Robustness>,
 }
 
 /// Errors building a problem.
@@ -217,21 +222,14 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     let mut uf = UnionFind((0..verts.len()).collect());
     let mut has_edge = vec![false; verts.len()];
     let mut graph = FactorGraph::new();
-    let edge_err = |line: usize, source: FactorError| ProblemError::Edge {
-        file: doc.name.clone(),
-        line,
-        source,
-    };
     for e in &doc.edges {
         let a = index[&(true, e.from)];
         let b = index[&(matches!(e.kind, EdgeKind::Pose { .. }), e.to)];
         uf.union(a, b);
         has_edge[a] = true;
         has_edge[b] = true;
-        graph.add_boxed(
-            edge_factor(e, opts.chart, opts.robust.as_ref()).map_err(|s| edge_err(e.line, s))?,
-        );
     }
+    let (doubted, robust) = add_edge_factors(doc, opts, &mut graph)?;
 
     let mut notes = Vec::new();
     let has_vertices = !doc.poses.is_empty() || !doc.points.is_empty();
@@ -242,6 +240,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         other => other,
     };
     let mut values = Values::new();
+    for d in &doubted {
+        if let Some(k) = d.switch {
+            values.set(k, switch(1.0));
+        }
+    }
     match init {
         Init::Vertices => {
             for (&id, p) in &doc.poses {
@@ -273,7 +276,9 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         }
         _ => {
             spanning_tree(doc, &pose_ids, &mut values);
-            notes.push("initialised by a breadth-first spanning tree over the edges".to_string());
+            notes.push(
+                "initialised by a breadth-first spanning tree, sequential edges first".to_string(),
+            );
         }
     }
     // points not yet initialised: first observation from an initialised pose
@@ -377,7 +382,73 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         components,
         init,
         notes,
+        doubted,
+        robust,
     })
+}
+
+/// The key of the switch of the `n`-th doubted edge: `s{n}`.
+pub fn switch_key(n: usize) -> Key {
+    Key::symbol('s', n as u64)
+}
+
+/// One factor per edge, in file order, robust or switched where `opts.robust` doubts the edge;
+/// then the switches' priors. Returns the doubted edges and the robustness prepared for their
+/// counts.
+fn add_edge_factors(
+    doc: &GraphFile,
+    opts: &ProblemOptions,
+    graph: &mut FactorGraph,
+) -> Result<(Vec<Doubted>, Option<Robustness>), ProblemError> {
+    let edge_err = |line: usize, source: FactorError| ProblemError::Edge {
+        file: doc.name.clone(),
+        line,
+        source,
+    };
+    let mut prepared = opts.robust.clone();
+    if let Some(r) = &mut prepared {
+        let mut counts = [0usize; 2];
+        for e in doc.edges.iter().filter(|e| r.doubts(e)) {
+            counts[usize::from(matches!(e.kind, EdgeKind::Pose { .. }))] += 1;
+        }
+        r.prepare(counts);
+    }
+    let mut doubted = Vec::new();
+    for (n, e) in doc.edges.iter().enumerate() {
+        let robust = prepared.as_ref().filter(|r| r.doubts(e));
+        let Some(r) = robust else {
+            graph.add_boxed(edge_factor(e, opts.chart, None).map_err(|s| edge_err(e.line, s))?);
+            continue;
+        };
+        let dim = match e.kind {
+            EdgeKind::Pose { .. } => 3,
+            EdgeKind::Point { .. } => 2,
+        };
+        let plain = edge_factor(e, opts.chart, r.kernel(dim)).map_err(|s| edge_err(e.line, s))?;
+        let switch = (r.method == RobustMethod::Switchable).then(|| switch_key(doubted.len()));
+        let factor = match switch {
+            Some(k) => graph.add(Switchable::new(plain, k)),
+            None => graph.add_boxed(plain),
+        };
+        doubted.push(Doubted {
+            edge: n,
+            factor,
+            switch,
+        });
+    }
+    if let Some(r) = &prepared {
+        for d in &doubted {
+            if let Some(k) = d.switch {
+                let line = doc.edges[d.edge].line;
+                let dim = match doc.edges[d.edge].kind {
+                    EdgeKind::Pose { .. } => 3,
+                    EdgeKind::Point { .. } => 2,
+                };
+                graph.add(switch_prior(k, r.switch_sigma(dim)).map_err(|s| edge_err(line, s))?);
+            }
+        }
+    }
+    Ok((doubted, prepared))
 }
 
 /// Where the first pose of `g` starts: its vertex in `doc`, or the origin.
@@ -425,20 +496,23 @@ pub fn planar_pose_graph(doc: &GraphFile) -> Result<PlanarPoseGraph, ProblemErro
     })
 }
 
-/// Breadth-first spanning tree over the pose edges, from the smallest unvisited id each time
-/// ([`spanning_forest`]).
+/// Breadth-first spanning tree over the pose edges, from the smallest unvisited id each time,
+/// the sequential edges (between consecutive ids) before any loop ([`spanning_forest_preferring`]):
+/// a wrong loop closure never places a pose the odometry chain reaches.
 fn spanning_tree(doc: &GraphFile, pose_ids: &BTreeSet<u64>, values: &mut Values) {
     let ids: Vec<u64> = pose_ids.iter().copied().collect();
     let index: BTreeMap<u64, usize> = ids.iter().enumerate().map(|(n, &id)| (id, n)).collect();
     let mut pairs = Vec::new();
     let mut measured = Vec::new();
+    let mut sequential = Vec::new();
     for e in &doc.edges {
         if let EdgeKind::Pose { measured: z, .. } = &e.kind {
             pairs.push((index[&e.from], index[&e.to]));
             measured.push(*z);
+            sequential.push(!is_loop(e));
         }
     }
-    let (roots, steps) = spanning_forest(ids.len(), &pairs);
+    let (roots, steps) = spanning_forest_preferring(ids.len(), &pairs, |e| sequential[e]);
     let mut pose = vec![Pose2::identity(); ids.len()];
     for r in roots {
         pose[r] = Pose2::identity();

@@ -1,10 +1,12 @@
 //! Solving a [`Problem`] with a chosen optimizer.
 
 use crate::problem::Problem;
+use crate::robust::RobustMethod;
 use flatsam_factors::{FactorGraph, Key, Pose2, Values};
 use flatsam_solvers::certify::{
     chordal_initialization, solve_global, GlobalParams, GlobalSolution, PlanarPoseGraph,
 };
+use flatsam_solvers::{graduated_non_convexity, GncGroup, GncParams, GncStop};
 use flatsam_solvers::{
     Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, IterationRecord, LevenbergMarquardt,
     LevenbergMarquardtParams, NonlinearParams, Optimizer, SolveReport, SolverError,
@@ -38,21 +40,95 @@ impl Method {
 }
 
 /// Optimise `problem` from its initial values with the problem's fixed set added to `params`.
-/// `progress` sees every iteration.
+/// `progress` sees every iteration. A problem built for graduated non-convexity is solved by it
+/// ([`solve_problem`]).
 pub fn optimize(
     problem: &Problem,
     method: Method,
     params: NonlinearParams,
     progress: impl FnMut(&IterationRecord),
 ) -> Result<(Values, SolveReport), SolverError> {
-    optimize_graph(
-        &problem.graph,
-        &problem.values,
-        &problem.fixed,
-        method,
-        params,
-        progress,
-    )
+    solve_problem(problem, method, params, progress).map(|s| (s.values, s.report))
+}
+
+/// The result of [`solve_problem`].
+#[derive(Clone, Debug)]
+pub struct Solution {
+    /// The estimate.
+    pub values: Values,
+    /// The solve (GNC: its last solve, with the initial error and timings of all).
+    pub report: SolveReport,
+    /// GNC's account, when the problem was built for it.
+    pub gnc: Option<GncSummary>,
+}
+
+/// What graduated non-convexity did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct GncSummary {
+    /// Solves run, the least-squares one included.
+    pub steps: usize,
+    /// Levenberg-Marquardt iterations over all of them.
+    pub inner_iterations: usize,
+    /// Why it stopped.
+    pub stop: GncStop,
+}
+
+/// Optimise `problem`: with `method`, or by graduated non-convexity (Levenberg-Marquardt inside,
+/// whatever `method`) when the problem's robustness is `gnc` / `gnc-gm`.
+pub fn solve_problem(
+    problem: &Problem,
+    method: Method,
+    mut params: NonlinearParams,
+    progress: impl FnMut(&IterationRecord),
+) -> Result<Solution, SolverError> {
+    let gnc = problem
+        .robust
+        .as_ref()
+        .filter(|r| matches!(r.method, RobustMethod::Gnc | RobustMethod::GncGm));
+    let Some(robust) = gnc else {
+        let (values, report) = optimize_graph(
+            &problem.graph,
+            &problem.values,
+            &problem.fixed,
+            method,
+            params,
+            progress,
+        )?;
+        return Ok(Solution {
+            values,
+            report,
+            gnc: None,
+        });
+    };
+    let mut groups: Vec<GncGroup> = Vec::new();
+    for dim in [3, 2] {
+        let Some(kernel) = robust.gnc_kernel(dim) else {
+            continue;
+        };
+        let factors: Vec<usize> = problem
+            .doubted
+            .iter()
+            .filter(|d| problem.graph.get(d.factor).is_some_and(|f| f.dim() == dim))
+            .map(|d| d.factor)
+            .collect();
+        groups.push(GncGroup {
+            kernel: kernel.clone(),
+            factors,
+        });
+    }
+    params.fixed.extend(problem.fixed.iter().copied());
+    let mut p = GncParams::default();
+    p.inner.common = params;
+    let r = graduated_non_convexity(&problem.graph, problem.values.clone(), &groups, &p)?;
+    Ok(Solution {
+        values: r.values,
+        report: r.report,
+        gnc: Some(GncSummary {
+            steps: r.steps,
+            inner_iterations: r.inner_iterations,
+            stop: r.stop,
+        }),
+    })
 }
 
 /// Optimise `graph` from `initial`, holding `fixed` (added to `params.fixed`) at their values.

@@ -50,6 +50,7 @@ pub mod pose_point;
 pub mod prior;
 pub mod robust;
 pub mod scan_match;
+pub mod switchable;
 pub mod testing;
 pub mod values;
 pub mod variable;
@@ -69,7 +70,11 @@ pub use odometry::{
 pub use pose_line::PoseLineFactor;
 pub use pose_point::{PosePointFactor, RangeBearingFactor};
 pub use prior::PriorFactor;
-pub use robust::{Cauchy, Dcs, GemanMcClure, Huber, KernelKind, RobustKernel, Tukey};
+pub use robust::{
+    Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, KernelKind, MaxMixture, RobustKernel,
+    Tukey,
+};
+pub use switchable::{switch, switch_prior, Switch, Switchable};
 pub use values::Values;
 pub use variable::{DynVariable, Variable, VectorVar};
 

@@ -21,6 +21,8 @@
 //! A singular `H` (a variable or direction nothing constrains) does not abort: tiny pivots are
 //! regularised so the step leaves those directions unchanged, and the report names the variables.
 //!
+//! [`gnc`] runs graduated non-convexity over the factors that may be outliers.
+//!
 //! [`Marginals`] gives covariances of chosen variables from the same factorisation.
 
 #![warn(missing_docs)]
@@ -30,6 +32,7 @@ pub mod cholesky;
 pub mod dogleg;
 pub mod error;
 pub mod gauss_newton;
+pub mod gnc;
 pub mod hessian;
 pub mod layout;
 pub mod levenberg_marquardt;
@@ -54,6 +57,9 @@ pub use cholesky::SparseCholesky;
 pub use dogleg::{Dogleg, DoglegParams};
 pub use error::SolverError;
 pub use gauss_newton::{GaussNewton, GaussNewtonParams};
+pub use gnc::{
+    chi2_quantile, graduated_non_convexity, GncGroup, GncParams, GncResult, GncStart, GncStop,
+};
 pub use hessian::HessianPattern;
 pub use layout::Layout;
 pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};

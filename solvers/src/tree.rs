@@ -25,6 +25,18 @@ pub struct TreeStep {
 /// order (a node's parent is always visited before it). Self-loops and edges with an end out of
 /// range are ignored.
 pub fn spanning_forest(n: usize, edges: &[(usize, usize)]) -> (Vec<usize>, Vec<TreeStep>) {
+    spanning_forest_preferring(n, edges, |_| true)
+}
+
+/// As [`spanning_forest`], but an edge that is not `preferred` is taken only when no preferred
+/// edge reaches a new node from the part of the component already visited: each component is
+/// grown over preferred edges (odometry) as far as they go, and the others (loop closures, which
+/// may be wrong) only bridge what the preferred ones leave apart, in the order they were met.
+pub fn spanning_forest_preferring(
+    n: usize,
+    edges: &[(usize, usize)],
+    preferred: impl Fn(usize) -> bool,
+) -> (Vec<usize>, Vec<TreeStep>) {
     let mut adjacency: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); n];
     for (e, &(i, j)) in edges.iter().enumerate() {
         if i < n && j < n && i != j {
@@ -41,9 +53,18 @@ pub fn spanning_forest(n: usize, edges: &[(usize, usize)]) -> (Vec<usize>, Vec<T
         seen[root] = true;
         roots.push(root);
         let mut queue = VecDeque::from([root]);
-        while let Some(parent) = queue.pop_front() {
-            for &(node, edge, forward) in &adjacency[parent] {
-                if !seen[node] {
+        // other edges met from visited nodes: (parent, node, edge, forward)
+        let mut deferred: VecDeque<(usize, usize, usize, bool)> = VecDeque::new();
+        loop {
+            while let Some(parent) = queue.pop_front() {
+                for &(node, edge, forward) in &adjacency[parent] {
+                    if seen[node] {
+                        continue;
+                    }
+                    if !preferred(edge) {
+                        deferred.push_back((parent, node, edge, forward));
+                        continue;
+                    }
                     seen[node] = true;
                     steps.push(TreeStep {
                         node,
@@ -54,7 +75,43 @@ pub fn spanning_forest(n: usize, edges: &[(usize, usize)]) -> (Vec<usize>, Vec<T
                     queue.push_back(node);
                 }
             }
+            let Some((parent, node, edge, forward)) = deferred.pop_front() else {
+                break;
+            };
+            if !seen[node] {
+                seen[node] = true;
+                steps.push(TreeStep {
+                    node,
+                    parent,
+                    edge,
+                    forward,
+                });
+                queue.push_back(node);
+            }
         }
     }
     (roots, steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A chain 0-1-2-3-4 with a shortcut 0-4 listed first: the plain forest reaches 4 through
+    /// the shortcut, the preferring one along the chain; a second chain 5-6 joined to the
+    /// first only by a loop is bridged by it.
+    #[test]
+    fn preferred_edges_are_followed_first() {
+        let edges = [(0, 4), (0, 1), (1, 2), (2, 3), (3, 4), (5, 6), (2, 6)];
+        let (_, plain) = spanning_forest(7, &edges);
+        assert!(plain.iter().any(|s| s.edge == 0));
+        let (roots, steps) = spanning_forest_preferring(7, &edges, |e| e != 0 && e != 6);
+        assert_eq!(roots, vec![0]);
+        assert!(!steps.iter().any(|s| s.edge == 0));
+        let to6 = steps.iter().find(|s| s.node == 6).unwrap();
+        assert_eq!((to6.edge, to6.parent), (6, 2));
+        let to5 = steps.iter().find(|s| s.node == 5).unwrap();
+        assert_eq!((to5.edge, to5.parent, to5.forward), (5, 6, false));
+        assert_eq!(steps.len(), 6);
+    }
 }

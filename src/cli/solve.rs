@@ -2,9 +2,12 @@
 
 use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
-use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
-use flatsam::solve::{optimize, solve_global_then_refine, GlobalStart, Method};
-use flatsam_factors::{Chart, KernelKind};
+use flatsam::problem::{
+    build_problem, edge_factor, pose_graph_only, Init, Problem, ProblemOptions,
+};
+use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
+use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
+use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
 use flatsam_solvers::{IterationRecord, NonlinearParams, SolveReport};
 use std::io::Write;
@@ -22,13 +25,19 @@ pub struct SolveArgs {
     pub output: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "lm")]
     pub optimizer: Method,
-    /// A robust kernel on every edge, for graphs that may hold wrong measurements (the errors
-    /// reported are then the robust loss).
+    /// Doubt the edges of --robust-on, for graphs that may hold wrong loop closures: an
+    /// M-estimator kernel, max-mixture, graduated non-convexity (gnc: truncated least squares,
+    /// gnc-gm: Geman-McClure) or switchable constraints. The edges judged outliers are listed;
+    /// the errors reported are the robust cost.
     #[arg(long, value_enum)]
-    pub robust: Option<KernelKind>,
-    /// The kernel's width, in whitened residual units (standard deviations).
-    #[arg(long, default_value_t = 1.0)]
-    pub robust_width: f64,
+    pub robust: Option<RobustMethod>,
+    /// The edges --robust doubts: loops (pose edges between non-consecutive ids) or all.
+    #[arg(long, value_enum, default_value = "loops")]
+    pub robust_on: RobustOn,
+    /// The method's width: a kernel's in whitened units (default 1); gnc's inlier probability
+    /// (0.99); max-mixture's null weight (0.01); switchable's switch prior σ (1).
+    #[arg(long)]
+    pub robust_width: Option<f64>,
     #[arg(long, default_value_t = 100)]
     pub max_iterations: usize,
     /// Stop when an iteration lowers the error by less than this fraction.
@@ -89,6 +98,22 @@ struct Report<'a> {
     write_seconds: Duration,
     output: Option<String>,
     global: Option<&'a GlobalSolution>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    robust: Option<RobustReport<'a>>,
+}
+
+/// The robust part of `solve --json`.
+#[derive(serde::Serialize)]
+struct RobustReport<'a> {
+    method: &'static str,
+    on: &'static str,
+    width: f64,
+    doubted: usize,
+    outliers: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gnc: Option<GncSummary>,
+    /// Every doubted edge with its verdict.
+    edges: &'a [Verdict],
 }
 
 fn chart_name(c: Chart) -> &'static str {
@@ -115,14 +140,18 @@ pub fn run(a: SolveArgs) -> CliResult {
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
     popts.init = a.init;
-    if let Some(k) = a.robust {
-        let w = a.robust_width;
-        if !(w.is_finite() && w > 0.0) {
-            return Err(CliError::input(format!(
-                "--robust-width must be positive, got {w}"
-            )));
-        }
-        popts.robust = Some(k.with_width(w));
+    if let Some(m) = a.robust {
+        popts.robust = Some(
+            Robustness::new(m, a.robust_on, a.robust_width).ok_or_else(|| {
+                CliError::input(format!(
+                    "--robust-width {} is out of range for {}",
+                    a.robust_width.unwrap_or(f64::NAN),
+                    m.as_str()
+                ))
+            })?,
+        );
+    } else if a.robust_width.is_some() {
+        return Err(CliError::input("--robust-width needs --robust"));
     }
     let problem = build_problem(&doc, &popts)?;
     let load = t0.elapsed();
@@ -142,6 +171,7 @@ pub fn run(a: SolveArgs) -> CliResult {
             print_iteration(a.optimizer, r);
         }
     };
+    let mut gnc = None;
     let (values, report, global) = if a.global {
         let g = pose_graph_only(&doc)?;
         let start = match a.init {
@@ -162,10 +192,20 @@ pub fn run(a: SolveArgs) -> CliResult {
         }
         (run.values, run.report, Some(run.global))
     } else {
-        let (v, r) = optimize(&problem, a.optimizer, params, progress)?;
-        (v, r, None)
+        let s = solve_problem(&problem, a.optimizer, params, progress)?;
+        gnc = s.gnc;
+        (s.values, s.report, None)
     };
     let solve_time = t1.elapsed();
+    let verdicts = problem.robust.as_ref().map(|r| {
+        verdicts(r, &problem.doubted, &doc.edges, &values, |e| {
+            edge_factor(e, a.chart, None)
+                .ok()?
+                .error(&values)
+                .ok()
+                .map(|x| 2.0 * x)
+        })
+    });
     let t2 = Instant::now();
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &values)?;
@@ -195,6 +235,22 @@ pub fn run(a: SolveArgs) -> CliResult {
         write_seconds: write_time,
         output: a.output.as_ref().map(|p| p.display().to_string()),
         global: global.as_ref(),
+        robust: problem
+            .robust
+            .as_ref()
+            .zip(verdicts.as_deref())
+            .map(|(r, v)| RobustReport {
+                method: r.method.as_str(),
+                on: match r.on {
+                    RobustOn::Loops => "loops",
+                    RobustOn::All => "all",
+                },
+                width: r.width(),
+                doubted: v.len(),
+                outliers: v.iter().filter(|v| v.outlier).count(),
+                gnc,
+                edges: v,
+            }),
     };
     if a.json {
         print_json(&report)
@@ -297,8 +353,41 @@ fn print_report(
         ms(t.evaluate),
         ms(r.write_seconds)
     )?;
+    if let Some(rr) = &r.robust {
+        print_robust(w, rr)?;
+    }
     if let Some(o) = &r.output {
         writeln!(w, "wrote       {o}")?;
+    }
+    Ok(())
+}
+
+fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
+    write!(
+        w,
+        "robust      {} on {} (width {}): {} doubted edges, {} judged outliers",
+        r.method, r.on, r.width, r.doubted, r.outliers
+    )?;
+    match &r.gnc {
+        Some(g) => writeln!(
+            w,
+            "; {} GNC steps, {} iterations ({})",
+            g.steps,
+            g.inner_iterations,
+            g.stop.as_str()
+        )?,
+        None => writeln!(w)?,
+    }
+    for v in r.edges.iter().filter(|v| v.outlier) {
+        write!(
+            w,
+            "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
+            v.line, v.from, v.to, v.chi2, v.weight
+        )?;
+        match v.switch {
+            Some(s) => writeln!(w, "  switch {s:.4}")?,
+            None => writeln!(w)?,
+        }
     }
     Ok(())
 }

@@ -14,10 +14,20 @@
 //!
 //! DCS is Agarwal et al.'s dynamic covariance scaling, whose scale `s = min(1, 2Φ/(Φ + e²))` is `√w`.
 //!
+//! Two more families live in submodules: [`gnc`], the surrogate losses of graduated
+//! non-convexity whose control parameter a driver changes between solves, and [`max_mixture`],
+//! an edge's Gaussian against a null hypothesis.
+//!
 //! [`RobustKernel`] is a trait: a kernel of one's own is a type with a loss and a weight
 //! (`tests/custom_kernel.rs` adds one from outside the crate).
 
 use std::sync::Arc;
+
+pub mod gnc;
+pub mod max_mixture;
+
+pub use gnc::{GncKernel, GncLoss};
+pub use max_mixture::MaxMixture;
 
 /// A robust kernel: a loss `ρ(e)` of the whitened residual norm and its IRLS weight. Object safe;
 /// noise models hold `Arc<dyn RobustKernel>`, so a kernel written outside this crate plugs in as

@@ -1,0 +1,327 @@
+//! Edges that may be wrong: which ones, the method that decides, and its verdicts.
+//!
+//! A graph from a SLAM front end holds sequential edges (odometry, consecutive matches), which
+//! are right or at worst noisy, and loop closures, some of which may be plain wrong. One wrong
+//! closure folds a map. [`Robustness`] names the edges to doubt ([`RobustOn`]: the loops, i.e.
+//! pose edges between non-consecutive ids, or every edge) and the method ([`RobustMethod`]):
+//!
+//! - **M-estimators** (Huber, Cauchy, Tukey, Geman-McClure, DCS): a kernel on each doubted edge,
+//!   iteratively reweighted; they need a start near the answer.
+//! - **Max-mixtures** ([`MaxMixture`]): each doubted edge against a null hypothesis.
+//! - **Graduated non-convexity** (`gnc`: truncated least squares, `gnc-gm`: Geman-McClure;
+//!   [`flatsam_solvers::gnc`]), from the least-squares solution with no start needed.
+//!
+//! The inlier threshold `c̄²` of an edge of dimension `d` is a family-wise χ² quantile: with `N`
+//! doubted edges of that dimension, `c̄² = χ²_d(1 − (1 − p) / N)`, `p = 0.99`, so that the
+//! chance of *any* right edge lying beyond it at the true solution is at most 1 % (Bonferroni).
+//! A per-edge 0.99 quantile (11.34 for a pose edge) expects to cut 1 % of the right closures,
+//! 20 of Manhattan's 1,954, and once cut they no longer hold the map where they are right; with
+//! `N = 1954` the threshold is 27.1. Wrong closures of a real front end, or random ones, lie
+//! orders of magnitude beyond either.
+//! - **Switchable constraints** ([`Switchable`]): a switch variable per doubted edge, estimated
+//!   with the poses. Its prior's variance `Ξ` sets the price of turning a closure off, `½/Ξ`;
+//!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
+//!   (χ² ≈ 0.03 per closure at the optimum) but turns right closures of honest covariances
+//!   (χ² ≈ 3) down to `ψ ≈ 0.25`. The default is `Ξ = 1/c̄²`, the switchable counterpart of DCS
+//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`), and DCS's own
+//!   default is that `Φ`: g2o's `Φ = 1` cuts right closures of honest covariances too.
+//!
+//! After the solve each doubted edge gets a [`Verdict`]: its χ² at the estimate, its weight (the
+//! kernel's, the GNC weight, or `ψ(s)²` of its switch), and whether the method judged it an
+//! outlier — GNC with TLS: weight below ½ (weights end at 0 or 1); switchable: `ψ(s)` below
+//! `1 / (1 + Ξ c̄²)` (a switch settles where `∂/∂s` of its closure and prior cancel,
+//! `s = 1 / (1 + Ξ e²)` with `e²` the closure's χ², so a right closure with `e² ≈ 3` sits near
+//! 0.25: the cut is at `e² = c̄²`); max-mixture: the null hypothesis
+//! chosen; GNC with Geman-McClure and the M-estimators: χ² above the threshold `c̄²` (their
+//! weights never reach 0: the estimate decides).
+
+use crate::io::{Edge, EdgeKind};
+use flatsam_factors::{
+    Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, Key, MaxMixture, RobustKernel, Switch,
+    Tukey, Values,
+};
+use flatsam_solvers::chi2_quantile;
+use std::sync::Arc;
+
+/// The inlier probability behind GNC's threshold and the M-estimators' verdicts.
+pub const INLIER_PROBABILITY: f64 = 0.99;
+
+/// How doubted edges are handled (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum RobustMethod {
+    /// Huber kernel, width `k` (default 1).
+    Huber,
+    /// Cauchy kernel, width `k` (default 1).
+    Cauchy,
+    /// Tukey's biweight, width `c` (default 1).
+    Tukey,
+    /// Geman-McClure kernel, width `c` (default 1).
+    GemanMcclure,
+    /// Dynamic covariance scaling, width `Φ` (default `c̄²`, see the module docs).
+    Dcs,
+    /// Max-mixture with a null hypothesis (width: the null hypothesis' weight, default 0.01).
+    MaxMixture,
+    /// Graduated non-convexity, truncated least squares (width: the inlier probability of the
+    /// threshold, default 0.99).
+    Gnc,
+    /// Graduated non-convexity, Geman-McClure (width as for `gnc`).
+    GncGm,
+    /// Switchable constraints (width: the switch prior's σ; default `1/c̄`, see the module
+    /// docs).
+    Switchable,
+}
+
+impl RobustMethod {
+    /// The name on the command line.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RobustMethod::Huber => "huber",
+            RobustMethod::Cauchy => "cauchy",
+            RobustMethod::Tukey => "tukey",
+            RobustMethod::GemanMcclure => "geman-mcclure",
+            RobustMethod::Dcs => "dcs",
+            RobustMethod::MaxMixture => "max-mixture",
+            RobustMethod::Gnc => "gnc",
+            RobustMethod::GncGm => "gnc-gm",
+            RobustMethod::Switchable => "switchable",
+        }
+    }
+    /// The width used when none is given.
+    pub fn default_width(&self) -> f64 {
+        match self {
+            RobustMethod::MaxMixture => MaxMixture::DEFAULT_NULL_WEIGHT,
+            RobustMethod::Gnc | RobustMethod::GncGm => INLIER_PROBABILITY,
+            _ => 1.0,
+        }
+    }
+    /// Whether `width` is valid for the method.
+    pub fn valid_width(&self, width: f64) -> bool {
+        match self {
+            RobustMethod::MaxMixture | RobustMethod::Gnc | RobustMethod::GncGm => {
+                width > 0.0 && width < 1.0
+            }
+            _ => width > 0.0 && width.is_finite(),
+        }
+    }
+}
+
+/// Which edges are doubted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+pub enum RobustOn {
+    /// Pose edges between poses whose ids are not consecutive; sequential edges and landmark
+    /// observations are trusted.
+    #[default]
+    Loops,
+    /// Every edge.
+    All,
+}
+
+/// Whether `e` is a loop: a pose edge between non-consecutive ids.
+pub fn is_loop(e: &Edge) -> bool {
+    matches!(e.kind, EdgeKind::Pose { .. }) && e.from.abs_diff(e.to) != 1
+}
+
+/// The doubted edges and the method (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Robustness {
+    /// The method.
+    pub method: RobustMethod,
+    /// The edges it applies to.
+    pub on: RobustOn,
+    /// Its width (see [`RobustMethod`]); `None`: [`RobustMethod::default_width`].
+    pub width: Option<f64>,
+    kernels: [Option<Arc<dyn RobustKernel>>; 2],
+    gnc: [Option<Arc<GncKernel>>; 2],
+    thresholds: [f64; 2],
+}
+
+impl Robustness {
+    /// `method` on the edges `on`, with `width` (or the default); `None` if the width is not
+    /// valid for the method. The kernels are made for one doubted edge of each dimension until
+    /// [`Robustness::prepare`] gives the counts.
+    pub fn new(method: RobustMethod, on: RobustOn, width: Option<f64>) -> Option<Self> {
+        let w = width.unwrap_or(method.default_width());
+        if !method.valid_width(w) {
+            return None;
+        }
+        let mut r = Robustness {
+            method,
+            on,
+            width,
+            kernels: [None, None],
+            gnc: [None, None],
+            thresholds: [0.0; 2],
+        };
+        r.prepare([1, 1])?;
+        Some(r)
+    }
+    /// Make the kernels for `counts[0]` doubted edges of dimension 2 and `counts[1]` of
+    /// dimension 3 (the family-wise thresholds depend on them); `None` if a kernel cannot be
+    /// made.
+    pub fn prepare(&mut self, counts: [usize; 2]) -> Option<()> {
+        let w = self.width();
+        let method = self.method;
+        for (slot, dim) in [2usize, 3].into_iter().enumerate() {
+            let n = counts[slot].max(1) as f64;
+            let p = if matches!(method, RobustMethod::Gnc | RobustMethod::GncGm) {
+                w
+            } else {
+                INLIER_PROBABILITY
+            };
+            self.thresholds[slot] = chi2_quantile(dim, 1.0 - (1.0 - p) / n);
+            let kernel: Option<Arc<dyn RobustKernel>> = match method {
+                RobustMethod::Huber => Some(Arc::new(Huber(w))),
+                RobustMethod::Cauchy => Some(Arc::new(Cauchy(w))),
+                RobustMethod::Tukey => Some(Arc::new(Tukey(w))),
+                RobustMethod::GemanMcclure => Some(Arc::new(GemanMcClure(w))),
+                RobustMethod::Dcs => {
+                    Some(Arc::new(Dcs(self.width.unwrap_or(self.thresholds[slot]))))
+                }
+                RobustMethod::MaxMixture => Some(Arc::new(MaxMixture::new(
+                    dim,
+                    w,
+                    MaxMixture::DEFAULT_NULL_SCALE,
+                )?)),
+                RobustMethod::Gnc | RobustMethod::GncGm => {
+                    let loss = if method == RobustMethod::Gnc {
+                        GncLoss::Tls
+                    } else {
+                        GncLoss::GemanMcClure
+                    };
+                    let k = Arc::new(GncKernel::new(loss, self.thresholds[slot])?);
+                    self.gnc[slot] = Some(k.clone());
+                    Some(k)
+                }
+                RobustMethod::Switchable => None,
+            };
+            self.kernels[slot] = kernel;
+        }
+        Some(())
+    }
+    /// The switch prior's σ for a doubted edge of dimension `dim`: the width given, else
+    /// `1/c̄` (see the module docs).
+    pub fn switch_sigma(&self, dim: usize) -> f64 {
+        self.width
+            .unwrap_or_else(|| 1.0 / self.threshold(dim).sqrt())
+    }
+    /// The inlier threshold `c̄²` of a doubted edge of dimension `dim` (see the module docs).
+    pub fn threshold(&self, dim: usize) -> f64 {
+        self.thresholds[usize::from(dim == 3)]
+    }
+    /// The width in use (DCS and switchable: that of pose edges when none was given).
+    pub fn width(&self) -> f64 {
+        match (self.width, self.method) {
+            (Some(w), _) => w,
+            (None, RobustMethod::Dcs) => self.threshold(3),
+            (None, RobustMethod::Switchable) => self.switch_sigma(3),
+            (None, m) => m.default_width(),
+        }
+    }
+    /// Whether edge `e` is doubted.
+    pub fn doubts(&self, e: &Edge) -> bool {
+        match self.on {
+            RobustOn::All => true,
+            RobustOn::Loops => is_loop(e),
+        }
+    }
+    /// The kernel of a doubted edge of dimension `dim` (2 or 3), `None` for switchable.
+    pub fn kernel(&self, dim: usize) -> Option<&Arc<dyn RobustKernel>> {
+        self.kernels[usize::from(dim == 3)].as_ref()
+    }
+    /// The GNC kernel of a doubted edge of dimension `dim`, for the GNC methods.
+    pub fn gnc_kernel(&self, dim: usize) -> Option<&Arc<GncKernel>> {
+        self.gnc[usize::from(dim == 3)].as_ref()
+    }
+    /// The weight and the outlier verdict of an edge of dimension `dim` with χ² `chi2` at the
+    /// estimate, or switch `psi` (switchable).
+    fn judge(&self, dim: usize, chi2: f64, psi: Option<f64>) -> (f64, bool) {
+        let e = chi2.max(0.0).sqrt();
+        match self.method {
+            RobustMethod::Switchable => {
+                let p = psi.unwrap_or(1.0);
+                let xi = self.switch_sigma(dim).powi(2);
+                (p * p, p < 1.0 / (1.0 + xi * self.threshold(dim)))
+            }
+            RobustMethod::Gnc => {
+                let w = self.kernel(dim).map_or(1.0, |k| k.weight(e));
+                (w, w < 0.5)
+            }
+            RobustMethod::MaxMixture => {
+                let w = self.kernel(dim).map_or(1.0, |k| k.weight(e));
+                (w, w < 1.0)
+            }
+            _ => {
+                let w = self.kernel(dim).map_or(1.0, |k| k.weight(e));
+                (w, chi2 > self.threshold(dim))
+            }
+        }
+    }
+}
+
+/// A doubted edge of a problem: where its factor is, and its switch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Doubted {
+    /// Index of the edge in the document.
+    pub edge: usize,
+    /// Index of its factor in the graph.
+    pub factor: usize,
+    /// Its switch variable (switchable constraints).
+    pub switch: Option<Key>,
+}
+
+/// The verdict on one doubted edge after a solve.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Verdict {
+    /// The edge's line in its file.
+    pub line: usize,
+    /// The ids it joins.
+    pub from: u64,
+    /// See `from`.
+    pub to: u64,
+    /// Its χ² (squared whitened residual, without kernel or switch) at the estimate.
+    pub chi2: f64,
+    /// The weight the method gives it at the estimate (switchable: `ψ(s)²`).
+    pub weight: f64,
+    /// The switch's value (switchable).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub switch: Option<f64>,
+    /// Whether the method judged it an outlier.
+    pub outlier: bool,
+}
+
+/// Verdicts on the doubted edges at `values`; `chi2` gives an edge's plain χ² at the estimate.
+pub fn verdicts(
+    robust: &Robustness,
+    doubted: &[Doubted],
+    edges: &[Edge],
+    values: &Values,
+    chi2: impl Fn(&Edge) -> Option<f64>,
+) -> Vec<Verdict> {
+    doubted
+        .iter()
+        .filter_map(|d| {
+            let e = edges.get(d.edge)?;
+            let dim = match e.kind {
+                EdgeKind::Pose { .. } => 3,
+                EdgeKind::Point { .. } => 2,
+            };
+            let c2 = chi2(e)?;
+            let s = d
+                .switch
+                .and_then(|k| values.get::<Switch>(k).ok())
+                .map(|s| s.0[0]);
+            let (weight, outlier) = robust.judge(dim, c2, s.map(|s| s.clamp(0.0, 1.0)));
+            Some(Verdict {
+                line: e.line,
+                from: e.from,
+                to: e.to,
+                chi2: c2,
+                weight,
+                switch: s,
+                outlier,
+            })
+        })
+        .collect()
+}

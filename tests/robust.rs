@@ -1,0 +1,264 @@
+//! False loop closures: every robust method on a small simulated graph with known outliers (the
+//! outliers found, the right closures kept, the trajectory where the clean solve puts it), the
+//! clean graph left as the plain solve leaves it, the tree initialisation kept off the loops,
+//! and the switch factor's Jacobians through the public testing module from outside the crates.
+
+use flatsam::io::{parse_graph, GraphFile, ReadOptions};
+use flatsam::prelude::*;
+use flatsam::problem::edge_factor;
+use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
+use flatsam::solve::solve_problem;
+use flatsam_factors::pose_point::pose_point;
+use flatsam_factors::testing::{check_factor_jacobians, rng::Rng};
+use flatsam_factors::{switch, Switchable};
+
+const LAP: usize = 40;
+const LAPS: usize = 4;
+
+/// Four laps of a 10 m square, 40 poses a lap, noisy odometry (heading σ `sr` a step) and a
+/// closure from every fourth pose of laps 2–4 to the same place on lap 1 (g2o text, no
+/// vertices: the estimate starts at the odometry), plus `outliers` wrong closures between
+/// random poses with random measurements.
+fn laps(outliers: usize, seed: u64, sr: f64) -> (String, usize) {
+    let mut rng = Rng::new(seed);
+    let truth: Vec<Pose2> = (0..LAP * LAPS)
+        .map(|k| {
+            let s = (k % LAP) as f64 * 40.0 / LAP as f64; // arc length along the square
+            let side = (s / 10.0).floor();
+            let t = s - 10.0 * side;
+            let (x, y) = match side as i32 {
+                0 => (t, 0.0),
+                1 => (10.0, t),
+                2 => (10.0 - t, 10.0),
+                _ => (0.0, 10.0 - t),
+            };
+            Pose2::new(x, y, side * std::f64::consts::FRAC_PI_2)
+        })
+        .collect();
+    let st = 0.05;
+    let info = format!(
+        "{} 0 0 {} 0 {}",
+        1.0 / (st * st),
+        1.0 / (st * st),
+        1.0 / (sr * sr)
+    );
+    let mut text = String::new();
+    let edge = |i: usize, j: usize, z: Pose2, text: &mut String| {
+        text.push_str(&format!(
+            "EDGE_SE2 {i} {j} {} {} {} {info}\n",
+            z.x(),
+            z.y(),
+            z.theta()
+        ));
+    };
+    let noisy = |z: Pose2, rng: &mut Rng| {
+        Pose2::new(
+            z.x() + st * rng.normal(),
+            z.y() + st * rng.normal(),
+            z.theta() + sr * rng.normal(),
+        )
+    };
+    for k in 1..truth.len() {
+        let z = noisy(truth[k - 1].between(&truth[k]), &mut rng);
+        edge(k - 1, k, z, &mut text);
+    }
+    let mut closures = 0;
+    for k in LAP..truth.len() {
+        if k % 4 == 0 {
+            let i = k % LAP;
+            let z = noisy(truth[i].between(&truth[k]), &mut rng);
+            edge(i, k, z, &mut text);
+            closures += 1;
+        }
+    }
+    let mut added = 0;
+    while added < outliers {
+        let (i, j) = (rng.below(truth.len()), rng.below(truth.len()));
+        if i.abs_diff(j) <= 1 {
+            continue;
+        }
+        let z = Pose2::new(rng.symmetric(8.0), rng.symmetric(8.0), rng.symmetric(3.1));
+        edge(i, j, z, &mut text);
+        added += 1;
+    }
+    (text, closures)
+}
+
+fn doc(text: &str) -> GraphFile {
+    parse_graph(text, "laps.g2o", &ReadOptions::default()).unwrap()
+}
+
+/// Solve `doc` with `robust`; the estimate and the verdicts.
+fn solve(doc: &GraphFile, robust: Option<Robustness>) -> (Values, f64, Vec<Verdict>) {
+    let mut opts = ProblemOptions::default();
+    opts.robust = robust;
+    let problem = build_problem(doc, &opts).unwrap();
+    let s = solve_problem(
+        &problem,
+        Method::LevenbergMarquardt,
+        NonlinearParams::default(),
+        |_| {},
+    )
+    .unwrap();
+    let v = problem
+        .robust
+        .as_ref()
+        .map(|r| {
+            verdicts(r, &problem.doubted, &doc.edges, &s.values, |e| {
+                Some(
+                    2.0 * edge_factor(e, Chart::Log, None)
+                        .ok()?
+                        .error(&s.values)
+                        .ok()?,
+                )
+            })
+        })
+        .unwrap_or_default();
+    (s.values, s.report.final_error, v)
+}
+
+/// The largest position difference between two estimates of the same poses.
+fn max_distance(a: &Values, b: &Values) -> f64 {
+    a.iter_typed::<Pose2>()
+        .map(|(k, p)| {
+            let q = b.get::<Pose2>(k).unwrap();
+            (p.x() - q.x()).hypot(p.y() - q.y())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Each method and whether it starts from the odometry: GNC needs no start near the answer (the
+/// odometry drifts the laps metres apart); switchable constraints, max-mixtures and DCS are
+/// local, and start from the clean solve's estimate (as an online front end's would be), given
+/// as the file's vertices.
+const METHODS: [(RobustMethod, bool); 5] = [
+    (RobustMethod::Gnc, true),
+    (RobustMethod::GncGm, true),
+    (RobustMethod::Switchable, false),
+    (RobustMethod::MaxMixture, false),
+    (RobustMethod::Dcs, false),
+];
+
+/// `text` with vertices at `values` first, unless `from_odometry`.
+fn start(text: &str, values: &Values, from_odometry: bool) -> GraphFile {
+    if from_odometry {
+        return doc(text);
+    }
+    let mut v = String::new();
+    for (k, p) in values.iter_typed::<Pose2>() {
+        v.push_str(&format!(
+            "VERTEX_SE2 {} {} {} {}\n",
+            k.index(),
+            p.x(),
+            p.y(),
+            p.theta()
+        ));
+    }
+    doc(&(v + text))
+}
+
+/// With 30 wrong closures among 30 right ones every method finds all of them and keeps the
+/// right ones, and the trajectory is the clean solve's to a few millimetres; the plain solve is
+/// metres off.
+#[test]
+fn every_method_rejects_the_wrong_closures() {
+    let (clean_text, closures) = laps(0, 7, 0.01);
+    let (clean, _, _) = solve(&doc(&clean_text), None);
+    let (text, _) = laps(30, 7, 0.01);
+    for (m, from_odometry) in METHODS {
+        let corrupted = start(&text, &clean, from_odometry);
+        let (plain, _, _) = solve(&corrupted, None);
+        assert!(max_distance(&plain, &clean) > 1.0);
+        let r = Robustness::new(m, RobustOn::Loops, None).unwrap();
+        let (v, _, verdicts) = solve(&corrupted, Some(r));
+        assert_eq!(verdicts.len(), closures + 30, "{m:?}");
+        let wrong = verdicts[closures..].iter().filter(|v| v.outlier).count();
+        let right = verdicts[..closures].iter().filter(|v| v.outlier).count();
+        assert_eq!((wrong, right), (30, 0), "{m:?}");
+        let d = max_distance(&v, &clean);
+        assert!(d < 0.02, "{m:?}: {d} m from the clean solve");
+    }
+}
+
+/// On the clean graph nothing is rejected and GNC with TLS ends at the plain solve's error.
+#[test]
+fn clean_graphs_are_left_as_the_plain_solve_leaves_them() {
+    let (text, _) = laps(0, 11, 0.01);
+    let (plain, plain_error, _) = solve(&doc(&text), None);
+    for (m, from_odometry) in METHODS {
+        let d = start(&text, &plain, from_odometry);
+        let r = Robustness::new(m, RobustOn::Loops, None).unwrap();
+        let (v, error, verdicts) = solve(&d, Some(r));
+        assert!(verdicts.iter().all(|v| !v.outlier), "{m:?}");
+        if m == RobustMethod::Gnc {
+            assert!((error - plain_error).abs() <= 1e-6 * plain_error);
+            assert!(max_distance(&v, &plain) < 1e-4);
+        }
+    }
+}
+
+/// A vertex-less file is initialised along its sequential edges: a wrong closure listed first
+/// does not place the pose it names.
+#[test]
+fn the_tree_initialisation_follows_the_odometry() {
+    let (text, _) = laps(0, 3, 0.01);
+    let wrong = "EDGE_SE2 0 100 50 50 1 400 0 0 400 0 10000\n";
+    let d = doc(&format!("{wrong}{text}"));
+    let problem = build_problem(&d, &ProblemOptions::default()).unwrap();
+    let p = problem.values.get::<Pose2>(Key::pose(100)).unwrap();
+    assert!(p.x().hypot(p.y()) < 20.0, "{p:?}");
+}
+
+/// The switch factor wraps any factor, here a landmark observation, and its Jacobians (the
+/// switch's included) match central differences; the switch's value scales the error by ψ².
+#[test]
+fn switch_jacobians_from_outside() {
+    let noise = NoiseModel::from_sigmas(&[0.1, 0.3]).unwrap();
+    let inner = pose_point(Key::pose(0), Key::landmark(0), Point2::new(2.0, 1.0), noise).unwrap();
+    let f = Switchable::new(Box::new(inner), Key::symbol('s', 0));
+    let mut v = Values::new();
+    v.set(Key::pose(0), Pose2::new(0.3, -0.1, 0.2));
+    v.set(Key::landmark(0), Point2::new(2.6, 1.7));
+    v.set(Key::symbol('s', 0), switch(0.6));
+    check_factor_jacobians(&f, &v, 1e-6).unwrap();
+    let e = f.error(&v).unwrap();
+    v.set(Key::symbol('s', 0), switch(0.3));
+    assert!((f.error(&v).unwrap() - e / 4.0).abs() < 1e-12);
+}
+
+/// `flatsam solve --robust gnc --json` lists the wrong closures among the doubted edges, by
+/// line, and its text report names them.
+#[test]
+fn the_command_line_lists_the_outliers() {
+    let (text, closures) = laps(12, 5, 0.01);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("laps.g2o");
+    std::fs::write(&path, &text).unwrap();
+    let lines = text.lines().count();
+    let run = |json: bool| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_flatsam"));
+        c.arg("solve").arg(&path).args(["--robust", "gnc", "-q"]);
+        if json {
+            c.arg("--json");
+        }
+        let out = c.output().unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let report: serde_json::Value = serde_json::from_str(&run(true)).unwrap();
+    let robust = &report["robust"];
+    assert_eq!(robust["method"], "gnc");
+    assert_eq!(robust["doubted"], closures + 12);
+    assert_eq!(robust["outliers"], 12);
+    let outlier_lines: Vec<u64> = robust["edges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["outlier"] == true)
+        .map(|e| e["line"].as_u64().unwrap())
+        .collect();
+    let want: Vec<u64> = ((lines - 11) as u64..=lines as u64).collect();
+    assert_eq!(outlier_lines, want);
+    let text_report = run(false);
+    assert_eq!(text_report.matches("outlier     line").count(), 12);
+}

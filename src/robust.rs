@@ -18,7 +18,7 @@
 //! 20 of Manhattan's 1,954, and once cut they no longer hold the map where they are right; with
 //! `N = 1954` the threshold is 27.1. Wrong closures of a real front end, or random ones, lie
 //! orders of magnitude beyond either.
-//! - **Switchable constraints** ([`Switchable`]): a switch variable per doubted edge, estimated
+//! - **Switchable constraints** ([`Switchable`](flatsam_factors::Switchable)): a switch variable per doubted edge, estimated
 //!   with the poses. Its prior's variance `Ξ` sets the price of turning a closure off, `½/Ξ`;
 //!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
 //!   (χ² ≈ 0.03 per closure at the optimum) but turns right closures of honest covariances

@@ -48,9 +48,14 @@ fn vertexless_csail_initialises_from_a_spanning_tree() {
     assert!(doc.poses.is_empty());
     assert_eq!(problem.init, Init::Tree);
     assert_rel(r.final_error, gtsam_error("CSAIL", "lm"), 1e-6, "CSAIL lm");
-    // the spanning tree meets every tree edge exactly: its initial error is far below the
-    // odometry-chain start GTSAM's reference used (1.07e6)
-    assert!(r.initial_error < 1.0e6);
+    // the tree grows along the sequential edges before any loop closure (which may be wrong):
+    // on CSAIL, whose odometry chain is connected, it is that chain, the start GTSAM's
+    // reference used
+    let text = std::fs::read_to_string(data("gtsam-4.3.0.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["datasets"]["CSAIL"]["init"], "odometry_chain");
+    let chain = v["datasets"]["CSAIL"]["initial_error"].as_f64().unwrap();
+    assert_rel(r.initial_error, chain, 1e-6, "CSAIL initial error");
 }
 
 #[test]

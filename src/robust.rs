@@ -17,7 +17,11 @@
 //! A per-edge 0.99 quantile (11.34 for a pose edge) expects to cut 1 % of the right closures,
 //! 20 of Manhattan's 1,954, and once cut they no longer hold the map where they are right; with
 //! `N = 1954` the threshold is 27.1. Wrong closures of a real front end, or random ones, lie
-//! orders of magnitude beyond either.
+//! orders of magnitude beyond either — where the covariances are honest. Where they are
+//! pessimistic (the classic simulated graphs: χ² ≈ 0.03 per closure at the optimum, 100 times
+//! below its expectation) the map bends to a wrong closure for a χ² of a few units and passes
+//! any honest threshold; give those graphs their own (`--robust-width 1` for GNC, as g2o's and
+//! Sünderhauf's classic `Φ = 1`, `Ξ = 1` do for DCS and switchable constraints).
 //! - **Switchable constraints** ([`Switchable`](flatsam_factors::Switchable)): a switch variable per doubted edge, estimated
 //!   with the poses. Its prior's variance `Ξ` sets the price of turning a closure off, `½/Ξ`;
 //!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
@@ -62,8 +66,8 @@ pub enum RobustMethod {
     Dcs,
     /// Max-mixture with a null hypothesis (width: the null hypothesis' weight, default 0.01).
     MaxMixture,
-    /// Graduated non-convexity, truncated least squares (width: the inlier probability of the
-    /// threshold, default 0.99).
+    /// Graduated non-convexity, truncated least squares (width: below 1, the family-wise inlier
+    /// probability of the threshold, default 0.99; from 1 up, the threshold `c̄²` itself).
     Gnc,
     /// Graduated non-convexity, Geman-McClure (width as for `gnc`).
     GncGm,
@@ -98,9 +102,7 @@ impl RobustMethod {
     /// Whether `width` is valid for the method.
     pub fn valid_width(&self, width: f64) -> bool {
         match self {
-            RobustMethod::MaxMixture | RobustMethod::Gnc | RobustMethod::GncGm => {
-                width > 0.0 && width < 1.0
-            }
+            RobustMethod::MaxMixture => width > 0.0 && width < 1.0,
             _ => width > 0.0 && width.is_finite(),
         }
     }
@@ -165,12 +167,13 @@ impl Robustness {
         let method = self.method;
         for (slot, dim) in [2usize, 3].into_iter().enumerate() {
             let n = counts[slot].max(1) as f64;
-            let p = if matches!(method, RobustMethod::Gnc | RobustMethod::GncGm) {
+            let gnc = matches!(method, RobustMethod::Gnc | RobustMethod::GncGm);
+            self.thresholds[slot] = if gnc && w >= 1.0 {
                 w
             } else {
-                INLIER_PROBABILITY
+                let p = if gnc { w } else { INLIER_PROBABILITY };
+                chi2_quantile(dim, 1.0 - (1.0 - p) / n)
             };
-            self.thresholds[slot] = chi2_quantile(dim, 1.0 - (1.0 - p) / n);
             let kernel: Option<Arc<dyn RobustKernel>> = match method {
                 RobustMethod::Huber => Some(Arc::new(Huber(w))),
                 RobustMethod::Cauchy => Some(Arc::new(Cauchy(w))),

@@ -25,7 +25,8 @@ the sequential edges) and both sides solve that file. Reported per case and meth
 Usage (from the repo root, after `bash benches/gtsam/setup.sh` and a release build):
     benches/gtsam/.venv/bin/python benches/outliers/run.py [--datasets manhattan,intel,city10000]
         [--graphs extra.g2o ...] [--counts 10,100,500,1000] [--fractions 0.1,0.5]
-        [--policies random,local,random-grouped,local-grouped] [--methods gnc,switchable,dcs,...]
+        [--policies random,local,random-grouped,local-grouped] [--methods gnc,switchable,dcs@1,...]
+        (METHOD@W passes --robust-width W)
         [--seeds 1] [--json-out FILE] [--no-gtsam]
 """
 
@@ -213,7 +214,9 @@ def main(argv=None) -> int:
                 for side, m in sides:
                     out = tmp / "out.g2o"
                     if side == "flatsam":
-                        rep = run_flatsam(init_path, out, ["--robust", m])
+                        name, _, width = m.partition("@")
+                        extra_args = ["--robust", name] + (["--robust-width", width] if width else [])
+                        rep = run_flatsam(init_path, out, extra_args)
                         sol = read_g2o(out)
                         err = true_error(true_edges, gtsam_values(sol))
                         rejected = [v["outlier"] for v in rep["robust"]["edges"]]

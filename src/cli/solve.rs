@@ -34,8 +34,9 @@ pub struct SolveArgs {
     /// The edges --robust doubts: loops (pose edges between non-consecutive ids) or all.
     #[arg(long, value_enum, default_value = "loops")]
     pub robust_on: RobustOn,
-    /// The method's width: a kernel's in whitened units (default 1); gnc's inlier probability
-    /// (0.99); max-mixture's null weight (0.01); switchable's switch prior σ (1).
+    /// The method's width: a kernel's in whitened units (default 1; dcs: the χ² threshold c̄²);
+    /// gnc's family-wise inlier probability (0.99), or from 1 up its χ² threshold c̄²;
+    /// max-mixture's null weight (0.01); switchable's switch prior σ (1/c̄).
     #[arg(long)]
     pub robust_width: Option<f64>,
     #[arg(long, default_value_t = 100)]

@@ -27,8 +27,10 @@
 //!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
 //!   (χ² ≈ 0.03 per closure at the optimum) but turns right closures of honest covariances
 //!   (χ² ≈ 3) down to `ψ ≈ 0.25`. The default is `Ξ = 1/c̄²`, the switchable counterpart of DCS
-//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`), and DCS's own
-//!   default is that `Φ`: g2o's `Φ = 1` cuts right closures of honest covariances too.
+//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`). DCS keeps g2o's
+//!   `Φ = 1`: on the classic graphs from their own initial estimate it is the most reliable
+//!   method here (`benches/outliers`), though on honest covariances it gives right closures
+//!   with `χ² > 1.8` less than half their weight.
 //!
 //! After the solve each doubted edge gets a [`Verdict`]: its χ² at the estimate, its weight (the
 //! kernel's, the GNC weight, or `ψ(s)²` of its switch), and whether the method judged it an
@@ -40,6 +42,7 @@
 //! weights never reach 0: the estimate decides).
 
 use crate::io::{Edge, EdgeKind};
+use crate::problem::Problem;
 use flatsam_factors::{
     Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, Key, MaxMixture, RobustKernel, Switch,
     Tukey, Values,
@@ -62,7 +65,7 @@ pub enum RobustMethod {
     Tukey,
     /// Geman-McClure kernel, width `c` (default 1).
     GemanMcclure,
-    /// Dynamic covariance scaling, width `Φ` (default `c̄²`, see the module docs).
+    /// Dynamic covariance scaling, width `Φ` (default 1, g2o's).
     Dcs,
     /// Max-mixture with a null hypothesis (width: the null hypothesis' weight, default 0.01).
     MaxMixture,
@@ -217,7 +220,6 @@ impl Robustness {
     pub fn width(&self) -> f64 {
         match (self.width, self.method) {
             (Some(w), _) => w,
-            (None, RobustMethod::Dcs) => self.threshold(3),
             (None, RobustMethod::Switchable) => self.switch_sigma(3),
             (None, m) => m.default_width(),
         }
@@ -294,15 +296,19 @@ pub struct Verdict {
     pub outlier: bool,
 }
 
-/// Verdicts on the doubted edges at `values`; `chi2` gives an edge's plain χ² at the estimate.
+/// Verdicts on the doubted edges of `problem` (built from `edges`) at `values`, by the
+/// robustness it was built with (none without); `chi2` gives an edge's plain χ² at the estimate.
 pub fn verdicts(
-    robust: &Robustness,
-    doubted: &[Doubted],
+    problem: &Problem,
     edges: &[Edge],
     values: &Values,
     chi2: impl Fn(&Edge) -> Option<f64>,
 ) -> Vec<Verdict> {
-    doubted
+    let Some(robust) = &problem.robust else {
+        return Vec::new();
+    };
+    problem
+        .doubted
         .iter()
         .filter_map(|d| {
             let e = edges.get(d.edge)?;

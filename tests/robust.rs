@@ -100,20 +100,14 @@ fn solve(doc: &GraphFile, robust: Option<Robustness>) -> (Values, f64, Vec<Verdi
         |_| {},
     )
     .unwrap();
-    let v = problem
-        .robust
-        .as_ref()
-        .map(|r| {
-            verdicts(r, &problem.doubted, &doc.edges, &s.values, |e| {
-                Some(
-                    2.0 * edge_factor(e, Chart::Log, None)
-                        .ok()?
-                        .error(&s.values)
-                        .ok()?,
-                )
-            })
-        })
-        .unwrap_or_default();
+    let v = verdicts(&problem, &doc.edges, &s.values, |e| {
+        Some(
+            2.0 * edge_factor(e, Chart::Log, None)
+                .ok()?
+                .error(&s.values)
+                .ok()?,
+        )
+    });
     (s.values, s.report.final_error, v)
 }
 

@@ -17,6 +17,13 @@
 //! `ρ_f ≈ ½ ‖b_f + Σ_i A_{f,i} δ_i‖²`, with the variables updated through their retraction
 //! `x_i ← x_i ⊕ δ_i`.
 //!
+//! ## Measurements that may be wrong
+//!
+//! A loop closure may be plain wrong. [`robust`] holds the M-estimator kernels, the surrogate
+//! losses of graduated non-convexity ([`GncKernel`], driven by `flatsam-solvers`' `gnc`) and
+//! max-mixtures with a null hypothesis ([`MaxMixture`]); [`switchable`] wraps any factor in a
+//! switch variable estimated with the rest (switchable constraints).
+//!
 //! ## Conventions (fixed for the whole project)
 //!
 //! - **Retraction**: for `Pose2`, the SE(2) exponential map with the perturbation on the right,

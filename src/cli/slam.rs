@@ -44,6 +44,10 @@ pub struct SlamArgs {
     /// Skip malformed log records instead of failing.
     #[arg(long)]
     pub lenient: bool,
+    /// Before the final solve, judge the closures and the matches to earlier keyframes by a
+    /// robust method over the whole graph, and drop those it finds wrong.
+    #[command(flatten)]
+    pub robust: super::solve::RobustArgs,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -135,6 +139,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     params.front.keyframes = KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?;
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
+    params.robust = a.robust.robustness()?;
     let voc = vocabulary(&a)?;
     let log = read_laser_log(&a.log, &LogOptions { lenient: a.lenient })?;
     let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {

@@ -25,20 +25,8 @@ pub struct SolveArgs {
     pub output: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "lm")]
     pub optimizer: Method,
-    /// Doubt the edges of --robust-on, for graphs that may hold wrong loop closures: an
-    /// M-estimator kernel, max-mixture, graduated non-convexity (gnc: truncated least squares,
-    /// gnc-gm: Geman-McClure) or switchable constraints. The edges judged outliers are listed;
-    /// the errors reported are the robust cost.
-    #[arg(long, value_enum)]
-    pub robust: Option<RobustMethod>,
-    /// The edges --robust doubts: loops (pose edges between non-consecutive ids) or all.
-    #[arg(long, value_enum, default_value = "loops")]
-    pub robust_on: RobustOn,
-    /// The method's width: a kernel's in whitened units (default 1; dcs: the χ² threshold c̄²);
-    /// gnc's family-wise inlier probability (0.99), or from 1 up its χ² threshold c̄²;
-    /// max-mixture's null weight (0.01); switchable's switch prior σ (1/c̄).
-    #[arg(long)]
-    pub robust_width: Option<f64>,
+    #[command(flatten)]
+    pub robust: RobustArgs,
     #[arg(long, default_value_t = 100)]
     pub max_iterations: usize,
     /// Stop when an iteration lowers the error by less than this fraction.
@@ -68,6 +56,46 @@ pub struct SolveArgs {
     /// or from --init when given; certified), then refine in the full cost.
     #[arg(long)]
     pub global: bool,
+}
+
+/// The choice of a robust method, shared by `solve` and `slam`.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct RobustArgs {
+    /// Doubt the edges of --robust-on, for graphs that may hold wrong loop closures: an
+    /// M-estimator kernel, max-mixture, graduated non-convexity (gnc: truncated least squares,
+    /// gnc-gm: Geman-McClure) or switchable constraints. The edges judged outliers are listed;
+    /// the errors reported are the robust cost.
+    #[arg(long, value_enum)]
+    pub robust: Option<RobustMethod>,
+    /// The edges --robust doubts: loops (pose edges between non-consecutive ids) or all.
+    #[arg(long, value_enum, default_value = "loops")]
+    pub robust_on: RobustOn,
+    /// The method's width: a kernel's in whitened units (default 1; dcs: the χ² threshold c̄²);
+    /// gnc's family-wise inlier probability (0.99), or from 1 up its χ² threshold c̄²;
+    /// max-mixture's null weight (0.01); switchable's switch prior σ (1/c̄).
+    #[arg(long)]
+    pub robust_width: Option<f64>,
+}
+
+impl RobustArgs {
+    /// The robustness chosen, if any.
+    pub fn robustness(&self) -> Result<Option<Robustness>, CliError> {
+        let Some(m) = self.robust else {
+            if self.robust_width.is_some() {
+                return Err(CliError::input("--robust-width needs --robust"));
+            }
+            return Ok(None);
+        };
+        Robustness::new(m, self.robust_on, self.robust_width)
+            .map(Some)
+            .ok_or_else(|| {
+                CliError::input(format!(
+                    "--robust-width {} is out of range for {}",
+                    self.robust_width.unwrap_or(f64::NAN),
+                    m.as_str()
+                ))
+            })
+    }
 }
 
 /// What `solve --json` prints.
@@ -141,19 +169,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
     popts.init = a.init;
-    if let Some(m) = a.robust {
-        popts.robust = Some(
-            Robustness::new(m, a.robust_on, a.robust_width).ok_or_else(|| {
-                CliError::input(format!(
-                    "--robust-width {} is out of range for {}",
-                    a.robust_width.unwrap_or(f64::NAN),
-                    m.as_str()
-                ))
-            })?,
-        );
-    } else if a.robust_width.is_some() {
-        return Err(CliError::input("--robust-width needs --robust"));
-    }
+    popts.robust = a.robust.robustness()?;
     let problem = build_problem(&doc, &popts)?;
     let load = t0.elapsed();
     let mut params = NonlinearParams::default();
@@ -198,8 +214,8 @@ pub fn run(a: SolveArgs) -> CliResult {
         (s.values, s.report, None)
     };
     let solve_time = t1.elapsed();
-    let verdicts = problem.robust.as_ref().map(|r| {
-        verdicts(r, &problem.doubted, &doc.edges, &values, |e| {
+    let verdicts = problem.robust.as_ref().map(|_| {
+        verdicts(&problem, &doc.edges, &values, |e| {
             edge_factor(e, a.chart, None)
                 .ok()?
                 .error(&values)

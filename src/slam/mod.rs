@@ -31,6 +31,7 @@ use crate::io::LaserLog;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::map::{MapParams, OccupancyGrid};
+use crate::robust::Robustness;
 use crate::scan_odometry::{
     scan_odometry_with, ScanOdometry, ScanOdometryError, ScanOdometryParams,
 };
@@ -95,6 +96,10 @@ pub struct SlamParams {
     pub prune_weight: f64,
     /// The occupancy grid.
     pub map: MapParams,
+    /// Before the final solve, judge the doubted edges by this method over the whole graph and
+    /// drop the scan-match and closure edges it finds wrong (None: the final solve's kernels
+    /// and `prune_weight` alone decide).
+    pub robust: Option<Robustness>,
 }
 
 impl Default for SlamParams {
@@ -118,6 +123,7 @@ impl Default for SlamParams {
             final_iterations: 50,
             prune_weight: 0.05,
             map: MapParams::default(),
+            robust: None,
         }
     }
 }
@@ -144,6 +150,9 @@ pub enum SlamError {
     /// The background solve's thread panicked.
     #[error("the global solve's thread panicked")]
     GlobalThread,
+    /// The keyframe graph could not be judged by the robust method; the payload says why.
+    #[error("judging the closures: {0}")]
+    Robust(String),
 }
 
 /// Seconds per stage.
@@ -454,12 +463,17 @@ pub fn run(
         scan_match: scan_kernel.clone(),
         loop_closure: closure_kernel.clone(),
     };
-    let (values, final_solve, pruned) = prune::solve_and_prune(
+    let judged = match &params.robust {
+        Some(r) => prune::drop_outliers(&mut graph, r, params.final_iterations)?,
+        None => Pruned::default(),
+    };
+    let (values, final_solve, mut pruned) = prune::solve_and_prune(
         &mut graph,
         &kernels,
         params.final_iterations,
         params.prune_weight,
     )?;
+    pruned.add(judged);
     for c in &mut detector.closures {
         let pair = (c.closure.reference, c.closure.current);
         c.pruned = c.added && pruned.closures.contains(&pair);

@@ -15,8 +15,13 @@
 use super::SlamError;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
-use flatsam_factors::{RobustKernel, Values};
-use flatsam_solvers::{LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, SolveReport};
+use crate::problem::{build_problem, edge_factor, Init, ProblemOptions};
+use crate::robust::{verdicts, Robustness};
+use crate::solve::{solve_problem, Method};
+use flatsam_factors::{Chart, Pose2, RobustKernel, Values};
+use flatsam_solvers::{
+    LevenbergMarquardt, LevenbergMarquardtParams, NonlinearParams, Optimizer, SolveReport,
+};
 use std::sync::Arc;
 
 /// Rounds of dropping and solving again, at most.
@@ -47,6 +52,81 @@ impl Kernels {
             EdgeSource::ScanMatch => self.scan_match.clone(),
             EdgeSource::LoopClosure => self.loop_closure.clone(),
         }
+    }
+}
+
+/// Judge the doubted edges of `graph` by `robust` (graduated non-convexity, switchable
+/// constraints… over the whole graph, from its values) and drop the scan-match and closure edges
+/// it finds to be outliers; odometry edges stay whatever it says. The graph keeps the method's
+/// solution, for the final solve to start from.
+pub(super) fn drop_outliers(
+    graph: &mut KeyframeGraph,
+    robust: &Robustness,
+    iterations: usize,
+) -> Result<Pruned, SlamError> {
+    let doc = graph.document("slam");
+    // the document leaves out edges with a singular covariance: map its edges back
+    let kept: Vec<usize> = (0..graph.edges.len())
+        .filter(|&n| graph.edges[n].information().is_some())
+        .collect();
+    let mut opts = ProblemOptions::default();
+    opts.init = Init::Vertices;
+    opts.robust = Some(robust.clone());
+    let problem = build_problem(&doc, &opts).map_err(|e| SlamError::Robust(e.to_string()))?;
+    let mut p = NonlinearParams::default();
+    p.max_iterations = iterations;
+    let solution = solve_problem(&problem, Method::LevenbergMarquardt, p, |_| {})?;
+    let verdicts = verdicts(&problem, &doc.edges, &solution.values, |e| {
+        Some(
+            2.0 * edge_factor(e, Chart::Log, None)
+                .ok()?
+                .error(&solution.values)
+                .ok()?,
+        )
+    });
+    let mut drop = vec![false; graph.edges.len()];
+    for (d, v) in problem.doubted.iter().zip(&verdicts) {
+        let n = kept[d.edge];
+        drop[n] = v.outlier && graph.edges[n].source != EdgeSource::Odometry;
+    }
+    let mut values = graph.values().clone();
+    for (k, x) in solution.values.iter_typed::<Pose2>() {
+        values.set(k, *x);
+    }
+    graph.set_values(&values);
+    Ok(remove(graph, &drop))
+}
+
+/// Take the edges marked in `drop` out of `graph`, counted.
+fn remove(graph: &mut KeyframeGraph, drop: &[bool]) -> Pruned {
+    let mut pruned = Pruned::default();
+    let mut keep = drop.iter().map(|d| !d);
+    let edges = std::mem::take(&mut graph.edges);
+    for e in edges {
+        if keep.next().unwrap_or(true) {
+            graph.edges.push(e);
+            continue;
+        }
+        match e.source {
+            EdgeSource::ScanMatch => pruned.scan_match += 1,
+            EdgeSource::LoopClosure => {
+                pruned.loop_closure += 1;
+                pruned
+                    .closures
+                    .push((e.i.index() as usize, e.j.index() as usize));
+            }
+            EdgeSource::Odometry => {}
+        }
+    }
+    pruned
+}
+
+impl Pruned {
+    /// Both counts and lists together.
+    pub(super) fn add(&mut self, o: Pruned) {
+        self.scan_match += o.scan_match;
+        self.loop_closure += o.loop_closure;
+        self.closures.extend(o.closures);
     }
 }
 
@@ -84,24 +164,7 @@ pub(super) fn solve_and_prune(
         if round > MAX_ROUNDS || !drop.contains(&true) {
             return Ok((values, report, pruned));
         }
-        let mut keep = drop.iter().map(|d| !d);
-        let edges = std::mem::take(&mut graph.edges);
-        for e in edges {
-            if keep.next().unwrap_or(true) {
-                graph.edges.push(e);
-                continue;
-            }
-            match e.source {
-                EdgeSource::ScanMatch => pruned.scan_match += 1,
-                EdgeSource::LoopClosure => {
-                    pruned.loop_closure += 1;
-                    pruned
-                        .closures
-                        .push((e.i.index() as usize, e.j.index() as usize));
-                }
-                EdgeSource::Odometry => {}
-            }
-        }
+        pruned.add(remove(graph, &drop));
     }
 }
 
@@ -180,5 +243,24 @@ mod tests {
         assert_eq!(g.edges.len(), n);
         let wrong = g.edges.last().unwrap();
         assert!(wrong.chi2(g.values()).unwrap() > 90.0);
+    }
+
+    /// GNC over the whole keyframe graph finds the wrong match, and only it, from the online
+    /// estimate; the final solve then has nothing left to drop.
+    #[test]
+    fn a_robust_method_drops_the_wrong_match_before_the_final_solve() {
+        use crate::robust::{RobustMethod, RobustOn};
+        let (mut g, truth) = line_with_a_wrong_match();
+        let n = g.edges.len();
+        let r = Robustness::new(RobustMethod::Gnc, RobustOn::Loops, None).unwrap();
+        let judged = drop_outliers(&mut g, &r, 50).unwrap();
+        assert_eq!((judged.scan_match, judged.loop_closure), (1, 0));
+        assert_eq!(g.edges.len(), n - 1);
+        let (values, _, pruned) = solve_and_prune(&mut g, &kernels(), 50, 0.05).unwrap();
+        assert_eq!(pruned, Pruned::default());
+        for (k, t) in truth.iter().enumerate() {
+            let x = values.get::<Pose2>(pose_key(k as u64)).unwrap();
+            assert!(t.between(x).t.norm() < 1e-3, "keyframe {k} at {x:?}");
+        }
     }
 }

@@ -262,7 +262,7 @@ pub fn replay(
     for (i, &id) in ids.iter().enumerate() {
         let factors: Vec<(usize, Box<dyn Factor>)> = arriving[i]
             .iter()
-            .map(|&ei| Ok((ei, edge_factor(doc, ei, opts.chart)?)))
+            .map(|&ei| Ok((ei, edge_factor(doc, ei, opts.chart, problem)?)))
             .collect::<Result<_, OnlineError>>()?;
         let t0 = Instant::now();
         let c0 = thread_cpu_time();
@@ -380,9 +380,25 @@ fn apply(
     Ok(())
 }
 
-fn edge_factor(doc: &GraphFile, ei: usize, chart: Chart) -> Result<Box<dyn Factor>, OnlineError> {
+/// Edge `ei`'s factor, under the problem's kernel when the problem doubts it (the window takes
+/// the kernel methods; GNC and switchable constraints need the whole graph at once).
+fn edge_factor(
+    doc: &GraphFile,
+    ei: usize,
+    chart: Chart,
+    problem: &Problem,
+) -> Result<Box<dyn Factor>, OnlineError> {
     let e = &doc.edges[ei];
-    crate::problem::edge_factor(e, chart, None).map_err(|source| OnlineError::Edge {
+    let dim = match e.kind {
+        EdgeKind::Pose { .. } => 3,
+        EdgeKind::Point { .. } => 2,
+    };
+    let kernel = problem
+        .robust
+        .as_ref()
+        .filter(|r| r.doubts(e))
+        .and_then(|r| r.kernel(dim));
+    crate::problem::edge_factor(e, chart, kernel).map_err(|source| OnlineError::Edge {
         file: doc.name.clone(),
         line: e.line,
         source,

@@ -256,3 +256,48 @@ fn the_command_line_lists_the_outliers() {
     let text_report = run(false);
     assert_eq!(text_report.matches("outlier     line").count(), 12);
 }
+
+/// The window takes the kernel methods: `flatsam online --robust dcs` on the laps with wrong
+/// closures (and an odometry good enough for a local method, 0.002 rad a step) ends at the
+/// clean solve where the plain replay is metres off; GNC, which needs the whole graph, is refused
+/// as a usage error.
+#[test]
+fn the_window_takes_the_kernel_methods() {
+    let (clean_text, _) = laps(0, 9, 0.002);
+    let (clean, _, _) = solve(&doc(&clean_text), None);
+    let (text, _) = laps(20, 9, 0.002);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("laps.g2o");
+    let out = dir.path().join("out.g2o");
+    std::fs::write(&path, &text).unwrap();
+    let replay = |extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_flatsam"))
+            .arg("online")
+            .arg(&path)
+            .args(["--window", "30", "-o"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        (o.status.code(), std::fs::read_to_string(&out).ok())
+    };
+    let estimate = |text: &str| {
+        let d = parse_graph(text, "out.g2o", &ReadOptions::default()).unwrap();
+        let mut v = Values::new();
+        for (id, p) in &d.poses {
+            v.set(Key::pose(*id), *p);
+        }
+        v
+    };
+    let (code, plain) = replay(&[]);
+    assert_eq!(code, Some(0));
+    assert!(max_distance(&estimate(&plain.unwrap()), &clean) > 1.0);
+    std::fs::remove_file(&out).unwrap();
+    let (code, robust) = replay(&["--robust", "dcs"]);
+    assert_eq!(code, Some(0));
+    let d = max_distance(&estimate(&robust.unwrap()), &clean);
+    assert!(d < 0.01, "{d} m from the clean solve");
+    std::fs::remove_file(&out).unwrap();
+    let (code, written) = replay(&["--robust", "gnc"]);
+    assert_eq!((code, written), (Some(2), None));
+}

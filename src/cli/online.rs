@@ -1,9 +1,10 @@
 //! `flatsam online`: a graph file replayed pose by pose through the fixed-lag window.
 
-use super::{print_json, read, stage_graph, CliResult};
+use super::{print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::Outputs;
 use flatsam::online::{replay, OnlineOptions, OnlineReport};
 use flatsam::problem::{build_problem, ProblemOptions};
+use flatsam::robust::RobustMethod;
 use flatsam_factors::Chart;
 use flatsam_solvers::WindowOptimizer;
 use std::path::PathBuf;
@@ -45,6 +46,10 @@ pub struct OnlineArgs {
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// A kernel on the doubted edges in the window and its global solves (dcs, max-mixture,
+    /// huber, cauchy, tukey, geman-mcclure; gnc and switchable need the whole graph at once).
+    #[command(flatten)]
+    pub robust: super::solve::RobustArgs,
 }
 
 /// What `online --json` prints.
@@ -67,6 +72,19 @@ pub fn run(a: OnlineArgs) -> CliResult {
     let doc = read(&a.input, a.skip_unknown)?;
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
+    popts.robust = a.robust.robustness()?;
+    if let Some(r) = &popts.robust {
+        if matches!(
+            r.method,
+            RobustMethod::Gnc | RobustMethod::GncGm | RobustMethod::Switchable
+        ) {
+            return Err(CliError::input(format!(
+                "online takes the kernel methods (dcs, max-mixture, huber, cauchy, tukey, \
+                 geman-mcclure); {} needs the whole graph at once: use solve",
+                r.method.as_str()
+            )));
+        }
+    }
     let problem = build_problem(&doc, &popts)?;
     let mut opts = OnlineOptions::default();
     opts.window = a.window;

@@ -69,9 +69,11 @@ pub(super) fn drop_outliers(
     let kept: Vec<usize> = (0..graph.edges.len())
         .filter(|&n| graph.edges[n].information().is_some())
         .collect();
-    let mut opts = ProblemOptions::default();
-    opts.init = Init::Vertices;
-    opts.robust = Some(robust.clone());
+    let opts = ProblemOptions {
+        init: Init::Vertices,
+        robust: Some(robust.clone()),
+        ..Default::default()
+    };
     let problem = build_problem(&doc, &opts).map_err(|e| SlamError::Robust(e.to_string()))?;
     let mut p = NonlinearParams::default();
     p.max_iterations = iterations;

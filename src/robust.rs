@@ -27,10 +27,10 @@
 //!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
 //!   (χ² ≈ 0.03 per closure at the optimum) but turns right closures of honest covariances
 //!   (χ² ≈ 3) down to `ψ ≈ 0.25`. The default is `Ξ = 1/c̄²`, the switchable counterpart of DCS
-//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`). DCS keeps g2o's
-//!   `Φ = 1`: on the classic graphs from their own initial estimate it is the most reliable
-//!   method here (`benches/outliers`), though on honest covariances it gives right closures
-//!   with `χ² > 1.8` less than half their weight.
+//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`), and DCS's default is
+//!   that `Φ`. g2o's `Φ = 1` gives right closures of honest covariances with `χ² > 1.8` less
+//!   than half their weight (and cuts some in the simulated tests); on the classic graphs, whose
+//!   covariances are pessimistic, it is what works (`--robust-width 1`; `benches/outliers`).
 //!
 //! After the solve each doubted edge gets a [`Verdict`]: its χ² at the estimate, its weight (the
 //! kernel's, the GNC weight, or `ψ(s)²` of its switch), and whether the method judged it an
@@ -65,7 +65,7 @@ pub enum RobustMethod {
     Tukey,
     /// Geman-McClure kernel, width `c` (default 1).
     GemanMcclure,
-    /// Dynamic covariance scaling, width `Φ` (default 1, g2o's).
+    /// Dynamic covariance scaling, width `Φ` (default `c̄²`, see the module docs).
     Dcs,
     /// Max-mixture with a null hypothesis (width: the null hypothesis' weight, default 0.01).
     MaxMixture,
@@ -220,6 +220,7 @@ impl Robustness {
     pub fn width(&self) -> f64 {
         match (self.width, self.method) {
             (Some(w), _) => w,
+            (None, RobustMethod::Dcs) => self.threshold(3),
             (None, RobustMethod::Switchable) => self.switch_sigma(3),
             (None, m) => m.default_width(),
         }

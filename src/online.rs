@@ -389,15 +389,11 @@ fn edge_factor(
     problem: &Problem,
 ) -> Result<Box<dyn Factor>, OnlineError> {
     let e = &doc.edges[ei];
-    let dim = match e.kind {
-        EdgeKind::Pose { .. } => 3,
-        EdgeKind::Point { .. } => 2,
-    };
     let kernel = problem
         .robust
         .as_ref()
         .filter(|r| r.doubts(e))
-        .and_then(|r| r.kernel(dim));
+        .and_then(|r| r.kernel(e.dim()));
     crate::problem::edge_factor(e, chart, kernel).map_err(|source| OnlineError::Edge {
         file: doc.name.clone(),
         line: e.line,

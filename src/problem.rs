@@ -409,7 +409,7 @@ fn add_edge_factors(
     if let Some(r) = &mut prepared {
         let mut counts = [0usize; 2];
         for e in doc.edges.iter().filter(|e| r.doubts(e)) {
-            counts[usize::from(matches!(e.kind, EdgeKind::Pose { .. }))] += 1;
+            counts[crate::robust::slot(e.dim())] += 1;
         }
         r.prepare(counts);
     }
@@ -420,11 +420,8 @@ fn add_edge_factors(
             graph.add_boxed(edge_factor(e, opts.chart, None).map_err(|s| edge_err(e.line, s))?);
             continue;
         };
-        let dim = match e.kind {
-            EdgeKind::Pose { .. } => 3,
-            EdgeKind::Point { .. } => 2,
-        };
-        let plain = edge_factor(e, opts.chart, r.kernel(dim)).map_err(|s| edge_err(e.line, s))?;
+        let plain =
+            edge_factor(e, opts.chart, r.kernel(e.dim())).map_err(|s| edge_err(e.line, s))?;
         let switch = (r.method == RobustMethod::Switchable).then(|| switch_key(doubted.len()));
         let factor = match switch {
             Some(k) => graph.add(Switchable::new(plain, k)),
@@ -439,12 +436,10 @@ fn add_edge_factors(
     if let Some(r) = &prepared {
         for d in &doubted {
             if let Some(k) = d.switch {
-                let line = doc.edges[d.edge].line;
-                let dim = match doc.edges[d.edge].kind {
-                    EdgeKind::Pose { .. } => 3,
-                    EdgeKind::Point { .. } => 2,
-                };
-                graph.add(switch_prior(k, r.switch_sigma(dim)).map_err(|s| edge_err(line, s))?);
+                let e = &doc.edges[d.edge];
+                graph.add(
+                    switch_prior(k, r.switch_sigma(e.dim())).map_err(|s| edge_err(e.line, s))?,
+                );
             }
         }
     }

@@ -42,10 +42,10 @@
 //! weights never reach 0: the estimate decides).
 
 use crate::io::{Edge, EdgeKind};
-use crate::problem::Problem;
+use crate::problem::{edge_factor, Problem};
 use flatsam_factors::{
-    Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, Key, MaxMixture, RobustKernel, Switch,
-    Tukey, Values,
+    Cauchy, Chart, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, Key, MaxMixture, RobustKernel,
+    Switch, Tukey, Values,
 };
 use flatsam_solvers::chi2_quantile;
 use std::sync::Arc;
@@ -121,6 +121,11 @@ pub enum RobustOn {
     Loops,
     /// Every edge.
     All,
+}
+
+/// Where the per-dimension state of an edge of dimension `dim` is kept: 0 for 2, 1 for 3.
+pub(crate) fn slot(dim: usize) -> usize {
+    usize::from(dim == 3)
 }
 
 /// Whether `e` is a loop: a pose edge between non-consecutive ids.
@@ -214,7 +219,7 @@ impl Robustness {
     }
     /// The inlier threshold `c̄²` of a doubted edge of dimension `dim` (see the module docs).
     pub fn threshold(&self, dim: usize) -> f64 {
-        self.thresholds[usize::from(dim == 3)]
+        self.thresholds[slot(dim)]
     }
     /// The width in use (DCS and switchable: that of pose edges when none was given).
     pub fn width(&self) -> f64 {
@@ -234,11 +239,11 @@ impl Robustness {
     }
     /// The kernel of a doubted edge of dimension `dim` (2 or 3), `None` for switchable.
     pub fn kernel(&self, dim: usize) -> Option<&Arc<dyn RobustKernel>> {
-        self.kernels[usize::from(dim == 3)].as_ref()
+        self.kernels[slot(dim)].as_ref()
     }
     /// The GNC kernel of a doubted edge of dimension `dim`, for the GNC methods.
     pub fn gnc_kernel(&self, dim: usize) -> Option<&Arc<GncKernel>> {
-        self.gnc[usize::from(dim == 3)].as_ref()
+        self.gnc[slot(dim)].as_ref()
     }
     /// The weight and the outlier verdict of an edge of dimension `dim` with χ² `chi2` at the
     /// estimate, or switch `psi` (switchable).
@@ -297,14 +302,9 @@ pub struct Verdict {
     pub outlier: bool,
 }
 
-/// Verdicts on the doubted edges of `problem` (built from `edges`) at `values`, by the
-/// robustness it was built with (none without); `chi2` gives an edge's plain χ² at the estimate.
-pub fn verdicts(
-    problem: &Problem,
-    edges: &[Edge],
-    values: &Values,
-    chi2: impl Fn(&Edge) -> Option<f64>,
-) -> Vec<Verdict> {
+/// Verdicts on the doubted edges of `problem` (built from `edges` in `chart`) at `values`, by
+/// the robustness it was built with (none without).
+pub fn verdicts(problem: &Problem, edges: &[Edge], values: &Values, chart: Chart) -> Vec<Verdict> {
     let Some(robust) = &problem.robust else {
         return Vec::new();
     };
@@ -313,16 +313,13 @@ pub fn verdicts(
         .iter()
         .filter_map(|d| {
             let e = edges.get(d.edge)?;
-            let dim = match e.kind {
-                EdgeKind::Pose { .. } => 3,
-                EdgeKind::Point { .. } => 2,
-            };
-            let c2 = chi2(e)?;
+            // the edge's plain χ², without kernel or switch
+            let c2 = 2.0 * edge_factor(e, chart, None).ok()?.error(values).ok()?;
             let s = d
                 .switch
                 .and_then(|k| values.get::<Switch>(k).ok())
                 .map(|s| s.0[0]);
-            let (weight, outlier) = robust.judge(dim, c2, s.map(|s| s.clamp(0.0, 1.0)));
+            let (weight, outlier) = robust.judge(e.dim(), c2, s.map(|s| s.clamp(0.0, 1.0)));
             Some(Verdict {
                 line: e.line,
                 from: e.from,

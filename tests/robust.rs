@@ -5,7 +5,6 @@
 
 use flatsam::io::{parse_graph, GraphFile, ReadOptions};
 use flatsam::prelude::*;
-use flatsam::problem::edge_factor;
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::solve_problem;
 use flatsam_factors::pose_point::pose_point;
@@ -100,14 +99,7 @@ fn solve(doc: &GraphFile, robust: Option<Robustness>) -> (Values, f64, Vec<Verdi
         |_| {},
     )
     .unwrap();
-    let v = verdicts(&problem, &doc.edges, &s.values, |e| {
-        Some(
-            2.0 * edge_factor(e, Chart::Log, None)
-                .ok()?
-                .error(&s.values)
-                .ok()?,
-        )
-    });
+    let v = verdicts(&problem, &doc.edges, &s.values, Chart::Log);
     (s.values, s.report.final_error, v)
 }
 

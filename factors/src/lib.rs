@@ -78,8 +78,7 @@ pub use pose_line::PoseLineFactor;
 pub use pose_point::{PosePointFactor, RangeBearingFactor};
 pub use prior::PriorFactor;
 pub use robust::{
-    Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, KernelKind, MaxMixture, RobustKernel,
-    Tukey,
+    Cauchy, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, MaxMixture, RobustKernel, Tukey,
 };
 pub use switchable::{switch, switch_prior, Switch, Switchable};
 pub use values::Values;

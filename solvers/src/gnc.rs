@@ -220,6 +220,8 @@ pub fn graduated_non_convexity(
         mus.push(g.kernel.initial_mu(r2_max));
     }
     let mut stop = GncStop::MaxSteps;
+    // the weights at the current estimate and μ (the kernels keep the last solve's μ)
+    let mut weights = Vec::new();
     while steps <= params.max_steps {
         for (g, &mu) in groups.iter().zip(&mus) {
             g.kernel.set_mu(mu);
@@ -231,7 +233,7 @@ pub fn graduated_non_convexity(
         timings += report.timings;
         report.initial_error = initial_error;
         report.timings = timings;
-        let weights = weights_at(&values)?;
+        weights = weights_at(&values)?;
         let done =
             groups
                 .iter()
@@ -243,20 +245,16 @@ pub fn graduated_non_convexity(
                 });
         if done {
             stop = GncStop::Converged;
-            return Ok(GncResult {
-                values,
-                report,
-                weights,
-                steps,
-                inner_iterations: inner,
-                stop,
-            });
+            break;
         }
         for (g, mu) in groups.iter().zip(mus.iter_mut()) {
             *mu = g.kernel.next_mu(*mu, params.mu_step);
         }
     }
-    let weights = weights_at(&values)?;
+    if weights.is_empty() {
+        // no step ran (max_steps = 0): the weights of the start
+        weights = weights_at(&values)?;
+    }
     Ok(GncResult {
         values,
         report,

@@ -53,44 +53,48 @@ pub fn spanning_forest_preferring(
         seen[root] = true;
         roots.push(root);
         let mut queue = VecDeque::from([root]);
-        // other edges met from visited nodes: (parent, node, edge, forward)
-        let mut deferred: VecDeque<(usize, usize, usize, bool)> = VecDeque::new();
+        // other edges met from visited nodes, in the order they were met
+        let mut deferred: VecDeque<TreeStep> = VecDeque::new();
         loop {
             while let Some(parent) = queue.pop_front() {
                 for &(node, edge, forward) in &adjacency[parent] {
                     if seen[node] {
                         continue;
                     }
-                    if !preferred(edge) {
-                        deferred.push_back((parent, node, edge, forward));
-                        continue;
-                    }
-                    seen[node] = true;
-                    steps.push(TreeStep {
+                    let step = TreeStep {
                         node,
                         parent,
                         edge,
                         forward,
-                    });
-                    queue.push_back(node);
+                    };
+                    if preferred(edge) {
+                        visit(step, &mut seen, &mut steps, &mut queue);
+                    } else {
+                        deferred.push_back(step);
+                    }
                 }
             }
-            let Some((parent, node, edge, forward)) = deferred.pop_front() else {
+            let Some(step) = deferred.pop_front() else {
                 break;
             };
-            if !seen[node] {
-                seen[node] = true;
-                steps.push(TreeStep {
-                    node,
-                    parent,
-                    edge,
-                    forward,
-                });
-                queue.push_back(node);
+            if !seen[step.node] {
+                visit(step, &mut seen, &mut steps, &mut queue);
             }
         }
     }
     (roots, steps)
+}
+
+/// Reach `step.node`: mark it, record the step, and queue it for its own edges.
+fn visit(
+    step: TreeStep,
+    seen: &mut [bool],
+    steps: &mut Vec<TreeStep>,
+    queue: &mut VecDeque<usize>,
+) {
+    seen[step.node] = true;
+    steps.push(step);
+    queue.push_back(step.node);
 }
 
 #[cfg(test)]

@@ -2,9 +2,7 @@
 
 use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
-use flatsam::problem::{
-    build_problem, edge_factor, pose_graph_only, Init, Problem, ProblemOptions,
-};
+use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
 use flatsam_factors::Chart;
@@ -214,15 +212,10 @@ pub fn run(a: SolveArgs) -> CliResult {
         (s.values, s.report, None)
     };
     let solve_time = t1.elapsed();
-    let verdicts = problem.robust.as_ref().map(|_| {
-        verdicts(&problem, &doc.edges, &values, |e| {
-            edge_factor(e, a.chart, None)
-                .ok()?
-                .error(&values)
-                .ok()
-                .map(|x| 2.0 * x)
-        })
-    });
+    let verdicts = problem
+        .robust
+        .as_ref()
+        .map(|_| verdicts(&problem, &doc.edges, &values, a.chart));
     let t2 = Instant::now();
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &values)?;

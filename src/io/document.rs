@@ -36,6 +36,16 @@ pub struct Edge {
     pub line: usize,
 }
 
+impl Edge {
+    /// The dimension of its residual: 3 for a pose edge, 2 for a pose-point edge.
+    pub fn dim(&self) -> usize {
+        match self.kind {
+            EdgeKind::Pose { .. } => 3,
+            EdgeKind::Point { .. } => 2,
+        }
+    }
+}
+
 /// A graph file's contents. Pose and point ids share one id space, as in g2o.
 #[derive(Clone, Debug, Default)]
 pub struct GraphFile {

@@ -15,7 +15,7 @@
 use super::SlamError;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
-use crate::problem::{build_problem, edge_factor, Init, ProblemOptions};
+use crate::problem::{build_problem, Init, ProblemOptions};
 use crate::robust::{verdicts, Robustness};
 use crate::solve::{solve_problem, Method};
 use flatsam_factors::{Chart, Pose2, RobustKernel, Values};
@@ -78,14 +78,7 @@ pub(super) fn drop_outliers(
     let mut p = NonlinearParams::default();
     p.max_iterations = iterations;
     let solution = solve_problem(&problem, Method::LevenbergMarquardt, p, |_| {})?;
-    let verdicts = verdicts(&problem, &doc.edges, &solution.values, |e| {
-        Some(
-            2.0 * edge_factor(e, Chart::Log, None)
-                .ok()?
-                .error(&solution.values)
-                .ok()?,
-        )
-    });
+    let verdicts = verdicts(&problem, &doc.edges, &solution.values, Chart::Log);
     let mut drop = vec![false; graph.edges.len()];
     for (d, v) in problem.doubted.iter().zip(&verdicts) {
         let n = kept[d.edge];

@@ -21,8 +21,6 @@
 //! [`RobustKernel`] is a trait: a kernel of one's own is a type with a loss and a weight
 //! (`tests/custom_kernel.rs` adds one from outside the crate).
 
-use std::sync::Arc;
-
 pub mod gnc;
 pub mod max_mixture;
 
@@ -145,35 +143,6 @@ impl RobustKernel for Dcs {
             1.0
         } else {
             4.0 * phi * phi / ((phi + e2) * (phi + e2))
-        }
-    }
-}
-
-/// The built-in kernels by name, for choosing one from a command line or a configuration.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-pub enum KernelKind {
-    /// Huber: quadratic up to the width `k`, linear beyond.
-    Huber,
-    /// Cauchy (Lorentzian) with scale `k`.
-    Cauchy,
-    /// Tukey's biweight: zero weight beyond the width `c`.
-    Tukey,
-    /// Geman-McClure with scale `c`.
-    GemanMcclure,
-    /// Dynamic covariance scaling; the width is `Φ`.
-    Dcs,
-}
-
-impl KernelKind {
-    /// The kernel with width `w` (whitened units: standard deviations).
-    pub fn with_width(self, w: f64) -> Arc<dyn RobustKernel> {
-        match self {
-            KernelKind::Huber => Arc::new(Huber(w)),
-            KernelKind::Cauchy => Arc::new(Cauchy(w)),
-            KernelKind::Tukey => Arc::new(Tukey(w)),
-            KernelKind::GemanMcclure => Arc::new(GemanMcClure(w)),
-            KernelKind::Dcs => Arc::new(Dcs(w)),
         }
     }
 }

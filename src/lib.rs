@@ -36,6 +36,7 @@ pub mod map;
 pub mod online;
 pub mod problem;
 pub mod reference;
+pub mod render;
 pub mod robust;
 pub mod scan_odometry;
 pub mod slam;

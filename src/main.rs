@@ -44,6 +44,9 @@ enum Command {
     /// Map a laser log: keyframes, scan matching, loop closure, the window and its global graph;
     /// writes the keyframe graph, its trajectory, the closures and an occupancy grid.
     Slam(cli::slam::SlamArgs),
+    /// Draw one graph, or two side by side, as a PNG or SVG image (poses, sequential edges, loop
+    /// closures, landmarks, a scale bar).
+    Render(cli::render::RenderArgs),
     /// Train a vocabulary of scan descriptors (for loop closure by appearance) on laser logs.
     Vocabulary(cli::vocabulary::VocabularyArgs),
 }
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::ScanOdometry(a) => cli::scan_odometry::run(a),
         Command::Eval(a) => cli::eval::run(a),
         Command::Slam(a) => cli::slam::run_slam(a),
+        Command::Render(a) => cli::render::run(a),
         Command::Vocabulary(a) => cli::vocabulary::run(a),
     };
     match result {

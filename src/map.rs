@@ -178,7 +178,7 @@ impl OccupancyGrid {
     }
 
     /// The shade of each pixel, rows from the top (ROS map_server's trinary image).
-    fn shades(&self) -> Vec<u8> {
+    pub fn shades(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(self.width * self.height);
         for row in (0..self.height).rev() {
             for x in 0..self.width {

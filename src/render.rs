@@ -16,7 +16,7 @@ use crate::io::{EdgeKind, GraphFile};
 use crate::keys::{point_key, pose_key};
 use crate::map::OccupancyGrid;
 use crate::problem::{build_problem, ProblemError, ProblemOptions};
-use flatsam_factors::{Point2, Pose2};
+use flatsam_factors::{Point2, Pose2, Values};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -62,7 +62,12 @@ impl Picture<'_> {
             return Ok(Picture::of_graph(doc));
         }
         let problem = build_problem(doc, &ProblemOptions::default())?;
-        let values = &problem.values;
+        Ok(Picture::of_values(doc, &problem.values))
+    }
+
+    /// A graph's edges at `values` (keyed as [`build_problem`] keys them; ids without a value
+    /// are left out).
+    pub fn of_values(doc: &GraphFile, values: &Values) -> Picture<'static> {
         let poses = doc
             .pose_ids()
             .into_iter()
@@ -73,7 +78,7 @@ impl Picture<'_> {
             .into_iter()
             .filter_map(|id| values.get::<Point2>(point_key(id)).ok().map(|p| (id, *p)))
             .collect();
-        Ok(Picture::with_poses(doc, poses, points))
+        Picture::with_poses(doc, poses, points)
     }
 
     /// A graph's edges over poses and points given apart (a solution, or an initial estimate of
@@ -173,6 +178,8 @@ pub struct RenderParams {
     pub margin: f64,
     /// Poses are drawn as dots when there are at most this many, else as the trajectory only.
     pub max_pose_dots: usize,
+    /// Radius of a pose's dot (pixels).
+    pub pose_radius: u32,
 }
 
 impl Default for RenderParams {
@@ -181,6 +188,7 @@ impl Default for RenderParams {
             panel: (1000, 1000),
             margin: 0.04,
             max_pose_dots: 3000,
+            pose_radius: 2,
         }
     }
 }
@@ -364,7 +372,7 @@ fn draw_picture<DB: DrawingBackend>(
     }
     if picture.poses.len() <= params.max_pose_dots {
         for q in &path {
-            area.draw(&Circle::new(*q, 2, POSE.filled()))
+            area.draw(&Circle::new(*q, params.pose_radius, POSE.filled()))
                 .map_err(draw_err)?;
         }
     }

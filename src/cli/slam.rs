@@ -2,6 +2,7 @@
 
 use super::{print_json, stage_graph, CliResult};
 use flatsam::io::{read_laser_log, LogOptions, Outputs};
+use flatsam::render::{render, ImageFormat, Picture, RenderError, RenderParams};
 use flatsam::scan_odometry::MatcherKind;
 use flatsam::slam::{run, Progress, Slam, SlamParams, SlamReport};
 use flatsam_factors::loop_closure::Vocabulary;
@@ -17,7 +18,8 @@ pub struct SlamArgs {
     pub log: PathBuf,
     /// The keyframe graph (g2o). Beside it, with the same stem: `.stamps` (vertex stamps),
     /// `.traj` (`t x y θ`, a pose per scan), `.closures` (the loop closures), `.pgm` + `.yaml` (the
-    /// occupancy grid for ROS map_server) and `.png` (the grid as an image).
+    /// occupancy grid for ROS map_server), `.png` (the grid as an image) and `.view.png` (the
+    /// grid with the keyframes, their sequential edges and the loop closures drawn over it).
     #[arg(short, long)]
     pub output: PathBuf,
     /// The scan matcher: wlsm or icp.
@@ -65,6 +67,7 @@ struct Paths {
     pgm: PathBuf,
     yaml: PathBuf,
     png: PathBuf,
+    view: PathBuf,
 }
 
 impl Paths {
@@ -77,9 +80,10 @@ impl Paths {
             pgm: output.with_extension("pgm"),
             yaml: output.with_extension("yaml"),
             png: output.with_extension("png"),
+            view: output.with_extension("view.png"),
         }
     }
-    fn all(&self) -> [&PathBuf; 7] {
+    fn all(&self) -> [&PathBuf; 8] {
         [
             &self.graph,
             &self.stamps,
@@ -88,6 +92,7 @@ impl Paths {
             &self.pgm,
             &self.yaml,
             &self.png,
+            &self.view,
         ]
     }
 }
@@ -235,7 +240,29 @@ fn write_outputs(outputs: &mut Outputs, paths: &Paths, slam: &Slam) -> CliResult
     })?;
     let png = slam.map.to_png().map_err(|e| e.to_string())?;
     outputs.stage(&paths.png, |w| w.write_all(&png))?;
+    let view = map_view(&doc, g.values(), &slam.map).map_err(|e| e.to_string())?;
+    outputs.stage(&paths.view, |w| w.write_all(&view))?;
     Ok(())
+}
+
+/// The grid with the keyframe graph over it, a pixel per cell (at most 2,400 pixels a side).
+fn map_view(
+    doc: &flatsam::io::GraphFile,
+    values: &flatsam_factors::Values,
+    map: &flatsam::map::OccupancyGrid,
+) -> Result<Vec<u8>, RenderError> {
+    let mut picture = Picture::of_values(doc, values);
+    picture.grid = Some(map);
+    let (w, h) = map.size();
+    let shrink = (w.max(h) as f64 / 2400.0).max(1.0);
+    let side = |n: usize| ((n as f64 / shrink).round() as u32).max(64);
+    let params = RenderParams {
+        panel: (side(w), side(h)),
+        margin: 0.0,
+        pose_radius: 1,
+        ..RenderParams::default()
+    };
+    Ok(render(&[picture], &params, ImageFormat::Png)?.bytes)
 }
 
 fn print_text(r: &SlamReport, paths: &Paths) {
@@ -295,7 +322,7 @@ fn print_text(r: &SlamReport, paths: &Paths) {
         s.front_end, s.describe, s.window, s.loop_closure, s.global_wait, s.final_solve, s.map, s.total
     );
     println!(
-        "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png",
+        "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png .view.png",
         paths.graph.display()
     );
 }

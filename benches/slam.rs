@@ -124,8 +124,7 @@ fn main() {
         let raw = read_laser_log(&data.join(raw_file), &opts).expect("raw log");
         let corrected = read_laser_log(&data.join("corrected").join(corrected_file), &opts)
             .expect("corrected log");
-        let slam =
-            run(&raw, &params, appearance.then(|| voc.clone()), &mut |_| {}).expect("slam runs");
+        let slam = run(&raw, &params, appearance.then(|| voc.clone()), &|_| {}).expect("slam runs");
         let trajectory = Trajectory::new(slam.trajectory.clone());
         let reference = Reference::link(&raw, &corrected);
         let relations = if name == "aces" {

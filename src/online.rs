@@ -226,6 +226,28 @@ pub fn replay(
     problem: &Problem,
     opts: &OnlineOptions,
 ) -> Result<OnlineRun, OnlineError> {
+    replay_with(doc, problem, opts, &mut |_| {})
+}
+
+/// One pose of a replay done: what [`replay_with`] tells its caller after each update.
+pub struct ReplayStep<'a> {
+    /// Poses added so far.
+    pub done: usize,
+    /// Poses in all.
+    pub total: usize,
+    /// The id of the pose just added.
+    pub pose: u64,
+    /// The window after the update (its poses, landmarks and estimates).
+    pub window: &'a Window,
+}
+
+/// [`replay`], telling `step` after each pose's update.
+pub fn replay_with(
+    doc: &GraphFile,
+    problem: &Problem,
+    opts: &OnlineOptions,
+    step: &mut dyn FnMut(ReplayStep<'_>),
+) -> Result<OnlineRun, OnlineError> {
     if opts.window == 0 {
         return Err(OnlineError::EmptyWindow);
     }
@@ -295,6 +317,12 @@ pub fn replay(
             wall: t0.elapsed(),
             cpu: thread_cpu_time().saturating_sub(c0),
             iterations: u.iterations,
+        });
+        step(ReplayStep {
+            done: i + 1,
+            total: ids.len(),
+            pose: id,
+            window: &w,
         });
         since_global += 1;
         if opts.global_thread {

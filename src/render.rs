@@ -56,8 +56,8 @@ impl Picture<'_> {
     /// none (files of edges only), the initial estimate `solve` builds (a spanning tree over
     /// the sequential edges first).
     pub fn of_graph_or_initial(doc: &GraphFile) -> Result<Picture<'static>, ProblemError> {
-        let complete = doc.pose_ids().len() == doc.poses.len()
-            && doc.point_ids().len() == doc.points.len();
+        let complete =
+            doc.pose_ids().len() == doc.poses.len() && doc.point_ids().len() == doc.points.len();
         if complete {
             return Ok(Picture::of_graph(doc));
         }
@@ -142,7 +142,10 @@ impl Picture<'_> {
             let (w, h) = g.size();
             let o = g.origin();
             grow(o.x, o.y);
-            grow(o.x + w as f64 * g.resolution(), o.y + h as f64 * g.resolution());
+            grow(
+                o.x + w as f64 * g.resolution(),
+                o.y + h as f64 * g.resolution(),
+            );
         }
         b
     }
@@ -353,14 +356,32 @@ fn draw_picture<DB: DrawingBackend>(
         draw_grid(area, grid, &view)?;
     }
     // Landmarks underneath, closures and poses on top: the rarer, the more visible.
-    draw_edges(area, picture, &view, EdgeClass::Landmark, LANDMARK.mix(0.12))?;
+    draw_edges(
+        area,
+        picture,
+        &view,
+        EdgeClass::Landmark,
+        LANDMARK.mix(0.12),
+    )?;
     for p in picture.points.values() {
         let q = view.px(p.x, p.y);
         area.draw(&Cross::new(q, 3, LANDMARK.stroke_width(1)))
             .map_err(draw_err)?;
     }
-    draw_edges(area, picture, &view, EdgeClass::Sequential, SEQUENTIAL.mix(0.9))?;
-    draw_edges(area, picture, &view, EdgeClass::LoopClosure, CLOSURE.mix(0.45))?;
+    draw_edges(
+        area,
+        picture,
+        &view,
+        EdgeClass::Sequential,
+        SEQUENTIAL.mix(0.9),
+    )?;
+    draw_edges(
+        area,
+        picture,
+        &view,
+        EdgeClass::LoopClosure,
+        CLOSURE.mix(0.45),
+    )?;
     let path: Vec<(i32, i32)> = picture
         .poses
         .values()
@@ -421,8 +442,7 @@ fn draw_scale<DB: DrawingBackend>(
         vec![(u, v - 5), (u, v + 1)],
         vec![(u + pixels, v - 5), (u + pixels, v + 1)],
     ] {
-        area.draw(&PathElement::new(seg, style))
-            .map_err(draw_err)?;
+        area.draw(&PathElement::new(seg, style)).map_err(draw_err)?;
     }
     // Text needs a font only a vector image can name without shipping one.
     if !raster {

@@ -53,14 +53,29 @@ fn png_has_its_size_and_the_edges_where_the_poses_are() {
     assert_eq!((img.0, img.1), (200, 200));
     // Margin 8 px, scale 18.4 px/m: world (x, y) at (8 + 18.4 x, 8 + 18.4 (10 − y)).
     let (r, gr, b) = pixel(&img, 100, 192); // middle of the sequential edge 0 → 1
-    assert!(b > r + 50 && b > gr + 30, "sequential edge is blue: {r} {gr} {b}");
+    assert!(
+        b > r + 50 && b > gr + 30,
+        "sequential edge is blue: {r} {gr} {b}"
+    );
     let (r, gr, b) = pixel(&img, 8, 100); // middle of the closure 3 → 0
     assert!(r > gr + 50 && r > b + 50, "closure is red: {r} {gr} {b}");
-    assert_eq!(pixel(&img, 100, 100), (255, 255, 255), "the square's inside is empty");
+    assert_eq!(
+        pixel(&img, 100, 100),
+        (255, 255, 255),
+        "the square's inside is empty"
+    );
 
     // Two graphs side by side: twice as wide, the right panel the same as the left.
     let two = dir.join("two.png");
-    run(&["render", g, g, "-o", two.to_str().unwrap(), "--size", "200x200"]);
+    run(&[
+        "render",
+        g,
+        g,
+        "-o",
+        two.to_str().unwrap(),
+        "--size",
+        "200x200",
+    ]);
     let img2 = decode(&two);
     assert_eq!((img2.0, img2.1), (400, 200));
     for (u, v) in [(100, 192), (8, 100), (100, 100), (192, 8)] {
@@ -78,7 +93,12 @@ fn a_file_of_edges_is_drawn_at_its_initial_estimate() {
     std::fs::write(&without, square(false)).unwrap();
     let (a, b) = (dir.join("a.png"), dir.join("b.png"));
     run(&["render", with.to_str().unwrap(), "-o", a.to_str().unwrap()]);
-    run(&["render", without.to_str().unwrap(), "-o", b.to_str().unwrap()]);
+    run(&[
+        "render",
+        without.to_str().unwrap(),
+        "-o",
+        b.to_str().unwrap(),
+    ]);
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     std::fs::remove_dir_all(dir).unwrap();
 }

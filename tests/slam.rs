@@ -17,7 +17,7 @@ fn slam(log: &LaserLog) -> Slam {
         log,
         &SlamParams::default(),
         Some(builtin_vocabulary()),
-        &mut |_| {},
+        &|_| {},
     )
     .unwrap()
 }
@@ -258,9 +258,9 @@ fn outputs(stem: &Path) -> Vec<std::path::PathBuf> {
     [
         "g2o", "stamps", "traj", "closures", "pgm", "yaml", "png", "view.png",
     ]
-        .iter()
-        .map(|e| stem.with_extension(e))
-        .collect()
+    .iter()
+    .map(|e| stem.with_extension(e))
+    .collect()
 }
 
 /// The first `scans` laser records of the bundled Intel log (and the odometry between them), as a
@@ -350,10 +350,7 @@ fn slam_command_on_a_bundled_excerpt_against_the_corrected_log() {
     ))
     .read_info()
     .unwrap();
-    assert_eq!(
-        (view.info().width, view.info().height),
-        (size[0], size[1])
-    );
+    assert_eq!((view.info().width, view.info().height), (size[0], size[1]));
     // against the corrected log (a SLAM result of its own: good to a few centimetres at revisits),
     // where the sequential chain alone is off by metres
     let reference = laser("intel-corrected-head.log.gz");

@@ -123,3 +123,23 @@ pub fn print_json(report: &impl serde::Serialize) -> CliResult {
     println!("{}", serde_json::to_string(report)?);
     Ok(())
 }
+
+/// A progress indicator on stderr, or `None` when `quiet` or when stderr is not a terminal (so
+/// that piped and redirected output never holds one). `template` is indicatif's; a spinner when
+/// it has no `{bar}`.
+pub fn progress_bar(quiet: bool, template: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let style = indicatif::ProgressStyle::with_template(template)
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner());
+    let b = if template.contains("{bar") {
+        indicatif::ProgressBar::new(0)
+    } else {
+        indicatif::ProgressBar::new_spinner()
+    };
+    b.set_style(style);
+    b.enable_steady_tick(std::time::Duration::from_millis(120));
+    Some(b)
+}

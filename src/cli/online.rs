@@ -2,7 +2,7 @@
 
 use super::{print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::Outputs;
-use flatsam::online::{replay, OnlineOptions, OnlineReport};
+use flatsam::online::{replay_with, OnlineOptions, OnlineReport};
 use flatsam::problem::{build_problem, ProblemOptions};
 use flatsam::robust::RobustMethod;
 use flatsam_factors::Chart;
@@ -50,6 +50,9 @@ pub struct OnlineArgs {
     /// huber, cauchy, tukey, geman-mcclure; gnc and switchable need the whole graph at once).
     #[command(flatten)]
     pub robust: super::solve::RobustArgs,
+    /// No progress on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// What `online --json` prints.
@@ -93,7 +96,19 @@ pub fn run(a: OnlineArgs) -> CliResult {
     opts.iterations = a.window_iterations;
     opts.optimizer = a.optimizer;
     opts.chart = a.chart;
-    let run = replay(&doc, &problem, &opts)?;
+    let bar = super::progress_bar(
+        a.quiet,
+        "replay [{bar:40}] {pos}/{len} poses, {elapsed} (eta {eta})",
+    );
+    let run = replay_with(&doc, &problem, &opts, &mut |s| {
+        if let Some(b) = &bar {
+            b.set_length(s.total as u64);
+            b.set_position(s.done as u64);
+        }
+    })?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     let r = &run.report;
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &run.estimate)?;

@@ -29,7 +29,9 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let w: u32 = w.trim().parse().map_err(|_| bad())?;
     let h: u32 = h.trim().parse().map_err(|_| bad())?;
     if w < 16 || h < 16 || w > 16384 || h > 16384 {
-        return Err(format!("panel size {w}x{h}: each side must be 16 to 16384 pixels"));
+        return Err(format!(
+            "panel size {w}x{h}: each side must be 16 to 16384 pixels"
+        ));
     }
     Ok((w, h))
 }

@@ -3,7 +3,9 @@
 use super::{print_json, stage_graph, CliResult};
 use flatsam::eval::read_relations;
 use flatsam::io::{read_laser_log, LogOptions, Outputs};
-use flatsam::scan_odometry::{scan_odometry, MatcherKind, ScanOdometry, ScanOdometryParams};
+use flatsam::scan_odometry::{
+    scan_odometry_with, CountedMatcher, MatcherKind, ScanOdometry, ScanOdometryParams,
+};
 use flatsam_factors::odometry::{DiffDriveParams, KeyframeSelector};
 use flatsam_factors::scan_match::RangeBearingNoise;
 use std::path::PathBuf;
@@ -54,6 +56,9 @@ pub struct ScanOdometryArgs {
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// No progress on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// The wheels of a robot whose log records encoder counts instead of odometry poses (tinySLAM).
@@ -140,10 +145,24 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
             .flat_map(|r| [r.t1, r.t2])
             .collect();
     }
+    let bar = super::progress_bar(a.quiet, "{spinner} {msg} ({elapsed})");
+    if let Some(b) = &bar {
+        b.set_message(format!("reading {}", a.log.display()));
+    }
     let log = read_laser_log(&a.log, &LogOptions { lenient: a.lenient })?;
     let read_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let so = scan_odometry(&log, &params)?;
+    let on_match = |n: usize| {
+        if let Some(b) = &bar {
+            b.set_message(format!("scan matches made: {n}"));
+        }
+    };
+    let matcher = params.matcher.build();
+    let counted = CountedMatcher::new(matcher.as_ref(), &on_match);
+    let so = scan_odometry_with(&log, &params, &counted, params.matcher.name())?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     let process_seconds = t1.elapsed().as_secs_f64();
     let graph = so.pose_graph();
     let doc = graph.document(&a.output.display().to_string());

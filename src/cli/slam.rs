@@ -7,7 +7,6 @@ use flatsam::scan_odometry::MatcherKind;
 use flatsam::slam::{run, Progress, Slam, SlamParams, SlamReport};
 use flatsam_factors::loop_closure::Vocabulary;
 use flatsam_factors::odometry::KeyframeSelector;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -146,21 +145,25 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     params.front.wheels = a.wheels.params();
     params.robust = a.robust.robustness()?;
     let voc = vocabulary(&a)?;
+    let reading = super::progress_bar(a.quiet, "{spinner} reading {msg} ({elapsed})");
+    if let Some(b) = &reading {
+        b.set_message(a.log.display().to_string());
+    }
     let log = read_laser_log(&a.log, &LogOptions { lenient: a.lenient })?;
-    let bar = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(0);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{msg} [{bar:40}] {pos}/{len} keyframes, {elapsed} (eta {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
+    if let Some(b) = reading {
+        b.finish_and_clear();
+    }
+    let bar = super::progress_bar(
+        a.quiet,
+        "{msg} [{bar:40}] {pos}/{len} keyframes, {elapsed} (eta {eta})",
+    );
+    if let Some(b) = &bar {
         b.set_message("front end");
-        b
-    });
-    let mut progress = |p: Progress| {
+    }
+    let progress = |p: Progress| {
         let Some(b) = &bar else { return };
         match p {
+            Progress::Matched(n) => b.set_message(format!("front end ({n} matches)")),
             Progress::FrontEnd(n) => {
                 b.set_length(n as u64);
                 b.set_message("mapping");
@@ -172,7 +175,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
             Progress::Finishing => b.set_message("final solve and map"),
         }
     };
-    let slam = run(&log, &params, voc, &mut progress)?;
+    let slam = run(&log, &params, voc, &progress)?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }

@@ -29,6 +29,9 @@ pub struct VocabularyArgs {
     /// Skip malformed log records instead of failing.
     #[arg(long)]
     pub lenient: bool,
+    /// No progress on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// Run `flatsam vocabulary`.
@@ -43,7 +46,11 @@ pub fn run(a: VocabularyArgs) -> CliResult {
     }
     let params = KeypointParams::default();
     let mut descriptors: Vec<Vec<f32>> = Vec::new();
+    let bar = super::progress_bar(a.quiet, "{spinner} {msg} ({elapsed})");
     for path in &a.logs {
+        if let Some(b) = &bar {
+            b.set_message(format!("describing {}", path.display()));
+        }
         let log = read_laser_log(path, &LogOptions { lenient: a.lenient })?;
         let scans: Vec<_> = log.scans.iter().step_by(a.every).collect();
         let found: Vec<Vec<Vec<f32>>> = scans
@@ -57,19 +64,29 @@ pub fn run(a: VocabularyArgs) -> CliResult {
             .collect();
         let before = descriptors.len();
         descriptors.extend(found.into_iter().flatten());
-        eprintln!(
+        let line = format!(
             "{}: {} scans, {} descriptors",
             path.display(),
             scans.len(),
             descriptors.len() - before
         );
+        match &bar {
+            Some(b) => b.suspend(|| eprintln!("{line}")),
+            None => eprintln!("{line}"),
+        }
     }
     let vp = VocabularyParams {
         branching: a.branching,
         depth: a.depth,
         ..VocabularyParams::default()
     };
+    if let Some(b) = &bar {
+        b.set_message(format!("k-means over {} descriptors", descriptors.len()));
+    }
     let voc = Vocabulary::train(&descriptors, &vp).map_err(|e| CliError::input(e.to_string()))?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     eprintln!("{} words from {} descriptors", voc.len(), descriptors.len());
     outputs.stage(&a.output, |w| w.write_all(voc.to_text().as_bytes()))?;
     outputs.commit()?;

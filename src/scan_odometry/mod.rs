@@ -37,10 +37,12 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod calibration;
+mod counted;
 mod dense;
 mod matching;
 mod search;
 pub use calibration::OdometryCalibration;
+pub use counted::CountedMatcher;
 use matching::{
     consecutive_matches, extra_matches, fuse, prepare, robot_frame, step_with_covariance,
 };

@@ -33,7 +33,7 @@ use crate::keys::pose_key;
 use crate::map::{MapParams, OccupancyGrid};
 use crate::robust::Robustness;
 use crate::scan_odometry::{
-    scan_odometry_with, ScanOdometry, ScanOdometryError, ScanOdometryParams,
+    scan_odometry_with, CountedMatcher, ScanOdometry, ScanOdometryError, ScanOdometryParams,
 };
 use chain::Chain;
 use flatsam_factors::loop_closure::{LoopClosure, LoopClosureError, Vocabulary};
@@ -272,6 +272,8 @@ pub struct Slam {
 /// What the pipeline tells the caller as it goes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Progress {
+    /// The front end has made this many scan matches (told from its threads, in no order).
+    Matched(usize),
     /// The front end is done: this many keyframes.
     FrontEnd(usize),
     /// Keyframe `done` of `total` went through the back end.
@@ -298,17 +300,14 @@ pub fn run(
     log: &LaserLog,
     params: &SlamParams,
     vocabulary: Option<Arc<Vocabulary>>,
-    progress: &mut dyn FnMut(Progress),
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Slam, SlamError> {
     let t_start = Instant::now();
     let mut seconds = StageSeconds::default();
     let matcher = params.front.matcher.build();
-    let front = scan_odometry_with(
-        log,
-        &params.front,
-        matcher.as_ref(),
-        params.front.matcher.name(),
-    )?;
+    let on_match = |n| progress(Progress::Matched(n));
+    let counted = CountedMatcher::new(matcher.as_ref(), &on_match);
+    let front = scan_odometry_with(log, &params.front, &counted, params.front.matcher.name())?;
     seconds.front_end = t_start.elapsed().as_secs_f64();
     let n = front.keyframes.len();
     progress(Progress::FrontEnd(n));

@@ -29,6 +29,7 @@ pub use flatsam_factors::nalgebra;
 pub use flatsam_solvers as solvers;
 
 pub mod eval;
+pub mod export;
 pub mod io;
 pub mod keyframes;
 pub mod keys;

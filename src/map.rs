@@ -177,6 +177,28 @@ impl OccupancyGrid {
         (occ, free, self.log_odds.len() - occ - free)
     }
 
+    /// The grid as ROS's `nav_msgs/OccupancyGrid` holds it: rows from the origin (`+y` row by
+    /// row, `+x` along a row), the occupancy probability in percent, −1 for a cell no beam
+    /// reached.
+    pub fn occupancy_percent(&self) -> Vec<i8> {
+        self.log_odds
+            .iter()
+            .map(|&l| {
+                if l == 0.0 {
+                    -1
+                } else {
+                    let p = 1.0 / (1.0 + (-(l as f64)).exp());
+                    (100.0 * p).round() as i8
+                }
+            })
+            .collect()
+    }
+
+    /// The map's parameters.
+    pub fn params(&self) -> &MapParams {
+        &self.params
+    }
+
     /// The shade of each pixel, rows from the top (ROS map_server's trinary image).
     pub fn shades(&self) -> Vec<u8> {
         let mut out = Vec::with_capacity(self.width * self.height);

@@ -143,3 +143,75 @@ pub fn progress_bar(quiet: bool, template: &str) -> Option<indicatif::ProgressBa
     b.enable_steady_tick(std::time::Duration::from_millis(120));
     Some(b)
 }
+
+/// What writing a bag cost, for the reports.
+#[derive(serde::Serialize)]
+pub struct McapReport {
+    /// Messages per topic.
+    pub messages: std::collections::BTreeMap<String, u64>,
+    /// Size (bytes).
+    pub bytes: u64,
+    /// Time to encode it (s).
+    pub seconds: f64,
+}
+
+impl McapReport {
+    /// One line for the text reports.
+    pub fn describe(&self) -> String {
+        let n: u64 = self.messages.values().sum();
+        format!(
+            "{n} messages on {} topics, {:.1} MB, {:.2} s",
+            self.messages.len(),
+            self.bytes as f64 / 1e6,
+            self.seconds
+        )
+    }
+}
+
+/// Refuse a bag path that does not end in `.mcap` (a typo would otherwise overwrite, say, the
+/// graph).
+pub fn check_mcap_output(path: &Path) -> CliResult {
+    if path.extension().and_then(|e| e.to_str()) != Some("mcap") {
+        return Err(CliError::input(format!(
+            "{}: the bag's name must end in .mcap",
+            path.display()
+        )));
+    }
+    if !cfg!(feature = "mcap") {
+        return Err(CliError::input(
+            "this flatsam was built without the `mcap` feature: rebuild with --features mcap",
+        ));
+    }
+    Ok(())
+}
+
+/// Encode `scene` as a ROS 2 bag and stage it at `path`.
+#[cfg(feature = "mcap")]
+pub fn stage_mcap(
+    outputs: &mut Outputs,
+    path: &Path,
+    scene: &flatsam::export::Scene<'_>,
+) -> Result<McapReport, CliError> {
+    let t = std::time::Instant::now();
+    let (bytes, summary) = flatsam::export::mcap::to_mcap(scene)?;
+    let seconds = t.elapsed().as_secs_f64();
+    outputs.stage(path, |w| w.write_all(&bytes))?;
+    Ok(McapReport {
+        messages: summary.messages,
+        bytes: summary.bytes,
+        seconds,
+    })
+}
+
+/// Without the `mcap` feature: refused (as [`check_mcap_output`] refuses it before any work).
+#[cfg(not(feature = "mcap"))]
+pub fn stage_mcap(
+    _: &mut Outputs,
+    path: &Path,
+    _: &flatsam::export::Scene<'_>,
+) -> Result<McapReport, CliError> {
+    Err(CliError::input(format!(
+        "{}: this flatsam was built without the `mcap` feature",
+        path.display()
+    )))
+}

@@ -2,7 +2,9 @@
 
 use super::{print_json, stage_graph, CliResult};
 use flatsam::eval::read_relations;
+use flatsam::export::Scene;
 use flatsam::io::{read_laser_log, LogOptions, Outputs};
+use flatsam::map::MapParams;
 use flatsam::scan_odometry::{
     scan_odometry_with, CountedMatcher, MatcherKind, ScanOdometry, ScanOdometryParams,
 };
@@ -59,6 +61,10 @@ pub struct ScanOdometryArgs {
     /// No progress on stderr.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Also write the keyframes as a ROS 2 bag (MCAP: their scans, tf, the keyframe path, an
+    /// occupancy grid of them) for Foxglove and `ros2 bag`.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
 }
 
 /// The wheels of a robot whose log records encoder counts instead of odometry poses (tinySLAM).
@@ -103,6 +109,8 @@ struct Report {
     real_time_factor: Option<f64>,
     output: String,
     stamps: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mcap: Option<super::McapReport>,
 }
 
 #[derive(serde::Serialize)]
@@ -130,6 +138,10 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
     }
     outputs.output(&a.output)?;
     outputs.output(&stamps)?;
+    if let Some(p) = &a.mcap {
+        super::check_mcap_output(p)?;
+        outputs.output(p)?;
+    }
     let mut params = ScanOdometryParams {
         matcher: a.matcher,
         keyframes: KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?,
@@ -168,6 +180,13 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
     let doc = graph.document(&a.output.display().to_string());
     outputs.stage(&stamps, |w| w.write_all(graph.stamps_text().as_bytes()))?;
     stage_graph(&mut outputs, &a.output, &doc, graph.values())?;
+    let mcap = match &a.mcap {
+        Some(p) => {
+            let scene = Scene::of_scan_odometry(&log, &so, &graph, &MapParams::default());
+            Some(super::stage_mcap(&mut outputs, p, &scene)?)
+        }
+        None => None,
+    };
     outputs.commit()?;
     let total = t0.elapsed().as_secs_f64();
     let duration = log.duration();
@@ -193,11 +212,15 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
         real_time_factor: (!log.synthetic_stamps).then(|| duration / total),
         output: a.output.display().to_string(),
         stamps: stamps.display().to_string(),
+        mcap,
     };
     if a.json {
         return print_json(&report);
     }
     print_text(&report, &so, log.scans.len());
+    if let (Some(p), Some(m)) = (&a.mcap, &report.mcap) {
+        println!("wrote {} ({})", p.display(), m.describe());
+    }
     Ok(())
 }
 

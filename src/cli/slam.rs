@@ -49,6 +49,10 @@ pub struct SlamArgs {
     /// robust method over the whole graph, and drop those it finds wrong.
     #[command(flatten)]
     pub robust: super::solve::RobustArgs,
+    /// Also write the run as a ROS 2 bag (MCAP: scans, tf, trajectory, keyframes, map) for
+    /// Foxglove and `ros2 bag`.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -103,6 +107,8 @@ struct Report<'a> {
     #[serde(flatten)]
     report: &'a SlamReport,
     outputs: Vec<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mcap: Option<super::McapReport>,
 }
 
 fn vocabulary(a: &SlamArgs) -> CliResult<Option<Arc<Vocabulary>>> {
@@ -136,6 +142,10 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     let mut outputs = Outputs::new();
     outputs.input(&a.log);
     for p in paths.all() {
+        outputs.output(p)?;
+    }
+    if let Some(p) = &a.mcap {
+        super::check_mcap_output(p)?;
         outputs.output(p)?;
     }
     let mut params = SlamParams::default();
@@ -180,20 +190,34 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
         b.finish_and_clear();
     }
     write_outputs(&mut outputs, &paths, &slam)?;
+    let mcap = match &a.mcap {
+        Some(p) => Some(super::stage_mcap(
+            &mut outputs,
+            p,
+            &flatsam::export::Scene::of_slam(&log, &slam),
+        )?),
+        None => None,
+    };
     outputs.commit()?;
+    let mut written: Vec<String> = paths
+        .all()
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    written.extend(a.mcap.iter().map(|p| p.display().to_string()));
     let report = Report {
         log: log.source.clone(),
         report: &slam.report,
-        outputs: paths
-            .all()
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect(),
+        outputs: written,
+        mcap,
     };
     if a.json {
         return print_json(&report);
     }
     print_text(&slam.report, &paths);
+    if let (Some(p), Some(m)) = (&a.mcap, &report.mcap) {
+        println!("wrote       {} ({})", p.display(), m.describe());
+    }
     Ok(())
 }
 

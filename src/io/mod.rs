@@ -13,6 +13,8 @@ pub mod document;
 pub mod g2o;
 pub mod log;
 pub mod output;
+#[cfg(feature = "mcap")]
+pub mod ros2_msg;
 pub mod tables;
 
 pub use document::{Edge, EdgeKind, GraphFile};

@@ -1,0 +1,142 @@
+//! What a mapping run shows to other tools: a [`Scene`] (a pose per scan in the map and in the
+//! odometry frame, the keyframe graph with its edges by source, the occupancy grid), and its
+//! writers: ROS 2 MCAP for Foxglove and `ros2 bag` ([`mcap`], feature `mcap`), and Rerun
+//! recordings ([`rerun`], feature `rerun`).
+//!
+//! Frames follow ROS's REP 105: `map` (the SLAM estimate) → `odom` (the wheel odometry, which
+//! drifts) → `base_link` (the robot) → `laser` (the scanner, fixed on the robot). At each scan,
+//! `map → odom` is the correction `T_map←base · T_odom←base⁻¹`, so that chaining the two gives the
+//! estimated pose while `odom → base_link` stays the odometry as logged.
+
+#[cfg(feature = "mcap")]
+pub mod mcap;
+#[cfg(feature = "rerun")]
+pub mod rerun;
+
+use crate::io::LaserLog;
+use crate::keyframes::{EdgeSource, KeyframeGraph};
+use crate::map::{MapParams, OccupancyGrid};
+use crate::scan_odometry::ScanOdometry;
+use crate::slam::Slam;
+use flatsam_factors::Pose2;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+
+/// A scan at its estimated pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScenePose {
+    /// Index of the scan in the log.
+    pub scan: usize,
+    /// Its time (s).
+    pub stamp: f64,
+    /// The robot (`base_link`) in the map.
+    pub pose: Pose2,
+    /// The robot in the odometry frame, as the log's odometry has it.
+    pub odometry: Pose2,
+}
+
+impl ScenePose {
+    /// `map → odom`: the transform that carries the odometry onto the estimate.
+    pub fn map_to_odom(&self) -> Pose2 {
+        self.pose.compose(&self.odometry.inverse())
+    }
+}
+
+/// A mapping run as the outputs show it.
+#[derive(Clone, Debug)]
+pub struct Scene<'a> {
+    /// The log the run read (its scans and the laser's mounting).
+    pub log: &'a LaserLog,
+    /// Scans at their poses, in time order.
+    pub scans: Vec<ScenePose>,
+    /// Keyframes: stamp and final pose, in time order.
+    pub keyframes: Vec<(f64, Pose2)>,
+    /// Edges between keyframes (indices into `keyframes`), by what measured them.
+    pub edges: Vec<(usize, usize, EdgeSource)>,
+    /// The occupancy grid.
+    pub grid: Cow<'a, OccupancyGrid>,
+}
+
+impl<'a> Scene<'a> {
+    /// `slam`'s result: every scan from the first keyframe on, the final keyframe graph and map.
+    pub fn of_slam(log: &'a LaserLog, slam: &'a Slam) -> Scene<'a> {
+        let first = slam.front.keyframes.first().map_or(0, |k| k.scan);
+        let scans = slam
+            .trajectory
+            .iter()
+            .enumerate()
+            .map(|(k, (stamp, pose))| ScenePose {
+                scan: first + k,
+                stamp: *stamp,
+                pose: *pose,
+                odometry: slam.front.odometry[first + k],
+            })
+            .collect();
+        let (keyframes, edges) = graph_parts(&slam.graph);
+        Scene {
+            log,
+            scans,
+            keyframes,
+            edges,
+            grid: Cow::Borrowed(&slam.map),
+        }
+    }
+
+    /// `scan-odometry`'s result: the keyframes' scans at the chained poses, and a grid of them.
+    pub fn of_scan_odometry(
+        log: &'a LaserLog,
+        so: &ScanOdometry,
+        graph: &KeyframeGraph,
+        map: &MapParams,
+    ) -> Scene<'a> {
+        let (keyframes, edges) = graph_parts(graph);
+        let scans: Vec<ScenePose> = so
+            .keyframes
+            .iter()
+            .zip(&keyframes)
+            .map(|(kf, (_, pose))| ScenePose {
+                scan: kf.scan,
+                stamp: kf.stamp,
+                pose: *pose,
+                odometry: kf.odometry,
+            })
+            .collect();
+        let grid = OccupancyGrid::build(
+            scans.iter().map(|s| {
+                let scan = &log.scans[s.scan];
+                (s.pose.compose(&scan.laser_offset), &scan.scan)
+            }),
+            map,
+        );
+        Scene {
+            log,
+            scans,
+            keyframes,
+            edges,
+            grid: Cow::Owned(grid),
+        }
+    }
+}
+
+type GraphParts = (Vec<(f64, Pose2)>, Vec<(usize, usize, EdgeSource)>);
+
+/// The keyframes' stamps and poses, and the edges by keyframe index.
+fn graph_parts(g: &KeyframeGraph) -> GraphParts {
+    let index: BTreeMap<_, usize> = g
+        .keyframes
+        .iter()
+        .enumerate()
+        .map(|(k, (key, _))| (*key, k))
+        .collect();
+    let keyframes = g
+        .keyframes
+        .iter()
+        .filter_map(|(key, t)| g.values.get::<Pose2>(*key).ok().map(|p| (*t, *p)))
+        .collect();
+    let edges = g
+        .edges
+        .iter()
+        .filter_map(|e| Some((*index.get(&e.i)?, *index.get(&e.j)?, e.source)))
+        .collect();
+    (keyframes, edges)
+}

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod info;
 pub mod log_info;
 pub mod online;
+pub mod recording;
 pub mod render;
 pub mod scan_odometry;
 pub mod slam;

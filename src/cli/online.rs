@@ -4,6 +4,7 @@ use super::{print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::Outputs;
 use flatsam::online::{replay_with, OnlineOptions, OnlineReport};
 use flatsam::problem::{build_problem, ProblemOptions};
+use flatsam::render::Picture;
 use flatsam::robust::RobustMethod;
 use flatsam_factors::Chart;
 use flatsam_solvers::WindowOptimizer;
@@ -53,6 +54,8 @@ pub struct OnlineArgs {
     /// No progress on stderr.
     #[arg(short, long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub rerun: super::recording::RerunArgs,
 }
 
 /// What `online --json` prints.
@@ -72,6 +75,7 @@ pub fn run(a: OnlineArgs) -> CliResult {
     for o in [&a.output, &a.latencies].into_iter().flatten() {
         outputs.output(o)?;
     }
+    let recording = a.rerun.open("flatsam online", &mut outputs)?;
     let doc = read(&a.input, a.skip_unknown)?;
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
@@ -100,18 +104,30 @@ pub fn run(a: OnlineArgs) -> CliResult {
         a.quiet,
         "replay [{bar:40}] {pos}/{len} poses, {elapsed} (eta {eta})",
     );
+    let mut logged: CliResult = Ok(());
     let run = replay_with(&doc, &problem, &opts, &mut |s| {
         if let Some(b) = &bar {
             b.set_length(s.total as u64);
             b.set_position(s.done as u64);
         }
+        if let (Some(r), Ok(())) = (&recording, &logged) {
+            logged = r.window(s.window, s.done);
+        }
     })?;
+    logged?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
     let r = &run.report;
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &run.estimate)?;
+    }
+    if let Some(r) = recording {
+        r.picture(
+            &Picture::of_values(&doc, &run.estimate),
+            doc.pose_ids().len() as i64,
+        )?;
+        r.finish(&mut outputs)?;
     }
     if let Some(path) = &a.latencies {
         outputs.stage(path, |w| {

@@ -65,6 +65,8 @@ pub struct ScanOdometryArgs {
     /// occupancy grid of them) for Foxglove and `ros2 bag`.
     #[arg(long, value_name = "OUT.mcap")]
     pub mcap: Option<PathBuf>,
+    #[command(flatten)]
+    pub rerun: super::recording::RerunArgs,
 }
 
 /// The wheels of a robot whose log records encoder counts instead of odometry poses (tinySLAM).
@@ -142,6 +144,7 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
         super::check_mcap_output(p)?;
         outputs.output(p)?;
     }
+    let recording = a.rerun.open("flatsam scan-odometry", &mut outputs)?;
     let mut params = ScanOdometryParams {
         matcher: a.matcher,
         keyframes: KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?,
@@ -180,13 +183,16 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
     let doc = graph.document(&a.output.display().to_string());
     outputs.stage(&stamps, |w| w.write_all(graph.stamps_text().as_bytes()))?;
     stage_graph(&mut outputs, &a.output, &doc, graph.values())?;
-    let mcap = match &a.mcap {
-        Some(p) => {
-            let scene = Scene::of_scan_odometry(&log, &so, &graph, &MapParams::default());
-            Some(super::stage_mcap(&mut outputs, p, &scene)?)
-        }
-        None => None,
+    let scene = (a.mcap.is_some() || recording.is_some())
+        .then(|| Scene::of_scan_odometry(&log, &so, &graph, &MapParams::default()));
+    let mcap = match (&a.mcap, &scene) {
+        (Some(p), Some(scene)) => Some(super::stage_mcap(&mut outputs, p, scene)?),
+        _ => None,
     };
+    if let (Some(r), Some(scene)) = (recording, &scene) {
+        r.scene(scene, &[])?;
+        r.finish(&mut outputs)?;
+    }
     outputs.commit()?;
     let total = t0.elapsed().as_secs_f64();
     let duration = log.duration();

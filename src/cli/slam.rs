@@ -1,8 +1,10 @@
 //! `flatsam slam`: a raw laser log into a map.
 
 use super::{print_json, stage_graph, CliResult};
+use flatsam::export::Scene;
+use flatsam::io::LaserLog;
 use flatsam::io::{read_laser_log, LogOptions, Outputs};
-use flatsam::render::{render, ImageFormat, Picture, RenderError, RenderParams};
+use flatsam::render::{render, ImageFormat, RenderError, RenderParams};
 use flatsam::scan_odometry::MatcherKind;
 use flatsam::slam::{run, Progress, Slam, SlamParams, SlamReport};
 use flatsam_factors::loop_closure::Vocabulary;
@@ -53,6 +55,8 @@ pub struct SlamArgs {
     /// Foxglove and `ros2 bag`.
     #[arg(long, value_name = "OUT.mcap")]
     pub mcap: Option<PathBuf>,
+    #[command(flatten)]
+    pub rerun: super::recording::RerunArgs,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -154,6 +158,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
     params.robust = a.robust.robustness()?;
+    let recording = a.rerun.open("flatsam slam", &mut outputs)?;
     let voc = vocabulary(&a)?;
     let reading = super::progress_bar(a.quiet, "{spinner} reading {msg} ({elapsed})");
     if let Some(b) = &reading {
@@ -189,15 +194,19 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    write_outputs(&mut outputs, &paths, &slam)?;
+    write_outputs(&mut outputs, &paths, &log, &slam)?;
     let mcap = match &a.mcap {
         Some(p) => Some(super::stage_mcap(
             &mut outputs,
             p,
-            &flatsam::export::Scene::of_slam(&log, &slam),
+            &Scene::of_slam(&log, &slam),
         )?),
         None => None,
     };
+    if let Some(r) = recording {
+        r.scene(&Scene::of_slam(&log, &slam), &slam.final_solve.errors)?;
+        r.finish(&mut outputs)?;
+    }
     outputs.commit()?;
     let mut written: Vec<String> = paths
         .all()
@@ -221,7 +230,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     Ok(())
 }
 
-fn write_outputs(outputs: &mut Outputs, paths: &Paths, slam: &Slam) -> CliResult {
+fn write_outputs(outputs: &mut Outputs, paths: &Paths, log: &LaserLog, slam: &Slam) -> CliResult {
     let g = &slam.graph;
     let doc = g.document(&paths.graph.display().to_string());
     stage_graph(outputs, &paths.graph, &doc, g.values())?;
@@ -267,20 +276,14 @@ fn write_outputs(outputs: &mut Outputs, paths: &Paths, slam: &Slam) -> CliResult
     })?;
     let png = slam.map.to_png().map_err(|e| e.to_string())?;
     outputs.stage(&paths.png, |w| w.write_all(&png))?;
-    let view = map_view(&doc, g.values(), &slam.map).map_err(|e| e.to_string())?;
+    let view = map_view(&Scene::of_slam(log, slam)).map_err(|e| e.to_string())?;
     outputs.stage(&paths.view, |w| w.write_all(&view))?;
     Ok(())
 }
 
 /// The grid with the keyframe graph over it, a pixel per cell (at most 2,400 pixels a side).
-fn map_view(
-    doc: &flatsam::io::GraphFile,
-    values: &flatsam_factors::Values,
-    map: &flatsam::map::OccupancyGrid,
-) -> Result<Vec<u8>, RenderError> {
-    let mut picture = Picture::of_values(doc, values);
-    picture.grid = Some(map);
-    let (w, h) = map.size();
+fn map_view(scene: &Scene<'_>) -> Result<Vec<u8>, RenderError> {
+    let (w, h) = scene.grid.size();
     let shrink = (w.max(h) as f64 / 2400.0).max(1.0);
     let side = |n: usize| ((n as f64 / shrink).round() as u32).max(64);
     let params = RenderParams {
@@ -289,7 +292,7 @@ fn map_view(
         pose_radius: 1,
         ..RenderParams::default()
     };
-    Ok(render(&[picture], &params, ImageFormat::Png)?.bytes)
+    Ok(render(&[scene.picture()], &params, ImageFormat::Png)?.bytes)
 }
 
 fn print_text(r: &SlamReport, paths: &Paths) {

@@ -3,6 +3,7 @@
 use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
+use flatsam::render::Picture;
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
 use flatsam_factors::Chart;
@@ -25,6 +26,8 @@ pub struct SolveArgs {
     pub optimizer: Method,
     #[command(flatten)]
     pub robust: RobustArgs,
+    #[command(flatten)]
+    pub rerun: super::recording::RerunArgs,
     #[arg(long, default_value_t = 100)]
     pub max_iterations: usize,
     /// Stop when an iteration lowers the error by less than this fraction.
@@ -163,6 +166,7 @@ pub fn run(a: SolveArgs) -> CliResult {
         }
         outputs.output(o)?;
     }
+    let recording = a.rerun.open("flatsam solve", &mut outputs)?;
     let doc = read(&a.input, a.skip_unknown)?;
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
@@ -217,10 +221,16 @@ pub fn run(a: SolveArgs) -> CliResult {
         .as_ref()
         .map(|_| verdicts(&problem, &doc.edges, &values, a.chart));
     let t2 = Instant::now();
+    if let Some(r) = recording {
+        r.picture(&Picture::of_values(&doc, &problem.values), 0)?;
+        r.picture(&Picture::of_values(&doc, &values), report.iterations as i64)?;
+        r.errors(&report.errors)?;
+        r.finish(&mut outputs)?;
+    }
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &values)?;
-        outputs.commit()?;
     }
+    outputs.commit()?;
     let write_time = t2.elapsed();
     let report = Report {
         input: a.input.display().to_string(),

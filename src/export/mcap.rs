@@ -71,11 +71,7 @@ pub fn write_mcap<W: Write + Seek>(scene: &Scene<'_>, w: W) -> Result<McapSummar
     };
     let mut bag = Bag::new(w)?;
     let offset = scene.log.scans[scene.scans[0].scan].laser_offset;
-    bag.put(
-        "/tf_static",
-        first,
-        &tf(&[(BASE, LASER, offset)], first),
-    )?;
+    bag.put("/tf_static", first, &tf(&[(BASE, LASER, offset)], first))?;
     for s in &scene.scans {
         let logged = &scene.log.scans[s.scan];
         bag.put("/scan", s.stamp, &laser_scan(&logged.scan, s.stamp))?;
@@ -111,7 +107,12 @@ impl<W: Write + Seek> Bag<W> {
         })
     }
 
-    fn put<M: RosMessage>(&mut self, topic: &'static str, stamp: f64, m: &M) -> Result<(), McapError> {
+    fn put<M: RosMessage>(
+        &mut self,
+        topic: &'static str,
+        stamp: f64,
+        m: &M,
+    ) -> Result<(), McapError> {
         let channel = match self.channels.get(topic) {
             Some(c) => *c,
             None => {
@@ -193,7 +194,10 @@ fn tf(transforms: &[(&str, &str, Pose2)], stamp: f64) -> msg::TfMessage {
 /// other layout), its ranges as they were read.
 fn laser_scan(scan: &flatsam_factors::LaserScan, stamp: f64) -> msg::LaserScan {
     let a = scan.angles();
-    let (min, max) = (a.first().copied().unwrap_or(0.0), a.last().copied().unwrap_or(0.0));
+    let (min, max) = (
+        a.first().copied().unwrap_or(0.0),
+        a.last().copied().unwrap_or(0.0),
+    );
     let increment = if a.len() > 1 {
         (max - min) / (a.len() - 1) as f64
     } else {

@@ -16,6 +16,7 @@ pub mod rerun;
 use crate::io::LaserLog;
 use crate::keyframes::{EdgeSource, KeyframeGraph};
 use crate::map::{MapParams, OccupancyGrid};
+use crate::render::{EdgeClass, Picture};
 use crate::scan_odometry::ScanOdometry;
 use crate::slam::Slam;
 use flatsam_factors::Pose2;
@@ -114,6 +115,33 @@ impl<'a> Scene<'a> {
             keyframes,
             edges,
             grid: Cow::Owned(grid),
+        }
+    }
+}
+
+impl Scene<'_> {
+    /// The keyframe graph over the grid, for [`crate::render`]: loop closures as closures, the
+    /// odometry and the scan matches between keyframes close in sequence as sequential edges.
+    pub fn picture(&self) -> Picture<'_> {
+        let poses = (0u64..)
+            .zip(self.keyframes.iter().map(|(_, p)| *p))
+            .collect();
+        let edges = self
+            .edges
+            .iter()
+            .map(|&(i, j, source)| {
+                let class = match source {
+                    EdgeSource::LoopClosure => EdgeClass::LoopClosure,
+                    EdgeSource::Odometry | EdgeSource::ScanMatch => EdgeClass::Sequential,
+                };
+                (i as u64, j as u64, class)
+            })
+            .collect();
+        Picture {
+            poses,
+            points: BTreeMap::new(),
+            edges,
+            grid: Some(&self.grid),
         }
     }
 }

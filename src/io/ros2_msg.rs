@@ -256,8 +256,7 @@ mod definitions {
     pub const PATH: &str = "std_msgs/Header header\ngeometry_msgs/PoseStamped[] poses\n";
     pub const MAP_META_DATA: &str = "builtin_interfaces/Time map_load_time\nfloat32 resolution\n\
         uint32 width\nuint32 height\ngeometry_msgs/Pose origin\n";
-    pub const OCCUPANCY_GRID: &str =
-        "std_msgs/Header header\nMapMetaData info\nint8[] data\n";
+    pub const OCCUPANCY_GRID: &str = "std_msgs/Header header\nMapMetaData info\nint8[] data\n";
 }
 
 /// A message type flatsam writes: its schema name and full `ros2msg` definition.

@@ -3,8 +3,8 @@ flatsam's), decode every message from the schemas the file carries, and check wh
 would rely on: the types per topic, stamps in order, header stamps equal to log times, the tf
 tree map -> odom -> base_link -> laser, unit quaternions, the path and grid shapes.
 
-    benches/mcap/setup.sh                      # once
-    benches/mcap/.venv/bin/python benches/mcap/check.py BAG.mcap [--json]
+    benches/outputs/setup.sh                      # once
+    benches/outputs/.venv/bin/python benches/outputs/check_mcap.py BAG.mcap [--json]
 """
 import json
 import math

@@ -30,23 +30,45 @@ fn every_command_records_to_a_file() {
     let out = |n: &str| dir.join(n).display().to_string();
     let runs: [(Vec<String>, &str, u64); 4] = [
         (
-            vec!["slam".into(), log.display().to_string(), "-o".into(), out("slam.g2o")],
+            vec![
+                "slam".into(),
+                log.display().to_string(),
+                "-o".into(),
+                out("slam.g2o"),
+            ],
             "slam.rrd",
             50_000,
         ),
         (
-            vec!["scan-odometry".into(), log.display().to_string(), "-o".into(), out("so.g2o")],
+            vec![
+                "scan-odometry".into(),
+                log.display().to_string(),
+                "-o".into(),
+                out("so.g2o"),
+            ],
             "so.rrd",
             20_000,
         ),
-        (vec!["solve".into(), ring.display().to_string()], "solve.rrd", 5_000),
-        (vec!["online".into(), ring.display().to_string()], "online.rrd", 20_000),
+        (
+            vec!["solve".into(), ring.display().to_string()],
+            "solve.rrd",
+            5_000,
+        ),
+        (
+            vec!["online".into(), ring.display().to_string()],
+            "online.rrd",
+            20_000,
+        ),
     ];
     for (mut args, rrd, min) in runs {
         args.extend(["--rerun".into(), out(rrd), "-q".into()]);
         let a: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = flatsam(&a);
-        assert!(o.status.success(), "{a:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{a:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         assert_recording(&dir.join(rrd), min);
     }
     no_leftovers(&dir);
@@ -59,19 +81,34 @@ fn a_failed_command_leaves_no_recording_and_bad_names_are_refused() {
     let rrd = dir.join("out.rrd");
     let bad = dir.join("bad.g2o");
     std::fs::write(&bad, "EDGE_SE2 0 1 1 0 0 1 0 0 1 0\n").unwrap(); // 10 of 11 fields
-    let o = flatsam(&["solve", bad.to_str().unwrap(), "--rerun", rrd.to_str().unwrap()]);
+    let o = flatsam(&[
+        "solve",
+        bad.to_str().unwrap(),
+        "--rerun",
+        rrd.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(!rrd.exists());
     no_leftovers(&dir);
     let txt = dir.join("out.txt");
     let ring = data("ring.g2o");
-    let o = flatsam(&["solve", ring.to_str().unwrap(), "--rerun", txt.to_str().unwrap()]);
+    let o = flatsam(&[
+        "solve",
+        ring.to_str().unwrap(),
+        "--rerun",
+        txt.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(!txt.exists());
     // Recording over the input is refused, and the input kept.
     let copy = dir.join("ring.rrd");
     std::fs::copy(&ring, &copy).unwrap();
-    let o = flatsam(&["solve", copy.to_str().unwrap(), "--rerun", copy.to_str().unwrap()]);
+    let o = flatsam(&[
+        "solve",
+        copy.to_str().unwrap(),
+        "--rerun",
+        copy.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(std::fs::read(&copy).unwrap(), std::fs::read(&ring).unwrap());
     std::fs::remove_dir_all(dir).unwrap();

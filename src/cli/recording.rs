@@ -59,8 +59,8 @@ impl Recording {
     pub fn window(&self, _: &flatsam_solvers::window::Window, _: usize) -> CliResult {
         match self.never {}
     }
-    /// Flush, and stage the file with the other outputs.
-    pub fn finish(self, _: &mut Outputs) -> CliResult {
+    /// Flush, and stage the file with the other outputs; the file's size.
+    pub fn finish(self, _: &mut Outputs) -> CliResult<Option<u64>> {
         match self.never {}
     }
 }
@@ -121,17 +121,37 @@ impl Recording {
     pub fn window(&self, window: &flatsam_solvers::window::Window, done: usize) -> CliResult {
         Ok(flatsam::export::rerun::log_window(&self.rec, window, done)?)
     }
-    /// Flush, and stage the file with the other outputs.
-    pub fn finish(self, outputs: &mut Outputs) -> CliResult {
+    /// Flush, and stage the file with the other outputs; the file's size.
+    pub fn finish(self, outputs: &mut Outputs) -> CliResult<Option<u64>> {
         flatsam::export::rerun::finish(&self.rec)?;
         drop(self.rec);
-        if let Some((path, temp)) = self.file {
-            let bytes = std::fs::read(&temp).map_err(|source| flatsam::io::IoError::Io {
-                path: temp.to_path_buf(),
-                source,
-            })?;
-            outputs.stage(&path, |w| w.write_all(&bytes))?;
+        let Some((path, temp)) = self.file else {
+            return Ok(None);
+        };
+        let bytes = std::fs::read(&temp).map_err(|source| flatsam::io::IoError::Io {
+            path: temp.to_path_buf(),
+            source,
+        })?;
+        outputs.stage(&path, |w| w.write_all(&bytes))?;
+        Ok(Some(bytes.len() as u64))
+    }
+}
+
+/// What recording cost, for the reports.
+#[derive(serde::Serialize)]
+pub struct RecordingReport {
+    /// The file's size (bytes), when recorded to a file.
+    pub bytes: Option<u64>,
+    /// Time to log and write it (s).
+    pub seconds: f64,
+}
+
+impl RecordingReport {
+    /// One line for the text reports.
+    pub fn describe(&self) -> String {
+        match self.bytes {
+            Some(b) => format!("{:.1} MB, {:.2} s", b as f64 / 1e6, self.seconds),
+            None => format!("streamed in {:.2} s", self.seconds),
         }
-        Ok(())
     }
 }

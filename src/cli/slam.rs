@@ -113,6 +113,8 @@ struct Report<'a> {
     outputs: Vec<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     mcap: Option<super::McapReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rerun: Option<super::recording::RecordingReport>,
 }
 
 fn vocabulary(a: &SlamArgs) -> CliResult<Option<Arc<Vocabulary>>> {
@@ -203,10 +205,16 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
         )?),
         None => None,
     };
-    if let Some(r) = recording {
-        r.scene(&Scene::of_slam(&log, &slam), &slam.final_solve.errors)?;
-        r.finish(&mut outputs)?;
-    }
+    let rerun = match recording {
+        Some(r) => {
+            let t = std::time::Instant::now();
+            r.scene(&Scene::of_slam(&log, &slam), &slam.final_solve.errors)?;
+            let bytes = r.finish(&mut outputs)?;
+            let seconds = t.elapsed().as_secs_f64();
+            Some(super::recording::RecordingReport { bytes, seconds })
+        }
+        None => None,
+    };
     outputs.commit()?;
     let mut written: Vec<String> = paths
         .all()
@@ -219,6 +227,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
         report: &slam.report,
         outputs: written,
         mcap,
+        rerun,
     };
     if a.json {
         return print_json(&report);
@@ -226,6 +235,9 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     print_text(&slam.report, &paths);
     if let (Some(p), Some(m)) = (&a.mcap, &report.mcap) {
         println!("wrote       {} ({})", p.display(), m.describe());
+    }
+    if let (Some(p), Some(r)) = (&a.rerun.rerun, &report.rerun) {
+        println!("recorded    {p} ({})", r.describe());
     }
     Ok(())
 }

@@ -19,7 +19,11 @@ def check(path, scans=None):
     reader = ex.RrdReader(path)
     recordings = reader.recordings()
     rows, timelines, static = {}, {}, {}
-    for c in reader.store().stream().to_chunks():
+    try:
+        stream = reader.store().stream()
+    except RuntimeError:  # a viewer's --save file has no footer: read it whole
+        stream = reader.stream()
+    for c in stream.to_chunks():
         e = str(c.entity_path)
         rows[e] = rows.get(e, 0) + c.num_rows
         timelines.setdefault(e, set()).update(c.timeline_names)

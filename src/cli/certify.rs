@@ -22,6 +22,9 @@ pub struct CertifyArgs {
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// No progress on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// What `certify --json` prints.
@@ -62,7 +65,14 @@ pub fn run(a: CertifyArgs) -> CliResult {
     };
     let mut params = CertifyParams::default();
     params.relative_gap_tolerance = a.gap_tol;
+    let bar = super::progress_bar(a.quiet, "{spinner} certifying {msg} ({elapsed})");
+    if let Some(b) = &bar {
+        b.set_message(format!("{} poses", g.len()));
+    }
     let c = verify(&g, &candidate, &params)?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     let elapsed = t0.elapsed();
     if a.json {
         return print_json(&Report {

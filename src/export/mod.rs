@@ -1,7 +1,7 @@
 //! What a mapping run shows to other tools: a [`Scene`] (a pose per scan in the map and in the
 //! odometry frame, the keyframe graph with its edges by source, the occupancy grid), and its
-//! writers: ROS 2 MCAP for Foxglove and `ros2 bag` ([`mcap`], feature `mcap`), and Rerun
-//! recordings ([`rerun`], feature `rerun`).
+//! writers: ROS 2 MCAP for Foxglove and `ros2 bag` (module `mcap`, feature `mcap`), and Rerun
+//! recordings (module `rerun`, feature `rerun`).
 //!
 //! Frames follow ROS's REP 105: `map` (the SLAM estimate) → `odom` (the wheel odometry, which
 //! drifts) → `base_link` (the robot) → `laser` (the scanner, fixed on the robot). At each scan,

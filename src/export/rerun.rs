@@ -164,7 +164,13 @@ pub fn log_scene(
 fn log_grid(rec: &RecordingStream, scene: &Scene<'_>) -> Result<(), RerunError> {
     let g = &scene.grid;
     let (w, h) = g.size();
-    let cells: Vec<u8> = g.occupancy_percent().into_iter().map(|v| v as u8).collect();
+    // ROS's values (−1 unknown as 255), in image order: rows from the top, the lower-left
+    // corner at the grid's origin.
+    let ros = g.occupancy_percent();
+    let cells: Vec<u8> = (0..h)
+        .rev()
+        .flat_map(|row| ros[row * w..(row + 1) * w].iter().map(|v| *v as u8))
+        .collect();
     let format = rerun::components::ImageFormat::from_color_model(
         [w as u32, h as u32],
         rerun::ColorModel::L,

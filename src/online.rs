@@ -417,10 +417,15 @@ fn edge_factor(
     problem: &Problem,
 ) -> Result<Box<dyn Factor>, OnlineError> {
     let e = &doc.edges[ei];
+    // The problem's doubted edges, in edge order.
+    let doubted = problem
+        .doubted
+        .binary_search_by_key(&ei, |d| d.edge)
+        .is_ok();
     let kernel = problem
         .robust
         .as_ref()
-        .filter(|r| r.doubts(e))
+        .filter(|_| doubted)
         .and_then(|r| r.kernel(e.dim()));
     crate::problem::edge_factor(e, chart, kernel).map_err(|source| OnlineError::Edge {
         file: doc.name.clone(),

@@ -8,9 +8,9 @@
 //!   component with a `FIX` vertex is anchored by it; any other component has its first pose (its
 //!   smallest id) held fixed, and the problem's notes say so.
 
-use crate::io::{Edge, EdgeKind, GraphFile};
+use crate::io::{Edge, EdgeKind, GraphFile, PoseOrder};
 use crate::keys::{point_key, pose_key};
-use crate::robust::{is_loop, Doubted, RobustMethod, Robustness};
+use crate::robust::{Doubted, RobustMethod, Robustness};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
@@ -405,17 +405,18 @@ fn add_edge_factors(
         line,
         source,
     };
+    let order = PoseOrder::of(doc);
     let mut prepared = opts.robust.clone();
     if let Some(r) = &mut prepared {
         let mut counts = [0usize; 2];
-        for e in doc.edges.iter().filter(|e| r.doubts(e)) {
+        for e in doc.edges.iter().filter(|e| r.doubts(e, &order)) {
             counts[crate::robust::slot(e.dim())] += 1;
         }
         r.prepare(counts);
     }
     let mut doubted = Vec::new();
     for (n, e) in doc.edges.iter().enumerate() {
-        let robust = prepared.as_ref().filter(|r| r.doubts(e));
+        let robust = prepared.as_ref().filter(|r| r.doubts(e, &order));
         let Some(r) = robust else {
             graph.add_boxed(edge_factor(e, opts.chart, None).map_err(|s| edge_err(e.line, s))?);
             continue;
@@ -504,7 +505,7 @@ fn spanning_tree(doc: &GraphFile, pose_ids: &BTreeSet<u64>, values: &mut Values)
         if let EdgeKind::Pose { measured: z, .. } = &e.kind {
             pairs.push((index[&e.from], index[&e.to]));
             measured.push(*z);
-            sequential.push(!is_loop(e));
+            sequential.push(index[&e.from].abs_diff(index[&e.to]) == 1);
         }
     }
     let (roots, steps) = spanning_forest_preferring(ids.len(), &pairs, |e| sequential[e]);

@@ -12,7 +12,7 @@
 //! grown by a margin, is `u = u₀ + s (x − x₀)`, `v = v₀ + s (y₁ − y)` with the one scale
 //! `s = min(w / (x₁ − x₀), h / (y₁ − y₀))` and `(u₀, v₀)` centring the box.
 
-use crate::io::{EdgeKind, GraphFile};
+use crate::io::{EdgeKind, GraphFile, PoseOrder};
 use crate::keys::{point_key, pose_key};
 use crate::map::OccupancyGrid;
 use crate::problem::{build_problem, ProblemError, ProblemOptions};
@@ -89,24 +89,17 @@ impl Picture<'_> {
         points: BTreeMap<u64, Point2>,
     ) -> Picture<'static> {
         // Consecutive in the poses' id order, so that landmark ids interleaved among pose ids
-        // (as in files that number both in one sequence) do not make odometry look like closures.
-        let rank: BTreeMap<u64, usize> = doc
-            .pose_ids()
-            .into_iter()
-            .enumerate()
-            .map(|(i, id)| (id, i))
-            .collect();
-        let consecutive = |a: u64, b: u64| match (rank.get(&a), rank.get(&b)) {
-            (Some(i), Some(j)) => i.abs_diff(*j) == 1,
-            _ => false,
-        };
+        // do not make odometry look like closures.
+        let order = PoseOrder::of(doc);
         let edges = doc
             .edges
             .iter()
             .map(|e| {
                 let class = match e.kind {
                     EdgeKind::Point { .. } => EdgeClass::Landmark,
-                    EdgeKind::Pose { .. } if consecutive(e.from, e.to) => EdgeClass::Sequential,
+                    EdgeKind::Pose { .. } if order.consecutive(e.from, e.to) => {
+                        EdgeClass::Sequential
+                    }
                     EdgeKind::Pose { .. } => EdgeClass::LoopClosure,
                 };
                 (e.from, e.to, class)

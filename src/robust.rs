@@ -41,7 +41,7 @@
 //! chosen; GNC with Geman-McClure and the M-estimators: χ² above the threshold `c̄²` (their
 //! weights never reach 0: the estimate decides).
 
-use crate::io::{Edge, EdgeKind};
+use crate::io::{Edge, PoseOrder};
 use crate::problem::{edge_factor, Problem};
 use flatsam_factors::{
     Cauchy, Chart, Dcs, GemanMcClure, GncKernel, GncLoss, Huber, Key, MaxMixture, RobustKernel,
@@ -115,8 +115,8 @@ impl RobustMethod {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum RobustOn {
-    /// Pose edges between poses whose ids are not consecutive; sequential edges and landmark
-    /// observations are trusted.
+    /// Pose edges between poses that are not consecutive in id order ([`PoseOrder`]);
+    /// sequential edges and landmark observations are trusted.
     #[default]
     Loops,
     /// Every edge.
@@ -126,11 +126,6 @@ pub enum RobustOn {
 /// Where the per-dimension state of an edge of dimension `dim` is kept: 0 for 2, 1 for 3.
 pub(crate) fn slot(dim: usize) -> usize {
     usize::from(dim == 3)
-}
-
-/// Whether `e` is a loop: a pose edge between non-consecutive ids.
-pub fn is_loop(e: &Edge) -> bool {
-    matches!(e.kind, EdgeKind::Pose { .. }) && e.from.abs_diff(e.to) != 1
 }
 
 /// The doubted edges and the method (see the module docs).
@@ -230,11 +225,11 @@ impl Robustness {
             (None, m) => m.default_width(),
         }
     }
-    /// Whether edge `e` is doubted.
-    pub fn doubts(&self, e: &Edge) -> bool {
+    /// Whether edge `e` of a graph whose poses stand in `order` is doubted.
+    pub fn doubts(&self, e: &Edge, order: &PoseOrder) -> bool {
         match self.on {
             RobustOn::All => true,
-            RobustOn::Loops => is_loop(e),
+            RobustOn::Loops => order.is_loop(e),
         }
     }
     /// The kernel of a doubted edge of dimension `dim` (2 or 3), `None` for switchable.

@@ -293,3 +293,28 @@ fn the_window_takes_the_kernel_methods() {
     let (code, written) = replay(&["--robust", "gnc"]);
     assert_eq!((code, written), (Some(2), None));
 }
+
+/// Files that number landmarks among the poses (pose 0, landmark 1, pose 2, …): the odometry
+/// between poses 0 and 2 is sequential, so `loops` doubts the closure alone, and the tree
+/// starts from the odometry.
+#[test]
+fn landmark_ids_among_the_poses_do_not_make_odometry_a_loop() {
+    let info = "100 0 0 100 0 100";
+    let mut text = String::new();
+    // Poses 0, 2, 4, 6 on a 10 m square; landmark 1 seen from pose 0 and pose 6; a closure 6 → 0.
+    for (a, b) in [(0, 2), (2, 4), (4, 6), (6, 0)] {
+        text += &format!("EDGE_SE2 {a} {b} 10 0 1.5707963267948966 {info}\n");
+    }
+    text += "EDGE_SE2_XY 0 1 5 5 100 0 100\nEDGE_SE2_XY 6 1 5 5 100 0 100\n";
+    let d = doc(&text);
+    let r = Robustness::new(RobustMethod::Dcs, RobustOn::Loops, None).unwrap();
+    let (values, error, v) = solve(&d, Some(r));
+    assert_eq!(v.len(), 1, "only the closure 6 → 0 is doubted");
+    assert_eq!((v[0].from, v[0].to), (6, 0));
+    assert!(
+        !v[0].outlier && error < 1e-9,
+        "the consistent square: error {error}"
+    );
+    let p4 = values.get::<Pose2>(flatsam::keys::pose_key(4)).unwrap();
+    assert!((p4.x() - 10.0).abs() < 1e-6 && (p4.y() - 10.0).abs() < 1e-6);
+}

@@ -46,6 +46,33 @@ impl Edge {
     }
 }
 
+/// Where each pose id stands in id order. An edge between poses next to each other in it is
+/// sequential (odometry, a scan match in sequence); every other pose edge is a loop. Landmark ids
+/// interleaved with the poses' (files that number both in one sequence) do not break the chain.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct PoseOrder {
+    rank: BTreeMap<u64, usize>,
+}
+
+impl PoseOrder {
+    /// The order of `doc`'s pose ids.
+    pub fn of(doc: &GraphFile) -> Self {
+        let rank = doc.pose_ids().into_iter().zip(0..).collect();
+        PoseOrder { rank }
+    }
+    /// Whether `a` and `b` are poses next to each other in id order.
+    pub fn consecutive(&self, a: u64, b: u64) -> bool {
+        match (self.rank.get(&a), self.rank.get(&b)) {
+            (Some(i), Some(j)) => i.abs_diff(*j) == 1,
+            _ => false,
+        }
+    }
+    /// Whether `e` is a loop: a pose edge between poses that are not consecutive.
+    pub fn is_loop(&self, e: &Edge) -> bool {
+        matches!(e.kind, EdgeKind::Pose { .. }) && !self.consecutive(e.from, e.to)
+    }
+}
+
 /// A graph file's contents. Pose and point ids share one id space, as in g2o.
 #[derive(Clone, Debug, Default)]
 pub struct GraphFile {

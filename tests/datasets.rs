@@ -5,6 +5,7 @@ use common::{data, gtsam_error, temp_dir};
 use flatsam::io::{parse_graph, read_graph, write_atomically, write_g2o, write_toro, ReadOptions};
 use flatsam::prelude::*;
 use flatsam::solve::optimize;
+use flatsam_solvers::{GaussNewton, GaussNewtonParams, Optimizer};
 
 fn solve(name: &str, method: Method) -> (GraphFile, Problem, Values, SolveReport) {
     let doc = read_graph(&data(name), &ReadOptions::default()).unwrap();
@@ -68,13 +69,22 @@ fn mit_no_worse_than_gtsam_lm() {
         r.final_error
     );
     // Gauss-Newton on MIT: GTSAM throws ("indeterminate linear system"). From the file's
-    // vertices flatsam's first step raises the error and it stops with the start; from LM's
-    // solution it refines that minimum within LM's stopping tolerance (relative decrease 1e-5)
-    // and no further: the system there is well posed.
+    // vertices the first full step raises the error (3.5e9 to more); a monotone Gauss-Newton
+    // stops there with the start, the default one walks on through it and reaches LM's minimum.
+    // From LM's solution it refines that minimum within LM's stopping tolerance (relative
+    // decrease 1e-5) and no further: the system there is well posed.
     let (_, problem, lm_values, lm) = solve("MIT.g2o", Method::LevenbergMarquardt);
     let (_, _, _, gn) = solve("MIT.g2o", Method::GaussNewton);
-    assert_eq!(gn.stop_reason, StopReason::ErrorIncreased);
-    assert_eq!(gn.final_error, gn.initial_error);
+    assert!(gn.stop_reason.converged(), "{}", gn.stop_reason);
+    assert_rel(gn.final_error, gtsam, 1e-6, "MIT GN, walking uphill");
+    assert!(gn.errors[1] > gn.errors[0], "the first step goes uphill");
+    let mut monotone = GaussNewtonParams::default();
+    monotone.max_uphill = 0;
+    monotone.common.fixed = problem.fixed.clone();
+    let mut o = GaussNewton::new(&problem.graph, problem.values.clone(), monotone).unwrap();
+    let m = o.optimize().unwrap();
+    assert_eq!(m.stop_reason, StopReason::ErrorIncreased);
+    assert_eq!(m.final_error, m.initial_error);
     let (_, gn) = flatsam::solve::optimize_graph(
         &problem.graph,
         &lm_values,

@@ -1,7 +1,12 @@
 //! Gauss-Newton: `δ = −H⁻¹ g` at every linearisation.
 //!
-//! Fast near the solution, unprotected far from it. A step that raises the error is not taken: the
-//! optimizer keeps the previous estimate and stops with [`StopReason::ErrorIncreased`].
+//! Fast near the solution, unprotected far from it. Far from it, a full step can raise the error
+//! and still lead somewhere better (the linearisation at the new point is a better model than the
+//! one the step came from), so the iteration walks on through up to
+//! [`GaussNewtonParams::max_uphill`] steps in a row that raise the error, keeping the best
+//! estimate seen. If none of them gets below it (or a step's error is not finite), the best
+//! estimate is restored and the optimizer stops with [`StopReason::ErrorIncreased`]; whatever
+//! stops it, it returns the best estimate it saw. `max_uphill = 0` is the monotone method.
 //! Levenberg-Marquardt never sees a singular system (its damping keeps `H + λI` positive
 //! definite); Gauss-Newton and dogleg probe the first factorisation and report a singular `H` in
 //! [`crate::SolveReport::rank_deficient`].
@@ -11,16 +16,32 @@ use crate::{IterationRecord, LinearSystem, NonlinearParams, Optimizer, SolverErr
 use flatsam_factors::{FactorGraph, Values};
 
 /// Parameters of [`GaussNewton`].
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 #[non_exhaustive]
 pub struct GaussNewtonParams {
     /// Iteration limits, stopping rule, ordering and fixed variables, shared by the optimizers.
     pub common: NonlinearParams,
+    /// Steps in a row that may raise the error before the best estimate is restored (see the
+    /// module docs).
+    pub max_uphill: usize,
+}
+
+impl Default for GaussNewtonParams {
+    fn default() -> Self {
+        GaussNewtonParams {
+            common: NonlinearParams::default(),
+            max_uphill: 3,
+        }
+    }
 }
 
 /// The Gauss-Newton optimizer over a factor graph (see the module docs).
 pub struct GaussNewton<'g> {
     engine: Engine<'g>,
+    max_uphill: usize,
+    /// The best estimate and its error while the iteration walks uphill, and the steps taken.
+    best: Option<(Values, f64)>,
+    uphill: usize,
 }
 
 impl<'g> GaussNewton<'g> {
@@ -42,6 +63,9 @@ impl<'g> GaussNewton<'g> {
     ) -> Result<Self, SolverError> {
         Ok(GaussNewton {
             engine: Engine::new(graph, initial, params.common, previous)?,
+            max_uphill: params.max_uphill,
+            best: None,
+            uphill: 0,
         })
     }
     /// The current estimate, consuming the optimizer.
@@ -68,9 +92,23 @@ impl Optimizer for GaussNewton<'_> {
         // the model's decrease for the Gauss-Newton step: −gᵀδ − ½ δᵀHδ = −½ gᵀδ
         let predicted = -0.5 * dot(e.system.gradient(), &delta);
         let mut model = None;
-        let stop = if !new.is_finite() || new > old * (1.0 + 1e-10) {
+        let best_error = self.best.as_ref().map_or(old, |b| b.1);
+        let stop = if !new.is_finite() {
             e.error = old;
             Some(StopReason::ErrorIncreased)
+        } else if new > old * (1.0 + 1e-10) {
+            if self.uphill < self.max_uphill {
+                // walk on, remembering where the walk started
+                if self.best.is_none() {
+                    self.best = Some((e.values.clone(), old));
+                }
+                self.uphill += 1;
+                e.accept(new);
+                None
+            } else {
+                e.error = old;
+                Some(StopReason::ErrorIncreased)
+            }
         } else if new > old {
             // no progress within round-off: keep the estimate; the convergence test stops
             e.error = old;
@@ -80,7 +118,21 @@ impl Optimizer for GaussNewton<'_> {
             model = Some((predicted, 0.0));
             None
         };
-        let stop = e.finish_iteration(old, stop, model);
+        if new < best_error {
+            // below the best: the walk paid off
+            self.best = None;
+            self.uphill = 0;
+        }
+        let walking = self.best.is_some();
+        // while walking uphill the decrease says nothing about convergence
+        let stop = e.finish_iteration_if(old, stop, !walking, model);
+        if let (Some(_), Some((values, error))) = (stop, self.best.take()) {
+            e.values = values;
+            e.error = error;
+            if let Some(last) = e.errors.last_mut() {
+                *last = error;
+            }
+        }
         Ok(IterationRecord {
             iteration: e.iterations,
             error: e.error,

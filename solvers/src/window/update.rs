@@ -35,8 +35,10 @@ impl Window {
         let ((values, system), (iterations, initial_error, error, stop, timings)) =
             match self.params.optimizer {
                 WindowOptimizer::GaussNewton => {
+                    // monotone: an update has a few iterations and no room to walk uphill
                     let p = GaussNewtonParams {
                         common: self.params.common.clone(),
+                        max_uphill: 0,
                     };
                     let mut o = GaussNewton::with_system(&graph, init, p, self.system.take())?;
                     let r = run(&mut o)?;

@@ -5,7 +5,6 @@ use flatsam::eval::{
     evaluate, read_relations, read_stamps, read_trajectory, trajectory_from_graph, ErrorStats,
     Trajectory,
 };
-use flatsam::io::{read_laser_log, LogOptions};
 use flatsam::reference::{
     closure_scores, ClosureCheck, ClosureScores, PairErrors, Reference, SpanErrors,
 };
@@ -36,6 +35,9 @@ pub struct EvalArgs {
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// No progress on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// Run `flatsam eval`.
@@ -127,9 +129,8 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
     let (Some(rp), Some(lp)) = (&a.reference, &a.log) else {
         return Ok(None);
     };
-    let opts = LogOptions { lenient: true };
-    let raw = read_laser_log(lp, &opts)?;
-    let corrected = read_laser_log(rp, &opts)?;
+    let raw = super::read_log(lp, true, a.quiet)?;
+    let corrected = super::read_log(rp, true, a.quiet)?;
     let reference = Reference::link(&raw, &corrected);
     if reference.samples.is_empty() {
         return Err(CliError::input(format!(

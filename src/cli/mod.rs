@@ -125,6 +125,19 @@ pub fn print_json(report: &impl serde::Serialize) -> CliResult {
     Ok(())
 }
 
+/// Read a laser log, with a spinner on a terminal unless `quiet`.
+pub fn read_log(path: &Path, lenient: bool, quiet: bool) -> Result<flatsam::io::LaserLog, IoError> {
+    let spinner = progress_bar(quiet, "{spinner} reading {msg} ({elapsed})");
+    if let Some(b) = &spinner {
+        b.set_message(path.display().to_string());
+    }
+    let log = flatsam::io::read_laser_log(path, &flatsam::io::LogOptions { lenient });
+    if let Some(b) = spinner {
+        b.finish_and_clear();
+    }
+    log
+}
+
 /// A progress indicator on stderr, or `None` when `quiet` or when stderr is not a terminal (so
 /// that piped and redirected output never holds one). `template` is indicatif's; a spinner when
 /// it has no `{bar}`.

@@ -43,16 +43,8 @@ impl Recording {
              (cargo build --release --features rerun)",
         ))
     }
-    /// Log a mapping run.
-    pub fn scene(&self, _: &flatsam::export::Scene<'_>, _: &[f64]) -> CliResult {
-        match self.never {}
-    }
     /// Log a graph at an iteration.
     pub fn picture(&self, _: &flatsam::render::Picture<'_>, _: i64) -> CliResult {
-        match self.never {}
-    }
-    /// Log the errors per iteration.
-    pub fn errors(&self, _: &[f64]) -> CliResult {
         match self.never {}
     }
     /// Log the window's contents.
@@ -61,6 +53,26 @@ impl Recording {
     }
     /// Flush, and stage the file with the other outputs; the file's size.
     pub fn finish(self, _: &mut Outputs) -> CliResult<Option<u64>> {
+        match self.never {}
+    }
+    /// Log a solve, flush and stage it.
+    pub fn record_solve(
+        self,
+        _: &flatsam::io::GraphFile,
+        _: &flatsam_factors::Values,
+        _: &flatsam_factors::Values,
+        _: &flatsam_solvers::SolveReport,
+        _: &mut Outputs,
+    ) -> CliResult<Option<u64>> {
+        match self.never {}
+    }
+    /// Log a mapping run, flush and stage it; what it cost.
+    pub fn record_scene(
+        self,
+        _: &flatsam::export::Scene<'_>,
+        _: &[f64],
+        _: &mut Outputs,
+    ) -> CliResult<RecordingReport> {
         match self.never {}
     }
 }
@@ -104,7 +116,7 @@ impl Recording {
         }
     }
     /// Log a mapping run.
-    pub fn scene(&self, scene: &flatsam::export::Scene<'_>, errors: &[f64]) -> CliResult {
+    fn scene(&self, scene: &flatsam::export::Scene<'_>, errors: &[f64]) -> CliResult {
         Ok(flatsam::export::rerun::log_scene(&self.rec, scene, errors)?)
     }
     /// Log a graph at an iteration.
@@ -114,12 +126,43 @@ impl Recording {
         )?)
     }
     /// Log the errors per iteration.
-    pub fn errors(&self, errors: &[f64]) -> CliResult {
+    fn errors(&self, errors: &[f64]) -> CliResult {
         Ok(flatsam::export::rerun::log_errors(&self.rec, errors)?)
     }
     /// Log the window's contents.
     pub fn window(&self, window: &flatsam_solvers::window::Window, done: usize) -> CliResult {
         Ok(flatsam::export::rerun::log_window(&self.rec, window, done)?)
+    }
+    /// Log a solve (the graph at its start and at its end, the error per iteration), flush
+    /// and stage it.
+    pub fn record_solve(
+        self,
+        doc: &flatsam::io::GraphFile,
+        initial: &flatsam_factors::Values,
+        solution: &flatsam_factors::Values,
+        report: &flatsam_solvers::SolveReport,
+        outputs: &mut Outputs,
+    ) -> CliResult<Option<u64>> {
+        use flatsam::render::Picture;
+        self.picture(&Picture::of_values(doc, initial), 0)?;
+        self.picture(&Picture::of_values(doc, solution), report.iterations as i64)?;
+        self.errors(&report.errors)?;
+        self.finish(outputs)
+    }
+    /// Log a mapping run, flush and stage it; what it cost.
+    pub fn record_scene(
+        self,
+        scene: &flatsam::export::Scene<'_>,
+        errors: &[f64],
+        outputs: &mut Outputs,
+    ) -> CliResult<RecordingReport> {
+        let t = std::time::Instant::now();
+        self.scene(scene, errors)?;
+        let bytes = self.finish(outputs)?;
+        Ok(RecordingReport {
+            bytes,
+            seconds: t.elapsed().as_secs_f64(),
+        })
     }
     /// Flush, and stage the file with the other outputs; the file's size.
     pub fn finish(self, outputs: &mut Outputs) -> CliResult<Option<u64>> {

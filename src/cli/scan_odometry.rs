@@ -3,7 +3,7 @@
 use super::{print_json, stage_graph, CliResult};
 use flatsam::eval::read_relations;
 use flatsam::export::Scene;
-use flatsam::io::{read_laser_log, LogOptions, Outputs};
+use flatsam::io::Outputs;
 use flatsam::map::MapParams;
 use flatsam::scan_odometry::{
     scan_odometry_with, CountedMatcher, MatcherKind, ScanOdometry, ScanOdometryParams,
@@ -126,6 +126,46 @@ struct Seconds {
     mean_match_ms: f64,
 }
 
+fn front_params(a: &ScanOdometryArgs) -> CliResult<ScanOdometryParams> {
+    let mut params = ScanOdometryParams {
+        matcher: a.matcher,
+        keyframes: KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?,
+        sensor_noise: RangeBearingNoise::try_new(a.sigma_range, a.sigma_bearing_deg.to_radians())?,
+        max_disagreement: a.max_disagreement,
+        extra_neighbors: a.extra_neighbors,
+        ..ScanOdometryParams::default()
+    };
+    params.wheels = a.wheels.params();
+    if let Some(rel) = &a.keyframes_at {
+        params.forced_stamps = read_relations(rel)?
+            .iter()
+            .flat_map(|r| [r.t1, r.t2])
+            .collect();
+    }
+    Ok(params)
+}
+
+/// Scan odometry, counting its matches on a terminal unless `quiet`.
+fn match_with_progress(
+    log: &flatsam::io::LaserLog,
+    params: &ScanOdometryParams,
+    quiet: bool,
+) -> CliResult<ScanOdometry> {
+    let bar = super::progress_bar(quiet, "{spinner} {msg} ({elapsed})");
+    let on_match = |n: usize| {
+        if let Some(b) = &bar {
+            b.set_message(format!("scan matches made: {n}"));
+        }
+    };
+    let matcher = params.matcher.build();
+    let counted = CountedMatcher::new(matcher.as_ref(), &on_match);
+    let so = scan_odometry_with(log, params, &counted, params.matcher.name())?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    Ok(so)
+}
+
 /// Run `flatsam scan-odometry`.
 pub fn run(a: ScanOdometryArgs) -> CliResult {
     let t0 = Instant::now();
@@ -145,39 +185,11 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
         outputs.output(p)?;
     }
     let recording = a.rerun.open("flatsam scan-odometry", &mut outputs)?;
-    let mut params = ScanOdometryParams {
-        matcher: a.matcher,
-        keyframes: KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?,
-        sensor_noise: RangeBearingNoise::try_new(a.sigma_range, a.sigma_bearing_deg.to_radians())?,
-        max_disagreement: a.max_disagreement,
-        extra_neighbors: a.extra_neighbors,
-        ..ScanOdometryParams::default()
-    };
-    params.wheels = a.wheels.params();
-    if let Some(rel) = &a.keyframes_at {
-        params.forced_stamps = read_relations(rel)?
-            .iter()
-            .flat_map(|r| [r.t1, r.t2])
-            .collect();
-    }
-    let bar = super::progress_bar(a.quiet, "{spinner} {msg} ({elapsed})");
-    if let Some(b) = &bar {
-        b.set_message(format!("reading {}", a.log.display()));
-    }
-    let log = read_laser_log(&a.log, &LogOptions { lenient: a.lenient })?;
+    let params = front_params(&a)?;
+    let log = super::read_log(&a.log, a.lenient, a.quiet)?;
     let read_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let on_match = |n: usize| {
-        if let Some(b) = &bar {
-            b.set_message(format!("scan matches made: {n}"));
-        }
-    };
-    let matcher = params.matcher.build();
-    let counted = CountedMatcher::new(matcher.as_ref(), &on_match);
-    let so = scan_odometry_with(&log, &params, &counted, params.matcher.name())?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    let so = match_with_progress(&log, &params, a.quiet)?;
     let process_seconds = t1.elapsed().as_secs_f64();
     let graph = so.pose_graph();
     let doc = graph.document(&a.output.display().to_string());
@@ -190,8 +202,7 @@ pub fn run(a: ScanOdometryArgs) -> CliResult {
         _ => None,
     };
     if let (Some(r), Some(scene)) = (recording, &scene) {
-        r.scene(scene, &[])?;
-        r.finish(&mut outputs)?;
+        r.record_scene(scene, &[], &mut outputs)?;
     }
     outputs.commit()?;
     let total = t0.elapsed().as_secs_f64();

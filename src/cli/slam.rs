@@ -3,7 +3,7 @@
 use super::{print_json, stage_graph, CliResult};
 use flatsam::export::Scene;
 use flatsam::io::LaserLog;
-use flatsam::io::{read_laser_log, LogOptions, Outputs};
+use flatsam::io::Outputs;
 use flatsam::render::{render, ImageFormat, RenderError, RenderParams};
 use flatsam::scan_odometry::MatcherKind;
 use flatsam::slam::{run, Progress, Slam, SlamParams, SlamReport};
@@ -137,41 +137,25 @@ fn vocabulary(a: &SlamArgs) -> CliResult<Option<Arc<Vocabulary>>> {
     Ok(Some(voc))
 }
 
-/// Run `flatsam slam`.
-pub fn run_slam(a: SlamArgs) -> CliResult {
-    let paths = Paths::of(&a.output);
-    if a.output.as_os_str() == "-" {
-        return Err(super::CliError::input(
-            "slam writes several files beside its output: give a file name, not -",
-        ));
-    }
-    let mut outputs = Outputs::new();
-    outputs.input(&a.log);
-    for p in paths.all() {
-        outputs.output(p)?;
-    }
-    if let Some(p) = &a.mcap {
-        super::check_mcap_output(p)?;
-        outputs.output(p)?;
-    }
+fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
     let mut params = SlamParams::default();
     params.front.matcher = a.matcher;
     params.front.keyframes = KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?;
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
     params.robust = a.robust.robustness()?;
-    let recording = a.rerun.open("flatsam slam", &mut outputs)?;
-    let voc = vocabulary(&a)?;
-    let reading = super::progress_bar(a.quiet, "{spinner} reading {msg} ({elapsed})");
-    if let Some(b) = &reading {
-        b.set_message(a.log.display().to_string());
-    }
-    let log = read_laser_log(&a.log, &LogOptions { lenient: a.lenient })?;
-    if let Some(b) = reading {
-        b.finish_and_clear();
-    }
+    Ok(params)
+}
+
+/// The pipeline, with its progress on a terminal unless `quiet`.
+fn map_with_progress(
+    log: &LaserLog,
+    params: &SlamParams,
+    voc: Option<Arc<Vocabulary>>,
+    quiet: bool,
+) -> CliResult<Slam> {
     let bar = super::progress_bar(
-        a.quiet,
+        quiet,
         "{msg} [{bar:40}] {pos}/{len} keyframes, {elapsed} (eta {eta})",
     );
     if let Some(b) = &bar {
@@ -192,10 +176,35 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
             Progress::Finishing => b.set_message("final solve and map"),
         }
     };
-    let slam = run(&log, &params, voc, &progress)?;
+    let slam = run(log, params, voc, &progress)?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
+    Ok(slam)
+}
+
+/// Run `flatsam slam`.
+pub fn run_slam(a: SlamArgs) -> CliResult {
+    let paths = Paths::of(&a.output);
+    if a.output.as_os_str() == "-" {
+        return Err(super::CliError::input(
+            "slam writes several files beside its output: give a file name, not -",
+        ));
+    }
+    let mut outputs = Outputs::new();
+    outputs.input(&a.log);
+    for p in paths.all() {
+        outputs.output(p)?;
+    }
+    if let Some(p) = &a.mcap {
+        super::check_mcap_output(p)?;
+        outputs.output(p)?;
+    }
+    let params = slam_params(&a)?;
+    let recording = a.rerun.open("flatsam slam", &mut outputs)?;
+    let voc = vocabulary(&a)?;
+    let log = super::read_log(&a.log, a.lenient, a.quiet)?;
+    let slam = map_with_progress(&log, &params, voc, a.quiet)?;
     write_outputs(&mut outputs, &paths, &log, &slam)?;
     let mcap = match &a.mcap {
         Some(p) => Some(super::stage_mcap(
@@ -206,13 +215,11 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
         None => None,
     };
     let rerun = match recording {
-        Some(r) => {
-            let t = std::time::Instant::now();
-            r.scene(&Scene::of_slam(&log, &slam), &slam.final_solve.errors)?;
-            let bytes = r.finish(&mut outputs)?;
-            let seconds = t.elapsed().as_secs_f64();
-            Some(super::recording::RecordingReport { bytes, seconds })
-        }
+        Some(r) => Some(r.record_scene(
+            &Scene::of_slam(&log, &slam),
+            &slam.final_solve.errors,
+            &mut outputs,
+        )?),
         None => None,
     };
     outputs.commit()?;

@@ -3,7 +3,6 @@
 use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
-use flatsam::render::Picture;
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
 use flatsam_factors::Chart;
@@ -222,10 +221,7 @@ pub fn run(a: SolveArgs) -> CliResult {
         .map(|_| verdicts(&problem, &doc.edges, &values, a.chart));
     let t2 = Instant::now();
     if let Some(r) = recording {
-        r.picture(&Picture::of_values(&doc, &problem.values), 0)?;
-        r.picture(&Picture::of_values(&doc, &values), report.iterations as i64)?;
-        r.errors(&report.errors)?;
-        r.finish(&mut outputs)?;
+        r.record_solve(&doc, &problem.values, &values, &report, &mut outputs)?;
     }
     if let Some(out) = &a.output {
         stage_graph(&mut outputs, out, &doc, &values)?;

@@ -148,19 +148,17 @@ impl Scene<'_> {
 
 type GraphParts = (Vec<(f64, Pose2)>, Vec<(usize, usize, EdgeSource)>);
 
-/// The keyframes' stamps and poses, and the edges by keyframe index.
+/// The keyframes' stamps and poses, and the edges by keyframe index (a keyframe without a value,
+/// and its edges, are left out).
 fn graph_parts(g: &KeyframeGraph) -> GraphParts {
-    let index: BTreeMap<_, usize> = g
-        .keyframes
-        .iter()
-        .enumerate()
-        .map(|(k, (key, _))| (*key, k))
-        .collect();
-    let keyframes = g
-        .keyframes
-        .iter()
-        .filter_map(|(key, t)| g.values.get::<Pose2>(*key).ok().map(|p| (*t, *p)))
-        .collect();
+    let mut index = BTreeMap::new();
+    let mut keyframes = Vec::with_capacity(g.keyframes.len());
+    for (key, t) in &g.keyframes {
+        if let Ok(p) = g.values.get::<Pose2>(*key) {
+            index.insert(*key, keyframes.len());
+            keyframes.push((*t, *p));
+        }
+    }
     let edges = g
         .edges
         .iter()

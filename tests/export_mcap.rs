@@ -5,7 +5,7 @@
 
 mod common;
 use common::laser::laser;
-use common::{flatsam, temp_dir};
+use common::{flatsam, numeric_rows, pgm_size, temp_dir};
 use flatsam::io::ros2_msg as msg;
 use flatsam::io::{read_laser_log, LogOptions};
 use std::collections::BTreeMap;
@@ -128,14 +128,9 @@ fn check_tf_against(topics: &Topics, poses: &[(f64, f64, f64, f64)]) {
 }
 
 fn read_poses(path: &Path) -> Vec<(f64, f64, f64, f64)> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| {
-            let f: Vec<f64> = l.split_whitespace().map(|v| v.parse().unwrap()).collect();
-            (f[0], f[1], f[2], f[3])
-        })
+    numeric_rows(path)
+        .into_iter()
+        .map(|f| (f[0], f[1], f[2], f[3]))
         .collect()
 }
 
@@ -164,15 +159,7 @@ fn check_scans(topics: &Topics, log: &Path) {
 /// The grid is the PGM's: same size, occupied where the PGM is black, unknown where grey.
 fn check_grid(topics: &Topics, pgm: &[u8]) {
     let m: msg::OccupancyGrid = decode(&topics["/map"].2[0].1);
-    let text = String::from_utf8_lossy(&pgm[..64]).to_string();
-    let dims: Vec<usize> = text
-        .lines()
-        .find(|l| !l.starts_with('#') && l.contains(' '))
-        .unwrap()
-        .split_whitespace()
-        .map(|v| v.parse().unwrap())
-        .collect();
-    let (w, h) = (dims[0], dims[1]);
+    let (w, h) = pgm_size(pgm);
     assert_eq!((m.info.width as usize, m.info.height as usize), (w, h));
     assert_eq!(m.data.len(), w * h);
     let shades = &pgm[pgm.len() - w * h..];
@@ -268,12 +255,7 @@ fn scan_odometry_bag_has_the_keyframes_at_the_graph_poses() {
 }
 
 fn read_stamps(path: &Path) -> Vec<f64> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .map(|l| l.split_whitespace().last().unwrap().parse().unwrap())
-        .collect()
+    numeric_rows(path).into_iter().map(|f| f[1]).collect()
 }
 
 #[test]

@@ -337,20 +337,16 @@ fn slam_command_on_a_bundled_excerpt_against_the_corrected_log() {
         .unwrap()
         .starts_with(b"\x89PNG"));
     // the view: the grid a pixel per cell, with the graph drawn over it
-    let header = String::from_utf8_lossy(&pgm[..64]).to_string();
-    let size: Vec<u32> = header
-        .lines()
-        .find(|l| !l.starts_with('#') && l.contains(' '))
-        .unwrap()
-        .split_whitespace()
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let (w, h) = common::pgm_size(&pgm);
     let view = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(out.with_extension("view.png")).unwrap(),
     ))
     .read_info()
     .unwrap();
-    assert_eq!((view.info().width, view.info().height), (size[0], size[1]));
+    assert_eq!(
+        (view.info().width as usize, view.info().height as usize),
+        (w, h)
+    );
     // against the corrected log (a SLAM result of its own: good to a few centimetres at revisits),
     // where the sequential chain alone is off by metres
     let reference = laser("intel-corrected-head.log.gz");

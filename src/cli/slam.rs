@@ -205,21 +205,14 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     let voc = vocabulary(&a)?;
     let log = super::read_log(&a.log, a.lenient, a.quiet)?;
     let slam = map_with_progress(&log, &params, voc, a.quiet)?;
-    write_outputs(&mut outputs, &paths, &log, &slam)?;
+    let scene = Scene::of_slam(&log, &slam);
+    write_outputs(&mut outputs, &paths, &scene, &slam)?;
     let mcap = match &a.mcap {
-        Some(p) => Some(super::stage_mcap(
-            &mut outputs,
-            p,
-            &Scene::of_slam(&log, &slam),
-        )?),
+        Some(p) => Some(super::stage_mcap(&mut outputs, p, &scene)?),
         None => None,
     };
     let rerun = match recording {
-        Some(r) => Some(r.record_scene(
-            &Scene::of_slam(&log, &slam),
-            &slam.final_solve.errors,
-            &mut outputs,
-        )?),
+        Some(r) => Some(r.record_scene(&scene, &slam.final_solve.errors, &mut outputs)?),
         None => None,
     };
     outputs.commit()?;
@@ -249,7 +242,12 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     Ok(())
 }
 
-fn write_outputs(outputs: &mut Outputs, paths: &Paths, log: &LaserLog, slam: &Slam) -> CliResult {
+fn write_outputs(
+    outputs: &mut Outputs,
+    paths: &Paths,
+    scene: &Scene<'_>,
+    slam: &Slam,
+) -> CliResult {
     let g = &slam.graph;
     let doc = g.document(&paths.graph.display().to_string());
     stage_graph(outputs, &paths.graph, &doc, g.values())?;
@@ -295,7 +293,7 @@ fn write_outputs(outputs: &mut Outputs, paths: &Paths, log: &LaserLog, slam: &Sl
     })?;
     let png = slam.map.to_png().map_err(|e| e.to_string())?;
     outputs.stage(&paths.png, |w| w.write_all(&png))?;
-    let view = map_view(&Scene::of_slam(log, slam)).map_err(|e| e.to_string())?;
+    let view = map_view(scene).map_err(|e| e.to_string())?;
     outputs.stage(&paths.view, |w| w.write_all(&view))?;
     Ok(())
 }

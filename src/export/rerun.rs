@@ -203,13 +203,7 @@ pub fn log_picture(
     iteration: i64,
 ) -> Result<(), RerunError> {
     rec.set_time_sequence("iteration", iteration);
-    let at = |id: &u64| -> Option<[f32; 3]> {
-        picture
-            .poses
-            .get(id)
-            .map(|p| p3(p.x(), p.y()))
-            .or_else(|| picture.points.get(id).map(|p| p3(p.x, p.y)))
-    };
+    let at = |id: &u64| picture.position(*id).map(|(x, y)| p3(x, y));
     let poses: Vec<[f32; 3]> = picture.poses.values().map(|p| p3(p.x(), p.y())).collect();
     rec.log(
         "world/graph/poses",

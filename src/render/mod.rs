@@ -276,19 +276,12 @@ fn draw_edges<DB: DrawingBackend>(
     class: EdgeClass,
     colour: RGBAColor,
 ) -> Result<(), RenderError> {
-    let at = |id: &u64| -> Option<(f64, f64)> {
-        picture
-            .poses
-            .get(id)
-            .map(|p| (p.x(), p.y()))
-            .or_else(|| picture.points.get(id).map(|p| (p.x, p.y)))
-    };
     let style = ShapeStyle::from(&colour).stroke_width(1);
     for (a, b, c) in &picture.edges {
         if *c != class {
             continue;
         }
-        if let (Some(p), Some(q)) = (at(a), at(b)) {
+        if let (Some(p), Some(q)) = (picture.position(*a), picture.position(*b)) {
             let seg = vec![view.px(p.0, p.1), view.px(q.0, q.1)];
             area.draw(&PathElement::new(seg, style)).map_err(draw_err)?;
         }

@@ -100,6 +100,14 @@ impl Picture<'_> {
         }
     }
 
+    /// Where pose or point `id` is, if the picture has it.
+    pub fn position(&self, id: u64) -> Option<(f64, f64)> {
+        self.poses
+            .get(&id)
+            .map(|p| (p.x(), p.y()))
+            .or_else(|| self.points.get(&id).map(|p| (p.x, p.y)))
+    }
+
     /// The world box of everything drawn: `(x₀, y₀, x₁, y₁)`, or `None` when there is nothing.
     pub(super) fn bounds(&self) -> Option<(f64, f64, f64, f64)> {
         let mut b: Option<(f64, f64, f64, f64)> = None;

@@ -34,3 +34,26 @@ pub fn flatsam(args: &[&str]) -> std::process::Output {
         .output()
         .unwrap()
 }
+
+/// Width and height of a binary PGM (P5) image, from its header.
+pub fn pgm_size(pgm: &[u8]) -> (usize, usize) {
+    let header = String::from_utf8_lossy(&pgm[..pgm.len().min(64)]).to_string();
+    let dims: Vec<usize> = header
+        .lines()
+        .find(|l| !l.starts_with('#') && l.contains(' '))
+        .expect("a `width height` line")
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    (dims[0], dims[1])
+}
+
+/// The rows of numbers of a text file whose comment lines start with `#`.
+pub fn numeric_rows(path: &std::path::Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+        .collect()
+}

@@ -49,6 +49,7 @@ pub mod geometry;
 pub mod graph;
 pub mod key;
 pub mod linear_prior;
+pub mod lines;
 pub mod loop_closure;
 pub mod noise;
 pub mod odometry;

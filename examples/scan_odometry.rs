@@ -63,7 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The keyframe graph (odometry and scan-match factors), built and solved directly, the
     // first keyframe held fixed.
     let kg = so.pose_graph();
-    let graph = kg.factor_graph(|_| None)?;
+    let graph = kg.factor_graph(|_| None, None)?;
     let fixed = [Key::pose(0)].into_iter().collect();
     let (values, report) = optimize_graph(
         &graph,

@@ -6,10 +6,12 @@
 //! only to be written, into a graph document ([`KeyframeGraph::document`]) and a stamps table
 //! ([`KeyframeGraph::stamps_text`]).
 
-use crate::io::{Edge, EdgeKind, GraphFile};
-use flatsam_factors::nalgebra::{DMatrix, Matrix3};
+use crate::io::{Edge, EdgeKind, GraphFile, LineVertex};
+use flatsam_factors::nalgebra::{DMatrix, Matrix2, Matrix3};
+use flatsam_factors::pose_line::{pose_line, PoseLineFactor};
 use flatsam_factors::{BetweenFactor, FactorError, FactorGraph, Key, NoiseModel, Pose2, Values};
-use flatsam_factors::{RobustKernel, Variable};
+use flatsam_factors::{Line2, Point2, RobustKernel, Variable};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// What measured an edge.
@@ -83,15 +85,62 @@ impl PoseEdge {
     }
 }
 
-/// Poses with stamps, and edges between them.
+/// A line landmark seen from a keyframe: the line in the keyframe's frame with its covariance
+/// over `(α, ρ)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LineEdge {
+    /// The keyframe.
+    pub pose: Key,
+    /// The line landmark.
+    pub line: Key,
+    /// The line as seen from the keyframe (canonical, `ρ ≥ 0`).
+    pub measured: Line2,
+    /// Covariance of `(α, ρ)`.
+    pub covariance: Matrix2<f64>,
+    /// The ends of the segment seen, in the keyframe's frame.
+    pub ends: [Point2; 2],
+}
+
+impl LineEdge {
+    /// The information (inverse covariance, symmetrised); `None` when singular.
+    pub fn information(&self) -> Option<Matrix2<f64>> {
+        let w = self.covariance.try_inverse()?;
+        Some((w + w.transpose()) * 0.5)
+    }
+    /// The factor of this edge, under `robust` when given.
+    pub fn factor(
+        &self,
+        robust: Option<&Arc<dyn RobustKernel>>,
+    ) -> Result<PoseLineFactor, FactorError> {
+        let info = self
+            .information()
+            .ok_or(FactorError::NonFinite("line covariance"))?;
+        let mut noise =
+            NoiseModel::from_information(DMatrix::from_column_slice(2, 2, info.as_slice()))?;
+        if let Some(k) = robust {
+            noise = noise.robust_shared(k.clone());
+        }
+        pose_line(self.pose, self.line, self.measured, noise)
+    }
+    /// `rᵀ Σ⁻¹ r` at `values`.
+    pub fn chi2(&self, values: &Values) -> Result<f64, FactorError> {
+        // without a kernel the factor's error is ½ rᵀ Σ⁻¹ r
+        Ok(2.0 * flatsam_factors::Factor::error(&self.factor(None)?, values)?)
+    }
+}
+
+/// Poses with stamps, and edges between them; line landmarks and the keyframes' observations of
+/// them when the pipeline maps lines.
 #[derive(Clone, Debug, Default)]
 pub struct KeyframeGraph {
     /// Keyframe keys in order, with their stamps (seconds).
     pub keyframes: Vec<(Key, f64)>,
-    /// The estimate of every keyframe.
+    /// The estimate of every keyframe (and line landmark).
     pub values: Values,
     /// The measurements between keyframes.
     pub edges: Vec<PoseEdge>,
+    /// The observations of line landmarks.
+    pub line_edges: Vec<LineEdge>,
 }
 
 impl KeyframeGraph {
@@ -107,10 +156,11 @@ impl KeyframeGraph {
     }
 
     /// One between factor per edge (edges with a singular covariance are left out), robust where
-    /// `robust(edge)` gives a kernel.
+    /// `robust(edge)` gives a kernel; one pose-line factor per line edge, under `line_robust`.
     pub fn factor_graph(
         &self,
         robust: impl Fn(&PoseEdge) -> Option<Arc<dyn RobustKernel>>,
+        line_robust: Option<&Arc<dyn RobustKernel>>,
     ) -> Result<FactorGraph, FactorError> {
         let mut g = FactorGraph::new();
         for e in &self.edges {
@@ -119,7 +169,66 @@ impl KeyframeGraph {
             }
             g.add(e.factor(robust(e).as_ref())?);
         }
+        for e in &self.line_edges {
+            if e.information().is_some() {
+                g.add(e.factor(line_robust)?);
+            }
+        }
         Ok(g)
+    }
+
+    /// Line landmark `removed` is `kept`: its observations move to `kept`, and it leaves the
+    /// graph.
+    pub fn merge_line(&mut self, removed: Key, kept: Key) {
+        for e in &mut self.line_edges {
+            if e.line == removed {
+                e.line = kept;
+            }
+        }
+        self.values.remove(removed);
+    }
+
+    /// Remove the line landmarks no edge observes any more.
+    pub fn drop_orphan_lines(&mut self) {
+        let seen: std::collections::BTreeSet<Key> =
+            self.line_edges.iter().map(|e| e.line).collect();
+        let orphans: Vec<Key> = self
+            .values
+            .iter_typed::<Line2>()
+            .map(|(k, _)| k)
+            .filter(|k| !seen.contains(k))
+            .collect();
+        for k in orphans {
+            self.values.remove(k);
+        }
+    }
+
+    /// Each line landmark's segment at the current estimate: the ends of every observation
+    /// carried to the world by its keyframe's pose and projected on the line; the segment spans
+    /// them all.
+    pub fn line_segments(&self) -> BTreeMap<Key, [Point2; 2]> {
+        let mut span: BTreeMap<Key, (f64, f64)> = BTreeMap::new();
+        for e in &self.line_edges {
+            let (Ok(x), Ok(l)) = (
+                self.values.get::<Pose2>(e.pose),
+                self.values.get::<Line2>(e.line),
+            ) else {
+                continue;
+            };
+            let d = flatsam_factors::lines::direction(l);
+            for p in &e.ends {
+                let s = d.dot(&x.transform_from(p));
+                let r = span.entry(e.line).or_insert((s, s));
+                *r = (r.0.min(s), r.1.max(s));
+            }
+        }
+        span.into_iter()
+            .filter_map(|(k, (a, b))| {
+                let l = self.values.get::<Line2>(k).ok()?;
+                let (n, d) = (l.normal() * l.rho(), flatsam_factors::lines::direction(l));
+                Some((k, [n + d * a, n + d * b]))
+            })
+            .collect()
     }
 
     /// The graph as a document to write (g2o / TORO): a vertex per keyframe at its estimate, an
@@ -148,7 +257,54 @@ impl KeyframeGraph {
                 line: 0,
             });
         }
+        self.add_lines(&mut doc);
         doc
+    }
+
+    /// Line landmarks as `VERTEX_LINE2D` after the poses' ids, their ends as fixed `VERTEX_XY`
+    /// after those, and the observations as `EDGE_SE2_LINE2D`.
+    fn add_lines(&self, doc: &mut GraphFile) {
+        if self.line_edges.is_empty() {
+            return;
+        }
+        let mut next = doc.poses.keys().next_back().map_or(0, |m| m + 1);
+        let mut ids = BTreeMap::new();
+        for (k, line) in self.values.iter_typed::<Line2>() {
+            ids.insert(k, next);
+            doc.lines.insert(
+                next,
+                LineVertex {
+                    line: *line,
+                    endpoints: [None, None],
+                },
+            );
+            next += 1;
+        }
+        for (k, ends) in &self.line_segments() {
+            let Some(v) = ids.get(k).and_then(|id| doc.lines.get_mut(id)) else {
+                continue;
+            };
+            for (slot, p) in v.endpoints.iter_mut().zip(ends) {
+                doc.points.insert(next, *p);
+                doc.fixed.insert(next);
+                *slot = Some(next);
+                next += 1;
+            }
+        }
+        for e in &self.line_edges {
+            let (Some(information), Some(&to)) = (e.information(), ids.get(&e.line)) else {
+                continue;
+            };
+            doc.edges.push(Edge {
+                from: e.pose.index(),
+                to,
+                kind: EdgeKind::Line {
+                    measured: e.measured,
+                    information,
+                },
+                line: 0,
+            });
+        }
     }
 
     /// `vertex stamp` lines for the keyframes (the format `flatsam eval --stamps` reads).
@@ -185,13 +341,27 @@ impl KeyframeGraph {
             .collect()
     }
 
-    /// Copy the poses of `solved` into the keyframes' estimates.
+    /// Copy the poses (and lines) of `solved` into the graph's estimates.
     pub fn set_values(&mut self, solved: &Values) {
         for (k, _) in &self.keyframes {
             if let Ok(p) = solved.get::<Pose2>(*k) {
                 self.values.set(*k, *p);
             }
         }
+        let lines: Vec<Key> = self.values.iter_typed::<Line2>().map(|(k, _)| k).collect();
+        for k in lines {
+            if let Ok(l) = solved.get::<Line2>(k) {
+                self.values.set(k, *l);
+            }
+        }
+    }
+
+    /// χ² of every line edge at the current estimate.
+    pub fn line_chi2(&self) -> Vec<f64> {
+        self.line_edges
+            .iter()
+            .filter_map(|e| e.chi2(&self.values).ok())
+            .collect()
     }
 
     /// The dimension of every edge's residual (a pose: 3).

@@ -1,4 +1,4 @@
-//! How file ids map to keys: pose `i` is `x{i}`, point `i` is `l{i}`.
+//! How file ids map to keys: pose `i` is `x{i}`, point `i` is `l{i}`, line `i` is `L{i}`.
 
 use flatsam_factors::Key;
 
@@ -12,4 +12,10 @@ pub fn pose_key(id: u64) -> Key {
 #[inline]
 pub fn point_key(id: u64) -> Key {
     Key::landmark(id)
+}
+
+/// The key of line `id` of a file: `L{id}`.
+#[inline]
+pub fn line_key(id: u64) -> Key {
+    Key::line(id)
 }

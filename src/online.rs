@@ -266,7 +266,7 @@ pub fn replay_with(
     for (ei, e) in doc.edges.iter().enumerate() {
         let at = match e.kind {
             EdgeKind::Pose { .. } => pos[&e.from].max(pos[&e.to]),
-            EdgeKind::Point { .. } => pos[&e.from],
+            EdgeKind::Point { .. } | EdgeKind::Line { .. } => pos[&e.from],
         };
         arriving[at].push(ei);
     }
@@ -292,12 +292,22 @@ pub fn replay_with(
         w.add_pose(pose_key(id), guess, None)?;
         for (ei, f) in factors {
             let e = &doc.edges[ei];
-            if let EdgeKind::Point { measured, .. } = &e.kind {
-                let l = point_key(e.to);
-                if !w.is_active(l) && w.value::<flatsam_factors::Point2>(l).is_err() {
-                    let x = *w.value::<Pose2>(pose_key(e.from))?;
-                    w.add_landmark(l, x.transform_from(measured))?;
+            match &e.kind {
+                EdgeKind::Point { measured, .. } => {
+                    let l = point_key(e.to);
+                    if !w.is_active(l) && w.value::<flatsam_factors::Point2>(l).is_err() {
+                        let x = *w.value::<Pose2>(pose_key(e.from))?;
+                        w.add_landmark(l, x.transform_from(measured))?;
+                    }
                 }
+                EdgeKind::Line { measured, .. } => {
+                    let l = crate::keys::line_key(e.to);
+                    if !w.is_active(l) && w.value::<flatsam_factors::Line2>(l).is_err() {
+                        let x = *w.value::<Pose2>(pose_key(e.from))?;
+                        w.add_landmark(l, measured.transform_from(&x))?;
+                    }
+                }
+                EdgeKind::Pose { .. } => {}
             }
             let placement = w.add_boxed_factor(f)?;
             match (&e.kind, placement) {
@@ -306,7 +316,9 @@ pub fn replay_with(
                 (EdgeKind::Pose { .. }, Placement::Global { .. }) => {
                     report.loop_closures_global += 1
                 }
-                (EdgeKind::Point { .. }, Placement::Global { .. }) => report.late_point_edges += 1,
+                (EdgeKind::Point { .. } | EdgeKind::Line { .. }, Placement::Global { .. }) => {
+                    report.late_point_edges += 1
+                }
                 _ => {}
             }
         }

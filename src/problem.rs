@@ -8,14 +8,15 @@
 //!   component with a `FIX` vertex is anchored by it; any other component has its first pose (its
 //!   smallest id) held fixed, and the problem's notes say so.
 
-use crate::io::{Edge, EdgeKind, GraphFile, PoseOrder};
-use crate::keys::{point_key, pose_key};
+use crate::io::{Edge, EdgeKind, GraphFile, PoseOrder, VertexKind};
+use crate::keys::{line_key, point_key, pose_key};
 use crate::robust::{Doubted, RobustMethod, Robustness};
 use flatsam_factors::nalgebra::DMatrix;
+use flatsam_factors::pose_line::pose_line;
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
-    switch, switch_prior, BetweenFactor, Chart, Factor, FactorError, FactorGraph, Key, NoiseModel,
-    Point2, Pose2, RobustKernel, Switchable, Values,
+    switch, switch_prior, BetweenFactor, Chart, Factor, FactorError, FactorGraph, Key, Line2,
+    NoiseModel, Point2, Pose2, RobustKernel, Switchable, Values,
 };
 use flatsam_solvers::certify::{
     chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
@@ -93,6 +94,15 @@ pub fn edge_factor(
             *measured,
             noise(information.as_slice(), 2)?,
         )?),
+        EdgeKind::Line {
+            measured,
+            information,
+        } => Box::new(pose_line(
+            pose_key(e.from),
+            line_key(e.to),
+            *measured,
+            noise(information.as_slice(), 2)?,
+        )?),
     })
 }
 
@@ -116,6 +126,8 @@ pub struct Component {
     pub poses: usize,
     /// Point vertices in the component.
     pub points: usize,
+    /// Line vertices in the component.
+    pub lines: usize,
     /// The vertex ids holding its gauge.
     pub anchors: Vec<u64>,
     /// True when the anchor was chosen by the gauge rule rather than by `FIX` (an isolated vertex
@@ -165,12 +177,12 @@ pub enum ProblemError {
     NoVertices(String),
     /// The global solve or certification asked of a graph with landmarks.
     #[error(
-        "{file}: certification covers pose graphs only; this graph has {edges} pose-point edges"
+        "{file}: certification covers pose graphs only; this graph has {edges} pose-landmark edges"
     )]
     HasLandmarks {
         /// The file's name.
         file: String,
-        /// Number of pose-point edges.
+        /// Number of pose-point and pose-line edges.
         edges: usize,
     },
     /// A chordal or LAGO initialisation, or the pose graph for the global solve, failed.
@@ -208,23 +220,26 @@ impl UnionFind {
 pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, ProblemError> {
     let pose_ids = doc.pose_ids();
     let point_ids = doc.point_ids();
-    // one index space over poses then points, both sorted
-    let mut index: BTreeMap<(bool, u64), usize> = BTreeMap::new();
-    let mut verts: Vec<(bool, u64)> = Vec::new();
-    for &id in &pose_ids {
-        index.insert((true, id), verts.len());
-        verts.push((true, id));
-    }
-    for &id in &point_ids {
-        index.insert((false, id), verts.len());
-        verts.push((false, id));
+    let line_ids = doc.line_ids();
+    // one index space over poses, then points, then lines, each sorted
+    let mut index: BTreeMap<(VertexKind, u64), usize> = BTreeMap::new();
+    let mut verts: Vec<(VertexKind, u64)> = Vec::new();
+    for (kind, ids) in [
+        (VertexKind::Pose, &pose_ids),
+        (VertexKind::Point, &point_ids),
+        (VertexKind::Line, &line_ids),
+    ] {
+        for &id in ids {
+            index.insert((kind, id), verts.len());
+            verts.push((kind, id));
+        }
     }
     let mut uf = UnionFind((0..verts.len()).collect());
     let mut has_edge = vec![false; verts.len()];
     let mut graph = FactorGraph::new();
     for e in &doc.edges {
-        let a = index[&(true, e.from)];
-        let b = index[&(matches!(e.kind, EdgeKind::Pose { .. }), e.to)];
+        let a = index[&(VertexKind::Pose, e.from)];
+        let b = index[&(e.target(), e.to)];
         uf.union(a, b);
         has_edge[a] = true;
         has_edge[b] = true;
@@ -232,7 +247,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     let (doubted, robust) = add_edge_factors(doc, opts, &mut graph)?;
 
     let mut notes = Vec::new();
-    let has_vertices = !doc.poses.is_empty() || !doc.points.is_empty();
+    let has_vertices = doc.has_vertices();
     let init = match opts.init {
         Init::Auto if has_vertices => Init::Vertices,
         Init::Auto => Init::Tree,
@@ -252,6 +267,9 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             }
             for (&id, p) in &doc.points {
                 values.set(point_key(id), *p);
+            }
+            for (&id, v) in &doc.lines {
+                values.set(line_key(id), v.line);
             }
         }
         Init::Chordal | Init::Lago => {
@@ -281,15 +299,19 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             );
         }
     }
-    // points not yet initialised: first observation from an initialised pose
+    // landmarks not yet initialised: first observation from an initialised pose
     for e in &doc.edges {
-        if let EdgeKind::Point { measured, .. } = &e.kind {
-            if !values.contains(point_key(e.to)) {
-                if let Ok(x) = values.get::<Pose2>(pose_key(e.from)) {
-                    let p: Point2 = x.transform_from(measured);
-                    values.set(point_key(e.to), p);
-                }
+        let Ok(x) = values.get::<Pose2>(pose_key(e.from)).copied() else {
+            continue;
+        };
+        match &e.kind {
+            EdgeKind::Point { measured, .. } if !values.contains(point_key(e.to)) => {
+                values.set(point_key(e.to), x.transform_from(measured));
             }
+            EdgeKind::Line { measured, .. } if !values.contains(line_key(e.to)) => {
+                values.set(line_key(e.to), measured.transform_from(&x));
+            }
+            _ => {}
         }
     }
     // anything still missing (isolated vertices) sits at the origin
@@ -303,6 +325,25 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             values.set(point_key(id), Point2::zeros());
         }
     }
+    for &id in &line_ids {
+        if !values.contains(line_key(id)) {
+            values.set(line_key(id), Line2::new(0.0, 1.0));
+        }
+    }
+    // each line anchored where its first observer sees it: the tangent of a line far from the
+    // origin is then well conditioned (see `Line2`)
+    let mut anchored = BTreeSet::new();
+    for e in &doc.edges {
+        if !matches!(e.kind, EdgeKind::Line { .. }) || !anchored.insert(e.to) {
+            continue;
+        }
+        if let (Ok(x), Ok(l)) = (
+            values.get::<Pose2>(pose_key(e.from)).copied(),
+            values.get::<Line2>(line_key(e.to)).copied(),
+        ) {
+            values.set(line_key(e.to), l.anchored_at(&x.t));
+        }
+    }
 
     // components and gauge
     let mut members: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
@@ -314,16 +355,13 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     let mut components = Vec::new();
     let several = members.len() > 1;
     for (ci, m) in members.values().enumerate() {
-        let poses = m.iter().filter(|&&i| verts[i].0).count();
-        let points = m.len() - poses;
-        let key_of = |i: usize| {
-            let (is_pose, id) = verts[i];
-            if is_pose {
-                pose_key(id)
-            } else {
-                point_key(id)
-            }
-        };
+        let count = |k: VertexKind| m.iter().filter(|&&i| verts[i].0 == k).count();
+        let (poses, points, lines) = (
+            count(VertexKind::Pose),
+            count(VertexKind::Point),
+            count(VertexKind::Line),
+        );
+        let key_of = |i: usize| verts[i].0.key(verts[i].1);
         let anchors: Vec<u64> = m
             .iter()
             .map(|&i| verts[i].1)
@@ -335,7 +373,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             // nothing observes it: leave it free, so the solver reports it unconstrained
             notes.push(format!(
                 "{} {} has no edges",
-                if verts[m[0]].0 { "pose" } else { "point" },
+                verts[m[0]].0.as_str(),
                 verts[m[0]].1
             ));
             Vec::new()
@@ -348,8 +386,8 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
                 String::new()
             };
             notes.push(format!(
-                "gauge: nothing is fixed, holding {} {} fixed (first vertex{comp}, {poses} poses, {points} points)",
-                if verts[first].0 { "pose" } else { "point" },
+                "gauge: nothing is fixed, holding {} {} fixed (first vertex{comp}, {poses} poses, {points} points, {lines} lines)",
+                verts[first].0.as_str(),
                 verts[first].1,
             ));
             fixed.insert(key_of(first));
@@ -365,6 +403,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         components.push(Component {
             poses,
             points,
+            lines,
             anchors,
             auto_anchor,
         });
@@ -457,12 +496,13 @@ pub fn first_pose(doc: &GraphFile, g: &PlanarPoseGraph) -> Pose2 {
 }
 
 /// The pose graph of `doc` for the global solve and certification, which cover pose graphs
-/// only: an error if `doc` has pose-point edges.
+/// only: an error if `doc` has landmark edges.
 pub fn pose_graph_only(doc: &GraphFile) -> Result<PlanarPoseGraph, ProblemError> {
-    if doc.point_edge_count() > 0 {
+    let landmark_edges = doc.point_edge_count() + doc.line_edge_count();
+    if landmark_edges > 0 {
         return Err(ProblemError::HasLandmarks {
             file: doc.name.clone(),
-            edges: doc.point_edge_count(),
+            edges: landmark_edges,
         });
     }
     planar_pose_graph(doc)
@@ -483,7 +523,7 @@ pub fn planar_pose_graph(doc: &GraphFile) -> Result<PlanarPoseGraph, ProblemErro
                 measured: *measured,
                 information: *information,
             }),
-            EdgeKind::Point { .. } => None,
+            EdgeKind::Point { .. } | EdgeKind::Line { .. } => None,
         })
         .collect();
     PlanarPoseGraph::new(edges).map_err(|source| ProblemError::Solver {

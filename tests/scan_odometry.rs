@@ -76,7 +76,7 @@ fn scan_odometry_beats_the_odometry_on_a_simulated_log() {
             g.edges.len(),
             so.links.len() + so.used_matches() + so.extra.len()
         );
-        assert_eq!(g.factor_graph(|_| None).unwrap().len(), g.edges.len());
+        assert_eq!(g.factor_graph(|_| None, None).unwrap().len(), g.edges.len());
         assert_eq!(g.document("simulated").poses.len(), so.keyframes.len());
     }
 }

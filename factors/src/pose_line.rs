@@ -4,7 +4,8 @@
 //! `(α − θ, ρ − n(α)·t)` ([`Line2::transform_to_raw`]). A measured line `z = (α_z, ρ_z)` (canonical,
 //! `ρ_z ≥ 0`) is compared with whichever of the two equivalent predictions `(α', ρ')` and
 //! `(α' + π, −ρ')` has the closer angle, so the residual stays smooth when the line passes behind
-//! the robot: `r = (wrap(α' − α_z), ρ' − ρ_z)`.
+//! the robot: `r = (wrap(α' − α_z), ρ' − ρ_z)`. The landmark's Jacobian is taken in its tangent
+//! (a turn about its anchor and a shift along its normal, see [`Line2`]).
 
 use crate::factor::{Factor2, Residual2};
 use crate::geometry::wrap_angle;
@@ -30,7 +31,9 @@ impl Residual2 for ObservedLine {
         jx: Option<&mut DMatrix<f64>>,
         jl: Option<&mut DMatrix<f64>>,
     ) -> DVector<f64> {
-        let (p, mut dx, mut dl) = l.transform_to_raw(x);
+        let (p, mut dx, dl) = l.transform_to_raw(x);
+        // ∂/∂(α, ρ) times ∂(α, ρ)/∂(δα, δs), the landmark's tangent (see [`Line2`])
+        let mut dl = dl * l.retract_jacobian();
         let z = &self.measured;
         let ea = wrap_angle(p.x - z.alpha());
         let eb = wrap_angle(p.x + PI - z.alpha());

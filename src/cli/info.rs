@@ -40,8 +40,11 @@ struct Report<'a> {
     point_vertices: usize,
     poses: usize,
     points: usize,
+    line_vertices: usize,
+    lines: usize,
     pose_edges: usize,
     point_edges: usize,
+    line_edges: usize,
     fixed: &'a std::collections::BTreeSet<u64>,
     skipped: &'a BTreeMap<String, usize>,
     components: &'a [Component],
@@ -75,7 +78,7 @@ pub fn run(a: InfoArgs) -> CliResult {
             .or_default() += 1;
         let cond = match &e.kind {
             EdgeKind::Pose { information, .. } => condition(information),
-            EdgeKind::Point { information, .. } => {
+            EdgeKind::Point { information, .. } | EdgeKind::Line { information, .. } => {
                 let ev = information.symmetric_eigenvalues();
                 ev.max() / ev.min()
             }
@@ -99,8 +102,11 @@ pub fn run(a: InfoArgs) -> CliResult {
             point_vertices: doc.points.len(),
             poses: doc.pose_ids().len(),
             points: doc.point_ids().len(),
+            line_vertices: doc.lines.len(),
+            lines: doc.line_ids().len(),
             pose_edges: doc.pose_edge_count(),
             point_edges: doc.point_edge_count(),
+            line_edges: doc.line_edge_count(),
             fixed: &doc.fixed,
             skipped: &doc.skipped,
             components: &problem.components,
@@ -112,19 +118,22 @@ pub fn run(a: InfoArgs) -> CliResult {
     }
     println!("input            {}", a.input.display());
     println!(
-        "vertices         {} VERTEX_SE2, {} VERTEX_XY",
+        "vertices         {} VERTEX_SE2, {} VERTEX_XY, {} VERTEX_LINE2D",
         doc.poses.len(),
-        doc.points.len()
+        doc.points.len(),
+        doc.lines.len()
     );
     println!(
-        "poses / points   {} / {}",
+        "poses / points / lines  {} / {} / {}",
         doc.pose_ids().len(),
-        doc.point_ids().len()
+        doc.point_ids().len(),
+        doc.line_ids().len()
     );
     println!(
-        "edges            {} EDGE_SE2, {} EDGE_SE2_XY",
+        "edges            {} EDGE_SE2, {} EDGE_SE2_XY, {} EDGE_SE2_LINE2D",
         doc.pose_edge_count(),
-        doc.point_edge_count()
+        doc.point_edge_count(),
+        doc.line_edge_count()
     );
     if !doc.fixed.is_empty() {
         println!("fixed            {:?}", doc.fixed);
@@ -134,7 +143,13 @@ pub fn run(a: InfoArgs) -> CliResult {
     }
     println!("components       {}", problem.components.len());
     for (i, c) in problem.components.iter().enumerate().take(10) {
-        println!("  {}: {} poses, {} points", i + 1, c.poses, c.points);
+        println!(
+            "  {}: {} poses, {} points, {} lines",
+            i + 1,
+            c.poses,
+            c.points,
+            c.lines
+        );
     }
     println!("backward edges   {backward} (from > to)");
     println!("duplicate edges  {duplicates}");

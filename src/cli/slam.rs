@@ -6,6 +6,7 @@ use flatsam::io::LaserLog;
 use flatsam::io::Outputs;
 use flatsam::render::{render, ImageFormat, RenderError, RenderParams};
 use flatsam::scan_odometry::MatcherKind;
+use flatsam::slam::lines::{ExtractorChoice, LineParams};
 use flatsam::slam::{run, Progress, Slam, SlamParams, SlamReport};
 use flatsam_factors::loop_closure::Vocabulary;
 use flatsam_factors::odometry::KeyframeSelector;
@@ -57,12 +58,38 @@ pub struct SlamArgs {
     pub mcap: Option<PathBuf>,
     #[command(flatten)]
     pub rerun: super::recording::RerunArgs,
+    /// Landmarks beside the pose edges: `lines` extracts line segments from each keyframe's
+    /// scan and maps them as line landmarks (written in the graph as `VERTEX_LINE2D` /
+    /// `EDGE_SE2_LINE2D`, drawn in the `.view.png`).
+    #[arg(long, value_enum, default_value = "none")]
+    pub landmarks: Landmarks,
+    /// The line extractor, with `--landmarks lines`.
+    #[arg(long, value_enum, default_value = "split-and-merge")]
+    pub line_extractor: LineExtractorArg,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
     /// No progress on stderr.
     #[arg(short, long)]
     pub quiet: bool,
+}
+
+/// Landmarks `slam` maps beside the poses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Landmarks {
+    /// None: a pose graph.
+    None,
+    /// Line segments.
+    Lines,
+}
+
+/// The line extractors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LineExtractorArg {
+    /// Split-and-merge.
+    SplitAndMerge,
+    /// Incremental line tracking.
+    Incremental,
 }
 
 /// The output paths.
@@ -144,6 +171,15 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
     params.robust = a.robust.robustness()?;
+    if a.landmarks == Landmarks::Lines {
+        params.lines = Some(LineParams {
+            extractor: match a.line_extractor {
+                LineExtractorArg::SplitAndMerge => ExtractorChoice::SplitAndMerge,
+                LineExtractorArg::Incremental => ExtractorChoice::Incremental,
+            },
+            ..LineParams::default()
+        });
+    }
     Ok(params)
 }
 
@@ -358,6 +394,14 @@ fn print_text(r: &SlamReport, paths: &Paths) {
             c.edges, c.mean, c.median, c.above_999
         );
     }
+    if let Some(l) = &r.lines {
+        let c = &l.counts;
+        println!(
+            "lines       {} landmarks, {} observations of {} segments ({}); {} merged, {} tentative forgotten, refused {} by overlap and {} by confidence, {} dropped by the final solve; chi2 mean {:.2}, median {:.2}",
+            l.landmarks, l.observations, l.segments, l.extractor, c.merged, c.expired,
+            c.refused_overlap, c.refused_confidence, r.pruned.lines, l.chi2_mean, l.chi2_median
+        );
+    }
     let s = &r.seconds;
     let speed = r
         .real_time_factor
@@ -365,8 +409,8 @@ fn print_text(r: &SlamReport, paths: &Paths) {
             format!("{f:.0}x real time")
         });
     println!(
-        "time        front end {:.2} s, describe {:.2} s, window {:.2} s, loops {:.2} s, global wait {:.2} s, final {:.2} s, map {:.2} s; total {:.2} s ({speed})",
-        s.front_end, s.describe, s.window, s.loop_closure, s.global_wait, s.final_solve, s.map, s.total
+        "time        front end {:.2} s, describe {:.2} s, window {:.2} s, lines {:.2} s, loops {:.2} s, global wait {:.2} s, final {:.2} s, map {:.2} s; total {:.2} s ({speed})",
+        s.front_end, s.describe, s.window, s.lines, s.loop_closure, s.global_wait, s.final_solve, s.map, s.total
     );
     println!(
         "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png .view.png",

@@ -19,7 +19,7 @@ use crate::map::{MapParams, OccupancyGrid};
 use crate::render::{EdgeClass, Picture};
 use crate::scan_odometry::ScanOdometry;
 use crate::slam::Slam;
-use flatsam_factors::Pose2;
+use flatsam_factors::{Point2, Pose2};
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 
@@ -56,6 +56,8 @@ pub struct Scene<'a> {
     pub edges: Vec<(usize, usize, EdgeSource)>,
     /// The occupancy grid.
     pub grid: Cow<'a, OccupancyGrid>,
+    /// Line landmarks as segments (world frame), when the run mapped lines.
+    pub lines: Vec<[Point2; 2]>,
 }
 
 impl<'a> Scene<'a> {
@@ -80,6 +82,7 @@ impl<'a> Scene<'a> {
             keyframes,
             edges,
             grid: Cow::Borrowed(&slam.map),
+            lines: slam.graph.line_segments().into_values().collect(),
         }
     }
 
@@ -115,6 +118,7 @@ impl<'a> Scene<'a> {
             keyframes,
             edges,
             grid: Cow::Owned(grid),
+            lines: Vec::new(),
         }
     }
 }
@@ -140,6 +144,7 @@ impl Scene<'_> {
         Picture {
             poses,
             points: BTreeMap::new(),
+            lines: (0u64..).zip(self.lines.iter().copied()).collect(),
             edges,
             grid: Some(&self.grid),
         }

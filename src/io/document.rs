@@ -1,8 +1,48 @@
 //! The graph document: vertices, edges and fixed ids exactly as a file stated them.
 
 use flatsam_factors::nalgebra::{Matrix2, Matrix3};
-use flatsam_factors::{Point2, Pose2};
+use flatsam_factors::{Key, Line2, Point2, Pose2};
 use std::collections::{BTreeMap, BTreeSet};
+
+/// The three kinds of vertex a graph file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum VertexKind {
+    /// A pose (`VERTEX_SE2`).
+    Pose,
+    /// A point landmark (`VERTEX_XY`).
+    Point,
+    /// A line landmark (`VERTEX_LINE2D`).
+    Line,
+}
+
+impl VertexKind {
+    /// The key of vertex `id` of this kind: `x{id}`, `l{id}` or `L{id}`.
+    pub fn key(self, id: u64) -> Key {
+        match self {
+            VertexKind::Pose => crate::keys::pose_key(id),
+            VertexKind::Point => crate::keys::point_key(id),
+            VertexKind::Line => crate::keys::line_key(id),
+        }
+    }
+    /// Its name in messages.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            VertexKind::Pose => "pose",
+            VertexKind::Point => "point",
+            VertexKind::Line => "line",
+        }
+    }
+}
+
+/// A line vertex: the line in the world frame, and the point vertices that mark its ends
+/// (g2o's `VERTEX_LINE2D id θ ρ p1 p2`, `-1` for no point).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineVertex {
+    /// The line.
+    pub line: Line2,
+    /// The point vertices at its ends, if any.
+    pub endpoints: [Option<u64>; 2],
+}
 
 /// What an edge measures.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,6 +61,13 @@ pub enum EdgeKind {
         /// Information matrix over `(x, y)`.
         information: Matrix2<f64>,
     },
+    /// Line landmark `to` in the frame of pose `from`, with its information over `(α, ρ)`.
+    Line {
+        /// The measured line in the frame of `from` (canonical, `ρ ≥ 0`).
+        measured: Line2,
+        /// Information matrix over `(α, ρ)`.
+        information: Matrix2<f64>,
+    },
 }
 
 /// One edge, with the line it came from.
@@ -37,11 +84,19 @@ pub struct Edge {
 }
 
 impl Edge {
-    /// The dimension of its residual: 3 for a pose edge, 2 for a pose-point edge.
+    /// The dimension of its residual: 3 for a pose edge, 2 for a pose-point or pose-line edge.
     pub fn dim(&self) -> usize {
         match self.kind {
             EdgeKind::Pose { .. } => 3,
-            EdgeKind::Point { .. } => 2,
+            EdgeKind::Point { .. } | EdgeKind::Line { .. } => 2,
+        }
+    }
+    /// The kind of vertex it measures.
+    pub fn target(&self) -> VertexKind {
+        match self.kind {
+            EdgeKind::Pose { .. } => VertexKind::Pose,
+            EdgeKind::Point { .. } => VertexKind::Point,
+            EdgeKind::Line { .. } => VertexKind::Line,
         }
     }
 }
@@ -82,6 +137,8 @@ pub struct GraphFile {
     pub poses: BTreeMap<u64, Pose2>,
     /// Point vertices as given (`VERTEX_XY`).
     pub points: BTreeMap<u64, Point2>,
+    /// Line vertices as given (`VERTEX_LINE2D`).
+    pub lines: BTreeMap<u64, LineVertex>,
     /// Edges in file order.
     pub edges: Vec<Edge>,
     /// Ids declared fixed (`FIX`).
@@ -112,6 +169,20 @@ impl GraphFile {
         }
         ids
     }
+    /// Every line id: declared or implied by a line edge.
+    pub fn line_ids(&self) -> BTreeSet<u64> {
+        let mut ids: BTreeSet<u64> = self.lines.keys().copied().collect();
+        for e in &self.edges {
+            if matches!(e.kind, EdgeKind::Line { .. }) {
+                ids.insert(e.to);
+            }
+        }
+        ids
+    }
+    /// Whether the file declares any vertex.
+    pub fn has_vertices(&self) -> bool {
+        !self.poses.is_empty() || !self.points.is_empty() || !self.lines.is_empty()
+    }
     /// Number of pose-pose edges.
     pub fn pose_edge_count(&self) -> usize {
         self.edges
@@ -121,6 +192,16 @@ impl GraphFile {
     }
     /// Number of pose-point edges.
     pub fn point_edge_count(&self) -> usize {
-        self.edges.len() - self.pose_edge_count()
+        self.edges
+            .iter()
+            .filter(|e| matches!(e.kind, EdgeKind::Point { .. }))
+            .count()
+    }
+    /// Number of pose-line edges.
+    pub fn line_edge_count(&self) -> usize {
+        self.edges
+            .iter()
+            .filter(|e| matches!(e.kind, EdgeKind::Line { .. }))
+            .count()
     }
 }

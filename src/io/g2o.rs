@@ -7,17 +7,24 @@
 //! | `EDGE_SE2` | `i j dx dy dθ` + 6 | upper triangle `I11 I12 I13 I22 I23 I33` over `(x, y, θ)` |
 //! | `EDGE2` (TORO) | `i j dx dy dθ` + 6 | `xx xy yy tt xt yt` |
 //! | `EDGE_SE2_XY` | `pose point dx dy` + 3 | `I11 I12 I22` |
+//! | `VERTEX_LINE2D` | `id θ ρ p1 p2` | end points as point ids, `-1` for none |
+//! | `EDGE_SE2_LINE2D` | `pose line θ ρ` + 3 | `I11 I12 I22` over `(θ, ρ)` |
 //! | `FIX` | `id…` | |
+//!
+//! A line is g2o's: the points `p` with `(cos θ, sin θ)·p = ρ`, the measured one in the pose's
+//! frame. g2o lets `ρ` be negative; a line read is made canonical (`ρ ≥ 0`, `θ + π`), the sign of
+//! its information's cross term flipped with it, which is the same line and the same
+//! measurement.
 //!
 //! Comments (`#` to the end of the line), blank lines and repeated whitespace are ignored. Edges may
 //! run backwards (`from > to`) and may repeat; both are kept as written. A file without vertex lines
 //! implies its vertices from its edges. Every problem is reported as `file:line: what is wrong`.
 
-use super::document::{Edge, EdgeKind, GraphFile};
+use super::document::{Edge, EdgeKind, GraphFile, LineVertex, VertexKind};
 use super::IoError;
-use crate::keys::{point_key, pose_key};
+use crate::keys::{line_key, point_key, pose_key};
 use flatsam_factors::nalgebra::{Matrix2, Matrix3};
-use flatsam_factors::{Point2, Pose2, Values};
+use flatsam_factors::{Line2, Point2, Pose2, Values};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
@@ -36,7 +43,8 @@ pub struct ReadOptions {
 /// Output formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
-    /// g2o: `VERTEX_SE2`, `VERTEX_XY`, `EDGE_SE2`, `EDGE_SE2_XY`, `FIX`.
+    /// g2o: `VERTEX_SE2`, `VERTEX_XY`, `VERTEX_LINE2D`, `EDGE_SE2`, `EDGE_SE2_XY`,
+    /// `EDGE_SE2_LINE2D`, `FIX`.
     G2o,
     /// TORO: `VERTEX2`, `EDGE2`; poses only.
     Toro,
@@ -119,6 +127,18 @@ impl<'a> Fields<'a> {
         }
         Ok(out)
     }
+    /// A vertex id, or `-1` for none.
+    fn end_id(&mut self, what: &str) -> Result<Option<u64>, String> {
+        let s = self.next(what)?;
+        match s.parse::<i64>() {
+            Ok(-1) => Ok(None),
+            Ok(v) if v >= 0 && (v as u64) <= MAX_ID => Ok(Some(v as u64)),
+            _ => Err(format!(
+                "{}: {what} '{s}' is neither a vertex id nor -1",
+                self.tag
+            )),
+        }
+    }
     fn end(mut self) -> Result<(), String> {
         match self.it.next() {
             None => Ok(()),
@@ -192,6 +212,45 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     }
                     doc.points.insert(id, Point2::new(x, y));
                 }
+                "VERTEX_LINE2D" => {
+                    let id = f.id("id")?;
+                    let [theta, rho] = f.nums::<2>("line")?;
+                    let ends = [f.end_id("first end point")?, f.end_id("second end point")?];
+                    f.end()?;
+                    if let Some(prev) = declared.insert(id, line_no) {
+                        return Err(format!(
+                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
+                        ));
+                    }
+                    let vertex = LineVertex {
+                        line: Line2::new(theta, rho),
+                        endpoints: ends,
+                    };
+                    doc.lines.insert(id, vertex);
+                }
+                "EDGE_SE2_LINE2D" => {
+                    let from = f.id("pose id")?;
+                    let to = f.id("line id")?;
+                    let [theta, rho] = f.nums::<2>("measurement")?;
+                    let v = f.nums::<3>("information")?;
+                    f.end()?;
+                    // the canonical form (ρ ≥ 0) flips ρ, and with it the cross term
+                    let cross = if rho < 0.0 { -v[1] } else { v[1] };
+                    let information = Matrix2::new(v[0], cross, cross, v[2]);
+                    check_information2(&information, tag)?;
+                    if from == to {
+                        return Err(format!("{tag}: edge from vertex {from} to itself"));
+                    }
+                    doc.edges.push(Edge {
+                        from,
+                        to,
+                        kind: EdgeKind::Line {
+                            measured: Line2::new(theta, rho),
+                            information,
+                        },
+                        line: line_no,
+                    });
+                }
                 "EDGE_SE2" | "EDGE2" => {
                     let from = f.id("from id")?;
                     let to = f.id("to id")?;
@@ -263,16 +322,27 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
         })();
         res.map_err(|m| err(line_no, m))?;
     }
-    if doc.edges.is_empty() && doc.poses.is_empty() && doc.points.is_empty() {
+    if doc.edges.is_empty() && !doc.has_vertices() {
         return Err(IoError::Invalid {
             file: name.to_string(),
             message: "no vertices or edges".into(),
         });
     }
     check_references(&doc, &err)?;
+    for (id, v) in &doc.lines {
+        for p in v.endpoints.iter().flatten() {
+            if !doc.points.contains_key(p) {
+                return Err(err(
+                    declared.get(id).copied().unwrap_or(0),
+                    format!("VERTEX_LINE2D: end point {p} of line {id} is not a point vertex"),
+                ));
+            }
+        }
+    }
     for (id, line) in fix_lines {
         if !doc.poses.contains_key(&id)
             && !doc.points.contains_key(&id)
+            && !doc.lines.contains_key(&id)
             && !doc.pose_ids().contains(&id)
         {
             return Err(err(line, format!("FIX: unknown vertex {id}")));
@@ -287,46 +357,55 @@ fn check_references(
     doc: &GraphFile,
     err: &dyn Fn(usize, String) -> IoError,
 ) -> Result<(), IoError> {
-    let declared = !doc.poses.is_empty() || !doc.points.is_empty();
+    let declared = doc.has_vertices();
+    let kind_of = |id: u64| {
+        if doc.poses.contains_key(&id) {
+            Some(VertexKind::Pose)
+        } else if doc.points.contains_key(&id) {
+            Some(VertexKind::Point)
+        } else if doc.lines.contains_key(&id) {
+            Some(VertexKind::Line)
+        } else {
+            None
+        }
+    };
     // For vertex-less files, the type of every id is implied by its first use.
-    let mut implied: BTreeMap<u64, (bool, usize)> = BTreeMap::new();
+    let mut implied: BTreeMap<u64, (VertexKind, usize)> = BTreeMap::new();
     for e in &doc.edges {
-        let (tag, to_is_pose) = match e.kind {
-            EdgeKind::Pose { .. } => ("EDGE_SE2", true),
-            EdgeKind::Point { .. } => ("EDGE_SE2_XY", false),
+        let tag = match e.kind {
+            EdgeKind::Pose { .. } => "EDGE_SE2",
+            EdgeKind::Point { .. } => "EDGE_SE2_XY",
+            EdgeKind::Line { .. } => "EDGE_SE2_LINE2D",
         };
-        for (id, is_pose) in [(e.from, true), (e.to, to_is_pose)] {
-            let want = if is_pose { "pose" } else { "point" };
+        for (id, want) in [(e.from, VertexKind::Pose), (e.to, e.target())] {
             if declared {
-                let ok = if is_pose {
-                    doc.poses.contains_key(&id)
-                } else {
-                    doc.points.contains_key(&id)
-                };
-                if !ok {
-                    let other = if is_pose {
-                        doc.points.contains_key(&id)
-                    } else {
-                        doc.poses.contains_key(&id)
-                    };
-                    let msg = if other {
-                        format!("{tag}: vertex {id} is not a {want}")
-                    } else {
-                        format!("{tag}: edge refers to unknown vertex {id}")
-                    };
-                    return Err(err(e.line, msg));
+                match kind_of(id) {
+                    Some(k) if k == want => {}
+                    Some(_) => {
+                        return Err(err(
+                            e.line,
+                            format!("{tag}: vertex {id} is not a {}", want.as_str()),
+                        ))
+                    }
+                    None => {
+                        return Err(err(
+                            e.line,
+                            format!("{tag}: edge refers to unknown vertex {id}"),
+                        ))
+                    }
                 }
-            } else if let Some(&(p, first)) = implied.get(&id) {
-                if p != is_pose {
+            } else if let Some(&(k, first)) = implied.get(&id) {
+                if k != want {
                     return Err(err(
                         e.line,
                         format!(
-                            "{tag}: vertex {id} is used as a {want} here but not at line {first}"
+                            "{tag}: vertex {id} is used as a {} here but not at line {first}",
+                            want.as_str()
                         ),
                     ));
                 }
             } else {
-                implied.insert(id, (is_pose, e.line));
+                implied.insert(id, (want, e.line));
             }
         }
     }
@@ -340,17 +419,44 @@ fn pose_of(values: &Values, id: u64) -> std::io::Result<Pose2> {
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))
 }
 
-/// Write a g2o file: every vertex with its value in `values`, the `FIX` ids, and the edges as read.
+fn invalid(e: impl ToString) -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string())
+}
+
+/// Write a g2o file: every vertex with its value in `values` (landmarks without one at the
+/// file's own), the `FIX` ids, and the edges as read.
 pub fn write_g2o(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io::Result<()> {
     for id in doc.pose_ids() {
         let p = pose_of(values, id)?;
         writeln!(w, "VERTEX_SE2 {id} {} {} {}", p.x(), p.y(), p.theta())?;
     }
     for id in doc.point_ids() {
-        let p = values
-            .get::<Point2>(point_key(id))
-            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))?;
+        let p = match (values.get::<Point2>(point_key(id)), doc.points.get(&id)) {
+            (Ok(p), _) | (Err(_), Some(p)) => p,
+            (Err(e), None) => return Err(invalid(e)),
+        };
         writeln!(w, "VERTEX_XY {id} {} {}", p.x, p.y)?;
+    }
+    for id in doc.line_ids() {
+        let l = match (values.get::<Line2>(line_key(id)), doc.lines.get(&id)) {
+            (Ok(l), _) => l,
+            (Err(_), Some(v)) => &v.line,
+            (Err(e), None) => return Err(invalid(e)),
+        };
+        let ends = doc
+            .lines
+            .get(&id)
+            .map(|v| v.endpoints)
+            .unwrap_or_default()
+            .map(|e| e.map_or(-1, |p| p as i64));
+        writeln!(
+            w,
+            "VERTEX_LINE2D {id} {} {} {} {}",
+            l.alpha(),
+            l.rho(),
+            ends[0],
+            ends[1]
+        )?;
     }
     if !doc.fixed.is_empty() {
         write!(w, "FIX")?;
@@ -393,6 +499,20 @@ pub fn write_g2o(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::io
                 m[(0, 1)],
                 m[(1, 1)]
             )?,
+            EdgeKind::Line {
+                measured: z,
+                information: m,
+            } => writeln!(
+                w,
+                "EDGE_SE2_LINE2D {} {} {} {} {} {} {}",
+                e.from,
+                e.to,
+                z.alpha(),
+                z.rho(),
+                m[(0, 0)],
+                m[(0, 1)],
+                m[(1, 1)]
+            )?,
         }
     }
     Ok(())
@@ -404,6 +524,12 @@ pub fn write_toro(w: &mut dyn Write, doc: &GraphFile, values: &Values) -> std::i
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidInput,
             "TORO files cannot hold point landmarks (VERTEX_XY / EDGE_SE2_XY)",
+        ));
+    }
+    if doc.line_edge_count() > 0 || !doc.lines.is_empty() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "TORO files cannot hold line landmarks (VERTEX_LINE2D / EDGE_SE2_LINE2D)",
         ));
     }
     for id in doc.pose_ids() {

@@ -17,7 +17,7 @@ pub mod output;
 pub mod ros2_msg;
 pub mod tables;
 
-pub use document::{Edge, EdgeKind, GraphFile, PoseOrder};
+pub use document::{Edge, EdgeKind, GraphFile, LineVertex, PoseOrder, VertexKind};
 pub use g2o::{parse_graph, read_graph, write_g2o, write_toro, Format, ReadOptions};
 pub use log::carmen::{self, parse_carmen};
 #[cfg(feature = "mcap")]

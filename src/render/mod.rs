@@ -212,6 +212,7 @@ const SEQUENTIAL: RGBColor = RGBColor(70, 110, 190);
 const CLOSURE: RGBColor = RGBColor(215, 50, 40);
 const LANDMARK: RGBColor = RGBColor(60, 160, 80);
 const POSE: RGBColor = RGBColor(20, 40, 110);
+const LINE: RGBColor = RGBColor(230, 130, 20);
 
 fn draw_picture<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
@@ -235,6 +236,11 @@ fn draw_picture<DB: DrawingBackend>(
     for p in picture.points.values() {
         let q = view.px(p.x, p.y);
         area.draw(&Cross::new(q, 3, LANDMARK.stroke_width(1)))
+            .map_err(draw_err)?;
+    }
+    for [a, b] in picture.lines.values() {
+        let seg = vec![view.px(a.x, a.y), view.px(b.x, b.y)];
+        area.draw(&PathElement::new(seg, LINE.stroke_width(2)))
             .map_err(draw_err)?;
     }
     draw_edges(

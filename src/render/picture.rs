@@ -26,7 +26,10 @@ pub struct Picture<'a> {
     pub poses: BTreeMap<u64, Pose2>,
     /// Point landmarks by id.
     pub points: BTreeMap<u64, Point2>,
-    /// Edges `(from, to, class)` between ids of `poses` / `points` (others are skipped).
+    /// Line landmarks by id, as the segments between their ends.
+    pub lines: BTreeMap<u64, [Point2; 2]>,
+    /// Edges `(from, to, class)` between ids of `poses` / `points` / `lines` (a line at its
+    /// segment's middle; others are skipped).
     pub edges: Vec<(u64, u64, EdgeClass)>,
     /// A grid drawn underneath, cell by cell (PNG only: an SVG would hold a shape per cell).
     pub grid: Option<&'a OccupancyGrid>,
@@ -83,7 +86,7 @@ impl Picture<'_> {
             .iter()
             .map(|e| {
                 let class = match e.kind {
-                    EdgeKind::Point { .. } => EdgeClass::Landmark,
+                    EdgeKind::Point { .. } | EdgeKind::Line { .. } => EdgeClass::Landmark,
                     EdgeKind::Pose { .. } if order.consecutive(e.from, e.to) => {
                         EdgeClass::Sequential
                     }
@@ -92,9 +95,22 @@ impl Picture<'_> {
                 (e.from, e.to, class)
             })
             .collect();
+        // a line is drawn between the point vertices at its ends, projected on it
+        let lines = doc
+            .lines
+            .iter()
+            .filter_map(|(&id, v)| {
+                let [Some(a), Some(b)] = v.endpoints else {
+                    return None;
+                };
+                let (a, b) = (points.get(&a)?, points.get(&b)?);
+                Some((id, [v.line.project(a), v.line.project(b)]))
+            })
+            .collect();
         Picture {
             poses,
             points,
+            lines,
             edges,
             grid: None,
         }
@@ -106,6 +122,10 @@ impl Picture<'_> {
             .get(&id)
             .map(|p| (p.x(), p.y()))
             .or_else(|| self.points.get(&id).map(|p| (p.x, p.y)))
+            .or_else(|| {
+                let [a, b] = self.lines.get(&id)?;
+                Some(((a.x + b.x) / 2.0, (a.y + b.y) / 2.0))
+            })
     }
 
     /// The world box of everything drawn: `(x₀, y₀, x₁, y₁)`, or `None` when there is nothing.
@@ -124,6 +144,9 @@ impl Picture<'_> {
             grow(p.x(), p.y());
         }
         for p in self.points.values() {
+            grow(p.x, p.y);
+        }
+        for p in self.lines.values().flatten() {
             grow(p.x, p.y);
         }
         if let Some(g) = self.grid {

@@ -23,6 +23,7 @@
 //!    ([`crate::map`]) and a report ([`SlamReport`]).
 
 pub mod chain;
+pub mod lines;
 pub mod loops;
 mod prune;
 mod records;
@@ -100,6 +101,9 @@ pub struct SlamParams {
     /// drop the scan-match and closure edges it finds wrong (None: the final solve's kernels
     /// and `prune_weight` alone decide).
     pub robust: Option<Robustness>,
+    /// Line landmarks beside the pose edges (None: none; see [`lines`]). Their observations
+    /// enter under the scan-match kernel.
+    pub lines: Option<lines::LineParams>,
 }
 
 impl Default for SlamParams {
@@ -124,6 +128,7 @@ impl Default for SlamParams {
             prune_weight: 0.05,
             map: MapParams::default(),
             robust: None,
+            lines: None,
         }
     }
 }
@@ -153,6 +158,9 @@ pub enum SlamError {
     /// The keyframe graph could not be judged by the robust method; the payload says why.
     #[error("judging the closures: {0}")]
     Robust(String),
+    /// Line-landmark parameters.
+    #[error(transparent)]
+    Lines(#[from] flatsam_factors::lines::LinesError),
 }
 
 /// Seconds per stage.
@@ -172,6 +180,8 @@ pub struct StageSeconds {
     pub final_solve: f64,
     /// The occupancy grid.
     pub map: f64,
+    /// Extracting line segments and mapping them (0 without line landmarks).
+    pub lines: f64,
     /// Placing every scan by a match against its keyframe.
     pub trajectory: f64,
     /// All of it.
@@ -242,6 +252,8 @@ pub struct SlamReport {
     pub chi2_scan_match: Chi2Stats,
     /// χ² per loop-closure edge after the final solve.
     pub chi2_loop_closure: Chi2Stats,
+    /// Line landmarks (absent without them).
+    pub lines: Option<lines::LineReport>,
     /// Time per stage.
     pub seconds: StageSeconds,
     /// Seconds of data per second of processing (absent for logs without time).
@@ -331,6 +343,12 @@ pub fn run(
         .collect();
     detector.describe(&scans);
     seconds.describe = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mut line_mapper = match &params.lines {
+        Some(p) => Some(lines::LineMapper::try_new(p, log, &front)?),
+        None => None,
+    };
+    seconds.lines = t.elapsed().as_secs_f64();
 
     let mut wp = WindowParams::with_lag(Lag::Poses(params.window.max(2)));
     wp.common.max_iterations = params.window_iterations;
@@ -397,6 +415,11 @@ pub fn run(
         }
         w.update()?;
         seconds.window += t.elapsed().as_secs_f64();
+        if let Some(m) = &mut line_mapper {
+            let t = Instant::now();
+            m.keyframe(k, &mut w, &mut graph, &scan_kernel)?;
+            seconds.lines += t.elapsed().as_secs_f64();
+        }
 
         // loop closures
         let t = Instant::now();
@@ -458,9 +481,13 @@ pub fn run(
     let t = Instant::now();
     let estimate = w.estimate();
     graph.set_values(&estimate);
+    if let Some(m) = &line_mapper {
+        m.apply_merges(&mut graph);
+    }
     let kernels = prune::Kernels {
         scan_match: scan_kernel.clone(),
         loop_closure: closure_kernel.clone(),
+        line: scan_kernel.clone(),
     };
     let judged = match &params.robust {
         Some(r) => prune::drop_outliers(&mut graph, r, params.final_iterations)?,
@@ -528,6 +555,7 @@ pub fn run(
         chi2_odometry: of(EdgeSource::Odometry),
         chi2_scan_match: of(EdgeSource::ScanMatch),
         chi2_loop_closure: of(EdgeSource::LoopClosure),
+        lines: line_mapper.as_ref().map(|m| m.report(&graph)),
         real_time_factor: (!log.synthetic_stamps && seconds.total > 0.0)
             .then(|| duration / seconds.total),
         seconds,

@@ -9,7 +9,9 @@
 //! solve of that file (another tool's, or `flatsam solve` without a kernel) bends the map to it,
 //! and its χ² stands among the edges' as if the covariances were wrong. So such edges are
 //! dropped, counted, and the graph solved again without them, until none is left (a few rounds).
-//! Odometry edges are never dropped: they hold the chain together where matches fail.
+//! Odometry edges are never dropped: they hold the chain together where matches fail. Line
+//! observations are judged the same way under their kernel (an association the solution
+//! contradicts).
 //! With `Φ = 11.34` and a weight of 0.05 the cut is at `e² = (2Φ/√0.05) − Φ ≈ 90`.
 
 use super::SlamError;
@@ -34,6 +36,8 @@ pub struct Pruned {
     pub scan_match: usize,
     /// Loop-closure edges.
     pub loop_closure: usize,
+    /// Line observations (pose-line edges).
+    pub lines: usize,
     /// The `(reference, current)` keyframes of the dropped closures.
     #[serde(skip)]
     pub closures: Vec<(usize, usize)>,
@@ -43,6 +47,7 @@ pub struct Pruned {
 pub(super) struct Kernels {
     pub scan_match: Option<Arc<dyn RobustKernel>>,
     pub loop_closure: Option<Arc<dyn RobustKernel>>,
+    pub line: Option<Arc<dyn RobustKernel>>,
 }
 
 impl Kernels {
@@ -121,6 +126,7 @@ impl Pruned {
     pub(super) fn add(&mut self, o: Pruned) {
         self.scan_match += o.scan_match;
         self.loop_closure += o.loop_closure;
+        self.lines += o.lines;
         self.closures.extend(o.closures);
     }
 }
@@ -136,7 +142,7 @@ pub(super) fn solve_and_prune(
     let mut pruned = Pruned::default();
     let mut round = 0;
     loop {
-        let factors = graph.factor_graph(|e| kernels.of(e))?;
+        let factors = graph.factor_graph(|e| kernels.of(e), kernels.line.as_ref())?;
         let mut p = LevenbergMarquardtParams::default();
         p.common.max_iterations = iterations;
         p.common.fixed.insert(pose_key(0));
@@ -156,10 +162,26 @@ pub(super) fn solve_and_prune(
                     .is_ok_and(|c2| kernel.weight(c2.max(0.0).sqrt()) < prune_weight)
             })
             .collect();
-        if round > MAX_ROUNDS || !drop.contains(&true) {
+        let drop_lines: Vec<bool> = match &kernels.line {
+            Some(kernel) => graph
+                .line_edges
+                .iter()
+                .map(|e| {
+                    e.chi2(graph.values())
+                        .is_ok_and(|c2| kernel.weight(c2.max(0.0).sqrt()) < prune_weight)
+                })
+                .collect(),
+            None => vec![false; graph.line_edges.len()],
+        };
+        if round > MAX_ROUNDS || !(drop.contains(&true) || drop_lines.contains(&true)) {
             return Ok((values, report, pruned));
         }
         pruned.add(remove(graph, &drop));
+        let mut keep = drop_lines.iter().map(|d| !d);
+        let before = graph.line_edges.len();
+        graph.line_edges.retain(|_| keep.next().unwrap_or(true));
+        pruned.lines += before - graph.line_edges.len();
+        graph.drop_orphan_lines();
     }
 }
 

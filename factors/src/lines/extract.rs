@@ -144,8 +144,7 @@ impl Readings {
         if b - a < p.min_points {
             return None;
         }
-        let var_s = p.noise.sigma_surface * p.noise.sigma_surface;
-        let f = fit_line(&self.points[a..b], &self.covariances[a..b], var_s)?;
+        let f = fit_line(&self.points[a..b], &self.covariances[a..b], 0.0)?;
         let ends = [self.points[a], self.points[b - 1]].map(|q| position_along(&f.line, &q));
         // an end lies between its last reading and the next beam: a reading spacing away
         let gap = |i: usize, j: usize| (self.points[i] - self.points[j]).norm();
@@ -157,13 +156,25 @@ impl Readings {
         };
         let s = LineSegment {
             line: f.line,
-            covariance: f.covariance,
+            covariance: f.covariance + surface_covariance(p.noise.sigma_surface, extent),
             extent,
             end_sigma,
             points: b - a,
         };
         (s.length() >= p.min_length).then_some(s)
     }
+}
+
+/// The covariance of `(α, ρ)` from the surface error over a segment of extent `[ψa, ψb]`: the
+/// readings of one surface are off along its normal by `δ(ψ) = c + s (ψ − ψm)`, one offset `c`
+/// (σ_s) and one tilt `s` (σ_s over the half length, so each end is off by about σ_s more) shared
+/// by them all, which no number of readings averages out. As the line moves by `(dα, dρ)` the
+/// normal offset at `ψ` is `dρ − ψ dα`, so `dα = −s`, `dρ = c − s ψm`.
+pub fn surface_covariance(sigma_surface: f64, extent: [f64; 2]) -> Matrix2<f64> {
+    let half = ((extent[1] - extent[0]) / 2.0).max(1e-3);
+    let (vc, vs) = (sigma_surface.powi(2), (sigma_surface / half).powi(2));
+    let m = (extent[0] + extent[1]) / 2.0;
+    Matrix2::new(vs, vs * m, vs * m, vc + vs * m * m)
 }
 
 /// Split-and-merge: each run is split at the reading farthest from the chord between its ends

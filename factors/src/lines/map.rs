@@ -3,7 +3,7 @@
 use super::segment::{difference_with_covariance, position_along, LineSegment};
 use super::LinesError;
 use crate::{Line2, Pose2};
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector3};
 use std::f64::consts::PI;
 
 /// Gates and bookkeeping of a [`LineMap`].
@@ -26,6 +26,12 @@ pub struct LineMapParams {
     pub confirm: usize,
     /// A tentative line not seen again within this many keyframes is forgotten.
     pub tentative_life: usize,
+    /// A landmark is a candidate for association (and merging) only while it was seen within
+    /// this many keyframes. Association runs at the current estimate, before any loop closure
+    /// corrects it: after a long loop the estimate has drifted by more than the gates allow for,
+    /// and an old landmark would meet whichever wall lies where the drift puts it. Revisits are
+    /// the loop closures' to find; lines keep the map locally consistent.
+    pub max_age: usize,
 }
 
 impl Default for LineMapParams {
@@ -38,6 +44,7 @@ impl Default for LineMapParams {
             pose_sigma: [0.05, 0.05, 0.02],
             confirm: 3,
             tentative_life: 10,
+            max_age: 30,
         }
     }
 }
@@ -52,7 +59,8 @@ impl LineMapParams {
             && pos(self.max_range)
             && self.pose_sigma.iter().all(|&s| s >= 0.0 && s.is_finite())
             && self.confirm >= 1
-            && self.tentative_life >= 1;
+            && self.tentative_life >= 1
+            && self.max_age >= 1;
         if ok {
             Ok(())
         } else {
@@ -149,7 +157,8 @@ pub fn fuse(a: &LineSegment, b: &LineSegment, gate: f64) -> LineSegment {
         return *a;
     };
     let step = cov * ib * d;
-    let line = a.line.retract(&Vector2::new(step.x, step.y));
+    // an additive step in (α, ρ), the coordinates the covariances are in
+    let line = Line2::new(a.line.alpha() + step.x, a.line.rho() + step.y);
     let ends = endpoint_chi2(a, b);
     let mut eb = b.endpoints().map(|q| position_along(&a.line, &q));
     let mut sb = b.end_sigma;
@@ -342,11 +351,12 @@ impl LineMap {
         for (si, seg) in segments.iter().enumerate() {
             self.counts.segments += 1;
             let w = seg.transform_from(pose, Some(&q));
+            let age = self.params.max_age;
             let live = self
                 .landmarks
                 .iter()
                 .enumerate()
-                .filter(|(_, l)| l.merged_into.is_none())
+                .filter(|(_, l)| l.merged_into.is_none() && l.last_seen + age >= keyframe)
                 .map(|(i, l)| (i, &l.segment));
             let (found, refused) = best(&self.params, &w, live);
             self.count_refusals(refused);
@@ -411,23 +421,24 @@ impl LineMap {
         touched.sort_unstable();
         touched.dedup();
         for id in touched {
-            events.extend(self.merge_with_another(id));
+            events.extend(self.merge_with_another(id, keyframe));
         }
         events
     }
 
-    /// If landmark `id` passes every test with another live landmark, merge the younger of the
-    /// two into the older.
-    fn merge_with_another(&mut self, id: usize) -> Option<LineEvent> {
+    /// If landmark `id` passes every test with another live landmark seen within
+    /// [`LineMapParams::max_age`], merge the younger of the two into the older.
+    fn merge_with_another(&mut self, id: usize, keyframe: usize) -> Option<LineEvent> {
         if self.landmarks[id].merged_into.is_some() {
             return None;
         }
         let me = self.landmarks[id].segment;
+        let age = self.params.max_age;
         let others = self
             .landmarks
             .iter()
             .enumerate()
-            .filter(|(i, l)| *i != id && l.merged_into.is_none())
+            .filter(|(i, l)| *i != id && l.merged_into.is_none() && l.last_seen + age >= keyframe)
             .map(|(i, l)| (i, &l.segment));
         let other = best(&self.params, &me, others).0?;
         let (kept, removed) = (other.min(id), other.max(id));

@@ -21,9 +21,9 @@
 //!
 //! [`fit_line`] minimises `Σ w_i (n(α)·p_i − ρ)²` with `w_i = 1/σ_n,i²` (Pfister's weighted fit).
 //! Its covariance comes from the readings' through the stationarity conditions (the implicit
-//! function theorem; Garulli et al.'s appendix for the unweighted case), plus the surface error
-//! `σ_s²` on `ρ`: one error shared by the readings of one surface, which no number of readings
-//! averages out. The ends are the extreme readings projected on the line; each end's position
+//! function theorem; Garulli et al.'s appendix for the unweighted case), plus that of the surface
+//! error ([`surface_covariance`]): an offset and a tilt shared by the readings of one surface,
+//! which no number of readings averages out. The ends are the extreme readings projected on the line; each end's position
 //! along it is uncertain by a reading spacing (the surface ends somewhere before the next beam).
 //!
 //! ## Association and the map
@@ -50,7 +50,9 @@ mod fit;
 mod map;
 mod segment;
 
-pub use extract::{Incremental, LineExtractionParams, LineExtractor, SplitAndMerge};
+pub use extract::{
+    surface_covariance, Incremental, LineExtractionParams, LineExtractor, SplitAndMerge,
+};
 pub use fit::{fit_line, LineFit};
 pub use map::{
     compare, endpoint_chi2, fuse, overlap_chi2, LineCounts, LineEvent, LineLandmark, LineMap,

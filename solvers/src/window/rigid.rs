@@ -26,11 +26,12 @@ pub(crate) fn transform(
         return Some((Box::new(q), j));
     }
     if let Some(l) = any.downcast_ref::<Line2>() {
+        // the anchor moves with the line, so the tangent (turn about the anchor, shift along the
+        // normal) is carried unchanged, but for the shift's sign when the canonical form flips
         let moved = l.transform_from(t);
-        // ρ' = ρ + n(α + θ)·t: dρ' = dρ + (dn/dα)·t dα
         let a = l.alpha() + t.theta();
-        let c = Vector2::new(-a.sin(), a.cos()).dot(&t.t);
-        let j = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, c, 1.0]);
+        let flipped = Vector2::new(a.cos(), a.sin()).dot(&moved.normal()) < 0.0;
+        let j = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, if flipped { -1.0 } else { 1.0 }]);
         return Some((Box::new(moved), j));
     }
     None

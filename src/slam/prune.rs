@@ -226,6 +226,7 @@ mod tests {
         Kernels {
             scan_match: Some(Arc::new(Dcs(11.34))),
             loop_closure: Some(Arc::new(Dcs(11.34))),
+            line: Some(Arc::new(Dcs(11.34))),
         }
     }
 

@@ -43,15 +43,36 @@ fn boxes(walls: &mut Vec<Wall>, at: &[(f64, f64)], half: (f64, f64)) {
 /// Three buildings: offices around a block, a hall with pillars, a corridor with doors.
 fn worlds() -> Vec<(&'static str, Vec<Wall>, (f64, f64, f64, f64))> {
     let mut block = polygon(&[(-10.0, -6.0), (10.0, -6.0), (10.0, 6.0), (-10.0, 6.0)]);
-    block.extend(polygon(&[(-8.0, -4.0), (8.0, -4.0), (8.0, 4.0), (-8.0, 4.0)]));
-    boxes(&mut block, &[(-3.0, -5.8), (4.0, -4.2), (9.8, 1.0)], (0.25, 0.2));
+    block.extend(polygon(&[
+        (-8.0, -4.0),
+        (8.0, -4.0),
+        (8.0, 4.0),
+        (-8.0, 4.0),
+    ]));
+    boxes(
+        &mut block,
+        &[(-3.0, -5.8), (4.0, -4.2), (9.8, 1.0)],
+        (0.25, 0.2),
+    );
     let mut hall = polygon(&[(-12.0, -8.0), (12.0, -8.0), (12.0, 8.0), (-12.0, 8.0)]);
     boxes(
         &mut hall,
-        &[(-6.0, -4.0), (0.0, -4.0), (6.0, -4.0), (-6.0, 4.0), (0.0, 4.0), (6.0, 4.0)],
+        &[
+            (-6.0, -4.0),
+            (0.0, -4.0),
+            (6.0, -4.0),
+            (-6.0, 4.0),
+            (0.0, 4.0),
+            (6.0, 4.0),
+        ],
         (0.4, 0.4),
     );
-    hall.extend(polygon(&[(-3.0, -0.5), (1.0, 0.7), (0.7, 1.2), (-3.3, 0.0)]));
+    hall.extend(polygon(&[
+        (-3.0, -0.5),
+        (1.0, 0.7),
+        (0.7, 1.2),
+        (-3.3, 0.0),
+    ]));
     let mut corridor = Vec::new();
     for k in 0..8 {
         let x = -20.0 + k as f64 * 5.0;
@@ -123,7 +144,10 @@ fn scan(
             }
         })
         .collect();
-    (LaserScan::try_new(angles, ranges, 0.05, 30.0).unwrap(), hits)
+    (
+        LaserScan::try_new(angles, ranges, 0.05, 30.0).unwrap(),
+        hits,
+    )
 }
 
 /// A free pose inside the world's box (not within 0.4 m of a wall).
@@ -153,7 +177,12 @@ struct Tally {
     scans: usize,
 }
 
-fn measure(x: &dyn LineExtractor, scans: &[(Pose2, LaserScan, Vec<Option<usize>>)], walls: &[Wall], t: &mut Tally) {
+fn measure(
+    x: &dyn LineExtractor,
+    scans: &[(Pose2, LaserScan, Vec<Option<usize>>)],
+    walls: &[Wall],
+    t: &mut Tally,
+) {
     let start = Instant::now();
     let all: Vec<_> = scans.iter().map(|(_, s, _)| x.extract(s)).collect();
     t.seconds += start.elapsed().as_secs_f64();
@@ -175,7 +204,10 @@ fn measure(x: &dyn LineExtractor, scans: &[(Pose2, LaserScan, Vec<Option<usize>>
                 && (m - b).dot(&(a - b)) >= -0.05
         };
         t.extracted += segs.len();
-        t.correct += segs.iter().filter(|s| (0..walls.len()).any(|w| on(w, s))).count();
+        t.correct += segs
+            .iter()
+            .filter(|s| (0..walls.len()).any(|w| on(w, s)))
+            .count();
         // a wall is visible when at least 12 beams hit it over at least 0.5 m
         for w in 0..walls.len() {
             let pts: Vec<usize> = (0..hits.len()).filter(|&i| hits[i] == Some(w)).collect();
@@ -208,8 +240,10 @@ fn extraction() {
     println!("## Extraction: simulated buildings, 361 beams over 180°, 300 scans each\n");
     println!("| extractor | world | segments | precision | recall | scans/s (one core) |");
     println!("|---|---|---:|---:|---:|---:|");
-    let extractors: Vec<Box<dyn LineExtractor>> =
-        vec![Box::new(SplitAndMerge::default()), Box::new(Incremental::default())];
+    let extractors: Vec<Box<dyn LineExtractor>> = vec![
+        Box::new(SplitAndMerge::default()),
+        Box::new(Incremental::default()),
+    ];
     let mut rng = Rng::new(2026);
     let worlds = worlds();
     let data: Vec<Vec<_>> = worlds
@@ -229,7 +263,11 @@ fn extraction() {
         for ((name, walls, _), scans) in worlds.iter().zip(&data) {
             let mut t = Tally::default();
             // warm up, then time
-            let _ = scans.iter().take(20).map(|(_, s, _)| x.extract(s).len()).sum::<usize>();
+            let _ = scans
+                .iter()
+                .take(20)
+                .map(|(_, s, _)| x.extract(s).len())
+                .sum::<usize>();
             measure(x.as_ref(), scans, walls, &mut t);
             println!(
                 "| {} | {name} | {} | {:.3} | {:.3} | {:.0} |",
@@ -258,7 +296,13 @@ fn extraction() {
 }
 
 /// NEES of the extracted line of one wall, over trials, at a distance and an incidence angle.
-fn nees(x: &dyn LineExtractor, dist: f64, incidence: f64, surface: f64, trials: usize) -> (f64, usize) {
+fn nees(
+    x: &dyn LineExtractor,
+    dist: f64,
+    incidence: f64,
+    surface: f64,
+    trials: usize,
+) -> (f64, usize) {
     let mut rng = Rng::new((dist * 100.0 + incidence * 1000.0) as u64);
     // the wall: 6 m long, its middle `dist` straight ahead, its normal `incidence` from the beam
     // that meets it there

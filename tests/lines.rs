@@ -203,7 +203,12 @@ fn square_room_graph(rng: &mut Rng) -> (String, Vec<Pose2>, Vec<Line2>) {
     }
     // the walls' vertices where the first pose's odometry would put them, off by a little
     for (j, l) in walls.iter().enumerate() {
-        text += &format!("VERTEX_LINE2D {} {} {} -1 -1\n", 100 + j, l.alpha() + 0.05, l.rho() + 0.2);
+        text += &format!(
+            "VERTEX_LINE2D {} {} {} -1 -1\n",
+            100 + j,
+            l.alpha() + 0.05,
+            l.rho() + 0.2
+        );
     }
     text += "FIX 0\n";
     (text + &edges, truth, walls.to_vec())
@@ -373,7 +378,10 @@ fn slam_with_lines_maps_the_walls_of_a_simulated_world() {
             .filter(|(p, q)| (mid - p).dot(&(q - p)) > -0.2 && (mid - q).dot(&(p - q)) > -0.2)
             .map(|(p, q)| {
                 let w = Line2::through(p, q).unwrap();
-                (line_difference(&w, l).x.abs().to_degrees(), w.signed_distance(&mid).abs())
+                (
+                    line_difference(&w, l).x.abs().to_degrees(),
+                    w.signed_distance(&mid).abs(),
+                )
             })
             .min_by(|x, y| x.1.total_cmp(&y.1));
         assert!(

@@ -116,6 +116,20 @@ fn pose_line_both_orientations() {
         let f = pose_line(x, Key::line(0), seen, noise.clone()).unwrap();
         assert!(f.error(&v).unwrap() < 1e-18);
     }
+    // a landmark far from the origin, anchored where it is seen: the Jacobians are those of
+    // its tangent (a turn about the anchor)
+    let mut far = Values::new();
+    let x = Pose2::new(310.0, -95.0, 2.0);
+    let l = Line2::through_point(
+        0.6,
+        &(x.t + flatsam_factors::nalgebra::Vector2::new(2.0, 1.0)),
+    );
+    far.set(Key::pose(0), x);
+    far.set(Key::line(0), l);
+    let seen = l.transform_to(&x);
+    let z = Line2::new(seen.alpha() + 0.02, seen.rho() - 0.05);
+    let f = pose_line(Key::pose(0), Key::line(0), z, noise.clone()).unwrap();
+    check_factor_jacobians(&f, &far, 1e-5).unwrap();
 }
 
 #[test]

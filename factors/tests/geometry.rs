@@ -165,6 +165,41 @@ fn variable_laws() {
     check_variable_laws(&Point2::new(1.0, 2.0), &[0.5, -0.5], 1e-12).unwrap();
     check_variable_laws(&Rot2::from_angle(3.0), &[0.2], 1e-12).unwrap();
     check_variable_laws(&Line2::new(0.4, 2.0), &[0.1, 0.3], 1e-12).unwrap();
+    // anchored far from the foot point, and a step that flips the canonical form
+    let far = Line2::new(0.4, 2.0).anchored_at(&Point2::new(-150.0, 320.0));
+    check_variable_laws(&far, &[0.1, 0.3], 1e-9).unwrap();
+    check_variable_laws(&Line2::new(0.4, 0.1), &[0.2, -0.3], 1e-12).unwrap();
+}
+
+#[test]
+fn an_anchored_line_turns_about_its_anchor() {
+    let l = Line2::new(1.1, 40.0).anchored_at(&Point2::new(200.0, -80.0));
+    let a = l.anchor_point();
+    assert!(l.signed_distance(&a).abs() < 1e-9);
+    // a pure turn keeps the anchor on the line; a pure shift moves every point by the same
+    let turned = l.retract(&flatsam_factors::nalgebra::Vector2::new(0.3, 0.0));
+    assert!(turned.signed_distance(&a).abs() < 1e-9);
+    // (turned about a far anchor, the line may pass the origin: its canonical form then flips)
+    let da = wrap_angle(turned.alpha() - 1.4).abs();
+    assert!(da < 1e-12 || (da - PI).abs() < 1e-12, "{turned:?}");
+    let shifted = l.retract(&flatsam_factors::nalgebra::Vector2::new(0.0, 0.25));
+    assert!((shifted.signed_distance(&a) + 0.25).abs() < 1e-9);
+    assert!((shifted.rho() - 40.25).abs() < 1e-9);
+    // the tangent Jacobian of (α, ρ) against the numerical one
+    let num = numerical_jacobian(
+        |d| {
+            let m = l.retract(&flatsam_factors::nalgebra::Vector2::new(d[0], d[1]));
+            flatsam_factors::nalgebra::DVector::from_column_slice(&[m.alpha(), m.rho()])
+        },
+        2,
+        1e-7,
+    );
+    compare_matrices("retract", &dm(&l.retract_jacobian()), &num, 1e-5).unwrap();
+    // frames carry the anchor to the same point
+    for x in poses() {
+        let local = l.transform_to(&x);
+        assert!((local.anchor_point() - x.transform_to(&a)).norm() < 1e-9);
+    }
 }
 
 #[test]

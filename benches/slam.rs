@@ -5,7 +5,7 @@
 //!
 //! `cargo bench --bench slam [-- [aces|intel|mit ...] [key=value ...]]`: the logs to run (default
 //! all three) and parameter overrides for studies (`score`, `ambiguity`, `overlap`, `prediction`,
-//! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`); the defaults are what
+//! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
 //! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png`.
 
@@ -77,6 +77,9 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             }
             "appearance" => *appearance = f != 0.0,
             "geometric" => l.geometric = f != 0.0,
+            "lines" => {
+                params.lines = (f != 0.0).then(flatsam::slam::lines::LineParams::default);
+            }
             other => panic!("unknown parameter {other}"),
         }
     }

@@ -60,8 +60,8 @@ pub struct SlamArgs {
     pub rerun: super::recording::RerunArgs,
     /// Landmarks beside the pose edges: `lines` extracts line segments from each keyframe's
     /// scan and maps them as line landmarks (written in the graph as `VERTEX_LINE2D` /
-    /// `EDGE_SE2_LINE2D`, drawn in the `.view.png`).
-    #[arg(long, value_enum, default_value = "none")]
+    /// `EDGE_SE2_LINE2D`, drawn in the `.view.png`); `none` makes a pose graph only.
+    #[arg(long, value_enum, default_value = "lines")]
     pub landmarks: Landmarks,
     /// The line extractor, with `--landmarks lines`.
     #[arg(long, value_enum, default_value = "split-and-merge")]
@@ -171,15 +171,13 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
     params.robust = a.robust.robustness()?;
-    if a.landmarks == Landmarks::Lines {
-        params.lines = Some(LineParams {
-            extractor: match a.line_extractor {
-                LineExtractorArg::SplitAndMerge => ExtractorChoice::SplitAndMerge,
-                LineExtractorArg::Incremental => ExtractorChoice::Incremental,
-            },
-            ..LineParams::default()
-        });
-    }
+    params.lines = (a.landmarks == Landmarks::Lines).then(|| LineParams {
+        extractor: match a.line_extractor {
+            LineExtractorArg::SplitAndMerge => ExtractorChoice::SplitAndMerge,
+            LineExtractorArg::Incremental => ExtractorChoice::Incremental,
+        },
+        ..LineParams::default()
+    });
     Ok(params)
 }
 

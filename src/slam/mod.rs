@@ -102,7 +102,9 @@ pub struct SlamParams {
     /// and `prune_weight` alone decide).
     pub robust: Option<Robustness>,
     /// Line landmarks beside the pose edges (None: none; see [`lines`]). Their observations
-    /// enter under the scan-match kernel.
+    /// enter under the scan-match kernel. On by default: on the ACES, Intel and MIT-CSAIL logs
+    /// they lower the revisit error against the corrected logs (0.067 → 0.058, 0.047 → 0.044,
+    /// 0.082 → 0.047 m) and the long-span errors, at the cost of a tenth of a second.
     pub lines: Option<lines::LineParams>,
 }
 
@@ -128,7 +130,7 @@ impl Default for SlamParams {
             prune_weight: 0.05,
             map: MapParams::default(),
             robust: None,
-            lines: None,
+            lines: Some(lines::LineParams::default()),
         }
     }
 }

@@ -353,7 +353,12 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     }
     let mut fixed = BTreeSet::new();
     let mut components = Vec::new();
-    let several = members.len() > 1;
+    let mut fixed_alone = 0usize;
+    let several = members
+        .values()
+        .filter(|m| !(m.len() == 1 && !has_edge[m[0]] && doc.fixed.contains(&verts[m[0]].1)))
+        .count()
+        > 1;
     for (ci, m) in members.values().enumerate() {
         let count = |k: VertexKind| m.iter().filter(|&&i| verts[i].0 == k).count();
         let (poses, points, lines) = (
@@ -369,6 +374,13 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             .collect();
         let auto_anchor = anchors.is_empty();
         let isolated = m.len() == 1 && !has_edge[m[0]];
+        if isolated && !auto_anchor {
+            // a fixed vertex no edge touches (the end points of line landmarks): it is held where
+            // it is and takes no part in the solve, so it is no component of the graph
+            fixed.insert(key_of(m[0]));
+            fixed_alone += 1;
+            continue;
+        }
         let anchors = if isolated && auto_anchor {
             // nothing observes it: leave it free, so the solver reports it unconstrained
             notes.push(format!(
@@ -412,6 +424,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         notes.push(format!(
             "the graph has {} disconnected components, each anchored on its own",
             components.len()
+        ));
+    }
+    if fixed_alone > 0 {
+        notes.push(format!(
+            "{fixed_alone} fixed vertices without edges (such as the end points of line landmarks) stay where they are"
         ));
     }
     Ok(Problem {

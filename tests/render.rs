@@ -156,3 +156,36 @@ fn bad_requests_are_refused_and_write_nothing() {
     assert!(!out.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_line_landmark_is_drawn_between_its_end_points() {
+    // a square of poses and one line, x = 5, between its fixed end points (5, 2) and (5, 8)
+    let text = square(true)
+        + "VERTEX_XY 20 5 2\nVERTEX_XY 21 5 8\nFIX 20 21\nVERTEX_LINE2D 10 0 5 20 21\n\
+           EDGE_SE2_LINE2D 0 10 0 5 100 0 100\n";
+    let dir = temp_dir("render-lines");
+    let g = dir.join("lines.g2o");
+    std::fs::write(&g, text).unwrap();
+    let out = dir.join("lines.png");
+    run(&[
+        "render",
+        g.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--size",
+        "200x200",
+    ]);
+    let img = decode(&out);
+    // world (x, y) at (8 + 18.4 x, 8 + 18.4 (10 − y)): the line's middle (5, 5) is orange, the
+    // point beyond its end (5, 9) is not
+    let (r, gr, b) = pixel(&img, 100, 100);
+    assert!(
+        r > 200 && gr > 100 && gr < 160 && b < 60,
+        "line is orange: {r} {gr} {b}"
+    );
+    assert_eq!(
+        pixel(&img, 100, 26),
+        (255, 255, 255),
+        "nothing beyond the line's end"
+    );
+}

@@ -136,7 +136,8 @@ pub fn run(a: InfoArgs) -> CliResult {
         doc.line_edge_count()
     );
     if !doc.fixed.is_empty() {
-        println!("fixed            {:?}", doc.fixed);
+        let ids: Vec<String> = doc.fixed.iter().map(|id| id.to_string()).collect();
+        println!("fixed            {}", super::abbreviated(&ids, 12));
     }
     for (tag, n) in &doc.skipped {
         println!("skipped          {n} line(s) tagged {tag}");

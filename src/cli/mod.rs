@@ -229,3 +229,12 @@ pub fn stage_mcap(
         path.display()
     )))
 }
+
+/// `items` joined by spaces, or the first `max` of them and how many there are in all.
+pub fn abbreviated(items: &[String], max: usize) -> String {
+    if items.len() <= max {
+        items.join(" ")
+    } else {
+        format!("{} … ({} in all)", items[..max].join(" "), items.len())
+    }
+}

@@ -105,8 +105,10 @@ struct Report<'a> {
     poses: usize,
     points: usize,
     edges: usize,
+    lines: usize,
     pose_edges: usize,
     point_edges: usize,
+    line_edges: usize,
     skipped: &'a std::collections::BTreeMap<String, usize>,
     components: usize,
     init: &'static str,
@@ -232,9 +234,11 @@ pub fn run(a: SolveArgs) -> CliResult {
         input: a.input.display().to_string(),
         poses: doc.pose_ids().len(),
         points: doc.point_ids().len(),
+        lines: doc.line_ids().len(),
         edges: doc.edges.len(),
         pose_edges: doc.pose_edge_count(),
         point_edges: doc.point_edge_count(),
+        line_edges: doc.line_edge_count(),
         skipped: &doc.skipped,
         components: problem.components.len(),
         init: problem.init.as_str(),
@@ -322,14 +326,14 @@ fn print_report(
     writeln!(w, "input       {}", r.input)?;
     writeln!(
         w,
-        "graph       {} poses, {} points, {} edges ({} pose-pose, {} pose-point), {} component(s)",
-        r.poses, r.points, r.edges, r.pose_edges, r.point_edges, r.components
+        "graph       {} poses, {} points, {} lines, {} edges ({} pose-pose, {} pose-point, {} pose-line), {} component(s)",
+        r.poses, r.points, r.lines, r.edges, r.pose_edges, r.point_edges, r.line_edges, r.components
     )?;
     for (tag, n) in &doc.skipped {
         writeln!(w, "skipped     {n} line(s) tagged {tag}")?;
     }
     writeln!(w, "init        {}", problem.init.as_str())?;
-    writeln!(w, "fixed       {}", r.fixed.join(" "))?;
+    writeln!(w, "fixed       {}", super::abbreviated(&r.fixed, 12))?;
     writeln!(w, "optimizer   {} (chart {})", r.optimizer, r.chart)?;
     let s = r.solve;
     writeln!(

@@ -15,6 +15,8 @@ use std::f64::consts::PI;
 use std::time::Instant;
 
 type Wall = (Point2, Point2);
+/// A world: its name, walls, and the box robots stand in `(x₀, y₀, x₁, y₁)`.
+type World = (&'static str, Vec<Wall>, (f64, f64, f64, f64));
 
 fn p(x: f64, y: f64) -> Point2 {
     Point2::new(x, y)
@@ -41,7 +43,7 @@ fn boxes(walls: &mut Vec<Wall>, at: &[(f64, f64)], half: (f64, f64)) {
 }
 
 /// Three buildings: offices around a block, a hall with pillars, a corridor with doors.
-fn worlds() -> Vec<(&'static str, Vec<Wall>, (f64, f64, f64, f64))> {
+fn worlds() -> Vec<World> {
     let mut block = polygon(&[(-10.0, -6.0), (10.0, -6.0), (10.0, 6.0), (-10.0, 6.0)]);
     block.extend(polygon(&[
         (-8.0, -4.0),

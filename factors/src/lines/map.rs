@@ -97,7 +97,7 @@ pub fn compare(a: &LineSegment, b: &LineSegment, p: &LineMapParams) -> Result<f6
         .try_inverse()
         .map(|si| d.dot(&(si * d)))
         .unwrap_or(f64::INFINITY);
-    if !(d2 <= p.gate_chi2) {
+    if d2.is_nan() || d2 > p.gate_chi2 {
         return Err(Refusal::Gate);
     }
     let gap = overlap_chi2(a, b);

@@ -3,7 +3,7 @@
 //! Each keyframe's scan is cut into segments before the back end runs (in parallel: a
 //! keyframe's segments depend on its scan alone), carried from the laser's frame to the robot's.
 //! Then, keyframe by keyframe after the window's update, the segments go to a
-//! [`LineMap`](flatsam_factors::lines::LineMap) at the keyframe's current estimate:
+//! [`LineMap`] at the keyframe's current estimate:
 //! - an observation of a landmark becomes a pose-line factor, robust under the scan-match kernel
 //!   (an association the gates let through wrongly is then down-weighted rather than followed),
 //!   in the window, and through it in the global graph when the landmark has left the window;

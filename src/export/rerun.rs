@@ -89,6 +89,7 @@ const ODOMETRY: [u8; 4] = [120, 120, 120, 255];
 const SCAN_MATCH: [u8; 4] = [70, 110, 190, 255];
 const CLOSURE: [u8; 4] = [215, 50, 40, 255];
 const LANDMARK: [u8; 4] = [60, 160, 80, 255];
+const LINE: [u8; 4] = [230, 130, 20, 255];
 
 fn source_colour(s: EdgeSource) -> [u8; 4] {
     match s {
@@ -139,6 +140,19 @@ pub fn log_scene(
         rec.log_static(
             format!("world/edges/{}", source.as_str()),
             &rerun::LineStrips3D::new(strips).with_colors([source_colour(source)]),
+        )?;
+    }
+    if !scene.lines.is_empty() {
+        let strips: Vec<[[f32; 3]; 2]> = scene
+            .lines
+            .iter()
+            .map(|[a, b]| [p3(a.x, a.y), p3(b.x, b.y)])
+            .collect();
+        rec.log_static(
+            "world/lines",
+            &rerun::LineStrips3D::new(strips)
+                .with_colors([LINE])
+                .with_radii([0.04]),
         )?;
     }
     if let Some(first) = scene.scans.first() {
@@ -225,6 +239,15 @@ pub fn log_picture(
             &rerun::LineStrips3D::new(strips).with_colors([colour]),
         )?;
     }
+    let lines: Vec<[[f32; 3]; 2]> = picture
+        .lines
+        .values()
+        .map(|[a, b]| [p3(a.x, a.y), p3(b.x, b.y)])
+        .collect();
+    rec.log(
+        "world/graph/lines",
+        &rerun::LineStrips3D::new(lines).with_colors([LINE]),
+    )?;
     let points: Vec<[f32; 3]> = picture.points.values().map(|p| p3(p.x, p.y)).collect();
     rec.log(
         "world/graph/landmarks",

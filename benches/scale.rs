@@ -69,7 +69,14 @@ fn city(n: usize, rng: &mut Rng) -> GraphFile {
         truth.push(p);
         // turn left or right now and then, never off the grid
         let r = rng.uniform();
-        dir = (dir + if r < 0.2 { 1 } else if r < 0.4 { 3 } else { 0 }) % 4;
+        dir =
+            (dir + if r < 0.2 {
+                1
+            } else if r < 0.4 {
+                3
+            } else {
+                0
+            }) % 4;
         for _ in 0..4 {
             let (dx, dy) = [(1, 0), (0, 1), (-1, 0), (0, -1)][dir as usize];
             if (0..side).contains(&(x + dx)) && (0..side).contains(&(y + dy)) {
@@ -83,12 +90,12 @@ fn city(n: usize, rng: &mut Rng) -> GraphFile {
     doc
 }
 
-fn solve(doc: &GraphFile, ordering: Ordering) -> (usize, usize, f64, f64, f64) {
+fn solve(doc: &GraphFile) -> (usize, usize, f64, f64, f64) {
     let problem = build_problem(doc, &ProblemOptions::default()).expect("the city builds");
     let t = Instant::now();
     let mut p = LevenbergMarquardtParams::default();
     p.common.fixed = problem.fixed.clone();
-    p.common.ordering = ordering;
+    p.common.ordering = Ordering::Amd;
     p.common.max_iterations = 100;
     let mut lm = LevenbergMarquardt::new(&problem.graph, problem.values.clone(), p)
         .expect("the solver starts");
@@ -112,8 +119,8 @@ fn main() {
     } else {
         sizes
     };
-    println!("| poses | edges | ordering | factor non-zeros | iterations | solve (s) | factorize (s) | final error |");
-    println!("|---:|---:|---|---:|---:|---:|---:|---:|");
+    println!("| poses | edges | factor non-zeros | iterations | solve (s) | factorize (s) | final error |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|");
     for n in sizes {
         let doc = city(n, &mut Rng::new(n as u64));
         if let Ok(dir) = std::env::var("SCALE_WRITE") {
@@ -122,12 +129,10 @@ fn main() {
             let mut f = std::io::BufWriter::new(std::fs::File::create(&path).expect("writable"));
             write_g2o(&mut f, &doc, &problem.values).expect("written");
         }
-        for (name, ordering) in [("amd", Ordering::Amd)] {
-            let (nnz, it, secs, fact, err) = solve(&doc, ordering);
-            println!(
-                "| {n} | {} | {name} | {nnz} | {it} | {secs:.2} | {fact:.2} | {err:.6e} |",
-                doc.edges.len()
-            );
-        }
+        let (nnz, it, secs, fact, err) = solve(&doc);
+        println!(
+            "| {n} | {} | {nnz} | {it} | {secs:.2} | {fact:.2} | {err:.6e} |",
+            doc.edges.len()
+        );
     }
 }

@@ -43,7 +43,21 @@ pub enum Init {
     /// LAGO: orientations by linear least squares on angles with the wraps resolved along a
     /// spanning tree, then positions (pose graphs only).
     Lago,
+    /// The better start of the file's vertices and the chordal estimate (what `solve` does by
+    /// default): the chordal estimate, unless the vertices have the lower error *and* already
+    /// explain the measurements (a mean χ² per residual of at most [`CONSISTENT_CHI2`]). A
+    /// file's vertices far from consistent are a dead-reckoned chain, whose error says little
+    /// about the basin it lies in (on intel_carlone they start below the chordal estimate's
+    /// error and end, after 100 iterations, at 35,000 where the chordal start reaches 107.9).
+    /// Files without vertices, with landmarks, or solved robustly (the chordal estimate would
+    /// trust every loop closure) start as with `auto`.
+    Best,
 }
+
+/// The mean χ² per residual under which [`Init::Best`] takes a file's vertices for a solution
+/// already (1 for consistent covariances at the optimum; 3 leaves room for covariances off by a
+/// factor of a few).
+pub const CONSISTENT_CHI2: f64 = 3.0;
 
 impl Init {
     /// The name on the command line (`auto`, `vertices`, `tree`, `chordal`, `lago`).
@@ -54,6 +68,7 @@ impl Init {
             Init::Tree => "tree",
             Init::Chordal => "chordal",
             Init::Lago => "lago",
+            Init::Best => "best",
         }
     }
 }
@@ -248,9 +263,19 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
 
     let mut notes = Vec::new();
     let has_vertices = doc.has_vertices();
+    let mut chordal = None;
     let init = match opts.init {
-        Init::Auto if has_vertices => Init::Vertices,
-        Init::Auto => Init::Tree,
+        Init::Best
+            if has_vertices
+                && opts.robust.is_none()
+                && doc.pose_edge_count() == doc.edges.len() =>
+        {
+            let (init, v) = best_start(doc, &graph, &mut notes);
+            chordal = v;
+            init
+        }
+        Init::Auto | Init::Best if has_vertices => Init::Vertices,
+        Init::Auto | Init::Best => Init::Tree,
         Init::Vertices if !has_vertices => return Err(ProblemError::NoVertices(doc.name.clone())),
         other => other,
     };
@@ -273,24 +298,19 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             }
         }
         Init::Chordal | Init::Lago => {
-            let g = planar_pose_graph(doc)?;
-            let anchor = first_pose(doc, &g);
-            let v = if init == Init::Chordal {
-                chordal_initialization(&g, &anchor)
-            } else {
-                lago_initialization(&g, &anchor)
-            }
-            .map_err(|source| ProblemError::Solver {
-                file: doc.name.clone(),
-                source,
-            })?;
+            let v = match chordal.take() {
+                Some(v) => v,
+                None => global_start(doc, init)?,
+            };
             for (k, p) in v.iter_typed::<Pose2>() {
                 values.set(k, *p);
             }
-            notes.push(format!(
-                "initialised by {} over the pose edges",
-                init.as_str()
-            ));
+            if opts.init != Init::Best {
+                notes.push(format!(
+                    "initialised by {} over the pose edges",
+                    init.as_str()
+                ));
+            }
         }
         _ => {
             spanning_tree(doc, &pose_ids, &mut values);
@@ -441,6 +461,56 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         doubted,
         robust,
     })
+}
+
+/// The chordal or LAGO estimate of the poses of `doc`.
+fn global_start(doc: &GraphFile, init: Init) -> Result<Values, ProblemError> {
+    let g = planar_pose_graph(doc)?;
+    let anchor = first_pose(doc, &g);
+    if init == Init::Lago {
+        lago_initialization(&g, &anchor)
+    } else {
+        chordal_initialization(&g, &anchor)
+    }
+    .map_err(|source| ProblemError::Solver {
+        file: doc.name.clone(),
+        source,
+    })
+}
+
+/// [`Init::Best`] on a pose graph with vertices: the choice, and the chordal estimate when it
+/// was computed and chosen.
+fn best_start(
+    doc: &GraphFile,
+    graph: &FactorGraph,
+    notes: &mut Vec<String>,
+) -> (Init, Option<Values>) {
+    let mut vertices = Values::new();
+    for (&id, p) in &doc.poses {
+        vertices.set(pose_key(id), *p);
+    }
+    let residuals = graph.iter().map(|f| f.dim()).sum::<usize>().max(1) as f64;
+    let at_vertices = graph.error(&vertices).ok();
+    let Ok(chordal) = global_start(doc, Init::Chordal) else {
+        notes.push("init best: the chordal estimate failed; the file's vertices".into());
+        return (Init::Vertices, None);
+    };
+    let at_chordal = graph.error(&chordal).unwrap_or(f64::INFINITY);
+    let (ev, mean) = match at_vertices {
+        Some(e) => (e, 2.0 * e / residuals),
+        None => (f64::INFINITY, f64::INFINITY),
+    };
+    if ev <= at_chordal && mean <= CONSISTENT_CHI2 {
+        notes.push(format!(
+            "init best: the file's vertices (error {ev:.4e}, mean chi2 per residual {mean:.2}; chordal {at_chordal:.4e})"
+        ));
+        (Init::Vertices, None)
+    } else {
+        notes.push(format!(
+            "init best: chordal (error {at_chordal:.4e}) rather than the file's vertices (error {ev:.4e}, mean chi2 per residual {mean:.3e})"
+        ));
+        (Init::Chordal, Some(chordal))
+    }
 }
 
 /// The key of the switch of the `n`-th doubted edge: `s{n}`.

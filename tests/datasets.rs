@@ -244,3 +244,41 @@ fn backward_and_duplicate_edges_are_kept() {
     let x1 = values.get::<Pose2>(Key::pose(1)).unwrap().x();
     assert!((x1 - 3.2 / 3.0).abs() < 1e-9, "{x1}");
 }
+
+/// `Init::Best`: on MIT (dead-reckoned vertices, far from consistent) it starts from the chordal
+/// estimate and reaches the global optimum's neighbourhood where the vertices lead LM to a worse
+/// minimum; on MIT's own solution written out as vertices, it keeps them.
+#[test]
+fn the_best_start_is_chordal_for_a_chain_and_the_vertices_for_a_solution() {
+    let doc = read_graph(&data("MIT.g2o"), &ReadOptions::default()).unwrap();
+    let opts = |init| {
+        let mut o = ProblemOptions::default();
+        o.init = init;
+        o
+    };
+    let best = build_problem(&doc, &opts(Init::Best)).unwrap();
+    assert_eq!(best.init, Init::Chordal);
+    assert!(best.notes.iter().any(|n| n.contains("init best: chordal")));
+    let run = |p: &Problem| optimize(p, Method::LevenbergMarquardt, NonlinearParams::default(), |_| {}).unwrap();
+    let (solution, from_best) = run(&best);
+    let (_, from_vertices) = run(&build_problem(&doc, &opts(Init::Vertices)).unwrap());
+    // the global optimum is 20.60 (the certified solve); LM from the vertices stops at 385.1
+    assert!(from_best.final_error < 21.0, "{}", from_best.final_error);
+    assert!(from_vertices.final_error > 300.0, "{}", from_vertices.final_error);
+
+    // the solution as the file's vertices: consistent, lower than chordal's error, kept
+    let mut solved = doc.clone();
+    for (id, p) in solved.poses.iter_mut() {
+        *p = *solution.get::<Pose2>(flatsam::keys::pose_key(*id)).unwrap();
+    }
+    let again = build_problem(&solved, &opts(Init::Best)).unwrap();
+    assert_eq!(again.init, Init::Vertices, "{:?}", again.notes);
+    // a robust solve never starts from the chordal estimate, which trusts every closure
+    let mut robust = opts(Init::Best);
+    robust.robust = flatsam::robust::Robustness::new(
+        flatsam::robust::RobustMethod::Dcs,
+        flatsam::robust::RobustOn::Loops,
+        None,
+    );
+    assert_ne!(build_problem(&doc, &robust).unwrap().init, Init::Chordal);
+}

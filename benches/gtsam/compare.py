@@ -342,7 +342,9 @@ class GtsamRunner:
 
 
 def flatsam_init(flatsam: Path, src: Path, dst: Path) -> None:
-    cmd = [str(flatsam), "solve", str(src), "--max-iterations", "0", "-o", str(dst)]
+    # the file's own vertices (or the spanning tree), as GTSAM is given them: not `solve`'s
+    # default start, which may be the chordal estimate
+    cmd = [str(flatsam), "solve", str(src), "--init", "auto", "--max-iterations", "0", "-o", str(dst)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0 or not dst.exists():
         what = f"exited {proc.returncode}" if proc.returncode else f"did not write {dst}"
@@ -361,7 +363,7 @@ def _parse_json_stdout(text: str) -> dict:
 
 
 def flatsam_once(flatsam: Path, init: Path, method: str, out: Path) -> dict:
-    cmd = [str(flatsam), "solve", str(init), "--optimizer", method,
+    cmd = [str(flatsam), "solve", str(init), "--init", "vertices", "--optimizer", method,
            "--rel-tol", repr(REL_TOL), "--abs-tol", repr(ABS_TOL),
            "--max-iterations", str(MAX_ITERATIONS), "--json", "-o", str(out)]
     t0 = time.perf_counter()

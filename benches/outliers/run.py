@@ -97,7 +97,8 @@ def write_corrupted(src: Path, dst: Path, extra, info) -> None:
 
 
 def run_flatsam(path: Path, out: Path, args: list[str]) -> dict:
-    cmd = [str(FLATSAM_PATH[0]), "solve", str(path), "--json", "-q", "-o", str(out)] + args
+    # the file's start (a chordal estimate would trust the false closures)
+    cmd = [str(FLATSAM_PATH[0]), "solve", str(path), "--init", "auto", "--json", "-q", "-o", str(out)] + args
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}: {p.stderr[-400:]}")

@@ -39,9 +39,10 @@ pub struct SolveArgs {
     /// ((x, y, wrapped θ) of the error pose, as g2o).
     #[arg(long, value_enum, default_value = "log")]
     pub chart: Chart,
-    /// Initial estimate: auto (the file's vertices if it has any, else the spanning tree),
-    /// vertices, tree, chordal or lago (pose graphs).
-    #[arg(long, value_enum, default_value = "auto")]
+    /// Initial estimate: best (the chordal estimate, unless the file's vertices are a better
+    /// start and already explain the measurements; see `Init::Best`), auto (the file's vertices
+    /// if it has any, else the spanning tree), vertices, tree, chordal or lago (pose graphs).
+    #[arg(long, value_enum, default_value = "best")]
     pub init: Init,
     /// Skip lines with unknown tags instead of failing.
     #[arg(long)]
@@ -195,7 +196,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     let (values, report, global) = if a.global {
         let g = pose_graph_only(&doc)?;
         let start = match a.init {
-            Init::Auto => GlobalStart::Chordal,
+            Init::Auto | Init::Best => GlobalStart::Chordal,
             _ => GlobalStart::Initial,
         };
         let run = solve_global_then_refine(

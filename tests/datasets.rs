@@ -259,12 +259,24 @@ fn the_best_start_is_chordal_for_a_chain_and_the_vertices_for_a_solution() {
     let best = build_problem(&doc, &opts(Init::Best)).unwrap();
     assert_eq!(best.init, Init::Chordal);
     assert!(best.notes.iter().any(|n| n.contains("init best: chordal")));
-    let run = |p: &Problem| optimize(p, Method::LevenbergMarquardt, NonlinearParams::default(), |_| {}).unwrap();
+    let run = |p: &Problem| {
+        optimize(
+            p,
+            Method::LevenbergMarquardt,
+            NonlinearParams::default(),
+            |_| {},
+        )
+        .unwrap()
+    };
     let (solution, from_best) = run(&best);
     let (_, from_vertices) = run(&build_problem(&doc, &opts(Init::Vertices)).unwrap());
     // the global optimum is 20.60 (the certified solve); LM from the vertices stops at 385.1
     assert!(from_best.final_error < 21.0, "{}", from_best.final_error);
-    assert!(from_vertices.final_error > 300.0, "{}", from_vertices.final_error);
+    assert!(
+        from_vertices.final_error > 300.0,
+        "{}",
+        from_vertices.final_error
+    );
 
     // the solution as the file's vertices: consistent, lower than chordal's error, kept
     let mut solved = doc.clone();

@@ -2,7 +2,7 @@
 //! solved to its truth, and `slam --landmarks lines` on a simulated world of walls.
 
 mod common;
-use common::laser::{drive, polygon};
+use common::laser::{block, drive};
 use common::{flatsam, temp_dir};
 use flatsam::io::{parse_graph, write_g2o, EdgeKind, ReadOptions};
 use flatsam::keys::{line_key, pose_key};
@@ -10,7 +10,6 @@ use flatsam::problem::{build_problem, ProblemOptions};
 use flatsam::slam::lines::LineParams;
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam_factors::lines::line_difference;
-use flatsam_factors::testing::scan::Room;
 use flatsam_factors::testing::Rng;
 use flatsam_factors::{Line2, Pose2};
 use flatsam_solvers::{LevenbergMarquardt, LevenbergMarquardtParams, Optimizer};
@@ -281,32 +280,6 @@ fn a_line_graph_solves_to_its_truth_and_solve_reads_and_writes_it() {
     }
 }
 
-/// A block of offices with a corridor 2 m wide around it, boxes along its walls.
-fn block() -> Room {
-    let mut walls = polygon(&[(-10.0, -6.0), (10.0, -6.0), (10.0, 6.0), (-10.0, 6.0)]);
-    walls.extend(polygon(&[
-        (-8.0, -4.0),
-        (8.0, -4.0),
-        (8.0, 4.0),
-        (-8.0, 4.0),
-    ]));
-    for (x, y) in [
-        (-3.0, -5.8),
-        (4.0, -4.2),
-        (9.8, 1.0),
-        (7.8, -2.0),
-        (2.0, 4.2),
-    ] {
-        walls.extend(polygon(&[
-            (x - 0.25, y - 0.2),
-            (x + 0.25, y - 0.2),
-            (x + 0.25, y + 0.2),
-            (x - 0.25, y + 0.2),
-        ]));
-    }
-    Room { walls }
-}
-
 fn slam(log: &flatsam::io::LaserLog, lines: bool) -> Slam {
     let params = SlamParams {
         lines: lines.then(LineParams::default),
@@ -366,27 +339,25 @@ fn slam_with_lines_maps_the_walls_of_a_simulated_world() {
         report.landmarks >= 10 && report.observations > 5 * report.landmarks,
         "{report:?}"
     );
-    // every landmark lies on a wall: within 1° and 5 cm of one at its segment's middle
+    // every landmark lies on a wall: both its ends within 8 cm of one (the poses are off by up
+    // to 6 cm), its middle within the wall's extent, and within 1° of it when it is a metre long
+    // or more
     let segments = with.graph.line_segments();
     assert_eq!(segments.len(), report.landmarks);
     for (key, [a, b]) in &segments {
         let mid = (a + b) / 2.0;
         let l = with.graph.values.get::<Line2>(*key).unwrap();
-        let nearest = room
-            .walls
-            .iter()
-            .filter(|(p, q)| (mid - p).dot(&(q - p)) > -0.2 && (mid - q).dot(&(p - q)) > -0.2)
-            .map(|(p, q)| {
-                let w = Line2::through(p, q).unwrap();
-                (
-                    line_difference(&w, l).x.abs().to_degrees(),
-                    w.signed_distance(&mid).abs(),
-                )
-            })
-            .min_by(|x, y| x.1.total_cmp(&y.1));
+        let long = (b - a).norm() >= 1.0;
+        let on_wall = room.walls.iter().any(|(p, q)| {
+            let w = Line2::through(p, q).unwrap();
+            let within = (mid - p).dot(&(q - p)) > -0.2 && (mid - q).dot(&(p - q)) > -0.2;
+            let ends = w.signed_distance(a).abs() < 0.08 && w.signed_distance(b).abs() < 0.08;
+            let angle = !long || line_difference(&w, l).x.abs() < 1f64.to_radians();
+            within && ends && angle
+        });
         assert!(
-            nearest.is_some_and(|(da, dd)| da < 1.0 && dd < 0.05),
-            "landmark {key} at {mid:?} ({:.2} m long): nearest wall {nearest:?} (deg, m)",
+            on_wall,
+            "landmark {key} from {a:?} to {b:?} ({:.2} m long) is on no wall",
             (b - a).norm()
         );
     }

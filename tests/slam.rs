@@ -3,7 +3,7 @@
 //! command on a bundled excerpt and on broken logs.
 
 mod common;
-use common::laser::{drive, laser, polygon};
+use common::laser::{block, drive, laser, polygon};
 use common::{flatsam, temp_dir};
 use flatsam::io::LaserLog;
 use flatsam::keys::pose_key;
@@ -74,34 +74,6 @@ fn revisit_errors(s: &Slam, truth: &[Pose2], stamps: &[f64]) -> ((f64, f64), (f6
         (chain_sum.0 / m, chain_sum.1 / m),
         n,
     )
-}
-
-/// A block of offices with a corridor 2 m wide around it, boxes along its walls.
-fn block() -> Room {
-    let mut walls = polygon(&[(-10.0, -6.0), (10.0, -6.0), (10.0, 6.0), (-10.0, 6.0)]);
-    walls.extend(polygon(&[
-        (-8.0, -4.0),
-        (8.0, -4.0),
-        (8.0, 4.0),
-        (-8.0, 4.0),
-    ]));
-    for (x, y) in [
-        (-3.0, -5.8),
-        (4.0, -4.2),
-        (9.8, 1.0),
-        (7.8, -2.0),
-        (2.0, 4.2),
-        (-5.0, 5.8),
-    ] {
-        walls.extend(polygon(&[
-            (x - 0.25, y - 0.2),
-            (x + 0.25, y - 0.2),
-            (x + 0.25, y + 0.2),
-            (x - 0.25, y + 0.2),
-        ]));
-    }
-    walls.extend(polygon(&[(-9.8, -1.0), (-9.4, -0.5), (-9.8, 0.0)]));
-    Room { walls }
 }
 
 #[test]

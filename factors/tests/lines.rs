@@ -7,50 +7,26 @@ use flatsam_factors::lines::{
 };
 use flatsam_factors::nalgebra::{Matrix2, Vector2};
 use flatsam_factors::scan_match::RangeBearingNoise;
+use flatsam_factors::testing::scan::{Room, Sensor};
 use flatsam_factors::testing::Rng;
 use flatsam_factors::{LaserScan, Line2, Point2, Pose2};
-use std::f64::consts::PI;
 
 /// A wall from `a` to `b` (world frame).
 type Wall = (Point2, Point2);
 
-/// The range along a ray from `o` in direction `u` to the nearest wall (`None`: no hit).
-fn cast(o: &Point2, u: &Vector2<f64>, walls: &[Wall]) -> Option<f64> {
-    let mut best: Option<f64> = None;
-    for (a, b) in walls {
-        let e = b - a;
-        let den = u.x * (-e.y) - u.y * (-e.x);
-        if den.abs() < 1e-12 {
-            continue;
-        }
-        let r = a - o;
-        let t = (r.x * (-e.y) - r.y * (-e.x)) / den;
-        let s = (u.x * r.y - u.y * r.x) / den;
-        if t > 1e-9 && (0.0..=1.0).contains(&s) && best.is_none_or(|b| t < b) {
-            best = Some(t);
-        }
-    }
-    best
-}
-
-/// A 361-beam, 180° scan from `pose` with range / bearing noise (0: exact).
+/// A 361-beam, 180° scan from `pose` with the LMS noise times `noise` (0: exact).
 fn scan(pose: &Pose2, walls: &[Wall], noise: f64, rng: &mut Rng) -> LaserScan {
-    let n = 361;
-    let angles: Vec<f64> = (0..n)
-        .map(|i| -PI / 2.0 + i as f64 * PI / (n - 1) as f64)
-        .collect();
-    let ranges = angles
-        .iter()
-        .map(|a| {
-            let b = a + noise * 0.1f64.to_radians() * rng.normal();
-            let u = Vector2::new((pose.theta() + b).cos(), (pose.theta() + b).sin());
-            match cast(&pose.t, &u, walls) {
-                Some(t) if t < 30.0 => t + noise * 0.01 * rng.normal(),
-                _ => 80.0,
-            }
-        })
-        .collect();
-    LaserScan::try_new(angles, ranges, 0.05, 80.0).unwrap()
+    let lms = Sensor::lms();
+    let sensor = Sensor {
+        beams: 361,
+        sigma_range: lms.sigma_range * noise,
+        sigma_bearing: lms.sigma_bearing * noise,
+        ..lms
+    };
+    Room {
+        walls: walls.to_vec(),
+    }
+    .scan(pose, &sensor, rng)
 }
 
 fn p(x: f64, y: f64) -> Point2 {

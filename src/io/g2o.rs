@@ -147,6 +147,29 @@ impl<'a> Fields<'a> {
     }
 }
 
+/// Record vertex `id` as declared at `line`; a second declaration is an error.
+fn declare(
+    declared: &mut BTreeMap<u64, usize>,
+    id: u64,
+    line: usize,
+    tag: &str,
+) -> Result<(), String> {
+    match declared.insert(id, line) {
+        Some(prev) => Err(format!(
+            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
+        )),
+        None => Ok(()),
+    }
+}
+
+/// An edge must join two vertices.
+fn not_a_loop(from: u64, to: u64, tag: &str) -> Result<(), String> {
+    if from == to {
+        return Err(format!("{tag}: edge from vertex {from} to itself"));
+    }
+    Ok(())
+}
+
 fn check_information3(m: &Matrix3<f64>, tag: &str) -> Result<(), String> {
     if m.cholesky().is_none() {
         return Err(format!(
@@ -194,22 +217,14 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let id = f.id("id")?;
                     let [x, y, th] = f.nums::<3>("pose")?;
                     f.end()?;
-                    if let Some(prev) = declared.insert(id, line_no) {
-                        return Err(format!(
-                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
-                        ));
-                    }
+                    declare(&mut declared, id, line_no, tag)?;
                     doc.poses.insert(id, Pose2::new(x, y, th));
                 }
                 "VERTEX_XY" => {
                     let id = f.id("id")?;
                     let [x, y] = f.nums::<2>("position")?;
                     f.end()?;
-                    if let Some(prev) = declared.insert(id, line_no) {
-                        return Err(format!(
-                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
-                        ));
-                    }
+                    declare(&mut declared, id, line_no, tag)?;
                     doc.points.insert(id, Point2::new(x, y));
                 }
                 "VERTEX_LINE2D" => {
@@ -217,11 +232,7 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let [theta, rho] = f.nums::<2>("line")?;
                     let ends = [f.end_id("first end point")?, f.end_id("second end point")?];
                     f.end()?;
-                    if let Some(prev) = declared.insert(id, line_no) {
-                        return Err(format!(
-                            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
-                        ));
-                    }
+                    declare(&mut declared, id, line_no, tag)?;
                     let vertex = LineVertex {
                         line: Line2::new(theta, rho),
                         endpoints: ends,
@@ -238,9 +249,7 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     let cross = if rho < 0.0 { -v[1] } else { v[1] };
                     let information = Matrix2::new(v[0], cross, cross, v[2]);
                     check_information2(&information, tag)?;
-                    if from == to {
-                        return Err(format!("{tag}: edge from vertex {from} to itself"));
-                    }
+                    not_a_loop(from, to, tag)?;
                     doc.edges.push(Edge {
                         from,
                         to,
@@ -264,9 +273,7 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                         Matrix3::new(v[0], v[1], v[4], v[1], v[2], v[5], v[4], v[5], v[3])
                     };
                     check_information3(&information, tag)?;
-                    if from == to {
-                        return Err(format!("{tag}: edge from vertex {from} to itself"));
-                    }
+                    not_a_loop(from, to, tag)?;
                     doc.edges.push(Edge {
                         from,
                         to,
@@ -285,9 +292,7 @@ pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFi
                     f.end()?;
                     let information = Matrix2::new(v[0], v[1], v[1], v[2]);
                     check_information2(&information, tag)?;
-                    if from == to {
-                        return Err(format!("{tag}: edge from vertex {from} to itself"));
-                    }
+                    not_a_loop(from, to, tag)?;
                     doc.edges.push(Edge {
                         from,
                         to,

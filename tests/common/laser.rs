@@ -120,3 +120,31 @@ pub fn polygon(pts: &[(f64, f64)]) -> Vec<(Point2, Point2)> {
         })
         .collect()
 }
+
+/// A block of offices with a corridor 2 m wide around it, boxes along its walls.
+pub fn block() -> Room {
+    let mut walls = polygon(&[(-10.0, -6.0), (10.0, -6.0), (10.0, 6.0), (-10.0, 6.0)]);
+    walls.extend(polygon(&[
+        (-8.0, -4.0),
+        (8.0, -4.0),
+        (8.0, 4.0),
+        (-8.0, 4.0),
+    ]));
+    for (x, y) in [
+        (-3.0, -5.8),
+        (4.0, -4.2),
+        (9.8, 1.0),
+        (7.8, -2.0),
+        (2.0, 4.2),
+        (-5.0, 5.8),
+    ] {
+        walls.extend(polygon(&[
+            (x - 0.25, y - 0.2),
+            (x + 0.25, y - 0.2),
+            (x + 0.25, y + 0.2),
+            (x - 0.25, y + 0.2),
+        ]));
+    }
+    walls.extend(polygon(&[(-9.8, -1.0), (-9.4, -0.5), (-9.8, 0.0)]));
+    Room { walls }
+}

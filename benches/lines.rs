@@ -179,6 +179,26 @@ struct Tally {
     scans: usize,
 }
 
+impl Tally {
+    fn add(&mut self, o: &Tally) {
+        self.extracted += o.extracted;
+        self.correct += o.correct;
+        self.visible += o.visible;
+        self.found += o.found;
+        self.seconds += o.seconds;
+        self.scans += o.scans;
+    }
+    fn row(&self, extractor: &str, world: &str) {
+        println!(
+            "| {extractor} | {world} | {} | {:.3} | {:.3} | {:.0} |",
+            self.extracted,
+            self.correct as f64 / self.extracted.max(1) as f64,
+            self.found as f64 / self.visible.max(1) as f64,
+            self.scans as f64 / self.seconds
+        );
+    }
+}
+
 fn measure(
     x: &dyn LineExtractor,
     scans: &[(Pose2, LaserScan, Vec<Option<usize>>)],
@@ -271,29 +291,10 @@ fn extraction() {
                 .map(|(_, s, _)| x.extract(s).len())
                 .sum::<usize>();
             measure(x.as_ref(), scans, walls, &mut t);
-            println!(
-                "| {} | {name} | {} | {:.3} | {:.3} | {:.0} |",
-                x.name(),
-                t.extracted,
-                t.correct as f64 / t.extracted.max(1) as f64,
-                t.found as f64 / t.visible.max(1) as f64,
-                t.scans as f64 / t.seconds
-            );
-            total.extracted += t.extracted;
-            total.correct += t.correct;
-            total.visible += t.visible;
-            total.found += t.found;
-            total.seconds += t.seconds;
-            total.scans += t.scans;
+            t.row(x.name(), name);
+            total.add(&t);
         }
-        println!(
-            "| {} | all | {} | {:.3} | {:.3} | {:.0} |",
-            x.name(),
-            total.extracted,
-            total.correct as f64 / total.extracted.max(1) as f64,
-            total.found as f64 / total.visible.max(1) as f64,
-            total.scans as f64 / total.seconds
-        );
+        total.row(x.name(), "all");
     }
 }
 

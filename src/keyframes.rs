@@ -7,12 +7,18 @@
 //! ([`KeyframeGraph::stamps_text`]).
 
 use crate::io::{Edge, EdgeKind, GraphFile, LineVertex};
-use flatsam_factors::nalgebra::{DMatrix, Matrix2, Matrix3};
+use flatsam_factors::nalgebra::{DMatrix, Matrix2, Matrix3, SMatrix};
 use flatsam_factors::pose_line::{pose_line, PoseLineFactor};
 use flatsam_factors::{BetweenFactor, FactorError, FactorGraph, Key, NoiseModel, Pose2, Values};
 use flatsam_factors::{Line2, Point2, RobustKernel, Variable};
 use std::collections::BTreeMap;
 use std::sync::Arc;
+
+/// The inverse of a covariance, symmetrised; `None` when it is singular.
+fn information<const N: usize>(cov: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let w = cov.try_inverse()?;
+    Some((w + w.transpose()) * 0.5)
+}
 
 /// What measured an edge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -56,8 +62,7 @@ impl PoseEdge {
     /// The edge's information (the inverse covariance, symmetrised); `None` when the covariance
     /// is singular.
     pub fn information(&self) -> Option<Matrix3<f64>> {
-        let w = self.covariance.try_inverse()?;
-        Some((w + w.transpose()) * 0.5)
+        information(&self.covariance)
     }
 
     /// Its between factor, under `robust` when given.
@@ -104,8 +109,7 @@ pub struct LineEdge {
 impl LineEdge {
     /// The information (inverse covariance, symmetrised); `None` when singular.
     pub fn information(&self) -> Option<Matrix2<f64>> {
-        let w = self.covariance.try_inverse()?;
-        Some((w + w.transpose()) * 0.5)
+        information(&self.covariance)
     }
     /// The factor of this edge, under `robust` when given.
     pub fn factor(
@@ -215,7 +219,7 @@ impl KeyframeGraph {
             ) else {
                 continue;
             };
-            let d = flatsam_factors::lines::direction(l);
+            let d = l.direction();
             for p in &e.ends {
                 let s = d.dot(&x.transform_from(p));
                 let r = span.entry(e.line).or_insert((s, s));
@@ -225,7 +229,7 @@ impl KeyframeGraph {
         span.into_iter()
             .filter_map(|(k, (a, b))| {
                 let l = self.values.get::<Line2>(k).ok()?;
-                let (n, d) = (l.normal() * l.rho(), flatsam_factors::lines::direction(l));
+                let (n, d) = (l.normal() * l.rho(), l.direction());
                 Some((k, [n + d * a, n + d * b]))
             })
             .collect()

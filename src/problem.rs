@@ -371,22 +371,22 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         let r = uf.find(i);
         members.entry(r).or_default().push(i);
     }
-    let mut fixed = BTreeSet::new();
+    let key_of = |i: usize| verts[i].0.key(verts[i].1);
+    // a fixed vertex no edge touches (the end points of line landmarks) is held where it is and
+    // takes no part in the solve: it is no component of the graph
+    let (alone, members): (Vec<Vec<usize>>, Vec<Vec<usize>>) = members
+        .into_values()
+        .partition(|m| m.len() == 1 && !has_edge[m[0]] && doc.fixed.contains(&verts[m[0]].1));
+    let mut fixed: BTreeSet<Key> = alone.iter().map(|m| key_of(m[0])).collect();
     let mut components = Vec::new();
-    let mut fixed_alone = 0usize;
-    let several = members
-        .values()
-        .filter(|m| !(m.len() == 1 && !has_edge[m[0]] && doc.fixed.contains(&verts[m[0]].1)))
-        .count()
-        > 1;
-    for (ci, m) in members.values().enumerate() {
+    let several = members.len() > 1;
+    for (ci, m) in members.iter().enumerate() {
         let count = |k: VertexKind| m.iter().filter(|&&i| verts[i].0 == k).count();
         let (poses, points, lines) = (
             count(VertexKind::Pose),
             count(VertexKind::Point),
             count(VertexKind::Line),
         );
-        let key_of = |i: usize| verts[i].0.key(verts[i].1);
         let anchors: Vec<u64> = m
             .iter()
             .map(|&i| verts[i].1)
@@ -394,13 +394,6 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             .collect();
         let auto_anchor = anchors.is_empty();
         let isolated = m.len() == 1 && !has_edge[m[0]];
-        if isolated && !auto_anchor {
-            // a fixed vertex no edge touches (the end points of line landmarks): it is held where
-            // it is and takes no part in the solve, so it is no component of the graph
-            fixed.insert(key_of(m[0]));
-            fixed_alone += 1;
-            continue;
-        }
         let anchors = if isolated && auto_anchor {
             // nothing observes it: leave it free, so the solver reports it unconstrained
             notes.push(format!(
@@ -446,9 +439,10 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             components.len()
         ));
     }
-    if fixed_alone > 0 {
+    if !alone.is_empty() {
         notes.push(format!(
-            "{fixed_alone} fixed vertices without edges (such as the end points of line landmarks) stay where they are"
+            "{} fixed vertices without edges (such as the end points of line landmarks) stay where they are",
+            alone.len()
         ));
     }
     Ok(Problem {

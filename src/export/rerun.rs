@@ -75,6 +75,11 @@ fn p3(x: f64, y: f64) -> [f32; 3] {
     [x as f32, y as f32, 0.0]
 }
 
+/// Line segments as two-point strips.
+fn segments<'a>(lines: impl Iterator<Item = &'a [Point2; 2]>) -> Vec<[[f32; 3]; 2]> {
+    lines.map(|[a, b]| [p3(a.x, a.y), p3(b.x, b.y)]).collect()
+}
+
 fn transform(p: &Pose2) -> rerun::Transform3D {
     rerun::Transform3D::from_translation_rotation(
         p3(p.x(), p.y()),
@@ -143,14 +148,9 @@ pub fn log_scene(
         )?;
     }
     if !scene.lines.is_empty() {
-        let strips: Vec<[[f32; 3]; 2]> = scene
-            .lines
-            .iter()
-            .map(|[a, b]| [p3(a.x, a.y), p3(b.x, b.y)])
-            .collect();
         rec.log_static(
             "world/lines",
-            &rerun::LineStrips3D::new(strips)
+            &rerun::LineStrips3D::new(segments(scene.lines.iter()))
                 .with_colors([LINE])
                 .with_radii([0.04]),
         )?;
@@ -239,14 +239,9 @@ pub fn log_picture(
             &rerun::LineStrips3D::new(strips).with_colors([colour]),
         )?;
     }
-    let lines: Vec<[[f32; 3]; 2]> = picture
-        .lines
-        .values()
-        .map(|[a, b]| [p3(a.x, a.y), p3(b.x, b.y)])
-        .collect();
     rec.log(
         "world/graph/lines",
-        &rerun::LineStrips3D::new(lines).with_colors([LINE]),
+        &rerun::LineStrips3D::new(segments(picture.lines.values())).with_colors([LINE]),
     )?;
     let points: Vec<[f32; 3]> = picture.points.values().map(|p| p3(p.x, p.y)).collect();
     rec.log(

@@ -107,7 +107,6 @@ pub struct LineReport {
 pub(super) struct LineMapper {
     map: LineMap,
     segments: Vec<Vec<LineSegment>>,
-    merges: Vec<(usize, usize)>,
     extractor: String,
     extraction_seconds: f64,
 }
@@ -137,7 +136,6 @@ impl LineMapper {
         Ok(LineMapper {
             map,
             segments,
-            merges: Vec::new(),
             extractor: extractor.name().to_string(),
             extraction_seconds: t.elapsed().as_secs_f64(),
         })
@@ -159,8 +157,8 @@ impl LineMapper {
             }
         }
         let pose = *w.value::<Pose2>(pose_key(k as u64))?;
-        let segments = std::mem::take(&mut self.segments[k]);
-        for event in self.map.observe(k, &pose, &segments) {
+        let segments = &self.segments[k];
+        for event in self.map.observe(k, &pose, segments) {
             match event {
                 LineEvent::Observed { landmark, segment } => {
                     add(w, graph, k, landmark, &segments[segment], kernel)?;
@@ -180,10 +178,10 @@ impl LineMapper {
                         add(w, graph, *j, landmark, s, kernel)?;
                     }
                 }
-                LineEvent::Merged { kept, removed } => self.merges.push((kept, removed)),
+                // applied to the final graph from the map's record (`apply_merges`)
+                LineEvent::Merged { .. } => {}
             }
         }
-        self.segments[k] = segments;
         Ok(())
     }
 
@@ -196,8 +194,10 @@ impl LineMapper {
             }
             id
         };
-        for &(_, removed) in &self.merges {
-            graph.merge_line(line_key(removed as u64), line_key(root(removed) as u64));
+        for (removed, l) in self.map.landmarks().iter().enumerate() {
+            if l.merged_into.is_some() {
+                graph.merge_line(line_key(removed as u64), line_key(root(removed) as u64));
+            }
         }
     }
 

@@ -131,6 +131,15 @@ impl Pruned {
     }
 }
 
+/// Whether an edge of χ² `chi2` weighs below `prune_weight` under `kernel`.
+fn rejected(
+    chi2: Result<f64, flatsam_factors::FactorError>,
+    kernel: &Arc<dyn RobustKernel>,
+    prune_weight: f64,
+) -> bool {
+    chi2.is_ok_and(|c2| kernel.weight(c2.max(0.0).sqrt()) < prune_weight)
+}
+
 /// Solve `graph` from its values, drop the edges the solution weighs below `prune_weight` (0:
 /// none) and solve again, until no edge is dropped; the graph keeps the solution.
 pub(super) fn solve_and_prune(
@@ -158,18 +167,14 @@ pub(super) fn solve_and_prune(
                 let Some(kernel) = kernels.of(e) else {
                     return false;
                 };
-                e.chi2(graph.values())
-                    .is_ok_and(|c2| kernel.weight(c2.max(0.0).sqrt()) < prune_weight)
+                rejected(e.chi2(graph.values()), &kernel, prune_weight)
             })
             .collect();
         let drop_lines: Vec<bool> = match &kernels.line {
             Some(kernel) => graph
                 .line_edges
                 .iter()
-                .map(|e| {
-                    e.chi2(graph.values())
-                        .is_ok_and(|c2| kernel.weight(c2.max(0.0).sqrt()) < prune_weight)
-                })
+                .map(|e| rejected(e.chi2(graph.values()), kernel, prune_weight))
                 .collect(),
             None => vec![false; graph.line_edges.len()],
         };

@@ -1,6 +1,6 @@
 //! Line landmarks in the world frame: association of new segments, the tentative list, merging.
 
-use super::segment::{difference_with_covariance, position_along, LineSegment};
+use super::segment::{difference_with_covariance, LineSegment};
 use super::LinesError;
 use crate::{Line2, Pose2};
 use nalgebra::{Matrix2, Matrix3, Vector3};
@@ -117,12 +117,7 @@ pub fn compare(a: &LineSegment, b: &LineSegment, p: &LineMapParams) -> Result<f6
 /// Pfister's overlap test: `b`'s ends projected on `a`'s line; 0 when the extents overlap, else
 /// the squared gap over the variance of the two ends that face each other.
 pub fn overlap_chi2(a: &LineSegment, b: &LineSegment) -> f64 {
-    let mut eb = b.endpoints().map(|q| position_along(&a.line, &q));
-    let mut sb = b.end_sigma;
-    if eb[0] > eb[1] {
-        eb.swap(0, 1);
-        sb.swap(0, 1);
-    }
+    let (eb, sb) = b.ends_along(&a.line);
     if eb[0] > a.extent[1] {
         (eb[0] - a.extent[1]).powi(2) / (a.end_sigma[1].powi(2) + sb[0].powi(2))
     } else if eb[1] < a.extent[0] {
@@ -136,12 +131,7 @@ pub fn overlap_chi2(a: &LineSegment, b: &LineSegment) -> f64 {
 /// `a`'s line, `[D²_a, D²_b]`. Ends that pass are one physical end (a corner, a door frame) and
 /// are fused when the segments merge; the others stretch the extent.
 pub fn endpoint_chi2(a: &LineSegment, b: &LineSegment) -> [f64; 2] {
-    let mut eb = b.endpoints().map(|q| position_along(&a.line, &q));
-    let mut sb = b.end_sigma;
-    if eb[0] > eb[1] {
-        eb.swap(0, 1);
-        sb.swap(0, 1);
-    }
+    let (eb, sb) = b.ends_along(&a.line);
     [0, 1].map(|i| (a.extent[i] - eb[i]).powi(2) / (a.end_sigma[i].powi(2) + sb[i].powi(2)))
 }
 
@@ -160,12 +150,7 @@ pub fn fuse(a: &LineSegment, b: &LineSegment, gate: f64) -> LineSegment {
     // an additive step in (α, ρ), the coordinates the covariances are in
     let line = Line2::new(a.line.alpha() + step.x, a.line.rho() + step.y);
     let ends = endpoint_chi2(a, b);
-    let mut eb = b.endpoints().map(|q| position_along(&a.line, &q));
-    let mut sb = b.end_sigma;
-    if eb[0] > eb[1] {
-        eb.swap(0, 1);
-        sb.swap(0, 1);
-    }
+    let (eb, sb) = b.ends_along(&a.line);
     let mut extent = a.extent;
     let mut end_sigma = a.end_sigma;
     for i in 0..2 {
@@ -179,17 +164,16 @@ pub fn fuse(a: &LineSegment, b: &LineSegment, gate: f64) -> LineSegment {
         }
     }
     // the extent was measured along a's line; carry it to the fused line
-    let (na, da) = (a.line.normal(), super::segment::direction(&a.line));
-    let ends_xy = extent.map(|s| na * a.line.rho() + da * s);
-    let mut e = ends_xy.map(|q| position_along(&line, &q));
-    if e[0] > e[1] {
-        e.swap(0, 1);
-        end_sigma.swap(0, 1);
-    }
+    let on_a = LineSegment {
+        extent,
+        end_sigma,
+        ..*a
+    };
+    let (extent, end_sigma) = on_a.ends_along(&line);
     LineSegment {
         line,
         covariance: cov,
-        extent: e,
+        extent,
         end_sigma,
         points: a.points + b.points,
     }
@@ -321,13 +305,8 @@ impl LineMap {
     pub fn set_line(&mut self, id: usize, line: Line2) {
         if let Some(l) = self.landmarks.get_mut(id) {
             let s = &mut l.segment;
-            let mut e = s.endpoints().map(|q| position_along(&line, &q));
-            if e[0] > e[1] {
-                e.swap(0, 1);
-                s.end_sigma.swap(0, 1);
-            }
+            (s.extent, s.end_sigma) = s.ends_along(&line);
             s.line = line;
-            s.extent = e;
         }
     }
 

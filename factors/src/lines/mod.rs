@@ -58,9 +58,7 @@ pub use map::{
     compare, endpoint_chi2, fuse, overlap_chi2, LineCounts, LineEvent, LineLandmark, LineMap,
     LineMapParams, Refusal,
 };
-pub use segment::{
-    difference_with_covariance, direction, line_difference, position_along, LineSegment,
-};
+pub use segment::{difference_with_covariance, line_difference, position_along, LineSegment};
 
 /// What the line plugin can refuse.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]

@@ -25,15 +25,9 @@ pub struct LineSegment {
     pub points: usize,
 }
 
-/// The direction of a line: `d = (−sin α, cos α)`.
-pub fn direction(line: &Line2) -> Vector2<f64> {
-    let n = line.normal();
-    Vector2::new(-n.y, n.x)
-}
-
-/// Where point `p` projects along `line`'s direction (`ψ`).
+/// Where point `p` projects along `line`'s direction (`ψ`, [`Line2::direction`]).
 pub fn position_along(line: &Line2, p: &Point2) -> f64 {
-    direction(line).dot(p)
+    line.direction().dot(p)
 }
 
 /// `b − a` for two lines as `(α, ρ)`, taking whichever of `b`'s two equivalent forms `(α, ρ)` and
@@ -76,8 +70,17 @@ impl LineSegment {
     }
     /// The end points.
     pub fn endpoints(&self) -> [Point2; 2] {
-        let (n, d) = (self.line.normal(), direction(&self.line));
+        let (n, d) = (self.line.normal(), self.line.direction());
         self.extent.map(|s| n * self.line.rho() + d * s)
+    }
+    /// Its ends projected on `line`, in increasing order along it, with their σ.
+    pub fn ends_along(&self, line: &Line2) -> ([f64; 2], [f64; 2]) {
+        let e = self.endpoints().map(|q| position_along(line, &q));
+        if e[0] <= e[1] {
+            (e, self.end_sigma)
+        } else {
+            ([e[1], e[0]], [self.end_sigma[1], self.end_sigma[0]])
+        }
     }
     /// The middle of the segment.
     pub fn midpoint(&self) -> Point2 {

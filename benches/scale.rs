@@ -1,15 +1,17 @@
 //! Large pose graphs: a synthetic city (a seeded random walk on a street grid, a loop closure at
-//! nearly every pose), solved by Levenberg-Marquardt from the odometry chain: factor non-zeros,
-//! iterations, time (the factorisation's share) and final error.
+//! nearly every pose), solved by Levenberg-Marquardt from `solve`'s default start
+//! ([`Init::Best`], here the chordal estimate) under each elimination ordering: factor non-zeros,
+//! iterations, time (the start's and the factorisation's shares) and final error.
 //!
-//! `cargo bench --bench scale [-- N ...]` (default 10000 100000). `SCALE_WRITE=DIR` also writes
-//! each graph as `DIR/city-N.g2o` for `benches/gtsam` to run the same files.
+//! `cargo bench --bench scale [-- N ...] [amd|nd|auto ...]` (default 10000 100000, all three
+//! orderings). `SCALE_WRITE=DIR` also writes each graph as `DIR/city-N.g2o` for `benches/gtsam`
+//! to run the same files.
 
 use flatsam::io::{write_g2o, Edge, EdgeKind, GraphFile};
 use flatsam::prelude::*;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::testing::Rng;
-use flatsam_solvers::{LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering};
+use flatsam_solvers::{Layout, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -90,37 +92,66 @@ fn city(n: usize, rng: &mut Rng) -> GraphFile {
     doc
 }
 
-fn solve(doc: &GraphFile) -> (usize, usize, f64, f64, f64) {
-    let problem = build_problem(doc, &ProblemOptions::default()).expect("the city builds");
+/// One solve as `flatsam solve` runs it, under `ordering`: the row of the table after the size.
+fn solve(doc: &GraphFile, ordering: Ordering) -> String {
     let t = Instant::now();
+    let mut opts = ProblemOptions::default();
+    opts.init = Init::Best;
+    let problem = build_problem(doc, &opts).expect("the city builds");
+    let start = t.elapsed().as_secs_f64();
+    let layout = Layout::new(&problem.graph, &problem.values, &problem.fixed).expect("laid out");
+    let t_order = Instant::now();
+    ordering
+        .block_order(&layout, &problem.graph)
+        .expect("ordered");
+    let order_secs = t_order.elapsed().as_secs_f64();
+    let t_solve = Instant::now();
     let mut p = LevenbergMarquardtParams::default();
     p.common.fixed = problem.fixed.clone();
-    p.common.ordering = Ordering::Amd;
+    p.common.ordering = match (&problem.ordering, &ordering) {
+        (Some(keys), Ordering::Auto) => Ordering::Custom(keys.clone()),
+        _ => ordering.clone(),
+    };
     p.common.max_iterations = 100;
+    if let Some(t) = std::env::var("SCALE_THREADS")
+        .ok()
+        .and_then(|t| t.parse().ok())
+    {
+        p.common.threads = t;
+    }
     let mut lm = LevenbergMarquardt::new(&problem.graph, problem.values.clone(), p)
         .expect("the solver starts");
     let r = lm.optimize().expect("the solve runs");
-    (
+    format!(
+        "{ordering:?} | {} | {} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.6e} |",
         r.factor_nnz,
         r.iterations,
-        t.elapsed().as_secs_f64(),
+        start + t_solve.elapsed().as_secs_f64(),
         r.timings.factorize.as_secs_f64(),
         r.final_error,
     )
 }
 
 fn main() {
-    let sizes: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    if sizes.is_empty() {
+        sizes = vec![10_000, 100_000];
+    }
+    let mut orderings: Vec<Ordering> = args
+        .iter()
+        .filter_map(|a| match a.as_str() {
+            "amd" => Some(Ordering::Amd),
+            "nd" => Some(Ordering::NestedDissection),
+            "auto" => Some(Ordering::Auto),
+            _ => None,
+        })
         .collect();
-    let sizes = if sizes.is_empty() {
-        vec![10_000, 100_000]
-    } else {
-        sizes
-    };
-    println!("| poses | edges | factor non-zeros | iterations | solve (s) | factorize (s) | final error |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|");
+    if orderings.is_empty() {
+        orderings = vec![Ordering::Amd, Ordering::NestedDissection, Ordering::Auto];
+    }
+    println!("| poses | edges | ordering | factor non-zeros | iterations | total (s) | start (s) | ordering (s) | factorize (s) | final error |");
+    println!("|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
     for n in sizes {
         let doc = city(n, &mut Rng::new(n as u64));
         if let Ok(dir) = std::env::var("SCALE_WRITE") {
@@ -129,10 +160,12 @@ fn main() {
             let mut f = std::io::BufWriter::new(std::fs::File::create(&path).expect("writable"));
             write_g2o(&mut f, &doc, &problem.values).expect("written");
         }
-        let (nnz, it, secs, fact, err) = solve(&doc);
-        println!(
-            "| {n} | {} | {nnz} | {it} | {secs:.2} | {fact:.2} | {err:.6e} |",
-            doc.edges.len()
-        );
+        for ordering in &orderings {
+            println!(
+                "| {n} | {} | {}",
+                doc.edges.len(),
+                solve(&doc, ordering.clone())
+            );
+        }
     }
 }

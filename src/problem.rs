@@ -19,7 +19,7 @@ use flatsam_factors::{
     NoiseModel, Point2, Pose2, RobustKernel, Switchable, Values,
 };
 use flatsam_solvers::certify::{
-    chordal_initialization, lago_initialization, PlanarEdge, PlanarPoseGraph,
+    chordal_initialization_ordered, lago_initialization_ordered, PlanarEdge, PlanarPoseGraph,
 };
 use flatsam_solvers::tree::spanning_forest_preferring;
 use std::collections::{BTreeMap, BTreeSet};
@@ -170,6 +170,13 @@ pub struct Problem {
     pub doubted: Vec<Doubted>,
     /// The robustness the problem was built with.
     pub robust: Option<Robustness>,
+    /// An elimination order of the estimated variables already computed for this graph, when a
+    /// chordal or LAGO start solved linear systems of its pattern: what [`Ordering::Auto`] would
+    /// choose again, so a solver given it as [`Ordering::Custom`] skips that work.
+    ///
+    /// [`Ordering::Auto`]: flatsam_solvers::Ordering::Auto
+    /// [`Ordering::Custom`]: flatsam_solvers::Ordering::Custom
+    pub ordering: Option<Vec<Key>>,
 }
 
 /// Errors building a problem.
@@ -264,14 +271,16 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     let mut notes = Vec::new();
     let has_vertices = doc.has_vertices();
     let mut chordal = None;
+    let mut ordering = None;
     let init = match opts.init {
         Init::Best
             if has_vertices
                 && opts.robust.is_none()
                 && doc.pose_edge_count() == doc.edges.len() =>
         {
-            let (init, v) = best_start(doc, &graph, &mut notes);
+            let (init, v, order) = best_start(doc, &graph, &mut notes);
             chordal = v;
+            ordering = order;
             init
         }
         Init::Auto | Init::Best if has_vertices => Init::Vertices,
@@ -300,7 +309,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         Init::Chordal | Init::Lago => {
             let v = match chordal.take() {
                 Some(v) => v,
-                None => global_start(doc, init)?,
+                None => {
+                    let (v, order) = global_start(doc, init)?;
+                    ordering = Some(order);
+                    v
+                }
             };
             for (k, p) in v.iter_typed::<Pose2>() {
                 values.set(k, *p);
@@ -447,6 +460,7 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     }
     Ok(Problem {
         graph,
+        ordering: ordering.and_then(|o| estimated_order(o, &values, &fixed)),
         values,
         fixed,
         components,
@@ -457,14 +471,24 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     })
 }
 
-/// The chordal or LAGO estimate of the poses of `doc`.
-fn global_start(doc: &GraphFile, init: Init) -> Result<Values, ProblemError> {
+/// `order` without the fixed keys, if that is an order of exactly the estimated variables
+/// (it is not when the graph has landmarks or poses without edges, which the pose graph of a
+/// chordal start leaves out).
+fn estimated_order(order: Vec<Key>, values: &Values, fixed: &BTreeSet<Key>) -> Option<Vec<Key>> {
+    let order: Vec<Key> = order.into_iter().filter(|k| !fixed.contains(k)).collect();
+    let estimated = values.keys().filter(|k| !fixed.contains(k)).count();
+    (order.len() == estimated && order.iter().all(|k| values.contains(*k))).then_some(order)
+}
+
+/// The chordal or LAGO estimate of the poses of `doc`, and the elimination order of the pose
+/// keys its linear systems used.
+fn global_start(doc: &GraphFile, init: Init) -> Result<(Values, Vec<Key>), ProblemError> {
     let g = planar_pose_graph(doc)?;
     let anchor = first_pose(doc, &g);
     if init == Init::Lago {
-        lago_initialization(&g, &anchor)
+        lago_initialization_ordered(&g, &anchor)
     } else {
-        chordal_initialization(&g, &anchor)
+        chordal_initialization_ordered(&g, &anchor)
     }
     .map_err(|source| ProblemError::Solver {
         file: doc.name.clone(),
@@ -472,22 +496,22 @@ fn global_start(doc: &GraphFile, init: Init) -> Result<Values, ProblemError> {
     })
 }
 
-/// [`Init::Best`] on a pose graph with vertices: the choice, and the chordal estimate when it
-/// was computed and chosen.
+/// [`Init::Best`] on a pose graph with vertices: the choice, the chordal estimate when it was
+/// chosen, and the elimination order its linear systems used when it was computed.
 fn best_start(
     doc: &GraphFile,
     graph: &FactorGraph,
     notes: &mut Vec<String>,
-) -> (Init, Option<Values>) {
+) -> (Init, Option<Values>, Option<Vec<Key>>) {
     let mut vertices = Values::new();
     for (&id, p) in &doc.poses {
         vertices.set(pose_key(id), *p);
     }
     let residuals = graph.iter().map(|f| f.dim()).sum::<usize>().max(1) as f64;
     let at_vertices = graph.error(&vertices).ok();
-    let Ok(chordal) = global_start(doc, Init::Chordal) else {
+    let Ok((chordal, order)) = global_start(doc, Init::Chordal) else {
         notes.push("init best: the chordal estimate failed; the file's vertices".into());
-        return (Init::Vertices, None);
+        return (Init::Vertices, None, None);
     };
     let at_chordal = graph.error(&chordal).unwrap_or(f64::INFINITY);
     let (ev, mean) = match at_vertices {
@@ -498,12 +522,12 @@ fn best_start(
         notes.push(format!(
             "init best: the file's vertices (error {ev:.4e}, mean chi2 per residual {mean:.2}; chordal {at_chordal:.4e})"
         ));
-        (Init::Vertices, None)
+        (Init::Vertices, None, Some(order))
     } else {
         notes.push(format!(
             "init best: chordal (error {at_chordal:.4e}) rather than the file's vertices (error {ev:.4e}, mean chi2 per residual {mean:.3e})"
         ));
-        (Init::Chordal, Some(chordal))
+        (Init::Chordal, Some(chordal), Some(order))
     }
 }
 

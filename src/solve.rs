@@ -9,7 +9,7 @@ use flatsam_solvers::certify::{
 use flatsam_solvers::{graduated_non_convexity, GncGroup, GncParams, GncStop};
 use flatsam_solvers::{
     Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, IterationRecord, LevenbergMarquardt,
-    LevenbergMarquardtParams, NonlinearParams, Optimizer, SolveReport, SolverError,
+    LevenbergMarquardtParams, NonlinearParams, Optimizer, Ordering, SolveReport, SolverError,
 };
 use std::collections::BTreeSet;
 
@@ -74,13 +74,18 @@ pub struct GncSummary {
 }
 
 /// Optimise `problem`: with `method`, or by graduated non-convexity (Levenberg-Marquardt inside,
-/// whatever `method`) when the problem's robustness is `gnc` / `gnc-gm`.
+/// whatever `method`) when the problem's robustness is `gnc` / `gnc-gm`. Under
+/// [`Ordering::Auto`] the elimination order the problem's start already computed
+/// ([`Problem::ordering`]) is reused.
 pub fn solve_problem(
     problem: &Problem,
     method: Method,
     mut params: NonlinearParams,
     progress: impl FnMut(&IterationRecord),
 ) -> Result<Solution, SolverError> {
+    if let (Ordering::Auto, Some(keys)) = (&params.ordering, &problem.ordering) {
+        params.ordering = Ordering::Custom(keys.clone());
+    }
     let gnc = problem
         .robust
         .as_ref()

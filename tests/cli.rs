@@ -34,6 +34,20 @@ fn solve_json_reports_both_conventions() {
     ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((v["initial_error"].as_f64().unwrap() - e).abs() < 1e-9 * e);
+    // every ordering reaches GTSAM's optimum; nested dissection's factor is another size
+    for ordering in ["amd", "nd", "natural"] {
+        let o = flatsam(&[
+            "solve",
+            input.to_str().unwrap(),
+            "--json",
+            "--ordering",
+            ordering,
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let ei = v["final_error"].as_f64().unwrap();
+        assert!(((ei - e) / e).abs() < 1e-9, "{ordering}: {ei} against {e}");
+    }
     std::fs::remove_dir_all(dir).unwrap();
 }
 

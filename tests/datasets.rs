@@ -269,6 +269,16 @@ fn the_best_start_is_chordal_for_a_chain_and_the_vertices_for_a_solution() {
         .unwrap()
     };
     let (solution, from_best) = run(&best);
+    // the start's elimination order is kept for the solve, and changes nothing: it is the order
+    // AMD gives the pose graph (MIT is too small for nested dissection)
+    let order = best.ordering.as_ref().expect("the chordal start's order");
+    assert_eq!(order.len(), best.values.len() - best.fixed.len());
+    let mut amd = NonlinearParams::default();
+    amd.ordering = flatsam_solvers::Ordering::Amd;
+    let amd = optimize(&best, Method::LevenbergMarquardt, amd, |_| {})
+        .unwrap()
+        .1;
+    assert_eq!(amd.final_error, from_best.final_error);
     let (_, from_vertices) = run(&build_problem(&doc, &opts(Init::Vertices)).unwrap());
     // the global optimum is 20.60 (the certified solve); LM from the vertices stops at 385.1
     assert!(from_best.final_error < 21.0, "{}", from_best.final_error);

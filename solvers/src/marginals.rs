@@ -24,7 +24,7 @@ impl Marginals {
         values: &Values,
         fixed: &BTreeSet<Key>,
     ) -> Result<Self, SolverError> {
-        let mut system = LinearSystem::new(graph, values, fixed, &Ordering::Amd, 1)?;
+        let mut system = LinearSystem::new(graph, values, fixed, &Ordering::Auto, 1)?;
         system.linearize(graph, values)?;
         system.factorize(0.0)?;
         Ok(Marginals { system })

@@ -59,7 +59,7 @@ impl Default for NonlinearParams {
             absolute_tolerance: 1e-5,
             error_tolerance: 0.0,
             model_convergence: false,
-            ordering: Ordering::Amd,
+            ordering: Ordering::Auto,
             fixed: BTreeSet::new(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }

@@ -117,6 +117,8 @@ fn every_optimizer_and_ordering_agrees() {
     let orders = [
         Ordering::Natural,
         Ordering::Amd,
+        Ordering::NestedDissection,
+        Ordering::Auto,
         Ordering::Custom((0..30u64).rev().map(Key::landmark).collect()),
     ];
     for ord in orders {
@@ -531,4 +533,83 @@ fn model_convergence_in_dogleg_and_gauss_newton_on_a_pose_graph() {
     let r = gn.optimize().unwrap();
     assert!(r.stop_reason.converged() && r.iterations <= plain.iterations);
     assert!(r.final_error - plain.final_error <= tol(plain.final_error));
+}
+
+/// A `side × side` grid of poses 1 m apart, each tied to its right and upper neighbours by an
+/// exact odometry measurement, the first pose fixed: the pattern of a city's pose graph.
+fn grid(side: u64) -> (FactorGraph, Values, BTreeSet<Key>) {
+    let noise = NoiseModel::from_sigmas(&[0.1, 0.1, 0.02]).unwrap();
+    let mut g = FactorGraph::new();
+    let mut v = Values::new();
+    let key = |i: u64, j: u64| Key::pose(i * side + j);
+    for i in 0..side {
+        for j in 0..side {
+            v.insert(key(i, j), Pose2::new(j as f64, i as f64, 0.0))
+                .unwrap();
+            if j + 1 < side {
+                let z = Pose2::new(1.0, 0.0, 0.0);
+                g.add(BetweenFactor::new(key(i, j), key(i, j + 1), z, noise.clone()).unwrap());
+            }
+            if i + 1 < side {
+                let z = Pose2::new(0.0, 1.0, 0.0);
+                g.add(BetweenFactor::new(key(i, j), key(i + 1, j), z, noise.clone()).unwrap());
+            }
+        }
+    }
+    (g, v, [key(0, 0)].into_iter().collect())
+}
+
+#[test]
+fn nested_dissection_factorises_a_large_grid_cheaper_than_amd_and_auto_takes_it() {
+    use flatsam_solvers::ordering::{fill, AUTO_MIN_BLOCKS};
+    use flatsam_solvers::Layout;
+    let side = 150;
+    assert!(side * side > AUTO_MIN_BLOCKS as u64);
+    let (g, v, fixed) = grid(side);
+    let layout = Layout::new(&g, &v, &fixed).unwrap();
+    let order = |o: Ordering| o.block_order(&layout, &g).unwrap();
+    let cost = |order: &[usize]| {
+        let keys: Vec<Key> = order.iter().map(|&b| layout.keys()[b]).collect();
+        let sys = LinearSystem::new(&g, &v, &fixed, &Ordering::Custom(keys), 1).unwrap();
+        sys.factor_nnz()
+    };
+    let (amd, nd, auto) = (
+        order(Ordering::Amd),
+        order(Ordering::NestedDissection),
+        order(Ordering::Auto),
+    );
+    // the exact factor sizes (faer's symbolic analysis), not the estimate auto decides on
+    let (amd_nnz, nd_nnz) = (cost(&amd), cost(&nd));
+    assert!(
+        (nd_nnz as f64) < 0.9 * amd_nnz as f64,
+        "nested dissection {nd_nnz} against AMD {amd_nnz}"
+    );
+    assert_eq!(auto, nd, "auto keeps the cheaper order");
+    // the estimate auto decides on ranks them as the factorisation does
+    let (est_amd, est_nd) = (
+        fill::graph_cost(&layout, &g, &amd),
+        fill::graph_cost(&layout, &g, &nd),
+    );
+    assert!(est_nd.nnz < est_amd.nnz && est_nd.flops < est_amd.flops);
+    // 3 × 3 blocks: the block count times 9 bounds the scalar factor of the simplicial
+    // pattern, which the supernodal one only pads
+    assert!(9 * est_nd.nnz as usize <= nd_nnz + 9 * 22_500);
+    // the same order every time, also while another thread orders a graph too
+    let again = std::thread::scope(|s| {
+        let other = s.spawn(|| order(Ordering::NestedDissection));
+        let mine = order(Ordering::NestedDissection);
+        assert_eq!(other.join().unwrap(), nd);
+        mine
+    });
+    assert_eq!(again, nd);
+}
+
+#[test]
+fn small_graphs_take_amd_under_auto() {
+    let (g, v, fixed) = grid(20);
+    let layout = flatsam_solvers::Layout::new(&g, &v, &fixed).unwrap();
+    assert_eq!(
+        Ordering::Auto.block_order(&layout, &g).unwrap(),
+        Ordering::Amd.block_order(&layout, &g).unwrap()
+    );
 }

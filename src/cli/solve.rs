@@ -7,7 +7,7 @@ use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
-use flatsam_solvers::{IterationRecord, NonlinearParams, SolveReport};
+use flatsam_solvers::{IterationRecord, NonlinearParams, Ordering, SolveReport};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -44,6 +44,11 @@ pub struct SolveArgs {
     /// if it has any, else the spanning tree), vertices, tree, chordal or lago (pose graphs).
     #[arg(long, value_enum, default_value = "best")]
     pub init: Init,
+    /// Elimination ordering: auto (AMD, or on graphs of 20,000 variables or more whichever of AMD
+    /// and nested dissection factorises in fewer flops), amd, nd (METIS nested dissection) or
+    /// natural (key order).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub ordering: OrderingChoice,
     /// Skip lines with unknown tags instead of failing.
     #[arg(long)]
     pub skip_unknown: bool,
@@ -57,6 +62,27 @@ pub struct SolveArgs {
     /// or from --init when given; certified), then refine in the full cost.
     #[arg(long)]
     pub global: bool,
+}
+
+/// The elimination orderings a command line chooses from (see [`Ordering`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OrderingChoice {
+    Auto,
+    Amd,
+    Nd,
+    Natural,
+}
+
+impl OrderingChoice {
+    /// The solver's ordering.
+    pub fn ordering(self) -> Ordering {
+        match self {
+            OrderingChoice::Auto => Ordering::Auto,
+            OrderingChoice::Amd => Ordering::Amd,
+            OrderingChoice::Nd => Ordering::NestedDissection,
+            OrderingChoice::Natural => Ordering::Natural,
+        }
+    }
 }
 
 /// The choice of a robust method, shared by `solve` and `slam`.
@@ -180,6 +206,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     params.max_iterations = a.max_iterations;
     params.relative_tolerance = a.rel_tol;
     params.absolute_tolerance = a.abs_tol;
+    params.ordering = a.ordering.ordering();
     let chatty = !a.quiet && !a.json;
     if chatty {
         for n in &problem.notes {

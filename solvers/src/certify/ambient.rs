@@ -140,7 +140,7 @@ impl TranslationSolver {
         let values = ambient_values(&zeros, &zeros);
         let mut fixed: BTreeSet<Key> = (0..n).map(c_key).collect();
         fixed.insert(x_key(0));
-        let system = LinearSystem::new(&graph, &values, &fixed, &Ordering::Amd, 1)?;
+        let system = LinearSystem::new(&graph, &values, &fixed, &Ordering::Auto, 1)?;
         Ok(TranslationSolver { graph, system })
     }
     pub fn solve(&mut self, c: &[Vector2<f64>]) -> Result<Vec<Vector2<f64>>, SolverError> {

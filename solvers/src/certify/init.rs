@@ -20,13 +20,20 @@ use flatsam_factors::{
 use std::collections::BTreeSet;
 use std::f64::consts::PI;
 
-/// One exact Gauss-Newton step of a linear least-squares problem, from `values`.
+/// One exact Gauss-Newton step of a linear least-squares problem, from `values`, under
+/// `ordering`; also the indices of the estimated keys in the elimination order it used.
+///
+/// The orientation and position systems of one pose graph have the same block pattern, and so
+/// does the pose graph itself: the order computed for the first serves the others (on large
+/// graphs nested dissection's order costs as much as a factorisation).
 fn solve_linear(
     graph: &FactorGraph,
     values: &Values,
     fixed: &BTreeSet<Key>,
-) -> Result<Values, SolverError> {
-    let mut sys = LinearSystem::new(graph, values, fixed, &Ordering::Amd, 1)?;
+    ordering: &Ordering,
+) -> Result<(Values, Vec<u64>), SolverError> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut sys = LinearSystem::new(graph, values, fixed, ordering, threads)?;
     sys.linearize(graph, values)?;
     sys.factorize(0.0)?;
     let d = sys.solve();
@@ -36,7 +43,24 @@ fn solve_linear(
             index: usize::MAX,
             source,
         })?;
-    Ok(v)
+    let order = sys.layout().keys().iter().map(|k| k.index()).collect();
+    Ok((v, order))
+}
+
+/// `order` (node indices) as an ordering of the keys `chr(n)`.
+fn ordering_of(chr: char, order: &[u64]) -> Ordering {
+    Ordering::Custom(order.iter().map(|&n| Key::symbol(chr, n)).collect())
+}
+
+/// The pose keys of `g` in the elimination order `order` of its nodes but the anchor (node 0),
+/// then the anchor: an order for the pose graph itself (see [`chordal_initialization_ordered`]).
+fn pose_order(g: &PlanarPoseGraph, order: &[u64]) -> Vec<Key> {
+    let keys = g.keys();
+    order
+        .iter()
+        .map(|&n| keys[n as usize])
+        .chain(keys.first().copied())
+        .collect()
 }
 
 /// `R_iᵀ (t_j − t_i) − t̃` for a known `R_i`.
@@ -97,11 +121,13 @@ fn err(e: flatsam_factors::FactorError) -> SolverError {
     }
 }
 
-/// Positions by linear least squares for fixed orientations `rot[n]`, pose 0 at `anchor`.
+/// Positions by linear least squares for fixed orientations `rot[n]`, pose 0 at `anchor`,
+/// eliminated in `order` (node indices but 0, as [`solve_linear`] returns them) when given.
 pub(crate) fn positions(
     g: &PlanarPoseGraph,
     rot: &[Rot2],
     anchor: &Pose2,
+    order: Option<&[u64]>,
 ) -> Result<Values, SolverError> {
     let mut fg = FactorGraph::new();
     for e in g.edges() {
@@ -129,7 +155,8 @@ pub(crate) fn positions(
         );
     }
     let fixed: BTreeSet<Key> = [Key::symbol('T', 0)].into_iter().collect();
-    let sol = solve_linear(&fg, &v, &fixed)?;
+    let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
+    let (sol, _) = solve_linear(&fg, &v, &fixed, &ordering)?;
     let mut out = Values::new();
     for (n, k) in g.keys().iter().enumerate() {
         let t = sol
@@ -143,6 +170,16 @@ pub(crate) fn positions(
 
 /// Chordal initialisation with the first pose at `anchor`.
 pub fn chordal_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values, SolverError> {
+    chordal_initialization_ordered(g, anchor).map(|(v, _)| v)
+}
+
+/// [`chordal_initialization`], and the elimination order of the pose keys it computed (with
+/// [`Ordering::Auto`]) for its linear systems, which have the pose graph's block pattern: a
+/// [`Ordering::Custom`] order for solving the pose graph itself, the anchor last.
+pub fn chordal_initialization_ordered(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+) -> Result<(Values, Vec<Key>), SolverError> {
     let fg = ambient_graph(g, true);
     let mut v = Values::new();
     for n in 0..g.len() {
@@ -154,18 +191,28 @@ pub fn chordal_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Val
         v.set(c_key(n), VectorVar(c));
     }
     let fixed: BTreeSet<Key> = [c_key(0)].into_iter().collect();
-    let sol = solve_linear(&fg, &v, &fixed)?;
+    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto)?;
     let mut rot = Vec::with_capacity(g.len());
     for n in 0..g.len() {
         let c = sol.get::<VectorVar<2>>(c_key(n)).map_err(err)?.0;
         // a vanishing column (no information about the pose's heading) keeps the anchor's
         rot.push(Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r));
     }
-    positions(g, &rot, anchor)
+    let values = positions(g, &rot, anchor, Some(&order))?;
+    Ok((values, pose_order(g, &order)))
 }
 
 /// LAGO initialisation with the first pose at `anchor`.
 pub fn lago_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values, SolverError> {
+    lago_initialization_ordered(g, anchor).map(|(v, _)| v)
+}
+
+/// [`lago_initialization`], and the elimination order of the pose keys (as
+/// [`chordal_initialization_ordered`] gives it).
+pub fn lago_initialization_ordered(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+) -> Result<(Values, Vec<Key>), SolverError> {
     let n = g.len();
     // unwrapped angles along a breadth-first spanning tree
     let pairs: Vec<(usize, usize)> = g
@@ -201,7 +248,7 @@ pub fn lago_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values
         v.set(Key::symbol('A', i as u64), VectorVar(Vector1::new(*t)));
     }
     let fixed: BTreeSet<Key> = [Key::symbol('A', 0)].into_iter().collect();
-    let sol = solve_linear(&fg, &v, &fixed)?;
+    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto)?;
     let rot: Vec<Rot2> = (0..n)
         .map(|i| {
             sol.get::<VectorVar<1>>(Key::symbol('A', i as u64))
@@ -209,5 +256,6 @@ pub fn lago_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values
                 .map_err(err)
         })
         .collect::<Result<_, _>>()?;
-    positions(g, &rot, anchor)
+    let values = positions(g, &rot, anchor, Some(&order))?;
+    Ok((values, pose_order(g, &order)))
 }

@@ -25,7 +25,10 @@ mod sphere;
 mod staircase;
 mod verify;
 
-pub use init::{chordal_initialization, lago_initialization};
+pub use init::{
+    chordal_initialization, chordal_initialization_ordered, lago_initialization,
+    lago_initialization_ordered,
+};
 pub use relaxation::{PlanarEdge, PlanarPoseGraph};
 pub use sphere::SphereVec;
 pub use staircase::{solve_global, verify, GlobalParams, GlobalSolution};

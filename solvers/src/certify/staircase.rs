@@ -166,7 +166,7 @@ fn local_solve_n<const N: usize>(
         fixed.insert(y_key(0));
     }
     let mu_floor = if pinned { 1e-16 } else { 1e-11 };
-    let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Amd, 1)?;
+    let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Auto, 1)?;
     let layout_y: Vec<(usize, usize)> = sys
         .layout()
         .key_offsets()

@@ -92,7 +92,7 @@ impl Verifier {
         let zeros = vec![Vector2::zeros(); n];
         let values = ambient_values(&zeros, &zeros);
         let fixed: BTreeSet<Key> = [x_key(0)].into_iter().collect();
-        let system = LinearSystem::new(&graph, &values, &fixed, &Ordering::Amd, 1)?;
+        let system = LinearSystem::new(&graph, &values, &fixed, &Ordering::Auto, 1)?;
         Ok(Verifier { graph, system, n })
     }
 

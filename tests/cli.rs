@@ -18,6 +18,7 @@ fn solve_json_reports_both_conventions() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let e = v["final_error"].as_f64().unwrap();
+    let iterations = v["iterations"].as_u64().unwrap();
     assert!(((e - gtsam_error("ring", "lm-qr")) / e).abs() < 1e-6);
     assert!((v["final_chi2"].as_f64().unwrap() - 2.0 * e).abs() < 1e-12);
     assert_eq!(v["fixed"][0], "x0");
@@ -34,6 +35,17 @@ fn solve_json_reports_both_conventions() {
     ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((v["initial_error"].as_f64().unwrap() - e).abs() < 1e-9 * e);
+    // the model's test saves the confirming iteration, not the optimum
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "--json",
+        "--model-convergence",
+    ]);
+    let m: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let em = m["final_error"].as_f64().unwrap();
+    assert!(((em - e) / e).abs() < 1e-6, "{em} against {e}");
+    assert!(m["iterations"].as_u64().unwrap() < iterations);
     // every ordering reaches GTSAM's optimum; nested dissection's factor is another size
     for ordering in ["amd", "nd", "natural"] {
         let o = flatsam(&[

@@ -5,7 +5,7 @@ mod common;
 use common::data;
 use common::laser::simulated_log;
 use flatsam::eval::{evaluate, Relation, Trajectory};
-use flatsam::io::{read_graph, LaserLog, ReadOptions};
+use flatsam::io::{read_graph, LaserLog, ReadOptions, StampedOdometry};
 use flatsam::scan_odometry::{scan_odometry, MatcherKind, ScanOdometryParams};
 use flatsam_factors::Pose2;
 
@@ -246,4 +246,48 @@ fn the_global_search_rescues_matches_from_a_wrong_basin() {
         local_ok + 8 <= search_ok,
         "the local matcher alone: {local_ok} of {trials} (with the search {search_ok})"
     );
+}
+
+/// CARMEN's `FLASER` carries the last odometry the logger received, not the pose at the scan's
+/// stamp. Here the `ODOM` stream runs between the scans (at `t + 0.05`, the true odometry there)
+/// and each scan carries the record before it, 0.05 s stale: the odometry at the scans is the
+/// stream interpolated at their stamps. With stamps out of order, the stream's timing cannot be
+/// trusted and the scans' own poses are kept.
+#[test]
+fn the_odometry_at_a_scan_is_the_stream_at_its_stamp_not_the_stale_record() {
+    let (mut log, _) = simulated_log();
+    let truth: Vec<Pose2> = log.scans.iter().map(|s| s.odom.unwrap()).collect();
+    let n = truth.len();
+    log.odometry = (0..n - 1)
+        .map(|k| StampedOdometry {
+            stamp: log.scans[k].stamp + 0.05,
+            pose: truth[k].interpolate(&truth[k + 1], 0.5),
+            velocity: None,
+            source_index: k,
+        })
+        .collect();
+    for k in 1..n {
+        log.scans[k].odom = Some(log.odometry[k - 1].pose);
+    }
+    let params = ScanOdometryParams::default();
+    let so = scan_odometry(&log, &params).unwrap();
+    // interior scans: interpolated between two midpoints, the true pose up to the odometry's
+    // step-to-step noise; the stale records lag by half a step, 2.5 cm at 0.5 m/s
+    let mean = |f: &dyn Fn(usize) -> f64| (1..n - 1).map(f).sum::<f64>() / (n - 2) as f64;
+    let ours = mean(&|k| truth[k].between(&so.odometry[k]).t.norm());
+    let stale = mean(&|k| truth[k].between(&log.scans[k].odom.unwrap()).t.norm());
+    assert!(
+        ours < 0.05 * stale && stale > 0.02,
+        "{ours} against {stale}"
+    );
+    for k in 1..n - 1 {
+        let e = truth[k].between(&so.odometry[k]).t.norm();
+        assert!(e < 5e-3, "scan {k}: {e}");
+    }
+
+    log.anomalies.odometry_out_of_order = 1;
+    let so = scan_odometry(&log, &params).unwrap();
+    for k in 1..n {
+        assert_eq!(so.odometry[k], log.scans[k].odom.unwrap(), "scan {k}");
+    }
 }

@@ -35,6 +35,11 @@ pub struct SolveArgs {
     /// Stop when an iteration lowers the error by less than this.
     #[arg(long, default_value_t = 1e-5)]
     pub abs_tol: f64,
+    /// Also stop when the quadratic model predicted the last step's decrease to within the
+    /// tolerances (`NonlinearParams::model_convergence`): saves the final, confirming iteration,
+    /// one factorisation, which on large graphs is most of an iteration's cost.
+    #[arg(long)]
+    pub model_convergence: bool,
     /// The chart of the between residual: log (Log(z⁻¹ xi⁻¹ xj) in se(2), as GTSAM) or g2o
     /// ((x, y, wrapped θ) of the error pose, as g2o).
     #[arg(long, value_enum, default_value = "log")]
@@ -207,6 +212,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     params.relative_tolerance = a.rel_tol;
     params.absolute_tolerance = a.abs_tol;
     params.ordering = a.ordering.ordering();
+    params.model_convergence = a.model_convergence;
     let chatty = !a.quiet && !a.json;
     if chatty {
         for n in &problem.notes {

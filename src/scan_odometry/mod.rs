@@ -334,17 +334,33 @@ fn odometry_from_ticks(
     Ok(out)
 }
 
-/// Odometry pose at every scan: the record's own, else the stream interpolated at its stamp
-/// (held at the stream's ends outside its span).
+/// Odometry pose at every scan: the odometry stream interpolated at the scan's stamp when the
+/// log's stamps can be trusted for it, else the scan record's own pose, else the stream
+/// interpolated (held at the stream's ends outside its span).
+///
+/// A scan record's own odometry pose is the last odometry the logger had received, not the pose at
+/// the scan's stamp: in the ACES log, each `FLASER` repeats the `ODOM` record before it, 0.1 to
+/// 0.3 s older than the scan, which at 0.7 m/s puts the odometry 7 to 20 cm behind the robot.
+/// Interpolating the stream at the scan's stamp removes that lag (ACES relations with `slam`'s
+/// defaults: 0.0425 → 0.0384 m, 0.425° → 0.355°). It is done only where the stamps are
+/// consistent, no scan and no odometry record earlier than the one before it in the file: in
+/// the Intel log the `ODOM` stamps jump back and forth by up to half a second, and there the
+/// records' own poses are the better guide.
 fn odometry_at_scans(
     log: &LaserLog,
     stream: &[StampedOdometry],
 ) -> Result<Vec<Pose2>, ScanOdometryError> {
     let trajectory = Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect());
+    let a = &log.anomalies;
+    let stamps_consistent =
+        !log.odometry.is_empty() && a.odometry_out_of_order == 0 && a.scans_out_of_order == 0;
     log.scans
         .iter()
         .map(|s| {
-            s.odom
+            stamps_consistent
+                .then(|| trajectory.pose_at(s.stamp).pose())
+                .flatten()
+                .or(s.odom)
                 .or_else(|| trajectory.pose_at_clamped(s.stamp))
                 .ok_or_else(|| ScanOdometryError::NoOdometry(log.source.clone()))
         })

@@ -280,8 +280,14 @@ fn the_odometry_at_a_scan_is_the_stream_at_its_stamp_not_the_stale_record() {
         ours < 0.05 * stale && stale > 0.02,
         "{ours} against {stale}"
     );
-    for k in 1..n - 1 {
-        let e = truth[k].between(&so.odometry[k]).t.norm();
+    for (k, (t, o)) in truth
+        .iter()
+        .zip(&so.odometry)
+        .enumerate()
+        .take(n - 1)
+        .skip(1)
+    {
+        let e = t.between(o).t.norm();
         assert!(e < 5e-3, "scan {k}: {e}");
     }
 

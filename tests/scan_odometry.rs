@@ -297,3 +297,44 @@ fn the_odometry_at_a_scan_is_the_stream_at_its_stamp_not_the_stale_record() {
         assert_eq!(so.odometry[k], log.scans[k].odom.unwrap(), "scan {k}");
     }
 }
+
+/// An odometry stream stamped 0.1 s late (its record stamped `t` is the pose at `t − 0.1`): the
+/// offset is found from the scan matches, and the odometry at each scan is read at its stamp
+/// plus that offset.
+#[test]
+fn a_late_odometry_clock_is_found_and_corrected() {
+    let (mut log, _) = simulated_log();
+    let truth: Vec<Pose2> = log.scans.iter().map(|s| s.odom.unwrap()).collect();
+    let n = truth.len();
+    log.odometry = (0..n)
+        .map(|k| StampedOdometry {
+            stamp: log.scans[k].stamp + 0.1,
+            pose: truth[k],
+            velocity: None,
+            source_index: k,
+        })
+        .collect();
+    // the records' own poses are what the logger had then: the stream's last record
+    for k in 0..n {
+        log.scans[k].odom = Some(truth[k.saturating_sub(1)]);
+    }
+    let so = scan_odometry(&log, &ScanOdometryParams::default()).unwrap();
+    assert!(
+        (so.odometry_time_offset - 0.1).abs() <= 0.011,
+        "{}",
+        so.odometry_time_offset
+    );
+    for (k, (t, o)) in truth.iter().zip(&so.odometry).enumerate().take(n - 2) {
+        let e = t.between(o).t.norm();
+        assert!(e < 5e-3, "scan {k}: {e}");
+    }
+    // without the estimate, the stream read at the scans' own stamps lags by one step
+    let params = ScanOdometryParams {
+        estimate_time_offset: false,
+        ..ScanOdometryParams::default()
+    };
+    let so = scan_odometry(&log, &params).unwrap();
+    assert_eq!(so.odometry_time_offset, 0.0);
+    let lag = truth[200].between(&so.odometry[200]).t.norm();
+    assert!(lag > 0.04, "{lag}");
+}

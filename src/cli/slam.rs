@@ -352,8 +352,8 @@ fn print_text(r: &SlamReport, paths: &Paths) {
         r.scans, r.duration_seconds, r.keyframes
     );
     println!(
-        "matching    {} sequential matches used, {} dropped; odometry covariance scaled by {:.2} (translation), {:.2} (rotation)",
-        r.matches_used, r.matches_dropped, r.odometry_calibration.translation, r.odometry_calibration.rotation
+        "matching    {} sequential matches used, {} dropped; odometry covariance scaled by {:.2} (translation), {:.2} (rotation); odometry read {:+.3} s from the scans' stamps",
+        r.matches_used, r.matches_dropped, r.odometry_calibration.translation, r.odometry_calibration.rotation, r.odometry_time_offset
     );
     let l = &r.loops;
     for (name, s) in [

@@ -22,7 +22,6 @@
 use crate::io::{LaserLog, StampedOdometry};
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
-use crate::trajectory::Trajectory;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::odometry::{
     DiffDrive, DiffDriveParams, KeyframeSelector, OdometryIncrement, OdometryPreintegrator,
@@ -41,6 +40,7 @@ mod counted;
 mod dense;
 mod matching;
 mod search;
+mod timing;
 pub use calibration::OdometryCalibration;
 pub use counted::CountedMatcher;
 use matching::{
@@ -127,6 +127,12 @@ pub struct ScanOdometryParams {
     /// [`ScanOdometry::dense_trajectory`] places each scan by a match against its keyframe's
     /// scan joined with this many keyframes' on either side (0: its keyframe's alone).
     pub dense_local_map: usize,
+    /// Estimate the offset between the odometry's clock and the laser's from the consecutive
+    /// matches, and read the odometry stream at the scans' stamps shifted by it (logs with a
+    /// usable odometry stream only; see the `timing` notes in the module source).
+    pub estimate_time_offset: bool,
+    /// The largest offset searched (seconds).
+    pub max_time_offset: f64,
 }
 
 impl Default for ScanOdometryParams {
@@ -147,6 +153,8 @@ impl Default for ScanOdometryParams {
             calibrate_odometry: false,
             search: None,
             dense_local_map: 1,
+            estimate_time_offset: true,
+            max_time_offset: 0.5,
         }
     }
 }
@@ -220,6 +228,9 @@ pub struct ScanOdometry {
     pub odometry: Vec<Pose2>,
     /// The scales applied to the odometry model's covariance.
     pub odometry_calibration: OdometryCalibration,
+    /// The offset (seconds) at which the odometry stream was read, relative to the scans' stamps
+    /// (0 unless it was estimated; see [`ScanOdometryParams::estimate_time_offset`]).
+    pub odometry_time_offset: f64,
 }
 
 /// What can stop scan odometry.
@@ -334,39 +345,6 @@ fn odometry_from_ticks(
     Ok(out)
 }
 
-/// Odometry pose at every scan: the odometry stream interpolated at the scan's stamp when the
-/// log's stamps can be trusted for it, else the scan record's own pose, else the stream
-/// interpolated (held at the stream's ends outside its span).
-///
-/// A scan record's own odometry pose is the last odometry the logger had received, not the pose at
-/// the scan's stamp: in the ACES log, each `FLASER` repeats the `ODOM` record before it, 0.1 to
-/// 0.3 s older than the scan, which at 0.7 m/s puts the odometry 7 to 20 cm behind the robot.
-/// Interpolating the stream at the scan's stamp removes that lag (ACES relations with `slam`'s
-/// defaults: 0.0425 → 0.0384 m, 0.425° → 0.355°). It is done only where the stamps are
-/// consistent, no scan and no odometry record earlier than the one before it in the file: in
-/// the Intel log the `ODOM` stamps jump back and forth by up to half a second, and there the
-/// records' own poses are the better guide.
-fn odometry_at_scans(
-    log: &LaserLog,
-    stream: &[StampedOdometry],
-) -> Result<Vec<Pose2>, ScanOdometryError> {
-    let trajectory = Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect());
-    let a = &log.anomalies;
-    let stamps_consistent =
-        !log.odometry.is_empty() && a.odometry_out_of_order == 0 && a.scans_out_of_order == 0;
-    log.scans
-        .iter()
-        .map(|s| {
-            stamps_consistent
-                .then(|| trajectory.pose_at(s.stamp).pose())
-                .flatten()
-                .or(s.odom)
-                .or_else(|| trajectory.pose_at_clamped(s.stamp))
-                .ok_or_else(|| ScanOdometryError::NoOdometry(log.source.clone()))
-        })
-        .collect()
-}
-
 /// Run scan odometry over `log` with the built-in matcher `params.matcher`.
 pub fn scan_odometry(
     log: &LaserLog,
@@ -403,7 +381,8 @@ pub fn scan_odometry_with(
     } else {
         &log.odometry
     };
-    let odom = odometry_at_scans(log, stream)?;
+    let usable = timing::stream_usable(log, stream);
+    let mut odom = timing::odometry_at_scans(log, stream, usable, 0.0)?;
     let (chosen, mut increments, sparse_scans) = select_keyframes(log, params, &model, &odom)?;
 
     // Prepare the keyframes' scans, then match consecutive ones, in parallel (rayon keeps the
@@ -413,6 +392,15 @@ pub fn scan_odometry_with(
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let matched = consecutive_matches(log, params, matcher, &chosen, &increments, &prepared);
+    // the odometry's clock against the laser's, from the matches (see `timing`)
+    let mut time_offset = 0.0;
+    if usable && params.estimate_time_offset {
+        time_offset = timing::estimate_offset(log, stream, params, &chosen, &matched, &increments);
+        if time_offset != 0.0 {
+            odom = timing::odometry_at_scans(log, stream, usable, time_offset)?;
+            increments = timing::increments_between(log, params, &model, &odom, &chosen)?;
+        }
+    }
     // How far the odometry is from the matches, to set its covariance's scale
     let calibration = if params.calibrate_odometry {
         let pairs: Vec<(OdometryIncrement, Pose2, Matrix3<f64>)> = matched
@@ -487,6 +475,7 @@ pub fn scan_odometry_with(
         prepared,
         odometry: odom,
         odometry_calibration: calibration,
+        odometry_time_offset: time_offset,
     })
 }
 

@@ -236,6 +236,9 @@ pub struct SlamReport {
     pub matches_dropped: usize,
     /// The odometry covariance's scales, estimated from the log.
     pub odometry_calibration: crate::scan_odometry::OdometryCalibration,
+    /// The offset (seconds) at which the odometry stream was read against the scans' stamps
+    /// ([`crate::scan_odometry::ScanOdometry::odometry_time_offset`]).
+    pub odometry_time_offset: f64,
     /// Loop closures by source and what became of them.
     pub loops: LoopCounts,
     /// Closures in the final graph.
@@ -544,6 +547,7 @@ pub fn run(
         matches_used: front.used_matches() + front.extra.len(),
         matches_dropped: front.failed_matches() + front.rejected_matches() + front.extra_dropped,
         odometry_calibration: front.odometry_calibration,
+        odometry_time_offset: front.odometry_time_offset,
         loops: detector.counts.clone(),
         closures: graph
             .edges

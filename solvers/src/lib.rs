@@ -11,7 +11,8 @@
 //! 1. lays the estimated variables out in one tangent vector ([`Layout`]);
 //! 2. computes the block pattern of `H` once and, for each factor, where its products land
 //!    ([`HessianPattern`]); every iteration refills the values in place;
-//! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, or custom), analyses the
+//! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, METIS nested dissection, the
+//!    cheaper of those two by their exact flop count, or custom), analyses the
 //!    factorisation symbolically once, and refactorises numerically each iteration with faer's
 //!    sparse Cholesky, supernodal where it pays ([`SparseCholesky`]);
 //! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ I` or `λ diag(H)`),

@@ -9,9 +9,13 @@
 //! Two fill-reducing orderings are built in, and the default picks between them per graph:
 //! - **AMD** (approximate minimum degree) eliminates, greedily, the variable with the fewest
 //!   neighbours. It is fast to compute and best on chains and small or sparsely looped graphs.
-//! - **Nested dissection** (METIS) splits the graph recursively by small separators, eliminated
-//!   last (see [`dissection`]). On large graphs with loop closures everywhere its factor has far
-//!   less fill: on a synthetic city of 100,000 poses, 2.4 times fewer factor non-zeros.
+//! - **Nested dissection** (METIS's multilevel `NodeND`) splits the graph recursively by small
+//!   separators, each eliminated after the two halves it separates, which keeps the fill inside
+//!   the halves: `O(n log n)` fill and `O(n^{3/2})` flops on planar graphs (George 1973), where
+//!   minimum degree has no such bound. On large graphs with loop closures everywhere its factor is
+//!   much smaller: on a synthetic city of 100,000 poses, 42.5M non-zeros against AMD's 69.1M, and
+//!   half the factorisation time. On the bundled graphs (at most 10,000 poses) computing it costs
+//!   more than it saves.
 //! - **Auto** computes both on graphs of at least [`AUTO_MIN_BLOCKS`] variables, concurrently, and
 //!   keeps the one whose factorisation costs fewer flops, counted exactly from the column counts of
 //!   the block elimination tree (`Σ_j c_j²`, see [`fill`]); smaller graphs take AMD.

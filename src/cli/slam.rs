@@ -45,6 +45,10 @@ pub struct SlamArgs {
     /// The wheels, for logs of encoder counts.
     #[command(flatten)]
     pub wheels: super::scan_odometry::WheelArgs,
+    /// Read the odometry stream at the scans' own stamps, without estimating the offset between
+    /// the odometry's clock and the laser's from the matches.
+    #[arg(long)]
+    pub no_time_offset: bool,
     /// Skip malformed log records instead of failing.
     #[arg(long)]
     pub lenient: bool,
@@ -170,6 +174,7 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
     params.front.keyframes = KeyframeSelector::new(a.keyframe_distance, a.keyframe_rotation, None)?;
     params.loops.geometric = !a.no_geometric;
     params.front.wheels = a.wheels.params();
+    params.front.estimate_time_offset = !a.no_time_offset;
     params.robust = a.robust.robustness()?;
     params.lines = (a.landmarks == Landmarks::Lines).then(|| LineParams {
         extractor: match a.line_extractor {

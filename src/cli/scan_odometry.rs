@@ -46,6 +46,10 @@ pub struct ScanOdometryArgs {
     /// Drop matches whose squared Mahalanobis distance from the odometry exceeds this.
     #[arg(long, default_value_t = 100.0)]
     pub max_disagreement: f64,
+    /// Read the odometry stream at the scans' own stamps, without estimating the offset between
+    /// the odometry's clock and the laser's from the matches.
+    #[arg(long)]
+    pub no_time_offset: bool,
     /// Also match each keyframe against this many keyframes before the previous one.
     #[arg(long, default_value_t = 10)]
     pub extra_neighbors: usize,
@@ -133,6 +137,7 @@ fn front_params(a: &ScanOdometryArgs) -> CliResult<ScanOdometryParams> {
         sensor_noise: RangeBearingNoise::try_new(a.sigma_range, a.sigma_bearing_deg.to_radians())?,
         max_disagreement: a.max_disagreement,
         extra_neighbors: a.extra_neighbors,
+        estimate_time_offset: !a.no_time_offset,
         ..ScanOdometryParams::default()
     };
     params.wheels = a.wheels.params();

@@ -9,9 +9,10 @@
 
 use flatsam::io::{write_g2o, Edge, EdgeKind, GraphFile};
 use flatsam::prelude::*;
+use flatsam::solve::{solve_problem, Method};
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::testing::Rng;
-use flatsam_solvers::{Layout, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering};
+use flatsam_solvers::{Layout, NonlinearParams, Ordering};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -106,22 +107,12 @@ fn solve(doc: &GraphFile, ordering: Ordering) -> String {
         .expect("ordered");
     let order_secs = t_order.elapsed().as_secs_f64();
     let t_solve = Instant::now();
-    let mut p = LevenbergMarquardtParams::default();
-    p.common.fixed = problem.fixed.clone();
-    p.common.ordering = match (&problem.ordering, &ordering) {
-        (Some(keys), Ordering::Auto) => Ordering::Custom(keys.clone()),
-        _ => ordering.clone(),
-    };
-    p.common.max_iterations = 100;
-    if let Some(t) = std::env::var("SCALE_THREADS")
-        .ok()
-        .and_then(|t| t.parse().ok())
-    {
-        p.common.threads = t;
-    }
-    let mut lm = LevenbergMarquardt::new(&problem.graph, problem.values.clone(), p)
-        .expect("the solver starts");
-    let r = lm.optimize().expect("the solve runs");
+    // as `flatsam solve` runs it: the start's order reused under `Auto`
+    let mut params = NonlinearParams::default();
+    params.ordering = ordering.clone();
+    let r = solve_problem(&problem, Method::LevenbergMarquardt, params, |_| {})
+        .expect("the solve runs")
+        .report;
     format!(
         "{ordering:?} | {} | {} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.6e} |",
         r.factor_nnz,

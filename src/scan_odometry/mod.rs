@@ -1,9 +1,11 @@
 //! Scan odometry: a laser log turned into a pose graph of keyframes, with an odometry factor and a
 //! scan-match factor between each pair of consecutive keyframes.
 //!
-//! 1. **Odometry at each scan**: the pose the scan record carries (CARMEN) or the odometry stream
-//!    interpolated at the scan's stamp (ROS 2); increments between scans get a covariance from
-//!    [`PoseOdometryModel`] and are preintegrated.
+//! 1. **Odometry at each scan**: the odometry stream interpolated at the scan's stamp, shifted by
+//!    the offset between the two clocks estimated from the matches, where the log's stamps are in
+//!    order; else the pose the scan record carries (CARMEN); else the stream at the scan's stamp
+//!    (ROS 2). Increments between scans get a covariance from [`PoseOdometryModel`] and are
+//!    preintegrated.
 //! 2. **Keyframes**: a scan becomes a keyframe when the preintegrated motion since the last one
 //!    passes the [`KeyframeSelector`]'s thresholds, or when its stamp is one the caller asked for
 //!    (e.g. the stamps of an evaluation's relations).
@@ -381,8 +383,9 @@ pub fn scan_odometry_with(
     } else {
         &log.odometry
     };
-    let usable = timing::stream_usable(log, stream);
-    let mut odom = timing::odometry_at_scans(log, stream, usable, 0.0)?;
+    let usable = timing::stream_usable(log);
+    let trajectory = timing::stream_trajectory(stream);
+    let mut odom = timing::odometry_at_scans(log, &trajectory, usable, 0.0)?;
     let (chosen, mut increments, sparse_scans) = select_keyframes(log, params, &model, &odom)?;
 
     // Prepare the keyframes' scans, then match consecutive ones, in parallel (rayon keeps the
@@ -395,9 +398,10 @@ pub fn scan_odometry_with(
     // the odometry's clock against the laser's, from the matches (see `timing`)
     let mut time_offset = 0.0;
     if usable && params.estimate_time_offset {
-        time_offset = timing::estimate_offset(log, stream, params, &chosen, &matched, &increments);
+        time_offset =
+            timing::estimate_offset(log, &trajectory, params, &chosen, &matched, &increments);
         if time_offset != 0.0 {
-            odom = timing::odometry_at_scans(log, stream, usable, time_offset)?;
+            odom = timing::odometry_at_scans(log, &trajectory, usable, time_offset)?;
             increments = timing::increments_between(log, params, &model, &odom, &chosen)?;
         }
     }

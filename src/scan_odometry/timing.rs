@@ -49,25 +49,27 @@ const SIGNIFICANCE: f64 = 0.001;
 /// The cap on each match's squared Mahalanobis disagreement in the offset's cost (χ²₃ at 99.9 %).
 const DISAGREEMENT_CAP: f64 = 16.27;
 
-/// Whether `log`'s odometry stream may be read at the scans' stamps (see the module docs).
-pub(super) fn stream_usable(log: &LaserLog, stream: &[StampedOdometry]) -> bool {
+/// Whether `log`'s own odometry stream may be read at the scans' stamps (see the module docs).
+/// A stream integrated from wheel ticks never is: ticks come only in logs without odometry.
+pub(super) fn stream_usable(log: &LaserLog) -> bool {
     let a = &log.anomalies;
-    !stream.is_empty()
-        && std::ptr::eq(stream, log.odometry.as_slice())
-        && a.odometry_out_of_order == 0
-        && a.scans_out_of_order == 0
+    !log.odometry.is_empty() && a.odometry_out_of_order == 0 && a.scans_out_of_order == 0
 }
 
-/// Odometry pose at every scan: the stream read at the scan's stamp plus `offset` when `usable`,
+/// The odometry stream as a trajectory to read poses from.
+pub(super) fn stream_trajectory(stream: &[StampedOdometry]) -> Trajectory {
+    Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect())
+}
+
+/// Odometry pose at every scan: the stream (as [`stream_trajectory`]) read at the scan's stamp plus `offset` when `usable`,
 /// else the scan record's own pose, else the stream interpolated (held at the stream's ends
 /// outside its span).
 pub(super) fn odometry_at_scans(
     log: &LaserLog,
-    stream: &[StampedOdometry],
+    trajectory: &Trajectory,
     usable: bool,
     offset: f64,
 ) -> Result<Vec<Pose2>, ScanOdometryError> {
-    let trajectory = Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect());
     log.scans
         .iter()
         .map(|s| {
@@ -86,13 +88,12 @@ pub(super) fn odometry_at_scans(
 /// covariances); 0 when no match can be compared.
 pub(super) fn estimate_offset(
     log: &LaserLog,
-    stream: &[StampedOdometry],
+    trajectory: &Trajectory,
     params: &ScanOdometryParams,
     chosen: &[usize],
     matched: &[Result<MatchResult, ScanMatchError>],
     increments: &[OdometryIncrement],
 ) -> f64 {
-    let trajectory = Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect());
     // (stamps of the two keyframes, the match's motion, the information of the difference)
     let pairs: Vec<_> = matched
         .iter()

@@ -27,10 +27,14 @@
 //!   Sünderhauf's `Ξ = 1` suits the pessimistic covariances of the classic simulated graphs
 //!   (χ² ≈ 0.03 per closure at the optimum) but turns right closures of honest covariances
 //!   (χ² ≈ 3) down to `ψ ≈ 0.25`. The default is `Ξ = 1/c̄²`, the switchable counterpart of DCS
-//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`), and DCS's default is
-//!   that `Φ`. g2o's `Φ = 1` gives right closures of honest covariances with `χ² > 1.8` less
-//!   than half their weight (and cuts some in the simulated tests); on the classic graphs, whose
-//!   covariances are pessimistic, it is what works (`--robust-width 1`; `benches/outliers`).
+//!   with `Φ = c̄²` (Agarwal et al. 2013 show the two agree for `Φ = 1/Ξ`).
+//! - **DCS without a width** chooses its `Φ` from the graph ([`crate::solve::DcsScale`]): g2o's
+//!   `Φ = 1` first, which is what resists wrong closures where the covariances are pessimistic
+//!   (the classic graphs, `benches/outliers`); then `Φ = c̄²` scaled by the χ² per degree of
+//!   freedom of the edges it kept, floored at 1 — `c̄²` for honest covariances — solved again
+//!   from the start if that is wider, since `Φ = 1` gives right closures of honest covariances
+//!   with `χ² > 1.8` less than half their weight and can settle in another minimum. A width
+//!   given is a fixed `Φ`.
 //!
 //! After the solve each doubted edge gets a [`Verdict`]: its χ² at the estimate, its weight (the
 //! kernel's, the GNC weight, or `ψ(s)²` of its switch), and whether the method judged it an
@@ -48,6 +52,7 @@ use flatsam_factors::{
     Switch, Tukey, Values,
 };
 use flatsam_solvers::chi2_quantile;
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use std::sync::Arc;
 
 /// The inlier probability behind GNC's threshold and the M-estimators' verdicts.
@@ -65,7 +70,8 @@ pub enum RobustMethod {
     Tukey,
     /// Geman-McClure kernel, width `c` (default 1).
     GemanMcclure,
-    /// Dynamic covariance scaling, width `Φ` (default `c̄²`, see the module docs).
+    /// Dynamic covariance scaling, width `Φ` (default: chosen from the graph, 1 or `c̄²`; see
+    /// the module docs).
     Dcs,
     /// Max-mixture with a null hypothesis (width: the null hypothesis' weight, default 0.01).
     MaxMixture,
@@ -139,6 +145,7 @@ pub struct Robustness {
     pub width: Option<f64>,
     kernels: [Option<Arc<dyn RobustKernel>>; 2],
     gnc: [Option<Arc<GncKernel>>; 2],
+    adaptive: [Option<Arc<AdaptiveDcs>>; 2],
     thresholds: [f64; 2],
 }
 
@@ -157,6 +164,7 @@ impl Robustness {
             width,
             kernels: [None, None],
             gnc: [None, None],
+            adaptive: [None, None],
             thresholds: [0.0; 2],
         };
         r.prepare([1, 1])?;
@@ -182,9 +190,14 @@ impl Robustness {
                 RobustMethod::Cauchy => Some(Arc::new(Cauchy(w))),
                 RobustMethod::Tukey => Some(Arc::new(Tukey(w))),
                 RobustMethod::GemanMcclure => Some(Arc::new(GemanMcClure(w))),
-                RobustMethod::Dcs => {
-                    Some(Arc::new(Dcs(self.width.unwrap_or(self.thresholds[slot]))))
-                }
+                RobustMethod::Dcs => match self.width {
+                    Some(phi) => Some(Arc::new(Dcs(phi))),
+                    None => {
+                        let k = Arc::new(AdaptiveDcs::new(self.thresholds[slot]));
+                        self.adaptive[slot] = Some(k.clone());
+                        Some(k)
+                    }
+                },
                 RobustMethod::MaxMixture => Some(Arc::new(MaxMixture::new(
                     dim,
                     w,
@@ -220,7 +233,9 @@ impl Robustness {
     pub fn width(&self) -> f64 {
         match (self.width, self.method) {
             (Some(w), _) => w,
-            (None, RobustMethod::Dcs) => self.threshold(3),
+            (None, RobustMethod::Dcs) => self.adaptive[1]
+                .as_ref()
+                .map_or(self.threshold(3), |k| k.phi()),
             (None, RobustMethod::Switchable) => self.switch_sigma(3),
             (None, m) => m.default_width(),
         }
@@ -235,6 +250,11 @@ impl Robustness {
     /// The kernel of a doubted edge of dimension `dim` (2 or 3), `None` for switchable.
     pub fn kernel(&self, dim: usize) -> Option<&Arc<dyn RobustKernel>> {
         self.kernels[slot(dim)].as_ref()
+    }
+    /// The adaptive DCS kernels of the doubted edges (`dcs` without a width), of both
+    /// dimensions.
+    pub fn adaptive_kernels(&self) -> impl Iterator<Item = &Arc<AdaptiveDcs>> {
+        self.adaptive.iter().flatten()
     }
     /// The GNC kernel of a doubted edge of dimension `dim`, for the GNC methods.
     pub fn gnc_kernel(&self, dim: usize) -> Option<&Arc<GncKernel>> {
@@ -263,6 +283,61 @@ impl Robustness {
                 (w, chi2 > self.threshold(dim))
             }
         }
+    }
+}
+
+/// DCS whose `Φ` its driver sets between solves: `dcs` without a width, which
+/// [`crate::solve::solve_problem`] runs at `Φ = 1` and then, if the covariances prove honest, at
+/// `Φ = c̄²` (see the module docs). Shared by the noise models of the doubted edges of one
+/// dimension; a solve sees one `Φ`. It starts at `c̄²`, which the window keeps.
+#[derive(Debug)]
+pub struct AdaptiveDcs {
+    threshold: f64,
+    phi: AtomicU64,
+}
+
+impl AdaptiveDcs {
+    /// The narrowest `Φ`, g2o's and Agarwal et al.'s classic 1.
+    pub const MIN_PHI: f64 = 1.0;
+    /// The `Φ` for covariances whose χ² per degree of freedom is `scale`:
+    /// `max(1, c̄² · min(1, scale))`, and `c̄²` for an unknown (`NaN`) scale
+    /// ([`crate::solve::DcsScale`]).
+    pub fn phi_at_scale(&self, scale: f64) -> f64 {
+        if scale.is_nan() {
+            return self.threshold;
+        }
+        (self.threshold * scale.min(1.0)).max(Self::MIN_PHI)
+    }
+    /// `Φ = threshold` (`c̄²`) until [`AdaptiveDcs::set_phi`].
+    pub fn new(threshold: f64) -> Self {
+        AdaptiveDcs {
+            threshold,
+            phi: AtomicU64::new(threshold.to_bits()),
+        }
+    }
+    /// The honest `Φ`, `c̄²`.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+    /// `Φ` now.
+    pub fn phi(&self) -> f64 {
+        f64::from_bits(self.phi.load(AtomicOrdering::Relaxed))
+    }
+    /// Set `Φ` (positive).
+    pub fn set_phi(&self, phi: f64) {
+        self.phi.store(phi.to_bits(), AtomicOrdering::Relaxed);
+    }
+}
+
+impl RobustKernel for AdaptiveDcs {
+    fn name(&self) -> &str {
+        "dcs"
+    }
+    fn loss(&self, e: f64) -> f64 {
+        Dcs(self.phi()).loss(e)
+    }
+    fn weight(&self, e: f64) -> f64 {
+        Dcs(self.phi()).weight(e)
     }
 }
 

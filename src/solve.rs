@@ -1,7 +1,7 @@
 //! Solving a [`Problem`] with a chosen optimizer.
 
 use crate::problem::Problem;
-use crate::robust::RobustMethod;
+use crate::robust::{AdaptiveDcs, RobustMethod, Robustness};
 use flatsam_factors::{FactorGraph, Key, Pose2, Values};
 use flatsam_solvers::certify::{
     chordal_initialization, solve_global, GlobalParams, GlobalSolution, PlanarPoseGraph,
@@ -60,6 +60,8 @@ pub struct Solution {
     pub report: SolveReport,
     /// GNC's account, when the problem was built for it.
     pub gnc: Option<GncSummary>,
+    /// How `dcs` without a width chose its `Φ`.
+    pub dcs: Option<DcsScale>,
 }
 
 /// What graduated non-convexity did.
@@ -86,6 +88,13 @@ pub fn solve_problem(
     if let (Ordering::Auto, Some(keys)) = (&params.ordering, &problem.ordering) {
         params.ordering = Ordering::Custom(keys.clone());
     }
+    if let Some(r) = problem
+        .robust
+        .as_ref()
+        .filter(|r| r.adaptive_kernels().next().is_some())
+    {
+        return solve_adaptive_dcs(problem, r, method, params, progress);
+    }
     let gnc = problem
         .robust
         .as_ref()
@@ -103,6 +112,7 @@ pub fn solve_problem(
             values,
             report,
             gnc: None,
+            dcs: None,
         });
     };
     let mut groups: Vec<GncGroup> = Vec::new();
@@ -133,6 +143,123 @@ pub fn solve_problem(
             inner_iterations: r.inner_iterations,
             stop: r.stop,
         }),
+        dcs: None,
+    })
+}
+
+/// `dcs` without a width: `method` with the doubted edges under DCS at `Φ = 1`; then, if the
+/// covariances' scale read off that estimate calls for a wider `Φ` ([`DcsScale`]), again from
+/// the start at it. The report is the last solve's, with both solves' iterations and timings.
+fn solve_adaptive_dcs(
+    problem: &Problem,
+    robust: &Robustness,
+    method: Method,
+    params: NonlinearParams,
+    mut progress: impl FnMut(&IterationRecord),
+) -> Result<Solution, SolverError> {
+    let kernels = || robust.adaptive_kernels();
+    kernels().for_each(|k| k.set_phi(AdaptiveDcs::MIN_PHI));
+    let (values, first) = optimize_graph(
+        &problem.graph,
+        &problem.values,
+        &problem.fixed,
+        method,
+        params.clone(),
+        &mut progress,
+    )?;
+    // the plain χ² of every edge: Φ = ∞ is no kernel
+    kernels().for_each(|k| k.set_phi(f64::INFINITY));
+    let chi2_per_dof = chi2_per_dof(problem, robust, &values)?;
+    kernels().for_each(|k| k.set_phi(k.phi_at_scale(chi2_per_dof)));
+    let again = kernels().any(|k| k.phi() != AdaptiveDcs::MIN_PHI);
+    let scale = Some(DcsScale {
+        chi2_per_dof,
+        phi: robust.width(),
+        solves: 1 + usize::from(again),
+    });
+    if !again {
+        return Ok(Solution {
+            values,
+            report: first,
+            gnc: None,
+            dcs: scale,
+        });
+    }
+    let (values, mut report) = optimize_graph(
+        &problem.graph,
+        &problem.values,
+        &problem.fixed,
+        method,
+        params,
+        &mut progress,
+    )?;
+    report.iterations += first.iterations;
+    report.timings += first.timings;
+    Ok(Solution {
+        values,
+        report,
+        gnc: None,
+        dcs: scale,
+    })
+}
+
+/// How `dcs` without a width chose its `Φ`.
+///
+/// DCS gives an edge of χ² `e²` the weight `min(1, 4Φ²/(Φ + e²)²)`. With honest covariances a
+/// right closure's χ² follows `χ²_d`, and `Φ = c̄²` (a family-wise quantile of it) leaves them
+/// all at full weight; `Φ = 1` would halve the weight of those beyond 1.8, and on real SLAM
+/// graphs it lands in another minimum (flatsam's own Intel graph: +245 % on the right edges'
+/// error). Where the covariances are pessimistic — the classic simulated graphs, χ² ≈ 0.02
+/// per degree of freedom at the optimum — a wrong closure bends the map for a χ² of a few
+/// units, well within `c̄²`, and only a `Φ` near 1 resists it (M3500 with 100 random false
+/// closures: `Φ = c̄²` ends +1.2 %, `Φ = 1` +0.00 %). So DCS is solved at `Φ = 1` first, and
+/// the covariances' scale `ŝ` measured at its estimate: the χ² per degree of freedom of the
+/// edges it keeps (the trusted ones and the doubted ones within `c̄²`), over the residuals'
+/// dimension less the estimated variables'. It is about 1 for honest covariances, 0.02 on
+/// M3500, intel and city10000. The threshold scales with it: `Φ = max(1, c̄² · min(1, ŝ))`
+/// ([`AdaptiveDcs::phi_at_scale`]), floored at g2o's classic 1 (the pessimistic graphs' right
+/// closures spread over a factor 20 in χ², and a narrower `Φ` would cut them). If that is not
+/// 1 the graph is solved again from the start (not from the first solution, which may be the
+/// other minimum); with no degree of freedom to measure `ŝ`, `Φ = c̄²`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct DcsScale {
+    /// `ŝ`: the kept edges' χ² per degree of freedom at the `Φ = 1` estimate (`NaN`: no degree
+    /// of freedom).
+    pub chi2_per_dof: f64,
+    /// The `Φ` chosen for pose edges.
+    pub phi: f64,
+    /// Solves run: 1 if `Φ = 1` stood, else 2.
+    pub solves: usize,
+}
+
+/// The χ² per degree of freedom at `values` of the factors of `problem` that DCS keeps: the
+/// trusted ones and the doubted ones within their threshold `c̄²` (their kernels set to none).
+/// The degrees of freedom are those of a least-squares fit, the kept residuals' dimension less
+/// the estimated variables' (a bare odometry chain has none: it fits exactly); without any
+/// the scale is unknown, `NaN`.
+fn chi2_per_dof(
+    problem: &Problem,
+    robust: &Robustness,
+    values: &Values,
+) -> Result<f64, SolverError> {
+    let doubted: BTreeSet<usize> = problem.doubted.iter().map(|d| d.factor).collect();
+    let (mut sum, mut rows) = (0.0f64, 0usize);
+    for (n, f) in problem.graph.iter().enumerate() {
+        let c2 = 2.0
+            * f.error(values)
+                .map_err(|source| SolverError::Factor { index: n, source })?;
+        if !doubted.contains(&n) || c2 <= robust.threshold(f.dim()) {
+            (sum, rows) = (sum + c2, rows + f.dim());
+        }
+    }
+    let estimated: usize = values
+        .keys()
+        .filter(|k| !problem.fixed.contains(k))
+        .filter_map(|k| values.dim(k))
+        .sum();
+    Ok(match rows.checked_sub(estimated) {
+        Some(dof) if dof > 0 => sum / dof as f64,
+        _ => f64::NAN,
     })
 }
 

@@ -6,7 +6,7 @@
 use flatsam::io::{parse_graph, GraphFile, ReadOptions};
 use flatsam::prelude::*;
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
-use flatsam::solve::solve_problem;
+use flatsam::solve::{solve_problem, DcsScale};
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::testing::{check_factor_jacobians, rng::Rng};
 use flatsam_factors::{switch, Switchable};
@@ -19,6 +19,12 @@ const LAPS: usize = 4;
 /// vertices: the estimate starts at the odometry), plus `outliers` wrong closures between
 /// random poses with random measurements.
 fn laps(outliers: usize, seed: u64, sr: f64) -> (String, usize) {
+    laps_with_noise(outliers, seed, sr, 1.0)
+}
+
+/// [`laps`] whose measurements' noise is `noise` times the σ their information states
+/// (below 1: pessimistic covariances, as the classic simulated graphs have).
+fn laps_with_noise(outliers: usize, seed: u64, sr: f64, noise: f64) -> (String, usize) {
     let mut rng = Rng::new(seed);
     let truth: Vec<Pose2> = (0..LAP * LAPS)
         .map(|k| {
@@ -52,9 +58,9 @@ fn laps(outliers: usize, seed: u64, sr: f64) -> (String, usize) {
     };
     let noisy = |z: Pose2, rng: &mut Rng| {
         Pose2::new(
-            z.x() + st * rng.normal(),
-            z.y() + st * rng.normal(),
-            z.theta() + sr * rng.normal(),
+            z.x() + noise * st * rng.normal(),
+            z.y() + noise * st * rng.normal(),
+            z.theta() + noise * sr * rng.normal(),
         )
     };
     for k in 1..truth.len() {
@@ -175,10 +181,73 @@ fn clean_graphs_are_left_as_the_plain_solve_leaves_them() {
         let d = start(&text, &plain, from_odometry);
         let r = Robustness::new(m, RobustOn::Loops, None).unwrap();
         let (v, error, verdicts) = solve(&d, Some(r));
-        assert!(verdicts.iter().all(|v| !v.outlier), "{m:?}");
+        let bad: Vec<_> = verdicts.iter().filter(|v| v.outlier).collect();
+        assert!(bad.is_empty(), "{m:?} {bad:?}");
         if m == RobustMethod::Gnc {
             assert!((error - plain_error).abs() <= 1e-6 * plain_error);
             assert!(max_distance(&v, &plain) < 1e-4);
+        }
+    }
+}
+
+/// `dcs` without a width reads the covariances' scale off its `Φ = 1` solution: honest laps
+/// are solved again at `Φ = c̄²`, laps whose noise is a tenth of the stated σ (χ² a hundredth
+/// of its expectation) keep `Φ = 1` (`c̄²/100` is below it). Either way the wrong closures are
+/// found, the right ones kept, and the trajectory is the clean solve's, where the other fixed
+/// width is not; on the clean pessimistic laps no closure is
+/// down-weighted (their χ² are below 1) and the error is the plain solve's.
+#[test]
+fn dcs_reads_its_width_off_the_covariances() {
+    for (noise, honest) in [(1.0, true), (0.1, false)] {
+        let (clean_text, closures) = laps_with_noise(0, 7, 0.01, noise);
+        let (clean, clean_error, _) = solve(&doc(&clean_text), None);
+        let (text, _) = laps_with_noise(30, 7, 0.01, noise);
+        let run = |text: &str| {
+            let d = start(text, &clean, false);
+            let mut opts = ProblemOptions::default();
+            opts.robust = Robustness::new(RobustMethod::Dcs, RobustOn::Loops, None);
+            let problem = build_problem(&d, &opts).unwrap();
+            let p = NonlinearParams::default();
+            let s = solve_problem(&problem, Method::LevenbergMarquardt, p, |_| {}).unwrap();
+            let v = verdicts(&problem, &d.edges, &s.values, Chart::Log);
+            let width = problem.robust.as_ref().unwrap().width();
+            (s, v, width)
+        };
+        let (s, v, width) = run(&text);
+        let DcsScale {
+            chi2_per_dof,
+            phi,
+            solves,
+        } = s.dcs.unwrap();
+        assert_eq!(phi, width);
+        if honest {
+            // χ²/dof near 1: Φ = c̄² (above 1, the scale is not used to widen it)
+            assert!(chi2_per_dof > 0.5, "{chi2_per_dof}");
+            assert!(phi > 15.0 && solves == 2, "Φ = c̄², not {phi}");
+        } else {
+            assert!(chi2_per_dof < 0.05, "{chi2_per_dof}");
+            assert!(phi == 1.0 && solves == 1, "Φ = 1, not {phi}");
+        }
+        let wrong = v[closures..].iter().filter(|v| v.outlier).count();
+        let right = v[..closures].iter().filter(|v| v.outlier).count();
+        assert_eq!((wrong, right), (30, 0), "noise {noise}");
+        let d = max_distance(&s.values, &clean);
+        // the other fixed width is worse: Φ = 1 cuts a right closure of the honest laps, and
+        // Φ = c̄² lets the pessimistic laps bend to the wrong ones
+        let other = if honest { 1.0 } else { 18.4 };
+        let fixed = {
+            let c = start(&text, &clean, false);
+            let r = Robustness::new(RobustMethod::Dcs, RobustOn::Loops, Some(other));
+            max_distance(&solve(&c, r).0, &clean)
+        };
+        let (good, bad) = if honest { (0.01, 0.1) } else { (1e-4, 1e-3) };
+        assert!(d < good, "noise {noise}: {d} m from the clean solve");
+        assert!(fixed > bad, "noise {noise}, Φ = {other}: {fixed} m");
+        if !honest {
+            let (s, v, _) = run(&clean_text);
+            assert!(v.iter().all(|v| v.weight == 1.0 && !v.outlier));
+            let e = s.report.final_error;
+            assert!((e - clean_error).abs() <= 1e-9 * clean_error, "{e} vs {clean_error}");
         }
     }
 }
@@ -318,3 +387,4 @@ fn landmark_ids_among_the_poses_do_not_make_odometry_a_loop() {
     let p4 = values.get::<Pose2>(flatsam::keys::pose_key(4)).unwrap();
     assert!((p4.x() - 10.0).abs() < 1e-6 && (p4.y() - 10.0).abs() < 1e-6);
 }
+

@@ -4,7 +4,9 @@ use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
-use flatsam::solve::{solve_global_then_refine, solve_problem, GlobalStart, GncSummary, Method};
+use flatsam::solve::{
+    solve_global_then_refine, solve_problem, DcsScale, GlobalStart, GncSummary, Method,
+};
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
 use flatsam_solvers::{IterationRecord, NonlinearParams, Ordering, SolveReport};
@@ -102,7 +104,8 @@ pub struct RobustArgs {
     /// The edges --robust doubts: loops (pose edges between non-consecutive ids) or all.
     #[arg(long, value_enum, default_value = "loops")]
     pub robust_on: RobustOn,
-    /// The method's width: a kernel's in whitened units (default 1; dcs: the χ² threshold c̄²);
+    /// The method's width: a kernel's in whitened units (default 1; dcs: Φ, by default read off
+    /// the graph, max(1, c̄² · χ²/dof) from a first solve at Φ = 1);
     /// gnc's family-wise inlier probability (0.99), or from 1 up its χ² threshold c̄²;
     /// max-mixture's null weight (0.01); switchable's switch prior σ (1/c̄).
     #[arg(long)]
@@ -175,6 +178,8 @@ struct RobustReport<'a> {
     outliers: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
     gnc: Option<GncSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    dcs_scale: Option<DcsScale>,
     /// Every doubted edge with its verdict.
     edges: &'a [Verdict],
 }
@@ -225,7 +230,7 @@ pub fn run(a: SolveArgs) -> CliResult {
             print_iteration(a.optimizer, r);
         }
     };
-    let mut gnc = None;
+    let (mut gnc, mut dcs_scale) = (None, None);
     let (values, report, global) = if a.global {
         let g = pose_graph_only(&doc)?;
         let start = match a.init {
@@ -248,6 +253,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     } else {
         let s = solve_problem(&problem, a.optimizer, params, progress)?;
         gnc = s.gnc;
+        dcs_scale = s.dcs;
         (s.values, s.report, None)
     };
     let solve_time = t1.elapsed();
@@ -303,6 +309,7 @@ pub fn run(a: SolveArgs) -> CliResult {
                 doubted: v.len(),
                 outliers: v.iter().filter(|v| v.outlier).count(),
                 gnc,
+                dcs_scale,
                 edges: v,
             }),
     };
@@ -430,7 +437,17 @@ fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
             g.inner_iterations,
             g.stop.as_str()
         )?,
-        None => writeln!(w)?,
+        None => match &r.dcs_scale {
+            Some(d) => writeln!(
+                w,
+                "; chi2/dof {:.3} at Phi = 1: Phi = {:.3} ({} solve{})",
+                d.chi2_per_dof,
+                d.phi,
+                d.solves,
+                if d.solves == 1 { "" } else { "s" }
+            )?,
+            None => writeln!(w)?,
+        },
     }
     for v in r.edges.iter().filter(|v| v.outlier) {
         write!(

@@ -52,7 +52,7 @@ use flatsam_factors::{
     Switch, Tukey, Values,
 };
 use flatsam_solvers::chi2_quantile;
-use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering as AtomicOrdering};
 use std::sync::Arc;
 
 /// The inlier probability behind GNC's threshold and the M-estimators' verdicts.
@@ -193,7 +193,7 @@ impl Robustness {
                 RobustMethod::Dcs => match self.width {
                     Some(phi) => Some(Arc::new(Dcs(phi))),
                     None => {
-                        let k = Arc::new(AdaptiveDcs::new(self.thresholds[slot]));
+                        let k = Arc::new(AdaptiveDcs::new(dim, self.thresholds[slot]));
                         self.adaptive[slot] = Some(k.clone());
                         Some(k)
                     }
@@ -287,18 +287,31 @@ impl Robustness {
 }
 
 /// DCS whose `Φ` its driver sets between solves: `dcs` without a width, which
-/// [`crate::solve::solve_problem`] runs at `Φ = 1` and then, if the covariances prove honest, at
-/// `Φ = c̄²` (see the module docs). Shared by the noise models of the doubted edges of one
-/// dimension; a solve sees one `Φ`. It starts at `c̄²`, which the window keeps.
+/// [`crate::solve::solve_problem`] runs at `Φ = 1` and then at the `Φ` the covariances' scale
+/// calls for, from two starts (see [`crate::solve::DcsScale`]). For its second start it can be a
+/// max-mixture kernel instead. Shared by the noise models of the doubted edges of one
+/// dimension; a solve sees one loss. It starts as DCS at `Φ = c̄²`, which the window keeps.
 #[derive(Debug)]
 pub struct AdaptiveDcs {
     threshold: f64,
     phi: AtomicU64,
+    mixture: MaxMixture,
+    mixture_on: AtomicBool,
 }
 
 impl AdaptiveDcs {
     /// The narrowest `Φ`, g2o's and Agarwal et al.'s classic 1.
     pub const MIN_PHI: f64 = 1.0;
+    /// DCS at `Φ = threshold` (`c̄²`) for edges of dimension `dim`, until
+    /// [`AdaptiveDcs::set_phi`] or [`AdaptiveDcs::set_mixture`].
+    pub fn new(dim: usize, threshold: f64) -> Self {
+        AdaptiveDcs {
+            threshold,
+            phi: AtomicU64::new(threshold.to_bits()),
+            mixture: MaxMixture::for_dim(dim),
+            mixture_on: AtomicBool::new(false),
+        }
+    }
     /// The `Φ` for covariances whose χ² per degree of freedom is `scale`:
     /// `max(1, c̄² · min(1, scale))`, and `c̄²` for an unknown (`NaN`) scale
     /// ([`crate::solve::DcsScale`]).
@@ -308,13 +321,6 @@ impl AdaptiveDcs {
         }
         (self.threshold * scale.min(1.0)).max(Self::MIN_PHI)
     }
-    /// `Φ = threshold` (`c̄²`) until [`AdaptiveDcs::set_phi`].
-    pub fn new(threshold: f64) -> Self {
-        AdaptiveDcs {
-            threshold,
-            phi: AtomicU64::new(threshold.to_bits()),
-        }
-    }
     /// The honest `Φ`, `c̄²`.
     pub fn threshold(&self) -> f64 {
         self.threshold
@@ -323,21 +329,42 @@ impl AdaptiveDcs {
     pub fn phi(&self) -> f64 {
         f64::from_bits(self.phi.load(AtomicOrdering::Relaxed))
     }
-    /// Set `Φ` (positive).
+    /// Set `Φ` (positive; `∞` is no kernel) and be DCS.
     pub fn set_phi(&self, phi: f64) {
         self.phi.store(phi.to_bits(), AtomicOrdering::Relaxed);
+        self.mixture_on.store(false, AtomicOrdering::Relaxed);
+    }
+    /// Be the default max-mixture kernel ([`MaxMixture::for_dim`]) until the next
+    /// [`AdaptiveDcs::set_phi`].
+    pub fn set_mixture(&self) {
+        self.mixture_on.store(true, AtomicOrdering::Relaxed);
+    }
+    fn mixture(&self) -> bool {
+        self.mixture_on.load(AtomicOrdering::Relaxed)
     }
 }
 
 impl RobustKernel for AdaptiveDcs {
     fn name(&self) -> &str {
-        "dcs"
+        if self.mixture() {
+            self.mixture.name()
+        } else {
+            "dcs"
+        }
     }
     fn loss(&self, e: f64) -> f64 {
-        Dcs(self.phi()).loss(e)
+        if self.mixture() {
+            self.mixture.loss(e)
+        } else {
+            Dcs(self.phi()).loss(e)
+        }
     }
     fn weight(&self, e: f64) -> f64 {
-        Dcs(self.phi()).weight(e)
+        if self.mixture() {
+            self.mixture.weight(e)
+        } else {
+            Dcs(self.phi()).weight(e)
+        }
     }
 }
 

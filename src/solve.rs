@@ -10,6 +10,7 @@ use flatsam_solvers::{graduated_non_convexity, GncGroup, GncParams, GncStop};
 use flatsam_solvers::{
     Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, IterationRecord, LevenbergMarquardt,
     LevenbergMarquardtParams, NonlinearParams, Optimizer, Ordering, SolveReport, SolverError,
+    Timings,
 };
 use std::collections::BTreeSet;
 
@@ -147,9 +148,10 @@ pub fn solve_problem(
     })
 }
 
-/// `dcs` without a width: `method` with the doubted edges under DCS at `Φ = 1`; then, if the
-/// covariances' scale read off that estimate calls for a wider `Φ` ([`DcsScale`]), again from
-/// the start at it. The report is the last solve's, with both solves' iterations and timings.
+/// `dcs` without a width ([`DcsScale`]): `method` with the doubted edges under DCS at `Φ = 1`
+/// from the start; the covariances' scale read off that estimate gives `Φ`, solved from the
+/// start (unless it is 1) and from a max-mixture solution; the lower DCS cost wins. The report
+/// is the winner's, with every solve's iterations and timings.
 fn solve_adaptive_dcs(
     problem: &Problem,
     robust: &Robustness,
@@ -158,49 +160,68 @@ fn solve_adaptive_dcs(
     mut progress: impl FnMut(&IterationRecord),
 ) -> Result<Solution, SolverError> {
     let kernels = || robust.adaptive_kernels();
+    let (mut iterations, mut timings) = (0, Timings::default());
+    let mut run = |from: &Values| {
+        let (values, report) = optimize_graph(
+            &problem.graph,
+            from,
+            &problem.fixed,
+            method,
+            params.clone(),
+            &mut progress,
+        )?;
+        iterations += report.iterations;
+        timings += report.timings;
+        Ok::<_, SolverError>((values, report))
+    };
     kernels().for_each(|k| k.set_phi(AdaptiveDcs::MIN_PHI));
-    let (values, first) = optimize_graph(
-        &problem.graph,
-        &problem.values,
-        &problem.fixed,
-        method,
-        params.clone(),
-        &mut progress,
-    )?;
+    let narrow = run(&problem.values)?;
     // the plain χ² of every edge: Φ = ∞ is no kernel
     kernels().for_each(|k| k.set_phi(f64::INFINITY));
-    let chi2_per_dof = chi2_per_dof(problem, robust, &values)?;
-    kernels().for_each(|k| k.set_phi(k.phi_at_scale(chi2_per_dof)));
-    let again = kernels().any(|k| k.phi() != AdaptiveDcs::MIN_PHI);
-    let scale = Some(DcsScale {
-        chi2_per_dof,
-        phi: robust.width(),
-        solves: 1 + usize::from(again),
-    });
-    if !again {
-        return Ok(Solution {
-            values,
-            report: first,
-            gnc: None,
-            dcs: scale,
-        });
-    }
-    let (values, mut report) = optimize_graph(
-        &problem.graph,
-        &problem.values,
-        &problem.fixed,
-        method,
-        params,
-        &mut progress,
-    )?;
-    report.iterations += first.iterations;
-    report.timings += first.timings;
+    let chi2_per_dof = chi2_per_dof(problem, robust, &narrow.0)?;
+    let set = || kernels().for_each(|k| k.set_phi(k.phi_at_scale(chi2_per_dof)));
+    set();
+    let from_start = if kernels().all(|k| k.phi() == AdaptiveDcs::MIN_PHI) {
+        narrow
+    } else {
+        run(&problem.values)?
+    };
+    kernels().for_each(|k| k.set_mixture());
+    let (mixture, _) = run(&problem.values)?;
+    set();
+    let from_mixture = run(&mixture)?;
+    let won_mixture = from_mixture.1.final_error < from_start.1.final_error;
+    let (values, mut report) = if won_mixture {
+        from_mixture
+    } else {
+        from_start
+    };
+    report.iterations = iterations;
+    report.timings = timings;
     Ok(Solution {
         values,
         report,
         gnc: None,
-        dcs: scale,
+        dcs: Some(DcsScale {
+            chi2_per_dof,
+            phi: robust.width(),
+            start: if won_mixture {
+                DcsStart::MaxMixture
+            } else {
+                DcsStart::Initial
+            },
+        }),
     })
+}
+
+/// Where the solution of `dcs` without a width started ([`DcsScale`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DcsStart {
+    /// The problem's initial estimate.
+    Initial,
+    /// The max-mixture solution.
+    MaxMixture,
 }
 
 /// How `dcs` without a width chose its `Φ`.
@@ -221,6 +242,13 @@ fn solve_adaptive_dcs(
 /// closures spread over a factor 20 in χ², and a narrower `Φ` would cut them). If that is not
 /// 1 the graph is solved again from the start (not from the first solution, which may be the
 /// other minimum); with no degree of freedom to measure `ŝ`, `Φ = c̄²`.
+///
+/// DCS is local: from a drifted start it can settle where a group of wrong closures that agree
+/// with one another holds the map (city10000 with 1,000 grouped false closures: 1,741 rejected,
+/// a DCS cost of 2,889). Max-mixture, also local, decides each closure by a hard switch and
+/// settles elsewhere; DCS from its solution finds the right map there (cost 1,756, the clean
+/// optimum). So DCS at `Φ` also runs from the max-mixture solution, and the lower cost of the
+/// two — one objective, two starts — is the answer.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct DcsScale {
     /// `ŝ`: the kept edges' χ² per degree of freedom at the `Φ = 1` estimate (`NaN`: no degree
@@ -228,8 +256,8 @@ pub struct DcsScale {
     pub chi2_per_dof: f64,
     /// The `Φ` chosen for pose edges.
     pub phi: f64,
-    /// Solves run: 1 if `Φ = 1` stood, else 2.
-    pub solves: usize,
+    /// Where the solution kept started.
+    pub start: DcsStart,
 }
 
 /// The χ² per degree of freedom at `values` of the factors of `problem` that DCS keeps: the

@@ -217,16 +217,16 @@ fn dcs_reads_its_width_off_the_covariances() {
         let DcsScale {
             chi2_per_dof,
             phi,
-            solves,
+            ..
         } = s.dcs.unwrap();
         assert_eq!(phi, width);
         if honest {
             // χ²/dof near 1: Φ = c̄² (above 1, the scale is not used to widen it)
             assert!(chi2_per_dof > 0.5, "{chi2_per_dof}");
-            assert!(phi > 15.0 && solves == 2, "Φ = c̄², not {phi}");
+            assert!(phi > 15.0, "Φ = c̄², not {phi}");
         } else {
             assert!(chi2_per_dof < 0.05, "{chi2_per_dof}");
-            assert!(phi == 1.0 && solves == 1, "Φ = 1, not {phi}");
+            assert_eq!(phi, 1.0);
         }
         let wrong = v[closures..].iter().filter(|v| v.outlier).count();
         let right = v[..closures].iter().filter(|v| v.outlier).count();

@@ -5,7 +5,7 @@ use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{
-    solve_global_then_refine, solve_problem, DcsScale, GlobalStart, GncSummary, Method,
+    solve_global_then_refine, solve_problem, DcsScale, DcsStart, GlobalStart, GncSummary, Method,
 };
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
@@ -440,11 +440,13 @@ fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
         None => match &r.dcs_scale {
             Some(d) => writeln!(
                 w,
-                "; chi2/dof {:.3} at Phi = 1: Phi = {:.3} ({} solve{})",
+                "; chi2/dof {:.3} at Phi = 1: Phi = {:.3}, from the {} start",
                 d.chi2_per_dof,
                 d.phi,
-                d.solves,
-                if d.solves == 1 { "" } else { "s" }
+                match d.start {
+                    DcsStart::Initial => "initial",
+                    DcsStart::MaxMixture => "max-mixture",
+                }
             )?,
             None => writeln!(w)?,
         },

@@ -31,6 +31,7 @@ pub use flatsam_solvers as solvers;
 pub mod eval;
 pub mod export;
 pub mod io;
+pub mod judge;
 pub mod keyframes;
 pub mod keys;
 pub mod map;

@@ -150,7 +150,7 @@ pub fn solve_problem(
 
 /// `dcs` without a width ([`DcsScale`]): `method` with the doubted edges under DCS at `Φ = 1`
 /// from the start; the covariances' scale read off that estimate gives `Φ`, solved from the
-/// start (unless it is 1) and from a max-mixture solution; the lower DCS cost wins. The report
+/// start (unless it is 1) and from a max-mixture solution; the clearly lower DCS cost wins. The report
 /// is the winner's, with every solve's iterations and timings.
 fn solve_adaptive_dcs(
     problem: &Problem,
@@ -190,7 +190,11 @@ fn solve_adaptive_dcs(
     let (mixture, _) = run(&problem.values)?;
     set();
     let from_mixture = run(&mixture)?;
-    let won_mixture = from_mixture.1.final_error < from_start.1.final_error;
+    // the second start must win by more than one doubted edge at its threshold, ½ c̄²: two
+    // minima that close differ by the map bending to an edge or not, which the cost alone
+    // cannot tell apart on pessimistic covariances
+    let margin = 0.5 * kernels().map(|k| k.threshold()).fold(0.0, f64::max);
+    let won_mixture = from_mixture.1.final_error < from_start.1.final_error - margin;
     let (values, mut report) = if won_mixture {
         from_mixture
     } else {
@@ -248,7 +252,11 @@ pub enum DcsStart {
 /// a DCS cost of 2,889). Max-mixture, also local, decides each closure by a hard switch and
 /// settles elsewhere; DCS from its solution finds the right map there (cost 1,756, the clean
 /// optimum). So DCS at `Φ` also runs from the max-mixture solution, and the lower cost of the
-/// two — one objective, two starts — is the answer.
+/// two — one objective, two starts — is the answer, provided it is lower by more than one
+/// doubted edge at its threshold (`½ c̄²`). Closer minima differ by the map bending to a
+/// closure or not; on pessimistic covariances the bent one can cost less (M3500 with 1,000
+/// grouped false closures: 1,568.4 from the start, 1,568.7 from max-mixture, with +0.05 %
+/// and +5.7 % on the right edges' error), and the start's is kept.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct DcsScale {
     /// `ŝ`: the kept edges' χ² per degree of freedom at the `Φ = 1` estimate (`NaN`: no degree

@@ -320,8 +320,9 @@ fn the_command_line_lists_the_outliers() {
 
 /// The window takes the kernel methods: `flatsam online --robust dcs` on the laps with wrong
 /// closures (and an odometry good enough for a local method, 0.002 rad a step) ends at the
-/// clean solve where the plain replay is metres off; GNC, which needs the whole graph, is refused
-/// as a usage error.
+/// clean solve where the plain replay is metres off. GNC and switchable constraints, which need
+/// the whole graph, run over it after the replay (the window holding DCS) and end there too,
+/// naming the 20 wrong closures.
 #[test]
 fn the_window_takes_the_kernel_methods() {
     let (clean_text, _) = laps(0, 9, 0.002);
@@ -358,9 +359,24 @@ fn the_window_takes_the_kernel_methods() {
     assert_eq!(code, Some(0));
     let d = max_distance(&estimate(&robust.unwrap()), &clean);
     assert!(d < 0.01, "{d} m from the clean solve");
-    std::fs::remove_file(&out).unwrap();
-    let (code, written) = replay(&["--robust", "gnc"]);
-    assert_eq!((code, written), (Some(2), None));
+    // the whole-graph methods run after the replay, from its estimate, and name the 20
+    for method in ["gnc", "switchable"] {
+        std::fs::remove_file(&out).unwrap();
+        let (code, judged) = replay(&["--robust", method]);
+        assert_eq!(code, Some(0), "{method}");
+        let d = max_distance(&estimate(&judged.unwrap()), &clean);
+        // as in the batch test: switches settle a little below 1 on right closures
+        assert!(d < 0.02, "{method}: {d} m from the clean solve");
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_flatsam"))
+            .arg("online")
+            .arg(&path)
+            .args(["--window", "30", "--json", "-q", "--robust", method])
+            .output()
+            .unwrap();
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(report["robust"]["method"], method);
+        assert_eq!(report["robust"]["outliers"], 20, "{method}");
+    }
 }
 
 /// Files that number landmarks among the poses (pose 0, landmark 1, pose 2, …): the odometry

@@ -1,11 +1,13 @@
 //! `flatsam online`: a graph file replayed pose by pose through the fixed-lag window.
 
-use super::{print_json, read, stage_graph, CliError, CliResult};
+use super::{print_json, read, stage_graph, CliResult};
 use flatsam::io::Outputs;
 use flatsam::online::{replay_with, OnlineOptions, OnlineReport};
 use flatsam::problem::{build_problem, ProblemOptions};
 use flatsam::render::Picture;
-use flatsam::robust::RobustMethod;
+use flatsam::judge::{judge_from, needs_whole_graph, Judged};
+use flatsam::robust::{RobustMethod, Robustness, Verdict};
+use flatsam::solve::GncSummary;
 use flatsam_factors::Chart;
 use flatsam_solvers::WindowOptimizer;
 use std::path::PathBuf;
@@ -48,7 +50,9 @@ pub struct OnlineArgs {
     #[arg(long)]
     pub json: bool,
     /// A kernel on the doubted edges in the window and its global solves (dcs, max-mixture,
-    /// huber, cauchy, tukey, geman-mcclure; gnc and switchable need the whole graph at once).
+    /// huber, cauchy, tukey, geman-mcclure); gnc, gnc-gm and switchable need the whole graph at
+    /// once: the window holds dcs, and the method runs over the whole graph from the replay's
+    /// estimate, its verdicts listed.
     #[command(flatten)]
     pub robust: super::solve::RobustArgs,
     /// No progress on stderr.
@@ -66,6 +70,53 @@ struct Report<'a> {
     #[serde(flatten)]
     report: &'a OnlineReport,
     output: Option<String>,
+    /// The whole-graph method after the replay (gnc, gnc-gm, switchable).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    robust: Option<WholeGraph<'a>>,
+}
+
+/// What the whole-graph method did after the replay.
+#[derive(serde::Serialize)]
+struct WholeGraph<'a> {
+    method: &'static str,
+    doubted: usize,
+    outliers: usize,
+    iterations: usize,
+    final_error: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gnc: Option<GncSummary>,
+    seconds: f64,
+    /// Every doubted edge with its verdict.
+    edges: &'a [Verdict],
+}
+
+impl<'a> WholeGraph<'a> {
+    fn of(a: &OnlineArgs, j: &'a Judged) -> Self {
+        WholeGraph {
+            method: a.robust.robust.map_or("", |m| m.as_str()),
+            doubted: j.verdicts.len(),
+            outliers: j.verdicts.iter().filter(|v| v.outlier).count(),
+            iterations: j.report.iterations,
+            final_error: j.report.final_error,
+            gnc: j.gnc,
+            seconds: j.seconds,
+            edges: &j.verdicts,
+        }
+    }
+    fn lines(&self) -> Vec<String> {
+        let mut l = vec![format!(
+            "robust      {} over the whole graph from the replay's estimate: {} doubted edges, \
+             {} judged outliers, error {:.10e} ({} iterations, {:.3} s)",
+            self.method, self.doubted, self.outliers, self.final_error, self.iterations, self.seconds
+        )];
+        l.extend(self.edges.iter().filter(|v| v.outlier).map(|v| {
+            format!(
+                "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
+                v.line, v.from, v.to, v.chi2, v.weight
+            )
+        }));
+        l
+    }
 }
 
 /// Run `flatsam online`.
@@ -79,19 +130,13 @@ pub fn run(a: OnlineArgs) -> CliResult {
     let doc = read(&a.input, a.skip_unknown)?;
     let mut popts = ProblemOptions::default();
     popts.chart = a.chart;
-    popts.robust = a.robust.robustness()?;
-    if let Some(r) = &popts.robust {
-        if matches!(
-            r.method,
-            RobustMethod::Gnc | RobustMethod::GncGm | RobustMethod::Switchable
-        ) {
-            return Err(CliError::input(format!(
-                "online takes the kernel methods (dcs, max-mixture, huber, cauchy, tukey, \
-                 geman-mcclure); {} needs the whole graph at once: use solve",
-                r.method.as_str()
-            )));
-        }
-    }
+    // the methods that need the whole graph run after the replay; the window holds DCS
+    let chosen = a.robust.robustness()?;
+    let whole = chosen.clone().filter(|r| needs_whole_graph(r.method));
+    popts.robust = match &whole {
+        Some(r) => Robustness::new(RobustMethod::Dcs, r.on, None),
+        None => chosen,
+    };
     let problem = build_problem(&doc, &popts)?;
     let mut opts = OnlineOptions::default();
     opts.window = a.window;
@@ -118,13 +163,18 @@ pub fn run(a: OnlineArgs) -> CliResult {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    let judged = match whole {
+        Some(robust) => Some(judge_from(&doc, robust, a.chart, &run.estimate)?),
+        None => None,
+    };
+    let estimate = judged.as_ref().map_or(&run.estimate, |j| &j.values);
     let r = &run.report;
     if let Some(out) = &a.output {
-        stage_graph(&mut outputs, out, &doc, &run.estimate)?;
+        stage_graph(&mut outputs, out, &doc, estimate)?;
     }
     if let Some(r) = recording {
         r.picture(
-            &Picture::of_values(&doc, &run.estimate),
+            &Picture::of_values(&doc, estimate),
             doc.pose_ids().len() as i64,
         )?;
         r.finish(&mut outputs)?;
@@ -146,10 +196,14 @@ pub fn run(a: OnlineArgs) -> CliResult {
             mode: "online",
             report: r,
             output: a.output.as_ref().map(|p| p.display().to_string()),
+            robust: judged.as_ref().map(|j| WholeGraph::of(&a, j)),
         });
     }
     let mut text: Vec<String> = vec![format!("input       {}", a.input.display())];
     text.extend(r.lines());
+    if let Some(j) = &judged {
+        text.extend(WholeGraph::of(&a, j).lines());
+    }
     if let Some(o) = &a.output {
         text.push(format!("wrote       {}", o.display()));
     }

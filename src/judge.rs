@@ -61,9 +61,11 @@ pub fn judge_from(
     estimate: &Values,
 ) -> Result<Judged, JudgeError> {
     let t0 = Instant::now();
-    let mut opts = ProblemOptions::default();
-    opts.chart = chart;
-    opts.robust = Some(robust);
+    let opts = ProblemOptions {
+        chart,
+        robust: Some(robust),
+        ..Default::default()
+    };
     let mut problem = build_problem(doc, &opts)?;
     let keys: Vec<_> = problem.values.keys().collect();
     for k in keys {

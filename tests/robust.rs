@@ -215,9 +215,7 @@ fn dcs_reads_its_width_off_the_covariances() {
         };
         let (s, v, width) = run(&text);
         let DcsScale {
-            chi2_per_dof,
-            phi,
-            ..
+            chi2_per_dof, phi, ..
         } = s.dcs.unwrap();
         assert_eq!(phi, width);
         if honest {
@@ -247,7 +245,10 @@ fn dcs_reads_its_width_off_the_covariances() {
             let (s, v, _) = run(&clean_text);
             assert!(v.iter().all(|v| v.weight == 1.0 && !v.outlier));
             let e = s.report.final_error;
-            assert!((e - clean_error).abs() <= 1e-9 * clean_error, "{e} vs {clean_error}");
+            assert!(
+                (e - clean_error).abs() <= 1e-9 * clean_error,
+                "{e} vs {clean_error}"
+            );
         }
     }
 }
@@ -403,4 +404,3 @@ fn landmark_ids_among_the_poses_do_not_make_odometry_a_loop() {
     let p4 = values.get::<Pose2>(flatsam::keys::pose_key(4)).unwrap();
     assert!((p4.x() - 10.0).abs() < 1e-6 && (p4.y() - 10.0).abs() < 1e-6);
 }
-

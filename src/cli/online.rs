@@ -2,10 +2,10 @@
 
 use super::{print_json, read, stage_graph, CliResult};
 use flatsam::io::Outputs;
+use flatsam::judge::{judge_from, needs_whole_graph, Judged};
 use flatsam::online::{replay_with, OnlineOptions, OnlineReport};
 use flatsam::problem::{build_problem, ProblemOptions};
 use flatsam::render::Picture;
-use flatsam::judge::{judge_from, needs_whole_graph, Judged};
 use flatsam::robust::{RobustMethod, Robustness, Verdict};
 use flatsam::solve::GncSummary;
 use flatsam_factors::Chart;
@@ -107,7 +107,12 @@ impl<'a> WholeGraph<'a> {
         let mut l = vec![format!(
             "robust      {} over the whole graph from the replay's estimate: {} doubted edges, \
              {} judged outliers, error {:.10e} ({} iterations, {:.3} s)",
-            self.method, self.doubted, self.outliers, self.final_error, self.iterations, self.seconds
+            self.method,
+            self.doubted,
+            self.outliers,
+            self.final_error,
+            self.iterations,
+            self.seconds
         )];
         l.extend(self.edges.iter().filter(|v| v.outlier).map(|v| {
             format!(

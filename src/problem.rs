@@ -177,6 +177,10 @@ pub struct Problem {
     /// [`Ordering::Auto`]: flatsam_solvers::Ordering::Auto
     /// [`Ordering::Custom`]: flatsam_solvers::Ordering::Custom
     pub ordering: Option<Vec<Key>>,
+    /// Another start for a method that compares starts by its cost (`dcs` without a width):
+    /// the chordal estimate of a connected pose graph with one anchor, moved rigidly so that
+    /// the anchor keeps its initial value ([`chordal_alternative`]).
+    pub alternative_start: Option<Values>,
 }
 
 /// Errors building a problem.
@@ -458,9 +462,11 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             alone.len()
         ));
     }
+    let alternative_start = chordal_alternative(doc, robust.as_ref(), init, &values, &fixed);
     Ok(Problem {
         graph,
         ordering: ordering.and_then(|o| estimated_order(o, &values, &fixed)),
+        alternative_start,
         values,
         fixed,
         components,
@@ -469,6 +475,37 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
         doubted,
         robust,
     })
+}
+
+/// The chordal estimate as [`Problem::alternative_start`]: for `dcs` without a width on a pose
+/// graph that does not start from it already, connected, with one anchor; `None` otherwise or
+/// if it cannot be computed. It trusts every closure, wrong ones too, which is why it is only
+/// ever a candidate start that a robust cost must prefer.
+fn chordal_alternative(
+    doc: &GraphFile,
+    robust: Option<&Robustness>,
+    init: Init,
+    values: &Values,
+    fixed: &BTreeSet<Key>,
+) -> Option<Values> {
+    let adaptive = robust.is_some_and(|r| r.adaptive_kernels().next().is_some());
+    let pose_graph = doc.pose_edge_count() == doc.edges.len();
+    let anchor = match fixed.iter().collect::<Vec<_>>()[..] {
+        [k] => *k,
+        _ => return None,
+    };
+    if !adaptive || !pose_graph || matches!(init, Init::Chordal) {
+        return None;
+    }
+    let (chordal, _) = global_start(doc, Init::Chordal).ok()?;
+    let (from, to) = (chordal.get::<Pose2>(anchor).ok()?, values.get::<Pose2>(anchor).ok()?);
+    // the rigid motion taking the chordal anchor onto the initial one
+    let t = to.compose(&from.inverse());
+    let mut alt = values.clone();
+    for (k, p) in chordal.iter_typed::<Pose2>() {
+        alt.set(k, t.compose(p));
+    }
+    Some(alt)
 }
 
 /// `order` without the fixed keys, if that is an order of exactly the estimated variables

@@ -150,7 +150,8 @@ pub fn solve_problem(
 
 /// `dcs` without a width ([`DcsScale`]): `method` with the doubted edges under DCS at `Φ = 1`
 /// from the start; the covariances' scale read off that estimate gives `Φ`, solved from the
-/// start (unless it is 1) and from a max-mixture solution; the clearly lower DCS cost wins. The report
+/// start (unless it is 1), from a max-mixture solution and from the problem's alternative start;
+/// the clearly lower DCS cost wins. The report
 /// is the winner's, with every solve's iterations and timings.
 fn solve_adaptive_dcs(
     problem: &Problem,
@@ -189,17 +190,21 @@ fn solve_adaptive_dcs(
     kernels().for_each(|k| k.set_mixture());
     let (mixture, _) = run(&problem.values)?;
     set();
-    let from_mixture = run(&mixture)?;
-    // the second start must win by more than one doubted edge at its threshold, ½ c̄²: two
+    let mut others = vec![(DcsStart::MaxMixture, run(&mixture)?)];
+    if let Some(alt) = &problem.alternative_start {
+        others.push((DcsStart::Chordal, run(alt)?));
+    }
+    // another start must win by more than one doubted edge at its threshold, ½ c̄²: two
     // minima that close differ by the map bending to an edge or not, which the cost alone
     // cannot tell apart on pessimistic covariances
     let margin = 0.5 * kernels().map(|k| k.threshold()).fold(0.0, f64::max);
-    let won_mixture = from_mixture.1.final_error < from_start.1.final_error - margin;
-    let (values, mut report) = if won_mixture {
-        from_mixture
-    } else {
-        from_start
-    };
+    let (mut start, mut best) = (DcsStart::Initial, from_start);
+    for (s, candidate) in others {
+        if candidate.1.final_error < best.1.final_error - margin {
+            (start, best) = (s, candidate);
+        }
+    }
+    let (values, mut report) = best;
     report.iterations = iterations;
     report.timings = timings;
     Ok(Solution {
@@ -209,11 +214,7 @@ fn solve_adaptive_dcs(
         dcs: Some(DcsScale {
             chi2_per_dof,
             phi: robust.width(),
-            start: if won_mixture {
-                DcsStart::MaxMixture
-            } else {
-                DcsStart::Initial
-            },
+            start,
         }),
     })
 }
@@ -226,6 +227,8 @@ pub enum DcsStart {
     Initial,
     /// The max-mixture solution.
     MaxMixture,
+    /// The chordal estimate ([`Problem::alternative_start`]).
+    Chordal,
 }
 
 /// How `dcs` without a width chose its `Φ`.
@@ -251,9 +254,12 @@ pub enum DcsStart {
 /// with one another holds the map (city10000 with 1,000 grouped false closures: 1,741 rejected,
 /// a DCS cost of 2,889). Max-mixture, also local, decides each closure by a hard switch and
 /// settles elsewhere; DCS from its solution finds the right map there (cost 1,756, the clean
-/// optimum). So DCS at `Φ` also runs from the max-mixture solution, and the lower cost of the
-/// two — one objective, two starts — is the answer, provided it is lower by more than one
-/// doubted edge at its threshold (`½ c̄²`). Closer minima differ by the map bending to a
+/// optimum). So DCS at `Φ` also runs from the max-mixture solution and, on a pose graph, from
+/// the chordal estimate ([`Problem::alternative_start`]: it trusts every closure, but on a clean
+/// graph it is the right basin where a dead-reckoned start is not — kitti_02 from its odometry
+/// loses all 43 closures, from the chordal estimate none), and the lowest cost — one
+/// objective, several starts — is the answer, provided another start's is lower than the
+/// initial one's by more than one doubted edge at its threshold (`½ c̄²`). Closer minima differ by the map bending to a
 /// closure or not; on pessimistic covariances the bent one can cost less (M3500 with 1,000
 /// grouped false closures: 1,568.4 from the start, 1,568.7 from max-mixture, with +0.05 %
 /// and +5.7 % on the right edges' error), and the start's is kept.

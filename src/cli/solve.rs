@@ -446,6 +446,7 @@ fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
                 match d.start {
                     DcsStart::Initial => "initial",
                     DcsStart::MaxMixture => "max-mixture",
+                    DcsStart::Chordal => "chordal",
                 }
             )?,
             None => writeln!(w)?,

@@ -498,7 +498,10 @@ fn chordal_alternative(
         return None;
     }
     let (chordal, _) = global_start(doc, Init::Chordal).ok()?;
-    let (from, to) = (chordal.get::<Pose2>(anchor).ok()?, values.get::<Pose2>(anchor).ok()?);
+    let (from, to) = (
+        chordal.get::<Pose2>(anchor).ok()?,
+        values.get::<Pose2>(anchor).ok()?,
+    );
     // the rigid motion taking the chordal anchor onto the initial one
     let t = to.compose(&from.inverse());
     let mut alt = values.clone();

@@ -179,7 +179,7 @@ pub struct Problem {
     pub ordering: Option<Vec<Key>>,
     /// Another start for a method that compares starts by its cost (`dcs` without a width):
     /// the chordal estimate of a connected pose graph with one anchor, moved rigidly so that
-    /// the anchor keeps its initial value ([`chordal_alternative`]).
+    /// the anchor keeps its initial value.
     pub alternative_start: Option<Values>,
 }
 

@@ -151,8 +151,8 @@ pub fn solve_problem(
 /// `dcs` without a width ([`DcsScale`]): `method` with the doubted edges under DCS at `Φ = 1`
 /// from the start; the covariances' scale read off that estimate gives `Φ`, solved from the
 /// start (unless it is 1), from a max-mixture solution and from the problem's alternative start;
-/// the clearly lower DCS cost wins. The report
-/// is the winner's, with every solve's iterations and timings.
+/// the clearly lower DCS cost wins. The report is the winner's solve (its start, errors and
+/// stop), with every solve's iterations and timings.
 fn solve_adaptive_dcs(
     problem: &Problem,
     robust: &Robustness,

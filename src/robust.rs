@@ -288,7 +288,7 @@ impl Robustness {
 
 /// DCS whose `Φ` its driver sets between solves: `dcs` without a width, which
 /// [`crate::solve::solve_problem`] runs at `Φ = 1` and then at the `Φ` the covariances' scale
-/// calls for, from two starts (see [`crate::solve::DcsScale`]). For its second start it can be a
+/// calls for, from several starts (see [`crate::solve::DcsScale`]). For one of them it is a
 /// max-mixture kernel instead. Shared by the noise models of the doubted edges of one
 /// dimension; a solve sees one loss. It starts as DCS at `Φ = c̄²`, which the window keeps.
 #[derive(Debug)]
@@ -339,32 +339,29 @@ impl AdaptiveDcs {
     pub fn set_mixture(&self) {
         self.mixture_on.store(true, AtomicOrdering::Relaxed);
     }
-    fn mixture(&self) -> bool {
-        self.mixture_on.load(AtomicOrdering::Relaxed)
+    /// `f` of the kernel in use.
+    fn with<R>(&self, f: impl FnOnce(&dyn RobustKernel) -> R) -> R {
+        if self.mixture_on.load(AtomicOrdering::Relaxed) {
+            f(&self.mixture)
+        } else {
+            f(&Dcs(self.phi()))
+        }
     }
 }
 
 impl RobustKernel for AdaptiveDcs {
     fn name(&self) -> &str {
-        if self.mixture() {
+        if self.mixture_on.load(AtomicOrdering::Relaxed) {
             self.mixture.name()
         } else {
             "dcs"
         }
     }
     fn loss(&self, e: f64) -> f64 {
-        if self.mixture() {
-            self.mixture.loss(e)
-        } else {
-            Dcs(self.phi()).loss(e)
-        }
+        self.with(|k| k.loss(e))
     }
     fn weight(&self, e: f64) -> f64 {
-        if self.mixture() {
-            self.mixture.weight(e)
-        } else {
-            Dcs(self.phi()).weight(e)
-        }
+        self.with(|k| k.weight(e))
     }
 }
 

@@ -177,8 +177,6 @@ fn solve_adaptive_dcs(
     };
     kernels().for_each(|k| k.set_phi(AdaptiveDcs::MIN_PHI));
     let narrow = run(&problem.values)?;
-    // the plain χ² of every edge: Φ = ∞ is no kernel
-    kernels().for_each(|k| k.set_phi(f64::INFINITY));
     let chi2_per_dof = chi2_per_dof(problem, robust, &narrow.0)?;
     let set = || kernels().for_each(|k| k.set_phi(k.phi_at_scale(chi2_per_dof)));
     set();
@@ -231,6 +229,17 @@ pub enum DcsStart {
     Chordal,
 }
 
+impl DcsStart {
+    /// The name in reports (as in JSON).
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            DcsStart::Initial => "initial",
+            DcsStart::MaxMixture => "max-mixture",
+            DcsStart::Chordal => "chordal",
+        }
+    }
+}
+
 /// How `dcs` without a width chose its `Φ`.
 ///
 /// DCS gives an edge of χ² `e²` the weight `min(1, 4Φ²/(Φ + e²)²)`. With honest covariances a
@@ -259,10 +268,10 @@ pub enum DcsStart {
 /// graph it is the right basin where a dead-reckoned start is not — kitti_02 from its odometry
 /// loses all 43 closures, from the chordal estimate none), and the lowest cost — one
 /// objective, several starts — is the answer, provided another start's is lower than the
-/// initial one's by more than one doubted edge at its threshold (`½ c̄²`). Closer minima differ by the map bending to a
-/// closure or not; on pessimistic covariances the bent one can cost less (M3500 with 1,000
-/// grouped false closures: 1,568.4 from the start, 1,568.7 from max-mixture, with +0.05 %
-/// and +5.7 % on the right edges' error), and the start's is kept.
+/// initial one's by more than one doubted edge at its threshold (`½ c̄²`). Closer minima
+/// differ by the map bending to a closure or not; on pessimistic covariances the bent one can
+/// cost less (M3500 with 1,000 grouped false closures: 1,568.4 from the start, 1,568.7 from
+/// max-mixture, with +0.05 % and +5.7 % on the right edges' error), and the start's is kept.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct DcsScale {
     /// `ŝ`: the kept edges' χ² per degree of freedom at the `Φ = 1` estimate (`NaN`: no degree
@@ -275,7 +284,8 @@ pub struct DcsScale {
 }
 
 /// The χ² per degree of freedom at `values` of the factors of `problem` that DCS keeps: the
-/// trusted ones and the doubted ones within their threshold `c̄²` (their kernels set to none).
+/// trusted ones and the doubted ones within their threshold `c̄²` (their adaptive kernels are
+/// set to none for it, and left so).
 /// The degrees of freedom are those of a least-squares fit, the kept residuals' dimension less
 /// the estimated variables' (a bare odometry chain has none: it fits exactly); without any
 /// the scale is unknown, `NaN`.
@@ -284,6 +294,10 @@ fn chi2_per_dof(
     robust: &Robustness,
     values: &Values,
 ) -> Result<f64, SolverError> {
+    // the plain χ² of every edge: Φ = ∞ is no kernel
+    robust
+        .adaptive_kernels()
+        .for_each(|k| k.set_phi(f64::INFINITY));
     let doubted: BTreeSet<usize> = problem.doubted.iter().map(|d| d.factor).collect();
     let (mut sum, mut rows) = (0.0f64, 0usize);
     for (n, f) in problem.graph.iter().enumerate() {

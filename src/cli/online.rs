@@ -114,12 +114,12 @@ impl<'a> WholeGraph<'a> {
             self.iterations,
             self.seconds
         )];
-        l.extend(self.edges.iter().filter(|v| v.outlier).map(|v| {
-            format!(
-                "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
-                v.line, v.from, v.to, v.chi2, v.weight
-            )
-        }));
+        l.extend(
+            self.edges
+                .iter()
+                .filter(|v| v.outlier)
+                .map(super::solve::outlier_line),
+        );
         l
     }
 }

@@ -5,7 +5,7 @@ use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
 use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
 use flatsam::solve::{
-    solve_global_then_refine, solve_problem, DcsScale, DcsStart, GlobalStart, GncSummary, Method,
+    solve_global_then_refine, solve_problem, DcsScale, GlobalStart, GncSummary, Method,
 };
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
@@ -443,25 +443,25 @@ fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
                 "; chi2/dof {:.3} at Phi = 1: Phi = {:.3}, from the {} start",
                 d.chi2_per_dof,
                 d.phi,
-                match d.start {
-                    DcsStart::Initial => "initial",
-                    DcsStart::MaxMixture => "max-mixture",
-                    DcsStart::Chordal => "chordal",
-                }
+                d.start.as_str()
             )?,
             None => writeln!(w)?,
         },
     }
     for v in r.edges.iter().filter(|v| v.outlier) {
-        write!(
-            w,
-            "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
-            v.line, v.from, v.to, v.chi2, v.weight
-        )?;
+        write!(w, "{}", outlier_line(v))?;
         match v.switch {
             Some(s) => writeln!(w, "  switch {s:.4}")?,
             None => writeln!(w)?,
         }
     }
     Ok(())
+}
+
+/// The report line of an edge judged an outlier (without its switch), shared with `online`.
+pub(super) fn outlier_line(v: &Verdict) -> String {
+    format!(
+        "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
+        v.line, v.from, v.to, v.chi2, v.weight
+    )
 }

@@ -83,7 +83,7 @@ pub fn whitened_error(noise: &NoiseModel, residual: &mut [f64]) -> f64 {
     noise.loss(sq)
 }
 
-/// A residual on one variable. Fill `j` (pre-sized `DIM × A::DIM`, zeroed) when given.
+/// A residual on one variable. Fill `j` (pre-sized `DIM × a.dim()`, zeroed) when given.
 pub trait Residual1: Send + Sync + 'static {
     /// The variable the residual depends on.
     type A: Variable;
@@ -193,7 +193,7 @@ impl<R: Residual1> Factor for Factor1<R> {
     }
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
         let a = values.get::<R::A>(self.keys[0])?;
-        out.reset(&self.keys, R::DIM, &[R::A::DIM]);
+        out.reset(&self.keys, R::DIM, &[a.dim()]);
         let r = self.model.residual(a, Some(&mut out.jacobians[0]));
         copy_residual(&mut out.residual, r)?;
         out.whiten(&self.noise);
@@ -216,7 +216,7 @@ impl<R: Residual2> Factor for Factor2<R> {
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
         let a = values.get::<R::A>(self.keys[0])?;
         let b = values.get::<R::B>(self.keys[1])?;
-        out.reset(&self.keys, R::DIM, &[R::A::DIM, R::B::DIM]);
+        out.reset(&self.keys, R::DIM, &[a.dim(), b.dim()]);
         let (ja, jb) = out.jacobians.split_at_mut(1);
         let r = self
             .model

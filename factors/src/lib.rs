@@ -83,6 +83,6 @@ pub use robust::{
 };
 pub use switchable::{switch, switch_prior, Switch, Switchable};
 pub use values::Values;
-pub use variable::{DynVariable, Variable, VectorVar};
+pub use variable::{DynVariable, Variable, VectorVar, VectorX, DYNAMIC};
 
 pub use nalgebra;

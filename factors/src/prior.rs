@@ -14,12 +14,12 @@ pub struct PriorFactor<V: Variable> {
 }
 
 impl<V: Variable> PriorFactor<V> {
-    /// A prior with mean `mean` on `key`. `Err(DimensionMismatch)` unless `noise` has dimension
-    /// `V::DIM`.
+    /// A prior with mean `mean` on `key`. `Err(DimensionMismatch)` unless `noise` has the mean's
+    /// dimension.
     pub fn new(key: Key, mean: V, noise: NoiseModel) -> Result<Self, FactorError> {
-        if noise.dim() != V::DIM {
+        if noise.dim() != mean.dim() {
             return Err(FactorError::DimensionMismatch {
-                expected: V::DIM,
+                expected: mean.dim(),
                 got: noise.dim(),
             });
         }
@@ -44,11 +44,18 @@ impl<V: Variable> Factor for PriorFactor<V> {
         &self.key
     }
     fn dim(&self) -> usize {
-        V::DIM
+        self.mean.dim()
     }
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
         let x = values.get::<V>(self.key[0])?;
-        out.reset(&self.key, V::DIM, &[V::DIM]);
+        let d = self.mean.dim();
+        if x.dim() != d {
+            return Err(FactorError::DimensionMismatch {
+                expected: d,
+                got: x.dim(),
+            });
+        }
+        out.reset(&self.key, d, &[d]);
         out.residual.copy_from(&self.mean.local(x));
         out.jacobians[0].copy_from(&self.mean.local_jacobian(x));
         out.whiten(&self.noise);

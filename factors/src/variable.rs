@@ -5,29 +5,56 @@ use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 use std::any::Any;
 use std::fmt::Debug;
 
-/// A variable on a manifold of dimension [`Variable::DIM`], with retraction `x ⊕ δ` and its local
+/// [`Variable::DIM`] of a variable whose dimension is known only at run time (a scan's readings
+/// as one block, a spline's control points…): its [`Variable::dim`] gives the dimension of each
+/// value.
+pub const DYNAMIC: usize = usize::MAX;
+
+/// A variable on a manifold of dimension [`Variable::dim`], with retraction `x ⊕ δ` and its local
 /// inverse `local(x, y) = δ` such that `x ⊕ δ = y`.
 ///
 /// Implement this for a new variable type; [`crate::Values`] stores it through [`DynVariable`].
+///
+/// **Fixed or run-time dimension.** Most variables have one dimension for the type (a pose 3, a
+/// point 2): set `DIM` to it and leave [`Variable::dim`] alone, which returns `DIM`, a constant
+/// the compiler folds, so the fixed-size paths pay nothing. A type whose values differ in
+/// dimension sets `DIM = `[`DYNAMIC`] and overrides [`Variable::dim`]; everything past the model
+/// (the solvers' layouts, the factors' Jacobian shapes) reads the dimension of each value, never
+/// the constant. Generic code over `V: Variable` must do the same: call `x.dim()`.
 pub trait Variable: Clone + Debug + Send + Sync + 'static {
-    /// Tangent-space dimension.
+    /// Tangent-space dimension of every value of the type, or [`DYNAMIC`].
     const DIM: usize;
     /// Human-readable type name for error messages.
     const NAME: &'static str;
-    /// `self ⊕ δ`, `delta.len() == DIM`.
+    /// Tangent-space dimension of this value: `DIM`, unless the type is [`DYNAMIC`], in which case
+    /// it must be overridden.
+    #[inline(always)]
+    fn dim(&self) -> usize {
+        debug_assert!(
+            Self::DIM != DYNAMIC,
+            "{} has DIM = DYNAMIC and must override Variable::dim",
+            Self::NAME
+        );
+        Self::DIM
+    }
+    /// `self ⊕ δ`, `delta.len() == self.dim()`.
     fn retract(&self, delta: &[f64]) -> Self;
     /// `δ` with `self ⊕ δ = other`.
     fn local(&self, other: &Self) -> DVector<f64>;
-    /// `∂ local(self, other ⊕ δ) / ∂δ` at `δ = 0` (`DIM × DIM`). The default differentiates
+    /// `∂ local(self, other ⊕ δ) / ∂δ` at `δ = 0` (`dim × dim`). The default differentiates
     /// numerically; override it with the analytic form where one is known.
     fn local_jacobian(&self, other: &Self) -> DMatrix<f64> {
-        crate::testing::numerical_jacobian(|d| self.local(&other.retract(d)), Self::DIM, 1e-6)
+        crate::testing::numerical_jacobian(
+            |d| self.local(&other.retract(d)),
+            Variable::dim(other),
+            1e-6,
+        )
     }
 }
 
 /// Object-safe face of [`Variable`], implemented for every `Variable`.
 pub trait DynVariable: Debug + Send + Sync {
-    /// Tangent-space dimension ([`Variable::DIM`]).
+    /// Tangent-space dimension ([`Variable::dim`]).
     fn dim(&self) -> usize;
     /// The type's name ([`Variable::NAME`]).
     fn type_name(&self) -> &'static str;
@@ -48,8 +75,9 @@ pub trait DynVariable: Debug + Send + Sync {
 }
 
 impl<V: Variable> DynVariable for V {
+    #[inline]
     fn dim(&self) -> usize {
-        V::DIM
+        Variable::dim(self)
     }
     fn type_name(&self) -> &'static str {
         V::NAME
@@ -146,7 +174,8 @@ impl Variable for Line2 {
     }
 }
 
-/// A plain vector variable of any length (biases, calibration, laser readings…).
+/// A plain vector variable of a length fixed by its type (biases, calibration…); [`VectorX`] for a
+/// length known at run time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VectorVar<const N: usize>(pub nalgebra::SVector<f64, N>);
 
@@ -158,5 +187,31 @@ impl<const N: usize> Variable for VectorVar<N> {
     }
     fn local(&self, o: &Self) -> DVector<f64> {
         DVector::from_column_slice((o.0 - self.0).as_slice())
+    }
+}
+
+/// A plain vector variable whose length is known only at run time (a scan's ranges as one block,
+/// a set of calibration parameters read from a file…): `DIM` is [`DYNAMIC`], each value's
+/// dimension is its length. `local` between vectors of different lengths is not defined: the
+/// solvers never ask for it (a variable keeps its dimension through a solve).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VectorX(pub DVector<f64>);
+
+impl Variable for VectorX {
+    const DIM: usize = DYNAMIC;
+    const NAME: &'static str = "VectorX";
+    #[inline]
+    fn dim(&self) -> usize {
+        self.0.len()
+    }
+    fn retract(&self, d: &[f64]) -> Self {
+        VectorX(&self.0 + DVector::from_column_slice(d))
+    }
+    fn local(&self, o: &Self) -> DVector<f64> {
+        &o.0 - &self.0
+    }
+    fn local_jacobian(&self, o: &Self) -> DMatrix<f64> {
+        let n = Variable::dim(o);
+        DMatrix::identity(n, n)
     }
 }

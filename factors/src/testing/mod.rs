@@ -165,7 +165,14 @@ pub fn check_lie_group_laws<G: LieGroup>(
 /// Retraction laws of a variable: `x ⊕ 0 = x`, `local(x, x ⊕ δ) = δ`, and the analytic
 /// [`Variable::local_jacobian`] against numerical differentiation.
 pub fn check_variable_laws<V: Variable>(x: &V, delta: &[f64], tol: f64) -> Result<(), String> {
-    let zero = vec![0.0; V::DIM];
+    if delta.len() != x.dim() {
+        return Err(format!(
+            "δ has {} entries, x has dimension {}",
+            delta.len(),
+            x.dim()
+        ));
+    }
+    let zero = vec![0.0; x.dim()];
     let d0 = x.local(&x.retract(&zero));
     if exceeds(d0.amax(), tol) {
         return Err(format!("local(x, x ⊕ 0) = {d0}"));
@@ -176,6 +183,6 @@ pub fn check_variable_laws<V: Variable>(x: &V, delta: &[f64], tol: f64) -> Resul
         return Err(format!("local(x, x ⊕ δ) = {d}, want {want}"));
     }
     let y = x.retract(delta);
-    let num = numerical_jacobian(|e| x.local(&y.retract(e)), V::DIM, 1e-6);
+    let num = numerical_jacobian(|e| x.local(&y.retract(e)), y.dim(), 1e-6);
     compare_matrices("local_jacobian", &x.local_jacobian(&y), &num, tol.max(1e-6))
 }

@@ -38,6 +38,7 @@ pub mod map;
 pub mod online;
 pub mod problem;
 pub mod reference;
+pub mod refine;
 pub mod render;
 pub mod robust;
 pub mod scan_odometry;

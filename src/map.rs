@@ -141,6 +141,24 @@ impl OccupancyGrid {
         }
     }
 
+    /// The grid's entropy: `Σ H(p_c)` over the observed cells (a log-odds other than 0), with
+    /// `H(p) = −p log₂ p − (1 − p) log₂ (1 − p)`, in bits, and the number of those cells. A crisper
+    /// map of the same place has lower entropy: its walls are decided in fewer, surer cells.
+    pub fn entropy(&self) -> (f64, usize) {
+        let mut h = 0.0;
+        let mut cells = 0;
+        for &l in &self.log_odds {
+            if l == 0.0 {
+                continue;
+            }
+            let p = 1.0 / (1.0 + (-(l as f64)).exp());
+            let q = 1.0 - p;
+            h -= p * p.log2() + if q > 0.0 { q * q.log2() } else { 0.0 };
+            cells += 1;
+        }
+        (h, cells)
+    }
+
     /// Cells in x and y.
     pub fn size(&self) -> (usize, usize) {
         (self.width, self.height)

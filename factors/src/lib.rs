@@ -56,6 +56,7 @@ pub mod odometry;
 pub mod pose_line;
 pub mod pose_point;
 pub mod prior;
+pub mod readings;
 pub mod robust;
 pub mod scan_match;
 pub mod switchable;

@@ -130,8 +130,8 @@ impl LinearSystem {
     /// ordering and symbolic factorisation when the new graph has the same shape — variables of
     /// the same dimensions at the same places in key order, coupled in the same pairs, whatever
     /// their names and however the factors are listed. A window that slid by one pose without
-    /// changing shape is the typical case. A [`Ordering::Custom`] ordering names keys, so it is
-    /// recomputed.
+    /// changing shape is the typical case. A [`Ordering::Custom`] or [`Ordering::EliminateFirst`]
+    /// ordering names keys, so it is recomputed.
     pub fn reanalyze(
         self,
         graph: &FactorGraph,
@@ -171,7 +171,7 @@ impl LinearSystem {
                 };
                 let reusable = p.shape == shape
                     && p.ordering == *ordering
-                    && !matches!(ordering, Ordering::Custom(_));
+                    && !matches!(ordering, Ordering::Custom(_) | Ordering::EliminateFirst(_));
                 (reusable.then_some((p.order, p.chol)), buffers)
             }
             None => (None, Buffers::default()),

@@ -46,6 +46,10 @@ pub struct Surface {
     /// Variance of the fitted direction (rad²): the fit's residual variance over the points'
     /// spread along the line, `σ² / Σ (s_i − s̄)²`.
     pub direction_variance: f64,
+    /// The centroid of the fitted points: the line passes through it.
+    pub centroid: Point2,
+    /// How many points the fit used.
+    pub points: usize,
 }
 
 /// A scan ready for matching.
@@ -152,6 +156,7 @@ impl PreparedScan {
                 s.map(|s| Surface {
                     tangent: r * s.tangent,
                     normal: r * s.normal,
+                    centroid: pose.transform_from(&s.centroid),
                     ..s
                 })
             }));
@@ -316,6 +321,8 @@ fn fit_surface(points: &[Point2], k: usize, params: &SurfaceParams) -> Option<Su
         normal,
         incidence,
         direction_variance,
+        centroid: mean,
+        points: members.len(),
     })
 }
 

@@ -22,6 +22,7 @@
 
 mod dissection;
 pub mod fill;
+mod first;
 
 use crate::{Layout, SolverError};
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -44,6 +45,12 @@ pub enum Ordering {
     Auto,
     /// Exactly these keys, first eliminated first: a permutation of the estimated variables.
     Custom(Vec<Key>),
+    /// These keys first, in this order, then the others by AMD on the graph their elimination
+    /// leaves. When the keys are blocks no factor ties to one another (a scan's readings, each
+    /// tied to poses only), eliminating them first is the Schur complement: the rest factorises
+    /// `S = H_rr − H_rf H_ff⁻¹ H_fr` with `H_ff` block-diagonal, and each eliminated block is
+    /// back-substituted on its own.
+    EliminateFirst(Vec<Key>),
 }
 
 impl Ordering {
@@ -86,12 +93,16 @@ impl Ordering {
                 }
                 Ok(order)
             }
-            Ordering::Amd | Ordering::NestedDissection | Ordering::Auto => {
+            Ordering::Amd
+            | Ordering::NestedDissection
+            | Ordering::Auto
+            | Ordering::EliminateFirst(_) => {
                 if nb == 0 {
                     return Ok(Vec::new());
                 }
                 let (ptr, idx) = crate::hessian::adjacency_from_lower_pairs(nb, pairs().as_ref());
                 match self {
+                    Ordering::EliminateFirst(keys) => first::order(layout, keys, &ptr, &idx),
                     Ordering::Amd => amd_order(&ptr, &idx),
                     Ordering::NestedDissection => dissection::order(&ptr, &idx),
                     _ if nb < AUTO_MIN_BLOCKS => amd_order(&ptr, &idx),

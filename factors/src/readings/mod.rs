@@ -1,0 +1,162 @@
+//! Laser readings as variables: the joint refinement of readings and poses.
+//!
+//! A pose graph built from pairwise scan matches never estimates the readings themselves: every
+//! map drawn from it carries each reading's noise, and two views of one wall lie a few centimetres
+//! apart. This plugin makes each reading's **range** a variable ([`BeamRange`], its end point
+//! moving along its fixed beam) and ties it to the surfaces the other scans see, after Ruhnke et
+//! al. (2011) and Deray's plan (3.1.1: multi-scan odometry with the readings refined in the
+//! window):
+//!
+//! - **the sensor**: each range has a prior `N(z, σ²(r, α))` from the conic-beam model
+//!   ([`BeamModel`]: range noise plus the depth spread of the beam's footprint, which grows with
+//!   range and at grazing incidence `α`);
+//! - **the surfaces**: each reading of scan `a` that lands on a surface of scan `b` (a local
+//!   line fit through `b`'s readings, the tangent being the principal direction of their
+//!   covariance; [`associate`]) gets a [`SurfaceFactor`], the signed distance
+//!   `nᵀ (x_b⁻¹ x_a p(r) − c)` of its end point from that line, with the fit's own uncertainty
+//!   and `b`'s surface error as its noise, under a robust kernel.
+//!
+//! Solving poses and ranges together moves each reading towards the surface every scan agrees
+//! on, by its own uncertainty: a far, grazing reading moves more than a near, head-on one. The
+//! surfaces are refitted from the refined readings and the readings associated again, a few rounds.
+//!
+//! ## The reading blocks go first (Schur)
+//!
+//! A surface factor holds `b`'s surface fixed, so each range is tied to poses only: in the
+//! normal equations the ranges' block is **diagonal**. Eliminating the ranges first (the ordering
+//! `flatsam_solvers::Ordering::EliminateFirst`) is then the Schur
+//! complement: `S = H_pp − H_pr H_rr⁻¹ H_rp` on the poses, with every range back-substituted
+//! independently, as in bundle adjustment. It costs a few flops per reading, and the poses'
+//! system keeps the pattern of the scans that overlap: the readings add no fill among themselves.
+//!
+//! ## Shape
+//!
+//! As every plugin: the measurement ([`Reading`], [`readings`]), what makes factors from sensor
+//! data ([`ScanSurfaces`], [`associate`]), the factors ([`reading_prior`], [`SurfaceFactor`]),
+//! [`ReadingsParams`] with its `Default`, and [`ReadingsError`].
+
+mod associate;
+mod beam;
+mod factor;
+
+pub use associate::{associate, ScanSurfaces, SurfaceMatch};
+pub use beam::{readings, BeamModel, BeamRange, Reading};
+pub use factor::{reading_prior, SurfaceFactor};
+
+use crate::scan_match::{PreparedScan, RangeBearingNoise, ScanMatchError, SurfaceParams};
+use crate::{FactorError, LaserScan, Pose2};
+
+/// How readings are modelled and associated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadingsParams {
+    /// The sensor model behind each range's prior.
+    pub beam: BeamModel,
+    /// The readings' noise as the surface fits see it, and the surface error `σ_s` each surface
+    /// of a scan carries (see [`RangeBearingNoise`]).
+    pub noise: RangeBearingNoise,
+    /// The local line fits.
+    pub surface: SurfaceParams,
+    /// A reading farther than this from the other scan's nearest point, or from its surface,
+    /// is not on it (metres). After a solved graph neighbouring scans agree to centimetres.
+    pub max_distance: f64,
+    /// The largest angle between the two scans' normals of one surface (radians).
+    pub max_normal_angle: f64,
+    /// `Φ` of the dynamic covariance scaling kernel on surface factors (0: none): a reading
+    /// associated to the wrong surface is down-weighted rather than trusted. The default is the
+    /// χ²₁ 99% quantile.
+    pub kernel: f64,
+}
+
+impl Default for ReadingsParams {
+    fn default() -> Self {
+        ReadingsParams {
+            beam: BeamModel::default(),
+            noise: RangeBearingNoise::default(),
+            surface: SurfaceParams::default(),
+            max_distance: 0.15,
+            max_normal_angle: 30f64.to_radians(),
+            kernel: 6.63,
+        }
+    }
+}
+
+impl ReadingsParams {
+    /// `Err(InvalidParameter)` on a non-finite or out-of-range field.
+    pub fn validate(&self) -> Result<(), ReadingsError> {
+        self.beam.validate()?;
+        let bad = |what: &str| Err(ReadingsError::InvalidParameter(what.to_string()));
+        if !(self.max_distance.is_finite() && self.max_distance > 0.0) {
+            return bad("max_distance must be finite and > 0");
+        }
+        if !(self.max_normal_angle > 0.0 && self.max_normal_angle <= std::f64::consts::PI) {
+            return bad("max_normal_angle must be in (0, pi]");
+        }
+        if !(self.kernel.is_finite() && self.kernel >= 0.0) {
+            return bad("kernel must be finite and >= 0");
+        }
+        Ok(())
+    }
+
+    /// A scan as the readings see it, at `ranges` (one per valid reading of `scan`, or `None`
+    /// for the measured ranges).
+    pub fn surfaces(
+        &self,
+        scan: &LaserScan,
+        laser: &Pose2,
+        ranges: Option<&[f64]>,
+    ) -> Result<ScanSurfaces, ReadingsError> {
+        let readings = readings(scan, laser);
+        let at = match ranges {
+            None => scan.clone(),
+            Some(r) => {
+                if r.len() != readings.len() {
+                    return Err(ReadingsError::InvalidParameter(format!(
+                        "{} ranges for {} valid readings",
+                        r.len(),
+                        readings.len()
+                    )));
+                }
+                let mut all = scan.ranges().to_vec();
+                for (rd, &v) in readings.iter().zip(r) {
+                    all[rd.beam] = v;
+                }
+                LaserScan::try_new(
+                    scan.angles().to_vec(),
+                    all,
+                    scan.range_min(),
+                    scan.range_max(),
+                )
+                .map_err(|e| ReadingsError::InvalidParameter(format!("refined scan: {e}")))?
+            }
+        };
+        let prepared = PreparedScan::try_new(&at, &self.noise, &self.surface, 3)?;
+        if prepared.len() != readings.len() {
+            // a refined range moved past the sensor's limits: the scan lost a reading
+            return Err(ReadingsError::InvalidParameter(format!(
+                "a refined range left [{}, {}]",
+                scan.range_min(),
+                scan.range_max()
+            )));
+        }
+        Ok(ScanSurfaces {
+            laser: *laser,
+            readings,
+            prepared,
+        })
+    }
+}
+
+/// What can go wrong making the readings' factors.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReadingsError {
+    /// A parameter is out of range.
+    #[error("invalid readings parameter: {0}")]
+    InvalidParameter(String),
+    /// A scan could not be prepared.
+    #[error(transparent)]
+    Scan(#[from] ScanMatchError),
+    /// A factor could not be made.
+    #[error(transparent)]
+    Factor(#[from] FactorError),
+}

@@ -70,6 +70,15 @@ pub struct SlamArgs {
     /// The line extractor, with `--landmarks lines`.
     #[arg(long, value_enum, default_value = "split-and-merge")]
     pub line_extractor: LineExtractorArg,
+    /// After the final solve, refine the keyframes' readings and poses jointly (each reading's
+    /// range a variable under the conic-beam sensor model, tied to the surfaces the neighbouring
+    /// keyframes see), and write the refined keyframe scans beside the output as a CARMEN log
+    /// (`.refined.clf`, ROBOTLASER1 records with the refined poses). The map is drawn from them.
+    #[arg(long)]
+    pub refine_readings: bool,
+    /// With `--refine-readings`: align each keyframe jointly with the N − 1 before and after it.
+    #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(2..=50))]
+    pub multi_scan: u64,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -106,10 +115,11 @@ struct Paths {
     yaml: PathBuf,
     png: PathBuf,
     view: PathBuf,
+    refined: Option<PathBuf>,
 }
 
 impl Paths {
-    fn of(output: &Path) -> Paths {
+    fn of(output: &Path, refined: bool) -> Paths {
         Paths {
             graph: output.to_path_buf(),
             stamps: output.with_extension("stamps"),
@@ -119,10 +129,11 @@ impl Paths {
             yaml: output.with_extension("yaml"),
             png: output.with_extension("png"),
             view: output.with_extension("view.png"),
+            refined: refined.then(|| output.with_extension("refined.clf")),
         }
     }
-    fn all(&self) -> [&PathBuf; 8] {
-        [
+    fn all(&self) -> Vec<&PathBuf> {
+        let mut v = vec![
             &self.graph,
             &self.stamps,
             &self.trajectory,
@@ -131,7 +142,9 @@ impl Paths {
             &self.yaml,
             &self.png,
             &self.view,
-        ]
+        ];
+        v.extend(self.refined.as_ref());
+        v
     }
 }
 
@@ -183,6 +196,10 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
         },
         ..LineParams::default()
     });
+    params.refine = a.refine_readings.then(|| flatsam::refine::RefineParams {
+        multi_scan: a.multi_scan as usize,
+        ..Default::default()
+    });
     Ok(params)
 }
 
@@ -224,7 +241,7 @@ fn map_with_progress(
 
 /// Run `flatsam slam`.
 pub fn run_slam(a: SlamArgs) -> CliResult {
-    let paths = Paths::of(&a.output);
+    let paths = Paths::of(&a.output, a.refine_readings);
     if a.output.as_os_str() == "-" {
         return Err(super::CliError::input(
             "slam writes several files beside its output: give a file name, not -",
@@ -246,6 +263,9 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     let slam = map_with_progress(&log, &params, voc, a.quiet)?;
     let scene = Scene::of_slam(&log, &slam);
     write_outputs(&mut outputs, &paths, &scene, &slam)?;
+    if let (Some(p), Some(r)) = (&paths.refined, &slam.refined_ranges) {
+        stage_refined_log(&mut outputs, p, &log, &slam, r)?;
+    }
     let mcap = match &a.mcap {
         Some(p) => Some(super::stage_mcap(&mut outputs, p, &scene)?),
         None => None,
@@ -337,6 +357,60 @@ fn write_outputs(
     Ok(())
 }
 
+/// The refined keyframe scans with their refined poses, as a CARMEN log.
+fn stage_refined_log(
+    outputs: &mut Outputs,
+    path: &Path,
+    log: &LaserLog,
+    slam: &Slam,
+    ranges: &[Vec<f64>],
+) -> CliResult {
+    let scans: Vec<(
+        f64,
+        flatsam_factors::LaserScan,
+        flatsam_factors::Pose2,
+        flatsam_factors::Pose2,
+    )> = slam
+        .front
+        .keyframes
+        .iter()
+        .zip(ranges)
+        .enumerate()
+        .map(|(k, (kf, r))| {
+            let s = &log.scans[kf.scan];
+            let pose = slam
+                .graph
+                .values()
+                .get::<flatsam_factors::Pose2>(flatsam::keys::pose_key(k as u64))
+                .copied()
+                .unwrap_or(kf.pose);
+            (
+                s.stamp,
+                flatsam::refine::with_ranges(&s.scan, r),
+                pose,
+                s.laser_offset,
+            )
+        })
+        .collect();
+    let what = format!(
+        "flatsam slam --refine-readings: the keyframes of {} with refined ranges and poses",
+        log.source
+    );
+    outputs.stage(path, |w| {
+        flatsam::io::write_carmen(
+            w,
+            &what,
+            scans.iter().map(|(t, s, p, l)| flatsam::io::CarmenScan {
+                stamp: *t,
+                scan: s,
+                robot: *p,
+                laser_offset: *l,
+            }),
+        )
+    })?;
+    Ok(())
+}
+
 /// The grid with the keyframe graph over it, a pixel per cell (at most 2,400 pixels a side).
 fn map_view(scene: &Scene<'_>) -> Result<Vec<u8>, RenderError> {
     let (w, h) = scene.grid.size();
@@ -405,6 +479,20 @@ fn print_text(r: &SlamReport, paths: &Paths) {
             c.refused_overlap, c.refused_confidence, r.pruned.lines, l.chi2_mean, l.chi2_median
         );
     }
+    if let Some(f) = &r.refine {
+        let g = &f.refine;
+        println!(
+            "refine      {} readings of {}-scan windows in {} rounds ({} iterations, {:.2} s): {} surface factors replace {} matches beside {} pose edges; ranges moved {:.4} m rms (max {:.3}); {} surface biases; chi2 mean: surface {:.2}, range prior {:.2}, bias {:.2}, pose edge {:.2}",
+            g.readings, g.multi_scan, g.rounds, g.iterations, g.seconds, g.surface_factors,
+            g.replaced_matches, g.pose_edges, g.rms_range_change, g.max_range_change, g.biases,
+            g.chi2_surface, g.chi2_prior, g.chi2_bias, g.chi2_pose_edge
+        );
+        println!(
+            "crispness   wall thickness {:.4} m -> {:.4} m rms ({} -> {} wall points); grid entropy {:.0} -> {:.0} bits over {} -> {} cells",
+            f.before.walls.rms, f.after.walls.rms, f.before.walls.on_walls, f.after.walls.on_walls,
+            f.before.entropy_bits, f.after.entropy_bits, f.before.observed_cells, f.after.observed_cells
+        );
+    }
     let s = &r.seconds;
     let speed = r
         .real_time_factor
@@ -416,7 +504,12 @@ fn print_text(r: &SlamReport, paths: &Paths) {
         s.front_end, s.describe, s.window, s.lines, s.loop_closure, s.global_wait, s.final_solve, s.map, s.total
     );
     println!(
-        "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png .view.png",
-        paths.graph.display()
+        "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png .view.png{}",
+        paths.graph.display(),
+        if paths.refined.is_some() {
+            " .refined.clf"
+        } else {
+            ""
+        }
     );
 }

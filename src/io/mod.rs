@@ -20,6 +20,7 @@ pub mod tables;
 pub use document::{Edge, EdgeKind, GraphFile, LineVertex, PoseOrder, VertexKind};
 pub use g2o::{parse_graph, read_graph, write_g2o, write_toro, Format, ReadOptions};
 pub use log::carmen::{self, parse_carmen};
+pub use log::carmen_out::{write_carmen, CarmenScan};
 #[cfg(feature = "mcap")]
 pub use log::ros2::{self, parse_mcap};
 pub use log::{dpslam, tinyslam};

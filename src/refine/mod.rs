@@ -16,12 +16,16 @@
 //! [`crate::io::write_carmen`] writes as a log.
 
 pub mod crisp;
+mod keyframes;
+
+pub use keyframes::{crispness, refine_slam, with_ranges, Crispness, RefinementReport};
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
 use flatsam_factors::readings::BeamRange;
 use flatsam_factors::readings::{
-    associate, reading_prior, ReadingsError, ReadingsParams, ScanSurfaces, SurfaceFactor,
+    associate, reading_on_surface, reading_prior, ReadingsError, ReadingsParams, ScanSurfaces,
+    SurfaceBias, SurfaceFactor,
 };
 use flatsam_factors::{
     Dcs, Factor, FactorError, FactorGraph, Key, LaserScan, NoiseModel, Pose2, RobustKernel, Values,
@@ -80,6 +84,10 @@ pub struct RefineReport {
     pub chi2_surface: f64,
     /// Mean `χ²` per range prior after the last round (dimension 1).
     pub chi2_prior: f64,
+    /// Surface biases (one per surface run of a scan with a refined reading) in the last round.
+    pub biases: usize,
+    /// Mean `χ²` of the biases under their prior `N(0, σ_s²)` after the last round.
+    pub chi2_bias: f64,
     /// Mean `χ²` per kept pose edge after the last round (dimension 3).
     pub chi2_pose_edge: f64,
     /// Levenberg-Marquardt iterations over all rounds.
@@ -121,6 +129,11 @@ pub enum RefineError {
 /// The key of reading `i` of keyframe `k`.
 fn range_key(k: usize, i: usize) -> Key {
     Key::symbol('r', ((k as u64) << 20) | i as u64)
+}
+
+/// The key of the bias of surface run `run` of keyframe `k`.
+fn bias_key(k: usize, run: u32) -> Key {
+    Key::symbol('b', ((k as u64) << 20) | run as u64)
 }
 
 /// Refine the keyframes whose scans are `scans` (the sensor at `laser` on the robot), starting
@@ -218,12 +231,17 @@ pub fn refine(
         }
         report.chi2_pose_edge = mean(s, kept.len());
         // the priors are plain: their error is ½ χ²
-        let priors = kept.len()..kept.len() + round.range_keys.len();
-        let mut s = 0.0;
-        for f in priors {
-            s += 2.0 * round.graph.get(f).expect("a prior").error(solved)?;
-        }
-        report.chi2_prior = mean(s, round.range_keys.len());
+        let chi2_of = |range: std::ops::Range<usize>| -> Result<f64, FactorError> {
+            let mut s = 0.0;
+            for f in range.clone() {
+                s += 2.0 * round.graph.get(f).expect("a prior").error(solved)?;
+            }
+            Ok(mean(s, range.len()))
+        };
+        let nr = round.range_keys.len();
+        report.chi2_prior = chi2_of(kept.len()..kept.len() + nr)?;
+        report.chi2_bias = chi2_of(kept.len() + nr..kept.len() + nr + round.biases)?;
+        report.biases = round.biases;
         let mut s = 0.0;
         for (f, sigma) in &round.surfaces {
             let [a, r, b] = [f.keys()[0], f.keys()[1], f.keys()[2]];
@@ -273,6 +291,8 @@ struct Round {
     graph: FactorGraph,
     values: Values,
     range_keys: Vec<Key>,
+    /// Bias priors, after the range priors in `graph`.
+    biases: usize,
     /// The surface factors (also in `graph`) with their σ, for their χ².
     surfaces: Vec<(SurfaceFactor, f64)>,
 }
@@ -322,6 +342,7 @@ fn build_round(
     }
     let mut values = poses.clone();
     let mut range_keys = Vec::new();
+    let mut bias_keys = std::collections::BTreeSet::new();
     for (k, u) in used.iter().enumerate() {
         for (i, _) in u.iter().enumerate().filter(|(_, u)| **u) {
             let key = range_key(k, i);
@@ -331,10 +352,28 @@ fn build_round(
                 .surface(i)
                 .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
             let sigma = params.readings.beam.sigma(measured[k][i], incidence);
-            graph.add(reading_prior(key, reading, sigma)?);
+            match surfaces[k].prepared.surface_run(i) {
+                Some(run) if params.readings.noise.sigma_surface > 0.0 => {
+                    let b = bias_key(k, run);
+                    graph.add(reading_on_surface(key, b, reading, sigma)?);
+                    bias_keys.insert(b);
+                }
+                _ => {
+                    graph.add(reading_prior(key, reading, sigma)?);
+                }
+            }
             values.insert(key, BeamRange(ranges[k][i]))?;
             range_keys.push(key);
         }
+    }
+    let sigma_s = NoiseModel::isotropic(1, params.readings.noise.sigma_surface.max(1e-9))?;
+    for &b in &bias_keys {
+        graph.add(flatsam_factors::PriorFactor::new(
+            b,
+            SurfaceBias(0.0),
+            sigma_s.clone(),
+        )?);
+        values.insert(b, SurfaceBias(0.0))?;
     }
     let mut surface_list = Vec::new();
     for (&(a, b), m) in pairs.iter().zip(&matches) {
@@ -362,6 +401,7 @@ fn build_round(
         graph,
         values,
         range_keys,
+        biases: bias_keys.len(),
         surfaces: surface_list,
     })
 }

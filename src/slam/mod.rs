@@ -106,6 +106,9 @@ pub struct SlamParams {
     /// they lower the revisit error against the corrected logs (0.067 → 0.058, 0.047 → 0.044,
     /// 0.082 → 0.047 m) and the long-span errors, at the cost of a tenth of a second.
     pub lines: Option<lines::LineParams>,
+    /// After the final solve, refine the keyframes' readings and poses jointly (None: not; see
+    /// [`crate::refine`]).
+    pub refine: Option<crate::refine::RefineParams>,
 }
 
 impl Default for SlamParams {
@@ -131,6 +134,7 @@ impl Default for SlamParams {
             map: MapParams::default(),
             robust: None,
             lines: Some(lines::LineParams::default()),
+            refine: None,
         }
     }
 }
@@ -163,6 +167,9 @@ pub enum SlamError {
     /// Line-landmark parameters.
     #[error(transparent)]
     Lines(#[from] flatsam_factors::lines::LinesError),
+    /// Refining the readings.
+    #[error(transparent)]
+    Refine(#[from] crate::refine::RefineError),
 }
 
 /// Seconds per stage.
@@ -186,6 +193,8 @@ pub struct StageSeconds {
     pub lines: f64,
     /// Placing every scan by a match against its keyframe.
     pub trajectory: f64,
+    /// Refining the readings and poses (0 without it).
+    pub refine: f64,
     /// All of it.
     pub total: f64,
 }
@@ -259,6 +268,8 @@ pub struct SlamReport {
     pub chi2_loop_closure: Chi2Stats,
     /// Line landmarks (absent without them).
     pub lines: Option<lines::LineReport>,
+    /// The refinement of readings and poses (absent without it).
+    pub refine: Option<crate::refine::RefinementReport>,
     /// Time per stage.
     pub seconds: StageSeconds,
     /// Seconds of data per second of processing (absent for logs without time).
@@ -282,6 +293,8 @@ pub struct Slam {
     pub map: OccupancyGrid,
     /// The final solve.
     pub final_solve: SolveReport,
+    /// The keyframes' refined ranges, one vector per keyframe (with refinement on).
+    pub refined_ranges: Option<Vec<Vec<f64>>>,
     /// The account.
     pub report: SlamReport,
 }
@@ -511,6 +524,24 @@ pub fn run(
     }
     seconds.final_solve = t.elapsed().as_secs_f64();
 
+    let (values, refined_ranges, refine_report) = match &params.refine {
+        Some(p) => {
+            let t = Instant::now();
+            let r = crate::refine::refine_slam(log, &front, &mut graph, values, &params.map, p)?;
+            seconds.refine = t.elapsed().as_secs_f64();
+            (r.0, Some(r.1), Some(r.2))
+        }
+        None => (values, None, None),
+    };
+    let scan_of = |k: usize| -> std::borrow::Cow<'_, flatsam_factors::LaserScan> {
+        let s = &log.scans[front.keyframes[k].scan].scan;
+        match &refined_ranges {
+            Some(r) => std::borrow::Cow::Owned(crate::refine::with_ranges(s, &r[k])),
+            None => std::borrow::Cow::Borrowed(s),
+        }
+    };
+    let scans_now: Vec<_> = (0..n).map(scan_of).collect();
+
     let t = Instant::now();
     let map = OccupancyGrid::build(
         front.keyframes.iter().enumerate().map(|(k, kf)| {
@@ -520,11 +551,12 @@ pub fn run(
                 .unwrap_or(kf.pose);
             (
                 x.compose(&log.scans[kf.scan].laser_offset),
-                &log.scans[kf.scan].scan,
+                scans_now[k].as_ref(),
             )
         }),
         &params.map,
     );
+    drop(scans_now);
     seconds.map = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let trajectory = front.dense_trajectory(log, &params.front, matcher.as_ref(), |k| {
@@ -562,6 +594,7 @@ pub fn run(
         chi2_scan_match: of(EdgeSource::ScanMatch),
         chi2_loop_closure: of(EdgeSource::LoopClosure),
         lines: line_mapper.as_ref().map(|m| m.report(&graph)),
+        refine: refine_report,
         real_time_factor: (!log.synthetic_stamps && seconds.total > 0.0)
             .then(|| duration / seconds.total),
         seconds,
@@ -576,6 +609,7 @@ pub fn run(
         trajectory,
         map,
         final_solve,
+        refined_ranges,
         report,
     })
 }

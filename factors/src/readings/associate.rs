@@ -27,8 +27,9 @@ pub struct SurfaceMatch {
     pub point: Point2,
     /// The surface's unit normal there, in the other robot's frame.
     pub normal: Vector2<f64>,
-    /// The surface's standard deviation along its normal at the reading's foot: its fit from the
-    /// other scan's readings, and that scan's surface error.
+    /// The surface's standard deviation along its normal at the reading's foot, from its fit to
+    /// the other scan's readings (the surface error those readings share is their scan's
+    /// [`super::SurfaceBias`], refined with them).
     pub sigma: f64,
 }
 
@@ -52,8 +53,8 @@ pub fn associate(
     let sensor_b = xb.compose(&b.laser);
     let a_in_b = sensor_b.inverse().compose(&xa.compose(&a.laser));
     let cos_max = params.max_normal_angle.cos();
-    let sigma_s2 = params.noise.sigma_surface * params.noise.sigma_surface;
     let max_d2 = params.max_distance * params.max_distance;
+    let sigma_s2 = params.noise.sigma_surface * params.noise.sigma_surface;
     let mut out = Vec::new();
     for (i, (reading, &r)) in a.readings.iter().zip(ranges).enumerate() {
         // the end point in b's sensor frame

@@ -25,6 +25,28 @@ impl Variable for BeamRange {
     }
 }
 
+/// The range error shared by the readings of one surface in one scan (metres): the sensor's
+/// systematic error there (range, material, incidence) and the surface's roughness at scales above
+/// the beam spacing. It does not average out over the surface's readings, so it is a variable of
+/// its own, with the prior `N(0, σ_s²)` ([`super::RangeBearingNoise::sigma_surface`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfaceBias(pub f64);
+
+impl Variable for SurfaceBias {
+    const DIM: usize = 1;
+    const NAME: &'static str = "SurfaceBias";
+    #[inline]
+    fn retract(&self, d: &[f64]) -> Self {
+        SurfaceBias(self.0 + d[0])
+    }
+    fn local(&self, o: &Self) -> DVector<f64> {
+        DVector::from_element(1, o.0 - self.0)
+    }
+    fn local_jacobian(&self, _: &Self) -> DMatrix<f64> {
+        DMatrix::identity(1, 1)
+    }
+}
+
 /// One valid reading of a scan, with its beam in the **robot** frame: the end point is
 /// `origin + range · direction`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,13 +1,15 @@
 //! The readings' factors: a prior on each range from the sensor, and the surface factor tying a
 //! reading of one scan to the surface another scan sees there.
 
-use super::{BeamRange, Reading};
+use super::{BeamRange, Reading, SurfaceBias};
 use crate::{
-    Factor, FactorError, Key, LinearizedFactor, NoiseModel, Point2, Pose2, PriorFactor, Values,
+    Factor, Factor2, FactorError, Key, LinearizedFactor, NoiseModel, Point2, Pose2, PriorFactor,
+    Residual2, Values,
 };
-use nalgebra::Vector2;
+use nalgebra::{DMatrix, DVector, Vector2};
 
-/// The prior on a reading's range: `N(z, σ²)`, `σ` from the [`super::BeamModel`] at the reading.
+/// The prior on a reading's range alone: `N(z, σ²)`, `σ` from the [`super::BeamModel`] at the
+/// reading (for a reading on no surface of its scan, which shares no error with others).
 pub fn reading_prior(
     key: Key,
     reading: &Reading,
@@ -17,6 +19,53 @@ pub fn reading_prior(
         key,
         BeamRange(reading.range),
         NoiseModel::isotropic(1, sigma)?,
+    )
+}
+
+/// A reading of a surface: the measured range is the true one plus the surface's bias plus
+/// noise, `z = r + β + ε`, `ε ~ N(0, σ²)`; the residual is `r + β − z`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReadingOnSurface {
+    /// The measured range `z`.
+    pub measured: f64,
+}
+
+impl Residual2 for ReadingOnSurface {
+    type A = BeamRange;
+    type B = SurfaceBias;
+    const DIM: usize = 1;
+    fn residual(
+        &self,
+        r: &BeamRange,
+        b: &SurfaceBias,
+        jr: Option<&mut DMatrix<f64>>,
+        jb: Option<&mut DMatrix<f64>>,
+    ) -> DVector<f64> {
+        if let Some(j) = jr {
+            j[(0, 0)] = 1.0;
+        }
+        if let Some(j) = jb {
+            j[(0, 0)] = 1.0;
+        }
+        DVector::from_element(1, r.0 + b.0 - self.measured)
+    }
+}
+
+/// The prior of a reading that shares the bias `bias` with the other readings of its surface:
+/// `z = r + β + ε` (see [`ReadingOnSurface`]).
+pub fn reading_on_surface(
+    range: Key,
+    bias: Key,
+    reading: &Reading,
+    sigma: f64,
+) -> Result<Factor2<ReadingOnSurface>, FactorError> {
+    Factor2::new(
+        range,
+        bias,
+        NoiseModel::isotropic(1, sigma)?,
+        ReadingOnSurface {
+            measured: reading.range,
+        },
     )
 }
 

@@ -7,9 +7,14 @@
 //! al. (2011) and Deray's plan (3.1.1: multi-scan odometry with the readings refined in the
 //! window):
 //!
-//! - **the sensor**: each range has a prior `N(z, σ²(r, α))` from the conic-beam model
-//!   ([`BeamModel`]: range noise plus the depth spread of the beam's footprint, which grows with
-//!   range and at grazing incidence `α`);
+//! - **the sensor**: each measured range is the true one, plus the bias of its surface in its scan,
+//!   plus noise: `z = r + β + ε`, `ε ~ N(0, σ²(r, α))` from the conic-beam model ([`BeamModel`]:
+//!   range noise plus the depth spread of the beam's footprint, which grows with range and at
+//!   grazing incidence `α`; [`reading_on_surface`]). The bias ([`SurfaceBias`], prior
+//!   `N(0, σ_s²)`) is one variable per surface run of a scan: the error that readings of one
+//!   surface share and that does not average out over them. Without it a hundred readings of one
+//!   wall would tell the wall's place a hundred times over, and the poses' covariance would be
+//!   ten times too confident;
 //! - **the surfaces**: each reading of scan `a` that lands on a surface of scan `b` (a local
 //!   line fit through `b`'s readings, the tangent being the principal direction of their
 //!   covariance; [`associate`]) gets a [`SurfaceFactor`], the signed distance
@@ -23,7 +28,8 @@
 //! ## The reading blocks go first (Schur)
 //!
 //! A surface factor holds `b`'s surface fixed, so each range is tied to poses only: in the
-//! normal equations the ranges' block is **diagonal**. Eliminating the ranges first (the ordering
+//! normal equations the ranges' block is **diagonal** (a range is tied to poses and to its
+//! surface's bias only). Eliminating the ranges first (the ordering
 //! `flatsam_solvers::Ordering::EliminateFirst`) is then the Schur
 //! complement: `S = H_pp − H_pr H_rr⁻¹ H_rp` on the poses, with every range back-substituted
 //! independently, as in bundle adjustment. It costs a few flops per reading, and the poses'
@@ -32,7 +38,8 @@
 //! ## Shape
 //!
 //! As every plugin: the measurement ([`Reading`], [`readings`]), what makes factors from sensor
-//! data ([`ScanSurfaces`], [`associate`]), the factors ([`reading_prior`], [`SurfaceFactor`]),
+//! data ([`ScanSurfaces`], [`associate`]), the factors ([`reading_on_surface`], [`reading_prior`],
+//! [`SurfaceFactor`]),
 //! [`ReadingsParams`] with its `Default`, and [`ReadingsError`].
 
 mod associate;
@@ -40,8 +47,8 @@ mod beam;
 mod factor;
 
 pub use associate::{associate, ScanSurfaces, SurfaceMatch};
-pub use beam::{readings, BeamModel, BeamRange, Reading};
-pub use factor::{reading_prior, SurfaceFactor};
+pub use beam::{readings, BeamModel, BeamRange, Reading, SurfaceBias};
+pub use factor::{reading_on_surface, reading_prior, ReadingOnSurface, SurfaceFactor};
 
 use crate::scan_match::{PreparedScan, RangeBearingNoise, ScanMatchError, SurfaceParams};
 use crate::{FactorError, LaserScan, Pose2};

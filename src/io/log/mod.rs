@@ -25,6 +25,7 @@
 //! records only) is an error, [`IoError::Invalid`] "no laser scans or odometry records".
 
 pub mod carmen;
+pub mod carmen_out;
 pub mod dpslam;
 pub mod format;
 #[cfg(feature = "mcap")]

@@ -5,7 +5,9 @@
 //!
 //! `cargo bench --bench slam [-- [aces|intel|mit ...] [key=value ...]]`: the logs to run (default
 //! all three) and parameter overrides for studies (`score`, `ambiguity`, `overlap`, `prediction`,
-//! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks); the defaults are what
+//! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
+//! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
+//! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
 //! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png`.
 
@@ -79,6 +81,12 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "geometric" => l.geometric = f != 0.0,
             "lines" => {
                 params.lines = (f != 0.0).then(flatsam::slam::lines::LineParams::default);
+            }
+            "refine" => {
+                params.refine = (f >= 2.0).then(|| flatsam::refine::RefineParams {
+                    multi_scan: f as usize,
+                    ..Default::default()
+                });
             }
             other => panic!("unknown parameter {other}"),
         }
@@ -186,6 +194,25 @@ fn main() {
             r.seconds.total,
             r.real_time_factor.unwrap_or(0.0),
         );
+        if let Some(f) = &r.refine {
+            println!(
+                "|   refined | {} readings, {} biases, {} surface factors, {:.1} s | wall thickness {:.4} → {:.4} m ({:+.1}%) | entropy {:.0} → {:.0} bits ({:+.1}%) | χ² surface {:.2}, prior {:.2}, bias {:.2}, pose edge {:.2} |",
+                f.refine.readings,
+                f.refine.biases,
+                f.refine.surface_factors,
+                f.refine.seconds,
+                f.before.walls.rms,
+                f.after.walls.rms,
+                100.0 * (f.after.walls.rms / f.before.walls.rms - 1.0),
+                f.before.entropy_bits,
+                f.after.entropy_bits,
+                100.0 * (f.after.entropy_bits / f.before.entropy_bits - 1.0),
+                f.refine.chi2_surface,
+                f.refine.chi2_prior,
+                f.refine.chi2_bias,
+                f.refine.chi2_pose_edge,
+            );
+        }
         if std::env::var_os("SLAM_BENCH_COUNTS").is_some() {
             println!("{}", serde_json::to_string(&r.loops).expect("counts"));
         }

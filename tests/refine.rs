@@ -1,107 +1,12 @@
 //! Refined readings on simulated rooms with known walls: the refined ranges are closer to the
 //! truth than the measured ones, and the poses too.
 
-use flatsam::keyframes::{EdgeSource, PoseEdge};
-use flatsam::keys::pose_key;
+#[path = "support/refine_sim.rs"]
+mod refine_sim;
+
 use flatsam::refine::{refine, RefineParams};
-use flatsam_factors::nalgebra::{Matrix3, Vector3};
-use flatsam_factors::testing::scan::{Room, Sensor};
-use flatsam_factors::testing::Rng;
 use flatsam_factors::{LaserScan, Pose2};
-
-struct Sim {
-    truth: Vec<Pose2>,
-    start: Vec<Pose2>,
-    scans: Vec<LaserScan>,
-    edges: Vec<PoseEdge>,
-    room: Room,
-}
-
-/// Keyframes along a loop in the office, 0.25 m and 5° apart; odometry edges with
-/// σ = (2 cm, 2 cm, 0.5°) and their draws; the start is the truth off by about that much.
-fn simulate(seed: u64, n: usize) -> Sim {
-    let room = Room::office();
-    let mut rng = Rng::new(seed);
-    let sensor = Sensor::lms();
-    let truth: Vec<Pose2> = (0..n)
-        .map(|k| {
-            let a = k as f64 * 0.09;
-            Pose2::new(-1.0 + 2.5 * a.cos(), -1.0 + 1.8 * a.sin(), a + 1.57)
-        })
-        .collect();
-    let scans = truth
-        .iter()
-        .map(|p| room.scan(p, &sensor, &mut rng))
-        .collect();
-    let sig = Vector3::new(0.02, 0.02, 0.5f64.to_radians());
-    let cov = Matrix3::from_diagonal(&sig.component_mul(&sig));
-    let mut edges = Vec::new();
-    for k in 1..n {
-        let d = truth[k - 1].between(&truth[k]);
-        let noise = Vector3::new(
-            sig.x * rng.normal(),
-            sig.y * rng.normal(),
-            sig.z * rng.normal(),
-        );
-        edges.push(PoseEdge {
-            i: pose_key(k as u64 - 1),
-            j: pose_key(k as u64),
-            measured: d.retract(&noise),
-            covariance: cov,
-            source: EdgeSource::Odometry,
-        });
-    }
-    let start = truth
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            if k == 0 {
-                *p
-            } else {
-                p.retract(&Vector3::new(
-                    0.02 * rng.normal(),
-                    0.02 * rng.normal(),
-                    0.005 * rng.normal(),
-                ))
-            }
-        })
-        .collect();
-    Sim {
-        truth,
-        start,
-        scans,
-        edges,
-        room,
-    }
-}
-
-/// The noise-free range of beam `i` of keyframe `k`, where the wall is continuous there (the
-/// ranges 0.3° to either side within 5 cm: no corner or edge, where a bearing error alone moves the
-/// reading by metres).
-fn true_range(sim: &Sim, k: usize, i: usize) -> Option<f64> {
-    let p = &sim.truth[k];
-    let a = p.theta() + sim.scans[k].angles()[i];
-    let t = sim.room.cast(&p.t, a)?;
-    let d = 0.3f64.to_radians();
-    let smooth = [a - d, a + d]
-        .iter()
-        .all(|&b| sim.room.cast(&p.t, b).is_some_and(|u| (u - t).abs() < 0.05));
-    smooth.then_some(t)
-}
-
-/// RMS of `ranges` against the truth over the readings `which(k, i)` picks.
-fn range_rms(sim: &Sim, ranges: &[Vec<f64>], which: impl Fn(usize, usize) -> bool) -> (f64, usize) {
-    let (mut s, mut n) = (0.0, 0);
-    for (k, (scan, r)) in sim.scans.iter().zip(ranges).enumerate() {
-        for i in (0..scan.len()).filter(|&i| scan.is_valid(i) && which(k, i)) {
-            if let Some(t) = true_range(sim, k, i) {
-                s += (r[i] - t).powi(2);
-                n += 1;
-            }
-        }
-    }
-    ((s / n as f64).sqrt(), n)
-}
+use refine_sim::{range_rms, simulate, Sim};
 
 #[test]
 fn refinement_recovers_true_ranges_and_poses() {
@@ -134,4 +39,151 @@ fn refinement_recovers_true_ranges_and_poses() {
     );
     assert!(after < 0.8 * before, "{after} vs {before}");
     assert!(pose_err(&out.poses) < 0.5 * pose_err(&sim.start));
+}
+
+/// The first round's problem of three simulated keyframes.
+fn small_problem() -> (Sim, flatsam::refine::RefinementProblem) {
+    let sim = simulate(11, 3);
+    let scans: Vec<&LaserScan> = sim.scans.iter().collect();
+    let p = flatsam::refine::refinement_problem(
+        &scans,
+        &Pose2::identity(),
+        &sim.start,
+        &sim.edges,
+        &RefineParams::default(),
+    )
+    .unwrap();
+    (sim, p)
+}
+
+#[test]
+fn eliminating_the_readings_first_is_the_schur_complement_of_the_full_system() {
+    use flatsam_factors::nalgebra::{DMatrix, DVector};
+    use flatsam_factors::LinearizedFactor;
+    let (_, p) = small_problem();
+    // the dense normal equations, by hand, over every variable but the fixed pose
+    let keys: Vec<_> = p.values.keys().filter(|k| *k != p.fixed).collect();
+    let mut offset = std::collections::BTreeMap::new();
+    let mut dim = 0;
+    for k in &keys {
+        offset.insert(*k, dim);
+        dim += p.values.dim(*k).unwrap();
+    }
+    let (mut h, mut g) = (DMatrix::zeros(dim, dim), DVector::zeros(dim));
+    let mut lin = LinearizedFactor::default();
+    for f in p.graph.iter() {
+        f.linearize(&p.values, &mut lin).unwrap();
+        let blocks: Vec<_> = lin
+            .keys
+            .iter()
+            .zip(&lin.jacobians)
+            .filter_map(|(k, j)| offset.get(k).map(|o| (*o, j)))
+            .collect();
+        for (oa, ja) in &blocks {
+            let gv = ja.transpose() * &lin.residual;
+            for (r, v) in gv.iter().enumerate() {
+                g[oa + r] += v;
+            }
+            for (ob, jb) in &blocks {
+                let hb = ja.transpose() * *jb;
+                for c in 0..hb.ncols() {
+                    for r in 0..hb.nrows() {
+                        h[(oa + r, ob + c)] += hb[(r, c)];
+                    }
+                }
+            }
+        }
+    }
+    let full = -h.clone().cholesky().unwrap().solve(&g);
+    // the ranges' block is diagonal: no factor ties two readings
+    let ranges: Vec<usize> = p.ranges.iter().map(|k| offset[k]).collect();
+    let is_range: std::collections::BTreeSet<usize> = ranges.iter().copied().collect();
+    let rest: Vec<usize> = (0..dim).filter(|i| !is_range.contains(i)).collect();
+    for &a in &ranges {
+        for &b in &ranges {
+            if a != b {
+                assert_eq!(h[(a, b)], 0.0, "readings {a} and {b} are coupled");
+            }
+        }
+    }
+    // S = H_pp − H_pr D⁻¹ H_rp, solved on the rest, each range back-substituted alone
+    let d: Vec<f64> = ranges.iter().map(|&r| h[(r, r)]).collect();
+    let np = rest.len();
+    let mut s = DMatrix::from_fn(np, np, |i, j| h[(rest[i], rest[j])]);
+    let mut rhs = DVector::from_fn(np, |i, _| g[rest[i]]);
+    for (q, &r) in ranges.iter().enumerate() {
+        for i in 0..np {
+            rhs[i] -= h[(rest[i], r)] * g[r] / d[q];
+            for j in 0..np {
+                s[(i, j)] -= h[(rest[i], r)] * h[(r, rest[j])] / d[q];
+            }
+        }
+    }
+    let dp = -s.cholesky().unwrap().solve(&rhs);
+    for (i, &pi) in rest.iter().enumerate() {
+        assert!((dp[i] - full[pi]).abs() < 1e-9 * (1.0 + full[pi].abs()));
+    }
+    for (q, &r) in ranges.iter().enumerate() {
+        let hr: f64 = rest
+            .iter()
+            .enumerate()
+            .map(|(i, &pi)| h[(r, pi)] * dp[i])
+            .sum();
+        let dr = -(g[r] + hr) / d[q];
+        assert!((dr - full[r]).abs() < 1e-9 * (1.0 + full[r].abs()));
+    }
+    // and flatsam's step with the readings eliminated first is that step, as with AMD
+    for ordering in [
+        flatsam_solvers::Ordering::EliminateFirst(p.ranges.clone()),
+        flatsam_solvers::Ordering::Amd,
+    ] {
+        let mut gp = flatsam_solvers::GaussNewtonParams::default();
+        gp.common.max_iterations = 1;
+        gp.common.fixed.insert(p.fixed);
+        gp.common.ordering = ordering.clone();
+        let mut opt = flatsam_solvers::GaussNewton::new(&p.graph, p.values.clone(), gp).unwrap();
+        use flatsam_solvers::Optimizer;
+        opt.optimize().unwrap();
+        for k in &keys {
+            let mut want = p.values.get_dyn(*k).unwrap().clone_box();
+            let o = offset[k];
+            let n = p.values.dim(*k).unwrap();
+            want.retract_in_place(full.rows(o, n).as_slice());
+            let got = opt.values().get_dyn(*k).unwrap();
+            let diff = want.local_dyn(got).unwrap();
+            assert!(diff.amax() < 1e-9, "{ordering:?}: {k} off by {diff}");
+        }
+    }
+}
+
+/// The mean NEES of the refined poses (keyframes 1.., against the truth, under their marginal
+/// covariances) over `runs` simulated logs of `n` keyframes.
+fn mean_nees(runs: u64, n: usize, params: &RefineParams) -> f64 {
+    let (mut sum, mut count) = (0.0, 0);
+    for seed in 0..runs {
+        let sim = simulate(100 + seed, n);
+        let scans: Vec<&LaserScan> = sim.scans.iter().collect();
+        let out = refine(&scans, &Pose2::identity(), &sim.start, &sim.edges, params).unwrap();
+        let cov = out.covariances.unwrap();
+        for k in 1..n {
+            let e = sim.truth[k].local(&out.poses[k]);
+            let info = cov[k].try_inverse().unwrap();
+            sum += (e.transpose() * info * e)[(0, 0)];
+            count += 1;
+        }
+    }
+    sum / count as f64
+}
+
+#[test]
+fn refined_poses_are_as_uncertain_as_their_covariance_says() {
+    // the simulated sensor has range and bearing noise and no surface error: so has the model
+    let mut params = RefineParams {
+        covariances: true,
+        ..RefineParams::default()
+    };
+    params.readings.noise.sigma_surface = 0.0;
+    let nees = mean_nees(16, 10, &params);
+    // 144 poses: the mean of χ²₃ draws has a standard deviation of 0.2
+    assert!((2.4..=3.6).contains(&nees), "NEES {nees:.2}");
 }

@@ -22,13 +22,14 @@ pub use keyframes::{crispness, refine_slam, with_ranges, Crispness, RefinementRe
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
+use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::readings::BeamRange;
 use flatsam_factors::readings::{
     associate, reading_on_surface, reading_prior, ReadingsError, ReadingsParams, ScanSurfaces,
     SurfaceBias, SurfaceFactor,
 };
 use flatsam_factors::{
-    Dcs, Factor, FactorError, FactorGraph, Key, LaserScan, NoiseModel, Pose2, RobustKernel, Values,
+    Dcs, FactorError, FactorGraph, Key, LaserScan, NoiseModel, Pose2, RobustKernel, Values,
 };
 use flatsam_solvers::{
     LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering, SolverError,
@@ -48,6 +49,8 @@ pub struct RefineParams {
     pub rounds: usize,
     /// Levenberg-Marquardt iterations per round.
     pub iterations: usize,
+    /// Also compute the refined poses' marginal covariances (a factorisation more).
+    pub covariances: bool,
 }
 
 impl Default for RefineParams {
@@ -57,6 +60,7 @@ impl Default for RefineParams {
             multi_scan: 5,
             rounds: 3,
             iterations: 10,
+            covariances: false,
         }
     }
 }
@@ -104,6 +108,8 @@ pub struct Refined {
     /// Each keyframe's ranges, one per beam: refined where a reading took part, as measured
     /// elsewhere.
     pub ranges: Vec<Vec<f64>>,
+    /// The poses' marginal covariances (keyframe 0, held fixed, has zeros), when asked for.
+    pub covariances: Option<Vec<Matrix3<f64>>>,
     /// The account.
     pub report: RefineReport,
 }
@@ -148,57 +154,23 @@ pub fn refine(
     params: &RefineParams,
 ) -> Result<Refined, RefineError> {
     let t = Instant::now();
-    params.readings.validate()?;
-    if params.multi_scan < 2 || params.rounds == 0 {
-        return Err(RefineError::Invalid(format!(
-            "multi_scan {} (>= 2) and rounds {} (>= 1)",
-            params.multi_scan, params.rounds
-        )));
-    }
-    if scans.len() != poses.len() {
-        return Err(RefineError::Invalid(format!(
-            "{} scans for {} poses",
-            scans.len(),
-            poses.len()
-        )));
-    }
+    let Setup {
+        kept,
+        measured,
+        mut values,
+        kernel,
+        mut report,
+    } = setup(scans, laser, poses, edges, params)?;
     let n = scans.len();
-    let within = |e: &PoseEdge| {
-        e.source == EdgeSource::ScanMatch
-            && (e.i.index() as i64 - e.j.index() as i64).unsigned_abs() < params.multi_scan as u64
-    };
-    let kept: Vec<&PoseEdge> = edges
-        .iter()
-        .filter(|e| !within(e) && e.information().is_some())
-        .collect();
-    let mut report = RefineReport {
-        multi_scan: params.multi_scan,
-        pose_edges: kept.len(),
-        replaced_matches: edges.iter().filter(|e| within(e)).count(),
-        ..Default::default()
-    };
-    let measured: Vec<Vec<f64>> = scans
-        .iter()
-        .map(|s| {
-            flatsam_factors::readings::readings(s, laser)
-                .iter()
-                .map(|r| r.range)
-                .collect()
-        })
-        .collect();
     let mut ranges = measured.clone();
-    let mut values = Values::new();
-    for (k, p) in poses.iter().enumerate() {
-        values.insert(pose_key(k as u64), *p)?;
-    }
-    let kernel: Option<Arc<dyn RobustKernel>> =
-        (params.readings.kernel > 0.0).then(|| Arc::new(Dcs(params.readings.kernel)) as _);
+    let mut covariances = None;
+    // the surfaces are fitted once, to the measured readings: what those readings share is each
+    // surface run's bias, a variable of the problem
+    let surfaces: Vec<ScanSurfaces> = scans
+        .par_iter()
+        .map(|s| params.readings.surfaces(s, laser, None))
+        .collect::<Result<_, _>>()?;
     for _ in 0..params.rounds {
-        let surfaces: Vec<ScanSurfaces> = scans
-            .par_iter()
-            .zip(&ranges)
-            .map(|(s, r)| params.readings.surfaces(s, laser, Some(r)))
-            .collect::<Result<_, _>>()?;
         let round = build_round(
             &surfaces, &ranges, &measured, &values, &kept, &kernel, params,
         )?;
@@ -222,6 +194,24 @@ pub fn refine(
                 }
             }
         }
+        if params.covariances && report.rounds == params.rounds {
+            let mut m = flatsam_solvers::Marginals::new(
+                &round.graph,
+                solved,
+                &[pose_key(0)].into_iter().collect(),
+            )?;
+            covariances = Some(
+                (0..n)
+                    .map(|k| -> Result<Matrix3<f64>, SolverError> {
+                        if k == 0 {
+                            return Ok(Matrix3::zeros());
+                        }
+                        let c = m.marginal_covariance(pose_key(k as u64))?;
+                        Ok(Matrix3::from_fn(|a, b| c[(a, b)]))
+                    })
+                    .collect::<Result<Vec<_>, _>>()?,
+            );
+        }
         report.readings = round.range_keys.len();
         report.surface_factors = round.surfaces.len();
         let mean = |s: f64, n: usize| s / n.max(1) as f64;
@@ -240,17 +230,16 @@ pub fn refine(
         };
         let nr = round.range_keys.len();
         report.chi2_prior = chi2_of(kept.len()..kept.len() + nr)?;
-        report.chi2_bias = chi2_of(kept.len() + nr..kept.len() + nr + round.biases)?;
-        report.biases = round.biases;
+        let ss = params.readings.noise.sigma_surface;
+        let mut s = 0.0;
+        for &b in &round.biases {
+            s += (solved.get::<SurfaceBias>(b)?.0 / ss).powi(2);
+        }
+        report.chi2_bias = mean(s, round.biases.len());
+        report.biases = round.biases.len();
         let mut s = 0.0;
         for (f, sigma) in &round.surfaces {
-            let [a, r, b] = [f.keys()[0], f.keys()[1], f.keys()[2]];
-            let d = f.distance(
-                solved.get::<Pose2>(a)?,
-                solved.get::<BeamRange>(r)?.0,
-                solved.get::<Pose2>(b)?,
-            );
-            s += (d / sigma).powi(2);
+            s += (f.distance_at(solved)? / sigma).powi(2);
         }
         report.chi2_surface = mean(s, round.surfaces.len());
     }
@@ -282,7 +271,119 @@ pub fn refine(
     Ok(Refined {
         poses,
         ranges,
+        covariances,
         report,
+    })
+}
+
+/// What every round shares.
+struct Setup<'e> {
+    kept: Vec<&'e PoseEdge>,
+    measured: Vec<Vec<f64>>,
+    values: Values,
+    kernel: Option<Arc<dyn RobustKernel>>,
+    report: RefineReport,
+}
+
+fn setup<'e>(
+    scans: &[&LaserScan],
+    laser: &Pose2,
+    poses: &[Pose2],
+    edges: &'e [PoseEdge],
+    params: &RefineParams,
+) -> Result<Setup<'e>, RefineError> {
+    params.readings.validate()?;
+    if params.multi_scan < 2 || params.rounds == 0 {
+        return Err(RefineError::Invalid(format!(
+            "multi_scan {} (>= 2) and rounds {} (>= 1)",
+            params.multi_scan, params.rounds
+        )));
+    }
+    if scans.len() != poses.len() {
+        return Err(RefineError::Invalid(format!(
+            "{} scans for {} poses",
+            scans.len(),
+            poses.len()
+        )));
+    }
+    let within = |e: &PoseEdge| {
+        e.source == EdgeSource::ScanMatch
+            && (e.i.index() as i64 - e.j.index() as i64).unsigned_abs() < params.multi_scan as u64
+    };
+    let kept: Vec<&PoseEdge> = edges
+        .iter()
+        .filter(|e| !within(e) && e.information().is_some())
+        .collect();
+    let report = RefineReport {
+        multi_scan: params.multi_scan,
+        pose_edges: kept.len(),
+        replaced_matches: edges.iter().filter(|e| within(e)).count(),
+        ..Default::default()
+    };
+    let measured: Vec<Vec<f64>> = scans
+        .iter()
+        .map(|s| {
+            flatsam_factors::readings::readings(s, laser)
+                .iter()
+                .map(|r| r.range)
+                .collect()
+        })
+        .collect();
+    let mut values = Values::new();
+    for (k, p) in poses.iter().enumerate() {
+        values.insert(pose_key(k as u64), *p)?;
+    }
+    let kernel: Option<Arc<dyn RobustKernel>> =
+        (params.readings.kernel > 0.0).then(|| Arc::new(Dcs(params.readings.kernel)) as _);
+    Ok(Setup {
+        kept,
+        measured,
+        values,
+        kernel,
+        report,
+    })
+}
+
+/// The problem of [`refine`]'s first round, at the measured ranges, for a caller to inspect or
+/// solve its own way.
+pub struct RefinementProblem {
+    /// Kept pose edges, then the range priors, the bias priors, the surface factors.
+    pub graph: FactorGraph,
+    /// Poses, ranges ([`BeamRange`]) and biases ([`SurfaceBias`]).
+    pub values: Values,
+    /// The ranges' keys, in the order [`Ordering::EliminateFirst`] takes them.
+    pub ranges: Vec<Key>,
+    /// The pose held fixed (keyframe 0).
+    pub fixed: Key,
+}
+
+/// [`refine`]'s first-round problem (see [`RefinementProblem`]).
+pub fn refinement_problem(
+    scans: &[&LaserScan],
+    laser: &Pose2,
+    poses: &[Pose2],
+    edges: &[PoseEdge],
+    params: &RefineParams,
+) -> Result<RefinementProblem, RefineError> {
+    let s = setup(scans, laser, poses, edges, params)?;
+    let surfaces: Vec<ScanSurfaces> = scans
+        .par_iter()
+        .map(|sc| params.readings.surfaces(sc, laser, None))
+        .collect::<Result<_, _>>()?;
+    let round = build_round(
+        &surfaces,
+        &s.measured,
+        &s.measured,
+        &s.values,
+        &s.kept,
+        &s.kernel,
+        params,
+    )?;
+    Ok(RefinementProblem {
+        graph: round.graph,
+        values: round.values,
+        ranges: round.range_keys,
+        fixed: pose_key(0),
     })
 }
 
@@ -291,8 +392,8 @@ struct Round {
     graph: FactorGraph,
     values: Values,
     range_keys: Vec<Key>,
-    /// Bias priors, after the range priors in `graph`.
-    biases: usize,
+    /// The biases' keys.
+    biases: Vec<Key>,
     /// The surface factors (also in `graph`) with their σ, for their χ².
     surfaces: Vec<(SurfaceFactor, f64)>,
 }
@@ -355,7 +456,13 @@ fn build_round(
             match surfaces[k].prepared.surface_run(i) {
                 Some(run) if params.readings.noise.sigma_surface > 0.0 => {
                     let b = bias_key(k, run);
-                    graph.add(reading_on_surface(key, b, reading, sigma)?);
+                    graph.add(reading_on_surface(
+                        [key, b],
+                        reading,
+                        sigma,
+                        incidence,
+                        params.readings.beam.min_incidence,
+                    )?);
                     bias_keys.insert(b);
                 }
                 _ => {
@@ -375,10 +482,35 @@ fn build_round(
         )?);
         values.insert(b, SurfaceBias(0.0))?;
     }
+    let with_bias = params.readings.noise.sigma_surface > 0.0;
+    // how many scans lean on each measured reading's line: a line fitted to measured readings is
+    // held fixed in each factor that uses it, so the scans that use it share what it tells
+    let mut users: std::collections::BTreeMap<(usize, usize), std::collections::BTreeSet<usize>> =
+        Default::default();
+    for (&(a, b), m) in pairs.iter().zip(&matches) {
+        for s in m {
+            users.entry((b, s.nearest)).or_default().insert(a);
+        }
+    }
     let mut surface_list = Vec::new();
     for (&(a, b), m) in pairs.iter().zip(&matches) {
         for s in m {
-            let mut noise = NoiseModel::isotropic(1, s.sigma)?;
+            let bias = s.run.filter(|_| with_bias).map(|run| bias_key(b, run));
+            if let Some(k) = bias {
+                if bias_keys.insert(k) {
+                    graph.add(flatsam_factors::PriorFactor::new(
+                        k,
+                        SurfaceBias(0.0),
+                        sigma_s.clone(),
+                    )?);
+                    values.insert(k, SurfaceBias(0.0))?;
+                }
+            }
+            // each pair of scans is matched both ways, so a factor carries half of what the two
+            // views of the surface tell; and a line that m scans lean on tells each of them 1/m
+            let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
+            let sigma = s.sigma * (2.0 * m_users as f64).sqrt();
+            let mut noise = NoiseModel::isotropic(1, sigma)?;
             if let Some(k) = kernel {
                 noise = noise.robust_shared(k.clone());
             }
@@ -388,12 +520,13 @@ fn build_round(
                     range_key(a, s.reading),
                     pose_key(b as u64),
                 ],
+                bias,
                 &surfaces[a].readings[s.reading],
                 s.point,
                 s.normal,
                 noise,
             )?;
-            surface_list.push((f.clone(), s.sigma));
+            surface_list.push((f.clone(), sigma));
             graph.add(f);
         }
     }
@@ -401,7 +534,7 @@ fn build_round(
         graph,
         values,
         range_keys,
-        biases: bias_keys.len(),
+        biases: bias_keys.into_iter().collect(),
         surfaces: surface_list,
     })
 }

@@ -28,9 +28,14 @@ pub struct SurfaceMatch {
     /// The surface's unit normal there, in the other robot's frame.
     pub normal: Vector2<f64>,
     /// The surface's standard deviation along its normal at the reading's foot, from its fit to
-    /// the other scan's readings (the surface error those readings share is their scan's
-    /// [`super::SurfaceBias`], refined with them).
+    /// the other scan's measured readings (the error those readings share is not in it: it is
+    /// their scan's [`super::SurfaceBias`] on the surface run `run`).
     pub sigma: f64,
+    /// The other scan's surface run there ([`PreparedScan::surface_run`]).
+    pub run: Option<u32>,
+    /// The other scan's reading nearest the end point (its index in [`ScanSurfaces::readings`]),
+    /// through which the line is fitted.
+    pub nearest: usize,
 }
 
 /// The readings of `a` (pose `xa`, current ranges `ranges`, one per reading) that land on a
@@ -54,7 +59,6 @@ pub fn associate(
     let a_in_b = sensor_b.inverse().compose(&xa.compose(&a.laser));
     let cos_max = params.max_normal_angle.cos();
     let max_d2 = params.max_distance * params.max_distance;
-    let sigma_s2 = params.noise.sigma_surface * params.noise.sigma_surface;
     let mut out = Vec::new();
     for (i, (reading, &r)) in a.readings.iter().zip(ranges).enumerate() {
         // the end point in b's sensor frame
@@ -86,13 +90,15 @@ pub fn associate(
         let along = s.tangent.dot(&off);
         let c = b.prepared.noise_covariance(k);
         let var_n = s.normal.dot(&(c * s.normal));
-        let var = var_n / s.points as f64 + s.direction_variance * along * along + sigma_s2;
+        let var = var_n + s.direction_variance * along * along;
         // into b's robot frame
         out.push(SurfaceMatch {
             reading: i,
             point: b.laser.transform_from(&s.centroid),
             normal: b.laser.r.rotate(&s.normal),
             sigma: var.sqrt(),
+            run: b.prepared.surface_run(k),
+            nearest: k,
         });
     }
     out

@@ -22,12 +22,16 @@ pub fn reading_prior(
     )
 }
 
-/// A reading of a surface: the measured range is the true one plus the surface's bias plus
-/// noise, `z = r + β + ε`, `ε ~ N(0, σ²)`; the residual is `r + β − z`.
+/// A reading of a surface: the scan sees the surface moved along its normal by the bias `β`, so
+/// the measured range is the true one plus `β / sin α` (at incidence `α` a normal offset is that
+/// much longer along the beam) plus noise: `z = r + g β + ε`, `g = 1 / sin α`, `ε ~ N(0, σ²)`;
+/// the residual is `r + g β − z`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReadingOnSurface {
     /// The measured range `z`.
     pub measured: f64,
+    /// The gain `g = 1 / sin α` of the bias along the beam.
+    pub gain: f64,
 }
 
 impl Residual2 for ReadingOnSurface {
@@ -45,26 +49,32 @@ impl Residual2 for ReadingOnSurface {
             j[(0, 0)] = 1.0;
         }
         if let Some(j) = jb {
-            j[(0, 0)] = 1.0;
+            j[(0, 0)] = self.gain;
         }
-        DVector::from_element(1, r.0 + b.0 - self.measured)
+        DVector::from_element(1, r.0 + self.gain * b.0 - self.measured)
     }
 }
 
-/// The prior of a reading that shares the bias `bias` with the other readings of its surface:
-/// `z = r + β + ε` (see [`ReadingOnSurface`]).
+/// The prior of a reading met at incidence `incidence` that shares the bias `bias` with the other
+/// readings of its surface: `z = r + β / sin α + ε` (see [`ReadingOnSurface`]; `α` is clamped
+/// at `min_incidence`).
 pub fn reading_on_surface(
-    range: Key,
-    bias: Key,
+    [range, bias]: [Key; 2],
     reading: &Reading,
     sigma: f64,
+    incidence: f64,
+    min_incidence: f64,
 ) -> Result<Factor2<ReadingOnSurface>, FactorError> {
+    let a = incidence
+        .abs()
+        .clamp(min_incidence.max(1e-3), std::f64::consts::FRAC_PI_2);
     Factor2::new(
         range,
         bias,
         NoiseModel::isotropic(1, sigma)?,
         ReadingOnSurface {
             measured: reading.range,
+            gain: 1.0 / a.sin(),
         },
     )
 }
@@ -72,23 +82,26 @@ pub fn reading_on_surface(
 /// A reading of scan `a` lies on the surface scan `b` sees there.
 ///
 /// With the reading's end point `p(r) = o + r u` in robot `a`'s frame and the surface a line
-/// through `c` with unit normal `n` in robot `b`'s frame, the residual is the signed distance
+/// through `c` with unit normal `n` (towards `b`'s sensor) in robot `b`'s frame, fitted to `b`'s
+/// *measured* readings, the residual is the signed distance
 ///
-/// `e = nᵀ (x_b⁻¹ x_a p(r) − c)`,
+/// `e = nᵀ (x_b⁻¹ x_a p(r) − c) − β_b`,
 ///
-/// and with right perturbations `x ⊕ δ`, `δ = (δt, δθ)`, `J = [[0, −1], [1, 0]]`,
-/// `q = x_b⁻¹ x_a p` and `R_ab = R_bᵀ R_a`:
+/// where `β_b`, when given, is the bias of that surface in scan `b` ([`SurfaceBias`]: `b` sees
+/// the surface `β_b` farther than it is, so the true line runs through `c + β_b n`). With right
+/// perturbations `x ⊕ δ`, `δ = (δt, δθ)`, `J = [[0, −1], [1, 0]]`, `q = x_b⁻¹ x_a p` and
+/// `R_ab = R_bᵀ R_a`:
 ///
 /// `∂e/∂δt_a = nᵀ R_ab`, `∂e/∂δθ_a = nᵀ R_ab J p`, `∂e/∂r = nᵀ R_ab u`,
-/// `∂e/∂δt_b = −nᵀ`, `∂e/∂δθ_b = −nᵀ J q`.
+/// `∂e/∂δt_b = −nᵀ`, `∂e/∂δθ_b = −nᵀ J q`, `∂e/∂β_b = −1`.
 ///
-/// The surface is held fixed while the factor lives: it is refitted from `b`'s current readings
-/// when the readings are associated again ([`super::associate`]), so `b`'s readings enter through
-/// their own factors, not through this one's Jacobian (which keeps every reading tied to poses
-/// only, and the reading blocks eliminable first; see the module docs).
+/// The line's fit is held fixed while the factor lives, and `b`'s readings enter through their
+/// own priors, not through this factor: every reading is tied to poses and biases only, so the
+/// reading blocks are eliminable first (see the module docs).
 #[derive(Clone, Debug)]
 pub struct SurfaceFactor {
-    keys: [Key; 3],
+    keys: [Key; 4],
+    len: usize,
     origin: Point2,
     direction: Vector2<f64>,
     point: Point2,
@@ -98,9 +111,11 @@ pub struct SurfaceFactor {
 
 impl SurfaceFactor {
     /// The reading `reading` (its range the variable `range`) of the scan at pose `a`, on the
-    /// surface through `point` with unit `normal` in the frame of pose `b`; `noise` of dimension 1.
+    /// surface through `point` with unit `normal` in the frame of pose `b`, with that surface's
+    /// bias in `b` when given; `noise` of dimension 1.
     pub fn try_new(
         [a, range, b]: [Key; 3],
+        bias: Option<Key>,
         reading: &Reading,
         point: Point2,
         normal: Vector2<f64>,
@@ -117,7 +132,8 @@ impl SurfaceFactor {
             return Err(FactorError::NonFinite("surface normal or point"));
         }
         Ok(SurfaceFactor {
-            keys: [a, range, b],
+            keys: [a, range, b, bias.unwrap_or(b)],
+            len: 3 + usize::from(bias.is_some()),
             origin: reading.origin,
             direction: reading.direction,
             point,
@@ -133,30 +149,44 @@ impl SurfaceFactor {
     pub fn noise(&self) -> &NoiseModel {
         &self.noise
     }
-    fn parts<'v>(&self, values: &'v Values) -> Result<(&'v Pose2, f64, &'v Pose2), FactorError> {
+    fn parts<'v>(
+        &self,
+        values: &'v Values,
+    ) -> Result<(&'v Pose2, f64, &'v Pose2, f64), FactorError> {
+        let bias = if self.len == 4 {
+            values.get::<SurfaceBias>(self.keys[3])?.0
+        } else {
+            0.0
+        };
         Ok((
             values.get::<Pose2>(self.keys[0])?,
             values.get::<BeamRange>(self.keys[1])?.0,
             values.get::<Pose2>(self.keys[2])?,
+            bias,
         ))
     }
-    /// The raw signed distance `e` at the poses and range.
-    pub fn distance(&self, xa: &Pose2, r: f64, xb: &Pose2) -> f64 {
+    /// The raw residual `e` at the poses, range and bias (0 without one).
+    pub fn distance(&self, xa: &Pose2, r: f64, xb: &Pose2, bias: f64) -> f64 {
         let q = xb.transform_to(&xa.transform_from(&(self.origin + self.direction * r)));
-        self.normal.dot(&(q - self.point))
+        self.normal.dot(&(q - self.point)) - bias
+    }
+    /// [`SurfaceFactor::distance`] at `values`.
+    pub fn distance_at(&self, values: &Values) -> Result<f64, FactorError> {
+        let (xa, r, xb, bias) = self.parts(values)?;
+        Ok(self.distance(xa, r, xb, bias))
     }
 }
 
 impl Factor for SurfaceFactor {
     fn keys(&self) -> &[Key] {
-        &self.keys
+        &self.keys[..self.len]
     }
     fn dim(&self) -> usize {
         1
     }
     fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        let (xa, r, xb) = self.parts(values)?;
-        out.reset(&self.keys, 1, &[3, 1, 3]);
+        let (xa, r, xb, bias) = self.parts(values)?;
+        out.reset(&self.keys[..self.len], 1, &[3, 1, 3, 1][..self.len]);
         let p = self.origin + self.direction * r;
         let q = xb.transform_to(&xa.transform_from(&p));
         let n = self.normal;
@@ -173,13 +203,15 @@ impl Factor for SurfaceFactor {
         jb[(0, 0)] = -n.x;
         jb[(0, 1)] = -n.y;
         jb[(0, 2)] = -n.dot(&jq);
-        out.residual[0] = n.dot(&(q - self.point));
+        if self.len == 4 {
+            out.jacobians[3][(0, 0)] = -1.0;
+        }
+        out.residual[0] = n.dot(&(q - self.point)) - bias;
         out.whiten(&self.noise);
         Ok(())
     }
     fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        let (xa, r, xb) = self.parts(values)?;
-        let mut e = [self.distance(xa, r, xb)];
+        let mut e = [self.distance_at(values)?];
         Ok(crate::factor::whitened_error(&self.noise, &mut e))
     }
 }

@@ -402,3 +402,80 @@ fn tinyslam_excerpt() {
     assert!(msg.contains("bad.dat:3:"), "{msg}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn written_carmen_reads_back_as_written() {
+    use flatsam::io::{write_carmen, CarmenScan};
+    use flatsam_factors::{LaserScan, Pose2};
+    // a FLASER-like scan (180 beams, 180°, no return at 81.91) and a ROS-like one
+    let flaser = LaserScan::try_uniform(
+        -PI / 2.0,
+        PI / 180.0,
+        (0..180)
+            .map(|i| if i == 7 { 81.91 } else { 1.0 + 0.01 * i as f64 })
+            .collect(),
+        0.0,
+        49.95,
+    )
+    .unwrap();
+    let ros = LaserScan::try_uniform(-2.0, 0.01, vec![3.25; 401], 0.05, 30.0).unwrap();
+    let scans = [
+        (12.5, &flaser, Pose2::new(1.0, 2.0, 0.3), Pose2::identity()),
+        (
+            13.25,
+            &ros,
+            Pose2::new(-4.0, 0.5, -2.9),
+            Pose2::new(0.1, 0.0, 0.02),
+        ),
+    ];
+    let mut text = Vec::new();
+    write_carmen(
+        &mut text,
+        "test",
+        scans.iter().map(|(t, s, p, l)| CarmenScan {
+            stamp: *t,
+            scan: s,
+            robot: *p,
+            laser_offset: *l,
+        }),
+    )
+    .unwrap();
+    let log = parse_carmen(
+        std::str::from_utf8(&text).unwrap(),
+        "written.clf",
+        &strict(),
+    )
+    .unwrap();
+    assert_eq!(log.scans.len(), 2);
+    for (got, (t, s, p, l)) in log.scans.iter().zip(&scans) {
+        assert!((got.stamp - t).abs() < 1e-9);
+        assert_eq!(got.scan.len(), s.len());
+        for i in 0..s.len() {
+            assert!(
+                (got.scan.angles()[i] - s.angles()[i]).abs() < 1e-8,
+                "beam {i}"
+            );
+            assert_eq!(got.scan.is_valid(i), s.is_valid(i), "beam {i}");
+            if s.is_valid(i) {
+                assert!((got.scan.ranges()[i] - s.ranges()[i]).abs() < 1e-5);
+            }
+        }
+        let odom = got.odom.unwrap();
+        assert!(odom.local(p).norm() < 1e-5, "{odom:?} vs {p:?}");
+        assert!(got.laser_offset.local(l).norm() < 1e-5);
+    }
+    // a scan whose bearings are not evenly spaced cannot be written as CARMEN
+    let uneven = LaserScan::try_new(vec![0.0, 0.1, 0.3], vec![1.0; 3], 0.0, 10.0).unwrap();
+    let e = write_carmen(
+        &mut Vec::new(),
+        "test",
+        [CarmenScan {
+            stamp: 0.0,
+            scan: &uneven,
+            robot: Pose2::identity(),
+            laser_offset: Pose2::identity(),
+        }],
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("evenly spaced"), "{e}");
+}

@@ -396,3 +396,61 @@ fn broken_logs_are_clear_errors_and_write_nothing() {
     assert!(!o.status.success());
     assert!(!dir.join("missing").exists());
 }
+
+#[test]
+fn refined_readings_from_the_command_line() {
+    let dir = temp_dir("slam-refine");
+    let log = dir.join("intel-900.clf");
+    intel_excerpt(900, &log);
+    let out = dir.join("intel.g2o");
+    let o = flatsam(&[
+        "slam",
+        log.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--refine-readings",
+        "--multi-scan",
+        "4",
+        "--json",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &report["refine"];
+    assert_eq!(r["multi_scan"].as_u64(), Some(4));
+    assert!(r["readings"].as_u64().unwrap() > 10_000, "{r}");
+    // the refined log: one record per keyframe, its pose the graph's vertex, its ranges the
+    // measured ones moved by at most the association gate
+    let refined = out.with_extension("refined.clf");
+    let back = flatsam::io::read_laser_log(&refined, &Default::default()).unwrap();
+    let raw = flatsam::io::read_laser_log(&log, &Default::default()).unwrap();
+    let g = flatsam::io::read_graph(&out, &flatsam::io::ReadOptions::default()).unwrap();
+    assert_eq!(back.scans.len(), g.poses.len());
+    assert_eq!(
+        back.scans.len() as u64,
+        report["keyframes"].as_u64().unwrap()
+    );
+    let (mut moved, mut total) = (0usize, 0usize);
+    for (k, s) in back.scans.iter().enumerate() {
+        let v = &g.poses[&(k as u64)];
+        assert!(s.odom.unwrap().local(v).norm() < 1e-5, "keyframe {k}");
+        let original = raw
+            .scans
+            .iter()
+            .find(|r| (r.stamp - s.stamp).abs() < 1e-6)
+            .expect("a keyframe's scan");
+        for i in (0..s.scan.len()).filter(|&i| original.scan.is_valid(i)) {
+            let d = (s.scan.ranges()[i] - original.scan.ranges()[i]).abs();
+            assert!(d < 1.0, "keyframe {k} beam {i} moved {d}");
+            moved += usize::from(d > 1e-4);
+            total += 1;
+        }
+    }
+    assert!(moved > total / 4, "{moved} of {total} readings refined");
+    // the walls are thinner in the refined map than in the map of the final solve
+    let (before, after) = (
+        r["before"]["walls"]["rms"].as_f64().unwrap(),
+        r["after"]["walls"]["rms"].as_f64().unwrap(),
+    );
+    assert!(after < before, "wall thickness {before} -> {after}");
+}

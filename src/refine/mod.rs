@@ -172,7 +172,14 @@ pub fn refine(
         .collect::<Result<_, _>>()?;
     for _ in 0..params.rounds {
         let round = build_round(
-            &surfaces, &ranges, &measured, &values, &kept, &kernel, params,
+            &surfaces,
+            &ranges,
+            &measured,
+            &values,
+            &kept,
+            &kernel,
+            params,
+            Stage::Estimate,
         )?;
         let mut lm = LevenbergMarquardtParams::default();
         lm.common.max_iterations = params.iterations;
@@ -195,9 +202,34 @@ pub fn refine(
             }
         }
         if params.covariances && report.rounds == params.rounds {
+            let mut at = values.clone();
+            for (k, r) in ranges.iter().enumerate() {
+                for (i, v) in r.iter().enumerate() {
+                    if solved.contains(range_key(k, i)) {
+                        at.set(range_key(k, i), BeamRange(*v));
+                    }
+                }
+            }
+            let honest = build_round(
+                &surfaces,
+                &ranges,
+                &measured,
+                &values,
+                &kept,
+                &kernel,
+                params,
+                Stage::Covariance,
+            )?;
+            // the honest problem at the estimate: its poses, its ranges, biases at 0
+            let mut point = honest.values;
+            for (k, v) in at.iter() {
+                if point.contains(k) {
+                    point.set_boxed(k, v.clone_box());
+                }
+            }
             let mut m = flatsam_solvers::Marginals::new(
-                &round.graph,
-                solved,
+                &honest.graph,
+                &point,
                 &[pose_key(0)].into_iter().collect(),
             )?;
             covariances = Some(
@@ -378,6 +410,7 @@ pub fn refinement_problem(
         &s.kept,
         &s.kernel,
         params,
+        Stage::Estimate,
     )?;
     Ok(RefinementProblem {
         graph: round.graph,
@@ -398,6 +431,23 @@ struct Round {
     surfaces: Vec<(SurfaceFactor, f64)>,
 }
 
+/// What a round's problem is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    /// The estimate of poses and readings: each reading against each line it lands on, at the
+    /// weight that line has for that reading (a reading uses a line once), the line's fit and its
+    /// scan's surface error in the factor's noise.
+    Estimate,
+    /// The poses' covariance at the estimate, from a problem that counts each measurement once:
+    /// each surface run of each scan has its bias ([`SurfaceBias`]); a line fitted to measured
+    /// readings that `m` scans lean on tells each of them `1/m`; each pair of scans, matched both
+    /// ways, counts once. (Estimating with these weights gives honest covariances on simulated
+    /// logs too, but weaker surface factors, and poses and maps worse than the final solve's on
+    /// the real ones.)
+    Covariance,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn build_round(
     surfaces: &[ScanSurfaces],
     ranges: &[Vec<f64>],
@@ -406,6 +456,7 @@ fn build_round(
     kept: &[&PoseEdge],
     kernel: &Option<Arc<dyn RobustKernel>>,
     params: &RefineParams,
+    stage: Stage,
 ) -> Result<Round, RefineError> {
     let n = surfaces.len();
     let pose = |k: usize| poses.get::<Pose2>(pose_key(k as u64)).copied();
@@ -441,6 +492,7 @@ fn build_round(
             used[a][s.reading] = true;
         }
     }
+    let with_bias = params.readings.noise.sigma_surface > 0.0 && stage == Stage::Covariance;
     let mut values = poses.clone();
     let mut range_keys = Vec::new();
     let mut bias_keys = std::collections::BTreeSet::new();
@@ -454,7 +506,7 @@ fn build_round(
                 .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
             let sigma = params.readings.beam.sigma(measured[k][i], incidence);
             match surfaces[k].prepared.surface_run(i) {
-                Some(run) if params.readings.noise.sigma_surface > 0.0 => {
+                Some(run) if with_bias => {
                     let b = bias_key(k, run);
                     graph.add(reading_on_surface(
                         [key, b],
@@ -482,7 +534,6 @@ fn build_round(
         )?);
         values.insert(b, SurfaceBias(0.0))?;
     }
-    let with_bias = params.readings.noise.sigma_surface > 0.0;
     // how many scans lean on each measured reading's line: a line fitted to measured readings is
     // held fixed in each factor that uses it, so the scans that use it share what it tells
     let mut users: std::collections::BTreeMap<(usize, usize), std::collections::BTreeSet<usize>> =
@@ -508,8 +559,16 @@ fn build_round(
             }
             // each pair of scans is matched both ways, so a factor carries half of what the two
             // views of the surface tell; and a line that m scans lean on tells each of them 1/m
-            let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
-            let sigma = s.sigma * (2.0 * m_users as f64).sqrt();
+            let sigma = match stage {
+                Stage::Covariance => {
+                    let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
+                    s.sigma * (2.0 * m_users as f64).sqrt()
+                }
+                Stage::Estimate => {
+                    let ss = params.readings.noise.sigma_surface;
+                    (s.sigma * s.sigma + ss * ss).sqrt()
+                }
+            };
             let mut noise = NoiseModel::isotropic(1, sigma)?;
             if let Some(k) = kernel {
                 noise = noise.robust_shared(k.clone());

@@ -51,7 +51,7 @@ pub fn write_carmen<'a>(
         let laser = s.robot.compose(&s.laser_offset);
         write!(
             w,
-            "ROBOTLASER1 0 {:.9} {:.9} {:.9} {} 0 0 {n}",
+            "ROBOTLASER1 0 {} {} {} {} 0 0 {n}",
             a.first().copied().unwrap_or(0.0),
             fov,
             res,

@@ -20,6 +20,7 @@ struct Row {
     seconds: f64,
 }
 
+#[allow(clippy::needless_range_loop)]
 fn run(runs: u64, keyframes: usize, sensor: Sensor, params: &RefineParams) -> Row {
     let (mut raw2, mut ref2, mut nr) = (0.0, 0.0, 0usize);
     let (mut p0, mut p1, mut np) = (0.0, 0.0, 0usize);

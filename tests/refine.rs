@@ -158,6 +158,7 @@ fn eliminating_the_readings_first_is_the_schur_complement_of_the_full_system() {
 
 /// The mean NEES of the refined poses (keyframes 1.., against the truth, under their marginal
 /// covariances) over `runs` simulated logs of `n` keyframes.
+#[allow(clippy::needless_range_loop)]
 fn mean_nees(runs: u64, n: usize, params: &RefineParams) -> f64 {
     let (mut sum, mut count) = (0.0, 0);
     for seed in 0..runs {

@@ -1,22 +1,41 @@
 //! Refined readings: the keyframes' ranges and poses solved together (multi-scan alignment).
 //!
-//! After `slam`'s final solve, every keyframe's scan is aligned **jointly** against the scans of
-//! the `N − 1` keyframes before and after it (`--multi-scan N`): each valid reading becomes a
-//! range variable with its sensor prior, each reading that lands on a surface of a scan in its
-//! window gets a surface factor ([`flatsam_factors::readings`]), and the poses keep the edges
-//! that do not come from those scans (odometry, loop closures, matches across more than `N`
-//! keyframes). The pairwise scan matches inside the windows leave the graph: the surface factors
-//! are the same information, reading by reading. One sparse problem holds every window, so a
-//! reading seen from five keyframes is tied to all five at once, not to pairs.
+//! After `slam`'s final solve, every keyframe's scan is aligned **jointly** with the scans of the
+//! `N − 1` keyframes before and after it (`--multi-scan N`): each valid reading that lands on a
+//! surface of a scan in its window becomes a range variable with its sensor prior and a surface
+//! factor per such scan ([`flatsam_factors::readings`]); the poses keep the edges that do not come
+//! from those scans (odometry, loop closures, matches across `N` keyframes or more). The pairwise
+//! scan matches inside the windows leave the graph: the surface factors are the same
+//! information, reading by reading. One sparse problem holds every window, so a reading seen from
+//! five keyframes is tied to all five at once, not to pairs.
 //!
-//! Each round fits every scan's surfaces at its current ranges, associates, and solves by
-//! Levenberg-Marquardt with the range blocks eliminated first (the Schur complement on the poses,
-//! [`Ordering::EliminateFirst`]); a few rounds let the associations follow the refined readings.
-//! The result: refined poses and ranges ([`Refined`]), from which the map is drawn and which
+//! Each scan's lines are fitted once, to its measured readings. Each round associates the
+//! readings at the current poses and ranges and solves by Levenberg-Marquardt with the range
+//! blocks eliminated first (the Schur complement on the poses, [`Ordering::EliminateFirst`]); a
+//! few rounds let the associations follow.
+//!
+//! ## Two weightings
+//!
+//! A line fitted to measured readings and held fixed is a measurement used again by every scan
+//! that leans on it, and each pair of scans is matched both ways. Weighting each surface factor
+//! by what the line tells that one reading (its fit, and its scan's surface error) gives the
+//! best readings and poses, but a pose covariance too confident by the number of reuses (NEES
+//! about 110 on simulated logs where it should be 3). So the **estimate** takes those weights,
+//! and the **covariance** ([`RefineParams::covariances`]) comes from the same problem at the
+//! estimate with each measurement counted once: a line that `m` scans lean on tells each of them
+//! `1/m`, the two directions of a pair count once, and each surface run of each scan has its bias
+//! ([`flatsam_factors::readings::SurfaceBias`]). Estimating with the second weighting as well was
+//! measured and not kept: on the real logs its weaker surface factors gave poses and maps worse
+//! than the final solve's.
+//!
+//! The result: refined poses and ranges ([`Refined`]), from which `slam` draws the map and which
 //! [`crate::io::write_carmen`] writes as a log.
 
 pub mod crisp;
 mod keyframes;
+mod round;
+
+use round::{build_round, range_key, Stage};
 
 pub use keyframes::{crispness, refine_slam, with_ranges, Crispness, RefinementReport};
 
@@ -24,13 +43,8 @@ use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::readings::BeamRange;
-use flatsam_factors::readings::{
-    associate, reading_on_surface, reading_prior, ReadingsError, ReadingsParams, ScanSurfaces,
-    SurfaceBias, SurfaceFactor,
-};
-use flatsam_factors::{
-    Dcs, FactorError, FactorGraph, Key, LaserScan, NoiseModel, Pose2, RobustKernel, Values,
-};
+use flatsam_factors::readings::{ReadingsError, ReadingsParams, ScanSurfaces, SurfaceBias};
+use flatsam_factors::{Dcs, FactorError, FactorGraph, Key, LaserScan, Pose2, RobustKernel, Values};
 use flatsam_solvers::{
     LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering, SolverError,
 };
@@ -130,16 +144,6 @@ pub enum RefineError {
     /// The solve.
     #[error(transparent)]
     Solver(#[from] SolverError),
-}
-
-/// The key of reading `i` of keyframe `k`.
-fn range_key(k: usize, i: usize) -> Key {
-    Key::symbol('r', ((k as u64) << 20) | i as u64)
-}
-
-/// The key of the bias of surface run `run` of keyframe `k`.
-fn bias_key(k: usize, run: u32) -> Key {
-    Key::symbol('b', ((k as u64) << 20) | run as u64)
 }
 
 /// Refine the keyframes whose scans are `scans` (the sensor at `laser` on the robot), starting
@@ -417,183 +421,5 @@ pub fn refinement_problem(
         values: round.values,
         ranges: round.range_keys,
         fixed: pose_key(0),
-    })
-}
-
-/// One round's problem: the kept pose edges, then the range priors, then the surface factors.
-struct Round {
-    graph: FactorGraph,
-    values: Values,
-    range_keys: Vec<Key>,
-    /// The biases' keys.
-    biases: Vec<Key>,
-    /// The surface factors (also in `graph`) with their σ, for their χ².
-    surfaces: Vec<(SurfaceFactor, f64)>,
-}
-
-/// What a round's problem is for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Stage {
-    /// The estimate of poses and readings: each reading against each line it lands on, at the
-    /// weight that line has for that reading (a reading uses a line once), the line's fit and its
-    /// scan's surface error in the factor's noise.
-    Estimate,
-    /// The poses' covariance at the estimate, from a problem that counts each measurement once:
-    /// each surface run of each scan has its bias ([`SurfaceBias`]); a line fitted to measured
-    /// readings that `m` scans lean on tells each of them `1/m`; each pair of scans, matched both
-    /// ways, counts once. (Estimating with these weights gives honest covariances on simulated
-    /// logs too, but weaker surface factors, and poses and maps worse than the final solve's on
-    /// the real ones.)
-    Covariance,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn build_round(
-    surfaces: &[ScanSurfaces],
-    ranges: &[Vec<f64>],
-    measured: &[Vec<f64>],
-    poses: &Values,
-    kept: &[&PoseEdge],
-    kernel: &Option<Arc<dyn RobustKernel>>,
-    params: &RefineParams,
-    stage: Stage,
-) -> Result<Round, RefineError> {
-    let n = surfaces.len();
-    let pose = |k: usize| poses.get::<Pose2>(pose_key(k as u64)).copied();
-    // every ordered pair within the window, associated in parallel, collected in order
-    let pairs: Vec<(usize, usize)> = (0..n)
-        .flat_map(|a| {
-            let lo = a.saturating_sub(params.multi_scan - 1);
-            let hi = (a + params.multi_scan).min(n);
-            (lo..hi).filter(move |&b| b != a).map(move |b| (a, b))
-        })
-        .collect();
-    let matches: Vec<_> = pairs
-        .par_iter()
-        .map(|&(a, b)| -> Result<_, FactorError> {
-            Ok(associate(
-                &surfaces[a],
-                &ranges[a],
-                &pose(a)?,
-                &surfaces[b],
-                &pose(b)?,
-                &params.readings,
-            ))
-        })
-        .collect::<Result<_, _>>()?;
-    let mut graph = FactorGraph::new();
-    for e in kept {
-        graph.add(e.factor(None)?);
-    }
-    // the readings that found a surface, in key order
-    let mut used: Vec<Vec<bool>> = ranges.iter().map(|r| vec![false; r.len()]).collect();
-    for (&(a, _), m) in pairs.iter().zip(&matches) {
-        for s in m {
-            used[a][s.reading] = true;
-        }
-    }
-    let with_bias = params.readings.noise.sigma_surface > 0.0 && stage == Stage::Covariance;
-    let mut values = poses.clone();
-    let mut range_keys = Vec::new();
-    let mut bias_keys = std::collections::BTreeSet::new();
-    for (k, u) in used.iter().enumerate() {
-        for (i, _) in u.iter().enumerate().filter(|(_, u)| **u) {
-            let key = range_key(k, i);
-            let reading = &surfaces[k].readings[i];
-            let incidence = surfaces[k]
-                .prepared
-                .surface(i)
-                .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
-            let sigma = params.readings.beam.sigma(measured[k][i], incidence);
-            match surfaces[k].prepared.surface_run(i) {
-                Some(run) if with_bias => {
-                    let b = bias_key(k, run);
-                    graph.add(reading_on_surface(
-                        [key, b],
-                        reading,
-                        sigma,
-                        incidence,
-                        params.readings.beam.min_incidence,
-                    )?);
-                    bias_keys.insert(b);
-                }
-                _ => {
-                    graph.add(reading_prior(key, reading, sigma)?);
-                }
-            }
-            values.insert(key, BeamRange(ranges[k][i]))?;
-            range_keys.push(key);
-        }
-    }
-    let sigma_s = NoiseModel::isotropic(1, params.readings.noise.sigma_surface.max(1e-9))?;
-    for &b in &bias_keys {
-        graph.add(flatsam_factors::PriorFactor::new(
-            b,
-            SurfaceBias(0.0),
-            sigma_s.clone(),
-        )?);
-        values.insert(b, SurfaceBias(0.0))?;
-    }
-    // how many scans lean on each measured reading's line: a line fitted to measured readings is
-    // held fixed in each factor that uses it, so the scans that use it share what it tells
-    let mut users: std::collections::BTreeMap<(usize, usize), std::collections::BTreeSet<usize>> =
-        Default::default();
-    for (&(a, b), m) in pairs.iter().zip(&matches) {
-        for s in m {
-            users.entry((b, s.nearest)).or_default().insert(a);
-        }
-    }
-    let mut surface_list = Vec::new();
-    for (&(a, b), m) in pairs.iter().zip(&matches) {
-        for s in m {
-            let bias = s.run.filter(|_| with_bias).map(|run| bias_key(b, run));
-            if let Some(k) = bias {
-                if bias_keys.insert(k) {
-                    graph.add(flatsam_factors::PriorFactor::new(
-                        k,
-                        SurfaceBias(0.0),
-                        sigma_s.clone(),
-                    )?);
-                    values.insert(k, SurfaceBias(0.0))?;
-                }
-            }
-            // each pair of scans is matched both ways, so a factor carries half of what the two
-            // views of the surface tell; and a line that m scans lean on tells each of them 1/m
-            let sigma = match stage {
-                Stage::Covariance => {
-                    let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
-                    s.sigma * (2.0 * m_users as f64).sqrt()
-                }
-                Stage::Estimate => {
-                    let ss = params.readings.noise.sigma_surface;
-                    (s.sigma * s.sigma + ss * ss).sqrt()
-                }
-            };
-            let mut noise = NoiseModel::isotropic(1, sigma)?;
-            if let Some(k) = kernel {
-                noise = noise.robust_shared(k.clone());
-            }
-            let f = SurfaceFactor::try_new(
-                [
-                    pose_key(a as u64),
-                    range_key(a, s.reading),
-                    pose_key(b as u64),
-                ],
-                bias,
-                &surfaces[a].readings[s.reading],
-                s.point,
-                s.normal,
-                noise,
-            )?;
-            surface_list.push((f.clone(), sigma));
-            graph.add(f);
-        }
-    }
-    Ok(Round {
-        graph,
-        values,
-        range_keys,
-        biases: bias_keys.into_iter().collect(),
-        surfaces: surface_list,
     })
 }

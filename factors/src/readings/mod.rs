@@ -16,20 +16,18 @@
 //!   wall would tell the wall's place a hundred times over, and the poses' covariance would be
 //!   ten times too confident;
 //! - **the surfaces**: each reading of scan `a` that lands on a surface of scan `b` (a local
-//!   line fit through `b`'s readings, the tangent being the principal direction of their
+//!   line fit through `b`'s measured readings, the tangent being the principal direction of their
 //!   covariance; [`associate`]) gets a [`SurfaceFactor`], the signed distance
-//!   `nᵀ (x_b⁻¹ x_a p(r) − c)` of its end point from that line, with the fit's own uncertainty
-//!   and `b`'s surface error as its noise, under a robust kernel.
+//!   `nᵀ (x_b⁻¹ x_a p(r) − c) − β_b` of its end point from that line (`β_b` the line's bias in
+//!   `b`, when modelled), with the fit's uncertainty as its noise, under a robust kernel.
 //!
 //! Solving poses and ranges together moves each reading towards the surface every scan agrees
-//! on, by its own uncertainty: a far, grazing reading moves more than a near, head-on one. The
-//! surfaces are refitted from the refined readings and the readings associated again, a few rounds.
+//! on, by its own uncertainty: a far, grazing reading moves more than a near, head-on one.
 //!
 //! ## The reading blocks go first (Schur)
 //!
-//! A surface factor holds `b`'s surface fixed, so each range is tied to poses only: in the
-//! normal equations the ranges' block is **diagonal** (a range is tied to poses and to its
-//! surface's bias only). Eliminating the ranges first (the ordering
+//! A surface factor holds `b`'s line fixed, so each range is tied to poses and biases only: in
+//! the normal equations the ranges' block is **diagonal**. Eliminating the ranges first (the ordering
 //! `flatsam_solvers::Ordering::EliminateFirst`) is then the Schur
 //! complement: `S = H_pp − H_pr H_rr⁻¹ H_rp` on the poses, with every range back-substituted
 //! independently, as in bundle adjustment. It costs a few flops per reading, and the poses'

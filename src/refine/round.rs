@@ -1,0 +1,201 @@
+//! One round of the refinement: the problem of the kept pose edges, the readings' priors, the
+//! surface biases and the surface factors, at the current poses and ranges.
+
+use super::{RefineError, RefineParams};
+use crate::keyframes::PoseEdge;
+use crate::keys::pose_key;
+use flatsam_factors::readings::{
+    associate, reading_on_surface, reading_prior, BeamRange, ScanSurfaces, SurfaceBias,
+    SurfaceFactor,
+};
+use flatsam_factors::{FactorError, FactorGraph, Key, NoiseModel, Pose2, RobustKernel, Values};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// The key of reading `i` of keyframe `k`.
+pub(super) fn range_key(k: usize, i: usize) -> Key {
+    Key::symbol('r', ((k as u64) << 20) | i as u64)
+}
+
+/// The key of the bias of surface run `run` of keyframe `k`.
+pub(super) fn bias_key(k: usize, run: u32) -> Key {
+    Key::symbol('b', ((k as u64) << 20) | run as u64)
+}
+
+/// One round's problem: the kept pose edges, then the range priors, then the surface factors.
+pub(super) struct Round {
+    pub graph: FactorGraph,
+    pub values: Values,
+    pub range_keys: Vec<Key>,
+    /// The biases' keys.
+    pub biases: Vec<Key>,
+    /// The surface factors (also in `graph`) with their σ, for their χ².
+    pub surfaces: Vec<(SurfaceFactor, f64)>,
+}
+
+/// What a round's problem is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Stage {
+    /// The estimate of poses and readings: each reading against each line it lands on, at the
+    /// weight that line has for that reading (a reading uses a line once), the line's fit and its
+    /// scan's surface error in the factor's noise.
+    Estimate,
+    /// The poses' covariance at the estimate, from a problem that counts each measurement once:
+    /// each surface run of each scan has its bias ([`SurfaceBias`]); a line fitted to measured
+    /// readings that `m` scans lean on tells each of them `1/m`; each pair of scans, matched both
+    /// ways, counts once. (Estimating with these weights gives honest covariances on simulated
+    /// logs too, but weaker surface factors, and poses and maps worse than the final solve's on
+    /// the real ones.)
+    Covariance,
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn build_round(
+    surfaces: &[ScanSurfaces],
+    ranges: &[Vec<f64>],
+    measured: &[Vec<f64>],
+    poses: &Values,
+    kept: &[&PoseEdge],
+    kernel: &Option<Arc<dyn RobustKernel>>,
+    params: &RefineParams,
+    stage: Stage,
+) -> Result<Round, RefineError> {
+    let n = surfaces.len();
+    let pose = |k: usize| poses.get::<Pose2>(pose_key(k as u64)).copied();
+    // every ordered pair within the window, associated in parallel, collected in order
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|a| {
+            let lo = a.saturating_sub(params.multi_scan - 1);
+            let hi = (a + params.multi_scan).min(n);
+            (lo..hi).filter(move |&b| b != a).map(move |b| (a, b))
+        })
+        .collect();
+    let matches: Vec<_> = pairs
+        .par_iter()
+        .map(|&(a, b)| -> Result<_, FactorError> {
+            Ok(associate(
+                &surfaces[a],
+                &ranges[a],
+                &pose(a)?,
+                &surfaces[b],
+                &pose(b)?,
+                &params.readings,
+            ))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut graph = FactorGraph::new();
+    for e in kept {
+        graph.add(e.factor(None)?);
+    }
+    // the readings that found a surface, in key order
+    let mut used: Vec<Vec<bool>> = ranges.iter().map(|r| vec![false; r.len()]).collect();
+    for (&(a, _), m) in pairs.iter().zip(&matches) {
+        for s in m {
+            used[a][s.reading] = true;
+        }
+    }
+    let with_bias = params.readings.noise.sigma_surface > 0.0 && stage == Stage::Covariance;
+    let mut values = poses.clone();
+    let mut range_keys = Vec::new();
+    let mut bias_keys = std::collections::BTreeSet::new();
+    for (k, u) in used.iter().enumerate() {
+        for (i, _) in u.iter().enumerate().filter(|(_, u)| **u) {
+            let key = range_key(k, i);
+            let reading = &surfaces[k].readings[i];
+            let incidence = surfaces[k]
+                .prepared
+                .surface(i)
+                .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
+            let sigma = params.readings.beam.sigma(measured[k][i], incidence);
+            match surfaces[k].prepared.surface_run(i) {
+                Some(run) if with_bias => {
+                    let b = bias_key(k, run);
+                    graph.add(reading_on_surface(
+                        [key, b],
+                        reading,
+                        sigma,
+                        incidence,
+                        params.readings.beam.min_incidence,
+                    )?);
+                    bias_keys.insert(b);
+                }
+                _ => {
+                    graph.add(reading_prior(key, reading, sigma)?);
+                }
+            }
+            values.insert(key, BeamRange(ranges[k][i]))?;
+            range_keys.push(key);
+        }
+    }
+    let sigma_s = NoiseModel::isotropic(1, params.readings.noise.sigma_surface.max(1e-9))?;
+    for &b in &bias_keys {
+        graph.add(flatsam_factors::PriorFactor::new(
+            b,
+            SurfaceBias(0.0),
+            sigma_s.clone(),
+        )?);
+        values.insert(b, SurfaceBias(0.0))?;
+    }
+    // how many scans lean on each measured reading's line: a line fitted to measured readings is
+    // held fixed in each factor that uses it, so the scans that use it share what it tells
+    let mut users: std::collections::BTreeMap<(usize, usize), std::collections::BTreeSet<usize>> =
+        Default::default();
+    for (&(a, b), m) in pairs.iter().zip(&matches) {
+        for s in m {
+            users.entry((b, s.nearest)).or_default().insert(a);
+        }
+    }
+    let mut surface_list = Vec::new();
+    for (&(a, b), m) in pairs.iter().zip(&matches) {
+        for s in m {
+            let bias = s.run.filter(|_| with_bias).map(|run| bias_key(b, run));
+            if let Some(k) = bias {
+                if bias_keys.insert(k) {
+                    graph.add(flatsam_factors::PriorFactor::new(
+                        k,
+                        SurfaceBias(0.0),
+                        sigma_s.clone(),
+                    )?);
+                    values.insert(k, SurfaceBias(0.0))?;
+                }
+            }
+            // each pair of scans is matched both ways, so a factor carries half of what the two
+            // views of the surface tell; and a line that m scans lean on tells each of them 1/m
+            let sigma = match stage {
+                Stage::Covariance => {
+                    let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
+                    s.sigma * (2.0 * m_users as f64).sqrt()
+                }
+                Stage::Estimate => {
+                    let ss = params.readings.noise.sigma_surface;
+                    (s.sigma * s.sigma + ss * ss).sqrt()
+                }
+            };
+            let mut noise = NoiseModel::isotropic(1, sigma)?;
+            if let Some(k) = kernel {
+                noise = noise.robust_shared(k.clone());
+            }
+            let f = SurfaceFactor::try_new(
+                [
+                    pose_key(a as u64),
+                    range_key(a, s.reading),
+                    pose_key(b as u64),
+                ],
+                bias,
+                &surfaces[a].readings[s.reading],
+                s.point,
+                s.normal,
+                noise,
+            )?;
+            surface_list.push((f.clone(), sigma));
+            graph.add(f);
+        }
+    }
+    Ok(Round {
+        graph,
+        values,
+        range_keys,
+        biases: bias_keys.into_iter().collect(),
+        surfaces: surface_list,
+    })
+}

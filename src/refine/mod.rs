@@ -206,47 +206,13 @@ pub fn refine(
             }
         }
         if params.covariances && report.rounds == params.rounds {
-            let mut at = values.clone();
-            for (k, r) in ranges.iter().enumerate() {
-                for (i, v) in r.iter().enumerate() {
-                    if solved.contains(range_key(k, i)) {
-                        at.set(range_key(k, i), BeamRange(*v));
-                    }
-                }
-            }
-            let honest = build_round(
-                &surfaces,
-                &ranges,
-                &measured,
-                &values,
-                &kept,
-                &kernel,
-                params,
-                Stage::Covariance,
-            )?;
-            // the honest problem at the estimate: its poses, its ranges, biases at 0
-            let mut point = honest.values;
-            for (k, v) in at.iter() {
-                if point.contains(k) {
-                    point.set_boxed(k, v.clone_box());
-                }
-            }
-            let mut m = flatsam_solvers::Marginals::new(
-                &honest.graph,
-                &point,
-                &[pose_key(0)].into_iter().collect(),
-            )?;
-            covariances = Some(
-                (0..n)
-                    .map(|k| -> Result<Matrix3<f64>, SolverError> {
-                        if k == 0 {
-                            return Ok(Matrix3::zeros());
-                        }
-                        let c = m.marginal_covariance(pose_key(k as u64))?;
-                        Ok(Matrix3::from_fn(|a, b| c[(a, b)]))
-                    })
-                    .collect::<Result<Vec<_>, _>>()?,
-            );
+            let at = Estimate {
+                surfaces: &surfaces,
+                ranges: &ranges,
+                measured: &measured,
+                poses: &values,
+            };
+            covariances = Some(pose_covariances(&at, &kept, &kernel, params)?);
         }
         report.readings = round.range_keys.len();
         report.surface_factors = round.surfaces.len();
@@ -310,6 +276,49 @@ pub fn refine(
         covariances,
         report,
     })
+}
+
+/// Where the refinement stands.
+struct Estimate<'a> {
+    surfaces: &'a [ScanSurfaces],
+    ranges: &'a [Vec<f64>],
+    measured: &'a [Vec<f64>],
+    poses: &'a Values,
+}
+
+/// The poses' marginal covariances at `at`, from the problem that counts each measurement once
+/// ([`Stage::Covariance`]: built at the estimate's poses and ranges, the biases at 0).
+fn pose_covariances(
+    at: &Estimate<'_>,
+    kept: &[&PoseEdge],
+    kernel: &Option<Arc<dyn RobustKernel>>,
+    params: &RefineParams,
+) -> Result<Vec<Matrix3<f64>>, RefineError> {
+    let honest = build_round(
+        at.surfaces,
+        at.ranges,
+        at.measured,
+        at.poses,
+        kept,
+        kernel,
+        params,
+        Stage::Covariance,
+    )?;
+    let mut m = flatsam_solvers::Marginals::new(
+        &honest.graph,
+        &honest.values,
+        &[pose_key(0)].into_iter().collect(),
+    )?;
+    let n = at.ranges.len();
+    (0..n)
+        .map(|k| {
+            if k == 0 {
+                return Ok(Matrix3::zeros());
+            }
+            let c = m.marginal_covariance(pose_key(k as u64))?;
+            Ok(Matrix3::from_fn(|a, b| c[(a, b)]))
+        })
+        .collect()
 }
 
 /// What every round shares.

@@ -116,10 +116,10 @@ fn readings_of_one_room_find_its_walls_in_another_scan() {
     let xa = Pose2::new(-1.0, 0.0, 0.3);
     let xb = xa.compose(&Pose2::new(0.4, 0.1, 0.1));
     let a = params
-        .surfaces(&room.scan(&xa, &sensor, &mut rng), &Pose2::identity(), None)
+        .surfaces(&room.scan(&xa, &sensor, &mut rng), &Pose2::identity())
         .unwrap();
     let b = params
-        .surfaces(&room.scan(&xb, &sensor, &mut rng), &Pose2::identity(), None)
+        .surfaces(&room.scan(&xb, &sensor, &mut rng), &Pose2::identity())
         .unwrap();
     let ranges: Vec<f64> = a.readings.iter().map(|r| r.range).collect();
     let m = associate(&a, &ranges, &xa, &b, &xb, &params);

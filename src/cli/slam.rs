@@ -263,7 +263,7 @@ pub fn run_slam(a: SlamArgs) -> CliResult {
     let slam = map_with_progress(&log, &params, voc, a.quiet)?;
     let scene = Scene::of_slam(&log, &slam);
     write_outputs(&mut outputs, &paths, &scene, &slam)?;
-    if let (Some(p), Some(r)) = (&paths.refined, &slam.refined_ranges) {
+    if let (Some(p), Some(r)) = (&paths.refined, &slam.refined_scans) {
         stage_refined_log(&mut outputs, p, &log, &slam, r)?;
     }
     let mcap = match &a.mcap {
@@ -363,51 +363,33 @@ fn stage_refined_log(
     path: &Path,
     log: &LaserLog,
     slam: &Slam,
-    ranges: &[Vec<f64>],
+    refined: &[flatsam_factors::LaserScan],
 ) -> CliResult {
-    let scans: Vec<(
-        f64,
-        flatsam_factors::LaserScan,
-        flatsam_factors::Pose2,
-        flatsam_factors::Pose2,
-    )> = slam
-        .front
-        .keyframes
-        .iter()
-        .zip(ranges)
-        .enumerate()
-        .map(|(k, (kf, r))| {
-            let s = &log.scans[kf.scan];
-            let pose = slam
-                .graph
-                .values()
-                .get::<flatsam_factors::Pose2>(flatsam::keys::pose_key(k as u64))
-                .copied()
-                .unwrap_or(kf.pose);
-            (
-                s.stamp,
-                flatsam::refine::with_ranges(&s.scan, r),
-                pose,
-                s.laser_offset,
-            )
-        })
-        .collect();
     let what = format!(
         "flatsam slam --refine-readings: the keyframes of {} with refined ranges and poses",
         log.source
     );
-    outputs.stage(path, |w| {
-        flatsam::io::write_carmen(
-            w,
-            &what,
-            scans.iter().map(|(t, s, p, l)| flatsam::io::CarmenScan {
-                stamp: *t,
-                scan: s,
-                robot: *p,
-                laser_offset: *l,
-            }),
-        )
-    })?;
+    let records = slam
+        .front
+        .keyframes
+        .iter()
+        .zip(refined)
+        .enumerate()
+        .map(|(k, (kf, scan))| {
+            let s = &log.scans[kf.scan];
+            flatsam::io::CarmenScan {
+                stamp: s.stamp,
+                scan,
+                robot: slam
+                    .graph
+                    .values()
+                    .get::<flatsam_factors::Pose2>(flatsam::keys::pose_key(k as u64))
+                    .copied()
+                    .unwrap_or(kf.pose),
+                laser_offset: s.laser_offset,
+            }
+        });
+    outputs.stage(path, |w| flatsam::io::write_carmen(w, &what, records))?;
     Ok(())
 }
 

@@ -33,7 +33,7 @@ pub struct RefinementReport {
 }
 
 /// `scan` with `ranges` (one per beam).
-pub fn with_ranges(scan: &LaserScan, ranges: &[f64]) -> LaserScan {
+fn with_ranges(scan: &LaserScan, ranges: &[f64]) -> LaserScan {
     LaserScan::try_new(
         scan.angles().to_vec(),
         ranges.to_vec(),
@@ -56,8 +56,7 @@ pub fn crispness(sensors: &[Pose2], scans: &[&LaserScan], map: &MapParams) -> Cr
 }
 
 /// Refine the keyframes of a `slam` run whose final solve gave `values`: the refined poses go
-/// into `values` and `graph`; returns them, the refined ranges (one vector per keyframe) and the
-/// account.
+/// into `values` and `graph`; returns them, the keyframes' refined scans and the account.
 pub fn refine_slam(
     log: &LaserLog,
     front: &ScanOdometry,
@@ -65,7 +64,7 @@ pub fn refine_slam(
     mut values: Values,
     map: &MapParams,
     params: &RefineParams,
-) -> Result<(Values, Vec<Vec<f64>>, RefinementReport), RefineError> {
+) -> Result<(Values, Vec<LaserScan>, RefinementReport), RefineError> {
     let kf = &front.keyframes;
     let laser = kf
         .first()
@@ -103,7 +102,7 @@ pub fn refine_slam(
     graph.set_values(&values);
     Ok((
         values,
-        out.ranges,
+        refined,
         RefinementReport {
             refine: out.report,
             before,

@@ -37,7 +37,7 @@ mod round;
 
 use round::{build_round, range_key, Stage};
 
-pub use keyframes::{crispness, refine_slam, with_ranges, Crispness, RefinementReport};
+pub use keyframes::{crispness, refine_slam, Crispness, RefinementReport};
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
@@ -172,7 +172,7 @@ pub fn refine(
     // surface run's bias, a variable of the problem
     let surfaces: Vec<ScanSurfaces> = scans
         .par_iter()
-        .map(|s| params.readings.surfaces(s, laser, None))
+        .map(|s| params.readings.surfaces(s, laser))
         .collect::<Result<_, _>>()?;
     for _ in 0..params.rounds {
         let round = build_round(
@@ -260,10 +260,11 @@ pub fn refine(
         .collect::<Result<Vec<_>, _>>()?;
     let ranges = scans
         .iter()
+        .zip(&surfaces)
         .zip(&ranges)
-        .map(|(s, r)| {
+        .map(|((s, f), r)| {
             let mut all = s.ranges().to_vec();
-            for (rd, v) in flatsam_factors::readings::readings(s, laser).iter().zip(r) {
+            for (rd, v) in f.readings.iter().zip(r) {
                 all[rd.beam] = *v;
             }
             all
@@ -413,7 +414,7 @@ pub fn refinement_problem(
     let s = setup(scans, laser, poses, edges, params)?;
     let surfaces: Vec<ScanSurfaces> = scans
         .par_iter()
-        .map(|sc| params.readings.surfaces(sc, laser, None))
+        .map(|sc| params.readings.surfaces(sc, laser))
         .collect::<Result<_, _>>()?;
     let round = build_round(
         &surfaces,

@@ -293,8 +293,8 @@ pub struct Slam {
     pub map: OccupancyGrid,
     /// The final solve.
     pub final_solve: SolveReport,
-    /// The keyframes' refined ranges, one vector per keyframe (with refinement on).
-    pub refined_ranges: Option<Vec<Vec<f64>>>,
+    /// The keyframes' scans with their refined ranges (with refinement on).
+    pub refined_scans: Option<Vec<flatsam_factors::LaserScan>>,
     /// The account.
     pub report: SlamReport,
 }
@@ -524,7 +524,7 @@ pub fn run(
     }
     seconds.final_solve = t.elapsed().as_secs_f64();
 
-    let (values, refined_ranges, refine_report) = match &params.refine {
+    let (values, refined_scans, refine_report) = match &params.refine {
         Some(p) => {
             let t = Instant::now();
             let r = crate::refine::refine_slam(log, &front, &mut graph, values, &params.map, p)?;
@@ -533,14 +533,10 @@ pub fn run(
         }
         None => (values, None, None),
     };
-    let scan_of = |k: usize| -> std::borrow::Cow<'_, flatsam_factors::LaserScan> {
-        let s = &log.scans[front.keyframes[k].scan].scan;
-        match &refined_ranges {
-            Some(r) => std::borrow::Cow::Owned(crate::refine::with_ranges(s, &r[k])),
-            None => std::borrow::Cow::Borrowed(s),
-        }
+    let scan_of = |k: usize| match &refined_scans {
+        Some(r) => &r[k],
+        None => &log.scans[front.keyframes[k].scan].scan,
     };
-    let scans_now: Vec<_> = (0..n).map(scan_of).collect();
 
     let t = Instant::now();
     let map = OccupancyGrid::build(
@@ -549,14 +545,10 @@ pub fn run(
                 .get::<Pose2>(pose_key(k as u64))
                 .copied()
                 .unwrap_or(kf.pose);
-            (
-                x.compose(&log.scans[kf.scan].laser_offset),
-                scans_now[k].as_ref(),
-            )
+            (x.compose(&log.scans[kf.scan].laser_offset), scan_of(k))
         }),
         &params.map,
     );
-    drop(scans_now);
     seconds.map = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let trajectory = front.dense_trajectory(log, &params.front, matcher.as_ref(), |k| {
@@ -609,7 +601,7 @@ pub fn run(
         trajectory,
         map,
         final_solve,
-        refined_ranges,
+        refined_scans,
         report,
     })
 }

@@ -6,15 +6,14 @@ use crate::scan_match::PreparedScan;
 use crate::{Point2, Pose2};
 use nalgebra::Vector2;
 
-/// One scan as the readings see it: its readings (robot frame), their current ranges, and its
-/// surfaces fitted at those ranges.
+/// One scan as the readings see it: its readings (robot frame) and its lines fitted to them.
 #[derive(Clone)]
 pub struct ScanSurfaces {
     /// The sensor's mounting in the robot frame.
     pub laser: Pose2,
     /// The scan's valid readings, in beam order.
     pub readings: Vec<Reading>,
-    /// The scan prepared at the current ranges (sensor frame; its `k`-th point is `readings[k]`).
+    /// The scan prepared for its line fits (sensor frame; its `k`-th point is `readings[k]`).
     pub prepared: PreparedScan,
 }
 

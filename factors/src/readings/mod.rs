@@ -102,47 +102,11 @@ impl ReadingsParams {
         Ok(())
     }
 
-    /// A scan as the readings see it, at `ranges` (one per valid reading of `scan`, or `None`
-    /// for the measured ranges).
-    pub fn surfaces(
-        &self,
-        scan: &LaserScan,
-        laser: &Pose2,
-        ranges: Option<&[f64]>,
-    ) -> Result<ScanSurfaces, ReadingsError> {
+    /// A scan as the readings see it: its valid readings and its lines fitted to them.
+    pub fn surfaces(&self, scan: &LaserScan, laser: &Pose2) -> Result<ScanSurfaces, ReadingsError> {
         let readings = readings(scan, laser);
-        let at = match ranges {
-            None => scan.clone(),
-            Some(r) => {
-                if r.len() != readings.len() {
-                    return Err(ReadingsError::InvalidParameter(format!(
-                        "{} ranges for {} valid readings",
-                        r.len(),
-                        readings.len()
-                    )));
-                }
-                let mut all = scan.ranges().to_vec();
-                for (rd, &v) in readings.iter().zip(r) {
-                    all[rd.beam] = v;
-                }
-                LaserScan::try_new(
-                    scan.angles().to_vec(),
-                    all,
-                    scan.range_min(),
-                    scan.range_max(),
-                )
-                .map_err(|e| ReadingsError::InvalidParameter(format!("refined scan: {e}")))?
-            }
-        };
-        let prepared = PreparedScan::try_new(&at, &self.noise, &self.surface, 3)?;
-        if prepared.len() != readings.len() {
-            // a refined range moved past the sensor's limits: the scan lost a reading
-            return Err(ReadingsError::InvalidParameter(format!(
-                "a refined range left [{}, {}]",
-                scan.range_min(),
-                scan.range_max()
-            )));
-        }
+        let prepared = PreparedScan::try_new(scan, &self.noise, &self.surface, 3)?;
+        debug_assert_eq!(prepared.len(), readings.len(), "both keep the valid beams");
         Ok(ScanSurfaces {
             laser: *laser,
             readings,
@@ -150,7 +114,6 @@ impl ReadingsParams {
         })
     }
 }
-
 /// What can go wrong making the readings' factors.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

@@ -188,3 +188,61 @@ fn refined_poses_are_as_uncertain_as_their_covariance_says() {
     // 144 poses: the mean of χ²₃ draws has a standard deviation of 0.2
     assert!((2.4..=3.6).contains(&nees), "NEES {nees:.2}");
 }
+
+#[test]
+fn revisits_tie_a_second_pass_to_the_first() {
+    // two passes through a hall; nothing but a loose link (1 m, 30°) joins them
+    let sim = refine_sim::two_passes(5);
+    let n = sim.truth.len() / 2;
+    let scans: Vec<&LaserScan> = sim.scans.iter().collect();
+    let params = RefineParams::default();
+    let surfaces: Vec<_> = scans
+        .iter()
+        .map(|s| params.readings.surfaces(s, &Pose2::identity()).unwrap())
+        .collect();
+    let p = flatsam::refine::pairs(&surfaces, &sim.start, &params);
+    for &(a, b) in &p.revisits {
+        assert!(a < b && b - a >= params.multi_scan, "({a}, {b})");
+        assert!(
+            p.ordered.binary_search(&(a, b)).is_ok() && p.ordered.binary_search(&(b, a)).is_ok()
+        );
+    }
+    // every keyframe of the second pass leans on its first visit (the scan that overlaps it most)
+    for b in n..2 * n {
+        assert!(
+            p.revisits
+                .iter()
+                .any(|&(a, c)| c == b && a.abs_diff(b - n) <= 1),
+            "keyframe {b}: {:?}",
+            p.revisits
+        );
+    }
+    let between_passes = |poses: &[Pose2]| {
+        let s: f64 = (0..n)
+            .map(|j| {
+                let t = sim.truth[j].between(&sim.truth[n + j]);
+                let e = poses[j].between(&poses[n + j]);
+                (t.t - e.t).norm_squared()
+            })
+            .sum();
+        (s / n as f64).sqrt()
+    };
+    let run = |revisits: usize| {
+        let params = RefineParams {
+            revisits,
+            ..RefineParams::default()
+        };
+        refine(&scans, &Pose2::identity(), &sim.start, &sim.edges, &params).unwrap()
+    };
+    let (with, without) = (run(4), run(0));
+    let start = between_passes(&sim.start);
+    let (a, b) = (between_passes(&with.poses), between_passes(&without.poses));
+    eprintln!("second pass against the first: start {start:.4}, without revisits {b:.4}, with {a:.4} m rms");
+    assert_eq!(with.report.revisit_pairs, p.revisits.len());
+    assert_eq!(without.report.revisit_pairs, 0);
+    assert!(
+        b > 0.5 * start,
+        "without revisits nothing joins the passes: {start} -> {b}"
+    );
+    assert!(a < 0.1 * start, "{start} -> {a}");
+}

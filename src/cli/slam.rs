@@ -79,6 +79,10 @@ pub struct SlamArgs {
     /// With `--refine-readings`: align each keyframe jointly with the N − 1 before and after it.
     #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(2..=50))]
     pub multi_scan: u64,
+    /// With `--refine-readings`: also align each keyframe with this many revisits, the keyframes
+    /// of other passes whose scans overlap its own most (0: the neighbours in sequence alone).
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=50))]
+    pub revisits: u64,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -198,6 +202,7 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
     });
     params.refine = a.refine_readings.then(|| flatsam::refine::RefineParams {
         multi_scan: a.multi_scan as usize,
+        revisits: a.revisits as usize,
         ..Default::default()
     });
     Ok(params)
@@ -464,14 +469,15 @@ fn print_text(r: &SlamReport, paths: &Paths) {
     if let Some(f) = &r.refine {
         let g = &f.refine;
         println!(
-            "refine      {} readings of {}-scan windows in {} rounds ({} iterations, {:.2} s): {} surface factors replace {} matches beside {} pose edges; ranges moved {:.4} m rms (max {:.3}); {} surface biases; chi2 mean: surface {:.2}, range prior {:.2}, bias {:.2}, pose edge {:.2}",
-            g.readings, g.multi_scan, g.rounds, g.iterations, g.seconds, g.surface_factors,
-            g.replaced_matches, g.pose_edges, g.rms_range_change, g.max_range_change, g.biases,
+            "refine      {} readings of {}-scan windows and {} revisit pairs in {} rounds ({} iterations, {:.2} s): {} surface factors replace {} matches and {} closures beside {} pose edges; ranges moved {:.4} m rms (max {:.3}); {} surface biases; chi2 mean: surface {:.2}, range prior {:.2}, bias {:.2}, pose edge {:.2}",
+            g.readings, g.multi_scan, g.revisit_pairs, g.rounds, g.iterations, g.seconds,
+            g.surface_factors, g.replaced_matches, g.replaced_closures, g.pose_edges, g.rms_range_change, g.max_range_change, g.biases,
             g.chi2_surface, g.chi2_prior, g.chi2_bias, g.chi2_pose_edge
         );
         println!(
-            "crispness   wall thickness {:.4} m -> {:.4} m rms ({} -> {} wall points); grid entropy {:.0} -> {:.0} bits over {} -> {} cells",
-            f.before.walls.rms, f.after.walls.rms, f.before.walls.on_walls, f.after.walls.on_walls,
+            "crispness   wall thickness {:.4} m -> {:.4} m rms, median {:.4} m -> {:.4} m ({} -> {} wall points); grid entropy {:.0} -> {:.0} bits over {} -> {} cells",
+            f.before.walls.rms, f.after.walls.rms, f.before.walls.median, f.after.walls.median,
+            f.before.walls.on_walls, f.after.walls.on_walls,
             f.before.entropy_bits, f.after.entropy_bits, f.before.observed_cells, f.after.observed_cells
         );
     }

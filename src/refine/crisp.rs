@@ -32,6 +32,9 @@ pub struct WallThickness {
     pub on_walls: usize,
     /// RMS distance of those points to their walls (metres).
     pub rms: f64,
+    /// The median distance (metres): the typical point, where the RMS weighs the few far from
+    /// their neighbourhood's line (clutter, corners within the radius) most.
+    pub median: f64,
 }
 
 /// The points of `scans`, each from its sensor's pose in the world, beams within `max_range`.
@@ -93,14 +96,23 @@ pub fn wall_thickness(points: &[Point2], radius: f64) -> WallThickness {
             }
         })
         .collect();
-    let on: Vec<f64> = d2.into_iter().flatten().collect();
+    let mut on: Vec<f64> = d2.into_iter().flatten().collect();
+    if on.is_empty() {
+        return WallThickness {
+            points: points.len(),
+            ..Default::default()
+        };
+    }
+    let rms = (on.iter().sum::<f64>() / on.len() as f64).sqrt();
+    let mid = on.len() / 2;
+    let median = on
+        .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
+        .1
+        .sqrt();
     WallThickness {
         points: points.len(),
         on_walls: on.len(),
-        rms: if on.is_empty() {
-            0.0
-        } else {
-            (on.iter().sum::<f64>() / on.len() as f64).sqrt()
-        },
+        rms,
+        median,
     }
 }

@@ -33,11 +33,13 @@
 
 pub mod crisp;
 mod keyframes;
+pub mod pairs;
 mod round;
 
 use round::{build_round, range_key, Stage};
 
 pub use keyframes::{crispness, refine_slam, Crispness, RefinementReport};
+pub use pairs::{pairs, Pairs};
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
@@ -59,6 +61,12 @@ pub struct RefineParams {
     pub readings: ReadingsParams,
     /// Keyframes aligned jointly: each scan against the `multi_scan − 1` before and after it.
     pub multi_scan: usize,
+    /// Also against this many revisits: the nearest keyframes at least `multi_scan` away (0:
+    /// none).
+    pub revisits: usize,
+    /// A revisit overlaps the keyframe's scan at least this much: the fraction of its readings
+    /// with one of the revisit's within the association gate.
+    pub revisit_overlap: f64,
     /// Rounds of association and solve.
     pub rounds: usize,
     /// Levenberg-Marquardt iterations per round.
@@ -72,6 +80,8 @@ impl Default for RefineParams {
         RefineParams {
             readings: ReadingsParams::default(),
             multi_scan: 5,
+            revisits: 4,
+            revisit_overlap: 0.3,
             rounds: 3,
             iterations: 10,
             covariances: false,
@@ -94,6 +104,10 @@ pub struct RefineReport {
     pub pose_edges: usize,
     /// Pairwise scan-match edges the surface factors replaced.
     pub replaced_matches: usize,
+    /// Revisit pairs aligned (each both ways).
+    pub revisit_pairs: usize,
+    /// Loop closures between revisit pairs the surface factors replaced.
+    pub replaced_closures: usize,
     /// RMS change of the refined ranges from the measured ones (metres).
     pub rms_range_change: f64,
     /// Largest such change (metres).
@@ -159,7 +173,9 @@ pub fn refine(
 ) -> Result<Refined, RefineError> {
     let t = Instant::now();
     let Setup {
+        surfaces,
         kept,
+        pairs,
         measured,
         mut values,
         kernel,
@@ -168,15 +184,10 @@ pub fn refine(
     let n = scans.len();
     let mut ranges = measured.clone();
     let mut covariances = None;
-    // the surfaces are fitted once, to the measured readings: what those readings share is each
-    // surface run's bias, a variable of the problem
-    let surfaces: Vec<ScanSurfaces> = scans
-        .par_iter()
-        .map(|s| params.readings.surfaces(s, laser))
-        .collect::<Result<_, _>>()?;
     for _ in 0..params.rounds {
         let round = build_round(
             &surfaces,
+            &pairs,
             &ranges,
             &measured,
             &values,
@@ -208,6 +219,7 @@ pub fn refine(
         if params.covariances && report.rounds == params.rounds {
             let at = Estimate {
                 surfaces: &surfaces,
+                pairs: &pairs,
                 ranges: &ranges,
                 measured: &measured,
                 poses: &values,
@@ -282,6 +294,7 @@ pub fn refine(
 /// Where the refinement stands.
 struct Estimate<'a> {
     surfaces: &'a [ScanSurfaces],
+    pairs: &'a [(usize, usize)],
     ranges: &'a [Vec<f64>],
     measured: &'a [Vec<f64>],
     poses: &'a Values,
@@ -297,6 +310,7 @@ fn pose_covariances(
 ) -> Result<Vec<Matrix3<f64>>, RefineError> {
     let honest = build_round(
         at.surfaces,
+        at.pairs,
         at.ranges,
         at.measured,
         at.poses,
@@ -324,7 +338,9 @@ fn pose_covariances(
 
 /// What every round shares.
 struct Setup<'e> {
+    surfaces: Vec<ScanSurfaces>,
     kept: Vec<&'e PoseEdge>,
+    pairs: Vec<(usize, usize)>,
     measured: Vec<Vec<f64>>,
     values: Values,
     kernel: Option<Arc<dyn RobustKernel>>,
@@ -352,18 +368,44 @@ fn setup<'e>(
             poses.len()
         )));
     }
-    let within = |e: &PoseEdge| {
-        e.source == EdgeSource::ScanMatch
-            && (e.i.index() as i64 - e.j.index() as i64).unsigned_abs() < params.multi_scan as u64
+    // the surfaces are fitted once, to the measured readings: what those readings share is each
+    // surface run's bias, a variable of the problem
+    let surfaces: Vec<ScanSurfaces> = scans
+        .par_iter()
+        .map(|s| params.readings.surfaces(s, laser))
+        .collect::<Result<_, _>>()?;
+    let pairs = pairs(&surfaces, poses, params);
+    let span = |e: &PoseEdge| {
+        let (i, j) = (e.i.index() as usize, e.j.index() as usize);
+        (i.min(j), i.max(j))
     };
+    let in_sequence = |e: &PoseEdge| {
+        e.source == EdgeSource::ScanMatch && {
+            let (i, j) = span(e);
+            j - i < params.multi_scan
+        }
+    };
+    let revisit = |e: &PoseEdge| {
+        matches!(e.source, EdgeSource::ScanMatch | EdgeSource::LoopClosure)
+            && pairs.revisits.contains(&span(e))
+    };
+    let replaced = |e: &PoseEdge| in_sequence(e) || revisit(e);
     let kept: Vec<&PoseEdge> = edges
         .iter()
-        .filter(|e| !within(e) && e.information().is_some())
+        .filter(|e| !replaced(e) && e.information().is_some())
         .collect();
     let report = RefineReport {
         multi_scan: params.multi_scan,
         pose_edges: kept.len(),
-        replaced_matches: edges.iter().filter(|e| within(e)).count(),
+        replaced_matches: edges
+            .iter()
+            .filter(|e| replaced(e) && e.source == EdgeSource::ScanMatch)
+            .count(),
+        revisit_pairs: pairs.revisits.len(),
+        replaced_closures: edges
+            .iter()
+            .filter(|e| revisit(e) && e.source == EdgeSource::LoopClosure)
+            .count(),
         ..Default::default()
     };
     let measured: Vec<Vec<f64>> = scans
@@ -382,7 +424,9 @@ fn setup<'e>(
     let kernel: Option<Arc<dyn RobustKernel>> =
         (params.readings.kernel > 0.0).then(|| Arc::new(Dcs(params.readings.kernel)) as _);
     Ok(Setup {
+        surfaces,
         kept,
+        pairs: pairs.ordered,
         measured,
         values,
         kernel,
@@ -412,12 +456,9 @@ pub fn refinement_problem(
     params: &RefineParams,
 ) -> Result<RefinementProblem, RefineError> {
     let s = setup(scans, laser, poses, edges, params)?;
-    let surfaces: Vec<ScanSurfaces> = scans
-        .par_iter()
-        .map(|sc| params.readings.surfaces(sc, laser))
-        .collect::<Result<_, _>>()?;
     let round = build_round(
-        &surfaces,
+        &s.surfaces,
+        &s.pairs,
         &s.measured,
         &s.measured,
         &s.values,

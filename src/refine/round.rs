@@ -52,6 +52,7 @@ pub(super) enum Stage {
 #[allow(clippy::too_many_arguments)]
 pub(super) fn build_round(
     surfaces: &[ScanSurfaces],
+    pairs: &[(usize, usize)],
     ranges: &[Vec<f64>],
     measured: &[Vec<f64>],
     poses: &Values,
@@ -60,16 +61,8 @@ pub(super) fn build_round(
     params: &RefineParams,
     stage: Stage,
 ) -> Result<Round, RefineError> {
-    let n = surfaces.len();
     let pose = |k: usize| poses.get::<Pose2>(pose_key(k as u64)).copied();
-    // every ordered pair within the window, associated in parallel, collected in order
-    let pairs: Vec<(usize, usize)> = (0..n)
-        .flat_map(|a| {
-            let lo = a.saturating_sub(params.multi_scan - 1);
-            let hi = (a + params.multi_scan).min(n);
-            (lo..hi).filter(move |&b| b != a).map(move |b| (a, b))
-        })
-        .collect();
+    // every pair associated in parallel, collected in order
     let matches: Vec<_> = pairs
         .par_iter()
         .map(|&(a, b)| -> Result<_, FactorError> {

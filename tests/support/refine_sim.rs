@@ -8,7 +8,7 @@ use flatsam::keys::pose_key;
 use flatsam_factors::nalgebra::{Matrix3, Vector3};
 use flatsam_factors::testing::scan::{Room, Sensor};
 use flatsam_factors::testing::Rng;
-use flatsam_factors::{LaserScan, Pose2};
+use flatsam_factors::{LaserScan, Point2, Pose2};
 
 /// A simulated run.
 pub struct Sim {
@@ -110,4 +110,100 @@ pub fn range_rms(
         }
     }
     ((s / n as f64).sqrt(), n)
+}
+
+/// A hall 2 m wide from x = −2 m to 16 m with door niches (0.6 m wide, 0.3 m deep) every 3 m on
+/// alternate sides, so a scan pins the position along it.
+pub fn hall() -> Room {
+    let p = Point2::new;
+    let mut walls = Vec::new();
+    let mut side = |y: f64, out: f64, niches: &[f64]| {
+        let mut x0 = -2.0;
+        for &x in niches {
+            walls.push((p(x0, y), p(x, y)));
+            walls.push((p(x, y), p(x, y + out)));
+            walls.push((p(x, y + out), p(x + 0.6, y + out)));
+            walls.push((p(x + 0.6, y + out), p(x + 0.6, y)));
+            x0 = x + 0.6;
+        }
+        walls.push((p(x0, y), p(16.0, y)));
+    };
+    side(1.0, 0.3, &[1.0, 4.0, 7.0, 10.0, 13.0]);
+    side(-1.0, -0.3, &[2.5, 5.5, 8.5, 11.5]);
+    walls.push((p(-2.0, -1.0), p(-2.0, 1.0)));
+    walls.push((p(16.0, -1.0), p(16.0, 1.0)));
+    Room { walls }
+}
+
+/// The hall driven twice from x = 0 to 9.5 m, keyframes 0.5 m apart, with a sensor that sees
+/// 6 m: keyframes `n..2n` revisit `0..n` (n = 20), each 3 cm and 2° off its first visit, and the
+/// end of one pass sees nothing of the start of the next. Odometry within each pass (2 cm, 0.5°);
+/// between the passes a link known only to 1 m and 30°. The second pass starts 10 cm and 1° off
+/// and drifts: its `j`-th keyframe is off by a further `j` × (5 mm, 2 mm, 0.1°).
+pub fn two_passes(seed: u64) -> Sim {
+    let n = 20;
+    let room = hall();
+    let sensor = Sensor {
+        max_range: 6.0,
+        ..Sensor::lms()
+    };
+    let mut rng = Rng::new(seed);
+    let offset = Pose2::new(0.03, 0.0, 2f64.to_radians());
+    let first: Vec<Pose2> = (0..n)
+        .map(|k| Pose2::new(0.5 * k as f64, 0.1 * (0.7 * k as f64).sin(), 0.0))
+        .collect();
+    let mut truth = first.clone();
+    truth.extend(first.iter().map(|p| p.compose(&offset)));
+    let scans: Vec<LaserScan> = truth
+        .iter()
+        .map(|p| room.scan(p, &sensor, &mut rng))
+        .collect();
+    let edge = |i: usize, j: usize, sig: Vector3<f64>, rng: &mut Rng| {
+        let noise = Vector3::new(
+            sig.x * rng.normal(),
+            sig.y * rng.normal(),
+            sig.z * rng.normal(),
+        );
+        PoseEdge {
+            i: pose_key(i as u64),
+            j: pose_key(j as u64),
+            measured: truth[i].between(&truth[j]).retract(&noise),
+            covariance: Matrix3::from_diagonal(&sig.component_mul(&sig)),
+            source: EdgeSource::Odometry,
+        }
+    };
+    let odo = Vector3::new(0.02, 0.02, 0.5f64.to_radians());
+    let mut edges = Vec::new();
+    for k in (1..2 * n).filter(|&k| k != n) {
+        edges.push(edge(k - 1, k, odo, &mut rng));
+    }
+    let link = Vector3::new(1.0, 1.0, 30f64.to_radians());
+    edges.push(edge(n - 1, n, link, &mut rng));
+    let mut start: Vec<Pose2> = first
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            if k == 0 {
+                *p
+            } else {
+                p.retract(&Vector3::new(
+                    0.01 * rng.normal(),
+                    0.01 * rng.normal(),
+                    0.003 * rng.normal(),
+                ))
+            }
+        })
+        .collect();
+    for j in 0..n {
+        let drift = Vector3::new(0.1, 0.0, 1f64.to_radians())
+            + Vector3::new(0.005, 0.002, 0.1f64.to_radians()) * j as f64;
+        start.push(truth[n + j].retract(&drift));
+    }
+    Sim {
+        truth,
+        start,
+        scans,
+        edges,
+        room,
+    }
 }

@@ -64,22 +64,28 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(RefineParams::default().iterations);
+    let revisits: usize = std::env::var("REFINE_REVISITS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(RefineParams::default().revisits);
     let runs = 12;
     let keyframes = 12;
     println!(
-        "{runs} simulated logs of {keyframes} keyframes each in the office room; multi-scan 5"
+        "{runs} simulated logs of {keyframes} keyframes each in the office room; multi-scan 5, {revisits} revisits"
     );
     println!("| sensor | model | range rms raw → refined (m) | position rms start → refined (m) | pose NEES (3 if honest) | s per log |");
     println!("|---|---|---|---|---:|---:|");
     let mut plain = RefineParams {
         covariances: true,
         iterations,
+        revisits,
         ..RefineParams::default()
     };
     plain.readings.noise.sigma_surface = 0.0;
     let default = RefineParams {
         covariances: true,
         iterations,
+        revisits,
         ..RefineParams::default()
     };
     for (sensor_name, sensor, model_name, params) in [

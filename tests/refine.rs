@@ -185,6 +185,7 @@ fn refined_poses_are_as_uncertain_as_their_covariance_says() {
     };
     params.readings.noise.sigma_surface = 0.0;
     let nees = mean_nees(16, 10, &params);
+    eprintln!("NEES {nees:.3}");
     // 144 poses: the mean of χ²₃ draws has a standard deviation of 0.2
     assert!((2.4..=3.6).contains(&nees), "NEES {nees:.2}");
 }

@@ -1,13 +1,15 @@
 //! Refined readings: the keyframes' ranges and poses solved together (multi-scan alignment).
 //!
 //! After `slam`'s final solve, every keyframe's scan is aligned **jointly** with the scans of the
-//! `N − 1` keyframes before and after it (`--multi-scan N`): each valid reading that lands on a
-//! surface of a scan in its window becomes a range variable with its sensor prior and a surface
-//! factor per such scan ([`flatsam_factors::readings`]); the poses keep the edges that do not come
-//! from those scans (odometry, loop closures, matches across `N` keyframes or more). The pairwise
-//! scan matches inside the windows leave the graph: the surface factors are the same
-//! information, reading by reading. One sparse problem holds every window, so a reading seen from
-//! five keyframes is tied to all five at once, not to pairs.
+//! `N − 1` keyframes before and after it (`--multi-scan N`) and with its revisits, the keyframes of
+//! other passes whose scans overlap its own most ([`pairs`]): each valid reading that lands on a
+//! surface of one of those scans becomes a range variable with its sensor prior and a surface
+//! factor per such scan ([`flatsam_factors::readings`]); the poses keep the edges that do not join
+//! two aligned scans (odometry, the other loop closures, matches across `N` keyframes or more).
+//! The pairwise scan matches and closures between aligned scans leave the graph: the surface
+//! factors are the same information, reading by reading. One sparse problem holds every window,
+//! so a reading seen from five keyframes is tied to all five at once, not to pairs, and two passes
+//! through one corridor see one wall.
 //!
 //! Each scan's lines are fitted once, to its measured readings. Each round associates the
 //! readings at the current poses and ranges and solves by Levenberg-Marquardt with the range

@@ -2,7 +2,7 @@
 //!
 //! After `slam`'s final solve, every keyframe's scan is aligned **jointly** with the scans of the
 //! `N − 1` keyframes before and after it (`--multi-scan N`) and with its revisits, the keyframes of
-//! other passes whose scans overlap its own most ([`pairs`]): each valid reading that lands on a
+//! other passes whose scans overlap its own most ([`mod@pairs`]): each valid reading that lands on a
 //! surface of one of those scans becomes a range variable with its sensor prior and a surface
 //! factor per such scan ([`flatsam_factors::readings`]); the poses keep the edges that do not join
 //! two aligned scans (odometry, the other loop closures, matches across `N` keyframes or more).

@@ -227,6 +227,28 @@ pub struct ClosureScores {
     pub revisits_closed: usize,
     /// `revisits_closed / revisits`.
     pub recall: f64,
+    /// The judged closures outside the tolerances, in the order given.
+    pub wrong: Vec<WrongClosure>,
+    /// ... of which within the translation tolerance, outside only in rotation.
+    pub wrong_in_rotation_only: usize,
+    /// Mean signed rotation error of the judged closures (degrees): a bias of the measurements
+    /// or of the reference between the places it joins.
+    pub mean_rotation_error_deg: f64,
+    /// Mean absolute rotation error of the judged closures (degrees).
+    pub mean_abs_rotation_error_deg: f64,
+}
+
+/// A judged closure outside the tolerances.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct WrongClosure {
+    /// The earlier keyframe's stamp.
+    pub reference_stamp: f64,
+    /// The current keyframe's stamp.
+    pub current_stamp: f64,
+    /// Its translation error against the reference (metres).
+    pub translation: f64,
+    /// Its rotation error (degrees, signed).
+    pub rotation_deg: f64,
 }
 
 /// Score `closures` of the keyframes stamped `stamps` with the estimate `estimate`: a closure is
@@ -251,13 +273,26 @@ pub fn closure_scores(
         };
         out.judged += 1;
         let e = ra.between(&rb).inverse().compose(&c.measured);
-        if e.t.norm() <= tolerance.0
-            && flatsam_factors::wrap_angle(e.theta()).abs().to_degrees() <= tolerance.1
-        {
+        let rotation = flatsam_factors::wrap_angle(e.theta()).to_degrees();
+        out.mean_rotation_error_deg += rotation;
+        out.mean_abs_rotation_error_deg += rotation.abs();
+        let translation_ok = e.t.norm() <= tolerance.0;
+        if translation_ok && rotation.abs() <= tolerance.1 {
             out.correct += 1;
+        } else {
+            out.wrong_in_rotation_only += translation_ok as usize;
+            out.wrong.push(WrongClosure {
+                reference_stamp: c.reference_stamp,
+                current_stamp: c.current_stamp,
+                translation: e.t.norm(),
+                rotation_deg: rotation,
+            });
         }
     }
-    out.precision = out.correct as f64 / out.judged.max(1) as f64;
+    let judged = out.judged.max(1) as f64;
+    out.precision = out.correct as f64 / judged;
+    out.mean_rotation_error_deg /= judged;
+    out.mean_abs_rotation_error_deg /= judged;
     let refs: Vec<Option<Pose2>> = stamps
         .iter()
         .map(|&t| reference.pose_at(estimate, t, max_gap))

@@ -261,3 +261,62 @@ fn eval_cli_text_and_g2o_trajectories() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("rel.relations:1: expected 8 fields"));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
+    use flatsam::reference::{closure_scores, ClosureCheck, Reference};
+    let stamps: Vec<f64> = (0..100).map(|k| k as f64).collect();
+    let reference = Reference {
+        samples: stamps
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (k, t, circle(t)))
+            .collect(),
+        unlinked: 0,
+    };
+    let estimate = sampled(&stamps, circle);
+    let truth = |a: f64, b: f64| circle(a).between(&circle(b));
+    let off =
+        |p: Pose2, dx: f64, dth_deg: f64| p.compose(&Pose2::new(dx, 0.0, dth_deg.to_radians()));
+    let check = |a: f64, b: f64, measured: Pose2| ClosureCheck {
+        reference_stamp: a,
+        current_stamp: b,
+        measured,
+        in_graph: true,
+    };
+    let closures = [
+        check(3.0, 50.0, truth(3.0, 50.0)),
+        check(10.0, 60.0, off(truth(10.0, 60.0), 0.05, -1.5)),
+        check(20.0, 70.0, off(truth(20.0, 70.0), 0.3, 0.0)),
+        check(30.0, 80.0, off(truth(30.0, 80.0), 0.1, 0.6)),
+    ];
+    let s = closure_scores(
+        &reference,
+        &estimate,
+        &stamps,
+        &closures,
+        (0.2, 1.0),
+        30.0,
+        1.0,
+    );
+    assert_eq!((s.judged, s.correct), (4, 2));
+    assert!((s.precision - 0.5).abs() < 1e-12);
+    assert_eq!(s.wrong.len(), 2);
+    assert_eq!(s.wrong_in_rotation_only, 1);
+    assert_eq!(
+        (s.wrong[0].reference_stamp, s.wrong[1].current_stamp),
+        (10.0, 70.0)
+    );
+    assert!(
+        (s.wrong[0].rotation_deg + 1.5).abs() < 1e-9,
+        "{:?}",
+        s.wrong[0]
+    );
+    assert!(
+        (s.wrong[1].translation - 0.3).abs() < 1e-9,
+        "{:?}",
+        s.wrong[1]
+    );
+    assert!((s.mean_rotation_error_deg - (-1.5 + 0.6) / 4.0).abs() < 1e-9);
+    assert!((s.mean_abs_rotation_error_deg - (1.5 + 0.6) / 4.0).abs() < 1e-9);
+}

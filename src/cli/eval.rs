@@ -307,6 +307,10 @@ fn print_text(r: &Report) {
                 "closures     precision {:.1}% ({} of {} within 0.2 m and 1°), recall {:.1}% ({} of {} revisiting keyframes closed)",
                 100.0 * c.precision, c.correct, c.judged, 100.0 * c.recall, c.revisits_closed, c.revisits
             );
+            println!(
+                "             rotation error mean {:+.3} deg, mean absolute {:.3} deg; {} outside, {} in rotation alone",
+                c.mean_rotation_error_deg, c.mean_abs_rotation_error_deg, c.wrong.len(), c.wrong_in_rotation_only
+            );
         }
     }
 }

@@ -22,6 +22,7 @@
 //! 4. **Outputs** ([`Slam`]): the keyframe graph with its stamps, the closures, an occupancy grid
 //!    ([`crate::map`]) and a report ([`SlamReport`]).
 
+mod backend;
 pub mod chain;
 pub mod lines;
 pub mod loops;
@@ -29,20 +30,17 @@ mod prune;
 mod records;
 
 use crate::io::LaserLog;
-use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
+use crate::keyframes::{EdgeSource, KeyframeGraph};
 use crate::keys::pose_key;
 use crate::map::{MapParams, OccupancyGrid};
 use crate::robust::Robustness;
 use crate::scan_odometry::{
     scan_odometry_with, CountedMatcher, ScanOdometry, ScanOdometryError, ScanOdometryParams,
 };
-use chain::Chain;
-use flatsam_factors::loop_closure::{LoopClosure, LoopClosureError, Vocabulary};
+use backend::Backend;
+use flatsam_factors::loop_closure::{LoopClosureError, Vocabulary};
 use flatsam_factors::{Dcs, FactorError, Pose2, RobustKernel};
-use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
-use flatsam_solvers::{
-    GlobalSolution, Lag, SolveReport, SolverError, Window, WindowError, WindowParams,
-};
+use flatsam_solvers::{SolveReport, SolverError, WindowError};
 use loops::{LoopCounts, LoopDetector, LoopParams};
 pub use prune::Pruned;
 use std::sync::Arc;
@@ -323,8 +321,6 @@ fn kernel(phi: f64) -> Option<Arc<dyn RobustKernel>> {
     (phi > 0.0).then(|| Arc::new(Dcs(phi)) as Arc<dyn RobustKernel>)
 }
 
-type Job = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
-
 /// Run the pipeline on `log`; `vocabulary` enables candidates from appearance.
 pub fn run(
     log: &LaserLog,
@@ -368,120 +364,21 @@ pub fn run(
     };
     seconds.lines = t.elapsed().as_secs_f64();
 
-    let mut wp = WindowParams::with_lag(Lag::Poses(params.window.max(2)));
-    wp.common.max_iterations = params.window_iterations;
-    wp.common.fixed.insert(pose_key(0));
-    let mut w = Window::new(wp)?;
-    let mut graph = KeyframeGraph::default();
-    let mut projection = ProjectionGraph::new();
-    let mut chain = Chain::new();
-    let extra_into: Vec<Vec<usize>> = {
-        let mut v = vec![Vec::new(); n];
-        for (e, m) in front.extra.iter().enumerate() {
-            v[m.to].push(e);
-        }
-        v
-    };
-    let scan_kernel = kernel(params.scan_match_kernel);
-    let closure_kernel = kernel(params.closure_kernel);
-    let mut running: Option<(usize, Job)> = None;
-    let mut since_global = 0usize;
-    let mut global_solves = 0usize;
-    for (k, (kf, extra)) in front.keyframes.iter().zip(&extra_into).enumerate() {
+    let mut back = Backend::new(params, &front)?;
+    for k in 0..n {
         let t = Instant::now();
-        let mut edges: Vec<PoseEdge> = Vec::new();
-        let guess = if k == 0 {
-            kf.pose
-        } else {
-            let link = &front.links[k - 1];
-            let (step, step_cov) = match &link.scan_match {
-                Ok((z, c, _)) => (*z, *c),
-                Err(_) => (link.odometry.delta, link.odometry.covariance),
-            };
-            chain.push(&step, &step_cov);
-            let edge = |measured, covariance, source| PoseEdge {
-                i: pose_key(k as u64 - 1),
-                j: pose_key(k as u64),
-                measured,
-                covariance,
-                source,
-            };
-            edges.push(edge(
-                link.odometry.delta,
-                link.odometry.covariance,
-                EdgeSource::Odometry,
-            ));
-            if let Ok((z, c, _)) = &link.scan_match {
-                edges.push(edge(*z, *c, EdgeSource::ScanMatch));
-            }
-            for &e in extra {
-                let m = &front.extra[e];
-                edges.push(PoseEdge {
-                    i: pose_key(m.from as u64),
-                    j: pose_key(k as u64),
-                    measured: m.measured,
-                    covariance: m.covariance,
-                    source: EdgeSource::ScanMatch,
-                });
-            }
-            w.value::<Pose2>(pose_key(k as u64 - 1))?.compose(&step)
-        };
-        w.add_pose(pose_key(k as u64), guess, Some(kf.stamp))?;
-        graph.add_pose(pose_key(k as u64), guess, kf.stamp);
-        for e in edges {
-            add_edge(&mut w, &mut graph, &mut projection, e, &scan_kernel)?;
-        }
-        w.update()?;
+        back.add_keyframe(&front, k)?;
         seconds.window += t.elapsed().as_secs_f64();
         if let Some(m) = &mut line_mapper {
             let t = Instant::now();
-            m.keyframe(k, &mut w, &mut graph, &scan_kernel)?;
+            m.keyframe(k, &mut back.w, &mut back.graph, &back.scan_kernel)?;
             seconds.lines += t.elapsed().as_secs_f64();
         }
-
-        // loop closures
         let t = Instant::now();
-        let estimate = |i: usize| {
-            w.value::<Pose2>(pose_key(i as u64))
-                .copied()
-                .unwrap_or_default()
-        };
-        let found = detector.query(k, &estimate, &projection);
-        let accepted = detector.judge(found, &chain);
-        for c in &accepted {
-            add_edge(
-                &mut w,
-                &mut graph,
-                &mut projection,
-                closure_edge(c),
-                &scan_kernel,
-            )?;
-        }
-        if !accepted.is_empty() {
-            w.update()?;
-        }
-        detector.add_keyframe(k);
+        back.close_loops(&mut detector, k)?;
         seconds.loop_closure += t.elapsed().as_secs_f64();
-
-        // global solves: started and applied at keyframes, never by the clock
-        since_global += 1;
         let t = Instant::now();
-        if let Some((due, _)) = &running {
-            if k >= *due {
-                let (_, job) = running.take().expect("checked above");
-                apply(&mut w, job)?;
-                global_solves += 1;
-            }
-        }
-        if running.is_none() && w.pending_late_factors() > 0 && since_global >= params.global_every
-        {
-            let job = w.global_job();
-            running = Some((
-                k + params.global_delay,
-                std::thread::spawn(move || job.solve()),
-            ));
-            since_global = 0;
-        }
+        back.global_solves_at(k, params)?;
         seconds.global_wait += t.elapsed().as_secs_f64();
         progress(Progress::Keyframe {
             done: k + 1,
@@ -489,10 +386,14 @@ pub fn run(
             closures: detector.closures.iter().filter(|c| c.added).count(),
         });
     }
-    if let Some((_, job)) = running.take() {
-        apply(&mut w, job)?;
-        global_solves += 1;
-    }
+    back.finish_global()?;
+    let Backend {
+        w,
+        mut graph,
+        scan_kernel,
+        global_solves,
+        ..
+    } = back;
     progress(Progress::Finishing);
 
     // the final solve over every factor, from the online estimate
@@ -502,6 +403,7 @@ pub fn run(
     if let Some(m) = &line_mapper {
         m.apply_merges(&mut graph);
     }
+    let closure_kernel = kernel(params.closure_kernel);
     let kernels = prune::Kernels {
         scan_match: scan_kernel.clone(),
         loop_closure: closure_kernel.clone(),
@@ -604,47 +506,4 @@ pub fn run(
         refined_scans,
         report,
     })
-}
-
-/// A closure as a graph edge.
-fn closure_edge(c: &LoopClosure) -> PoseEdge {
-    PoseEdge {
-        i: pose_key(c.reference as u64),
-        j: pose_key(c.current as u64),
-        measured: c.measured,
-        covariance: c.covariance,
-        source: EdgeSource::LoopClosure,
-    }
-}
-
-/// Put `e` into the window (a scan match robust), the graph and the projection graph.
-fn add_edge(
-    w: &mut Window,
-    graph: &mut KeyframeGraph,
-    projection: &mut ProjectionGraph,
-    e: PoseEdge,
-    scan_kernel: &Option<Arc<dyn RobustKernel>>,
-) -> Result<(), SlamError> {
-    let Some(_) = e.information() else {
-        return Ok(());
-    };
-    let robust = match e.source {
-        EdgeSource::ScanMatch => scan_kernel.as_ref(),
-        EdgeSource::Odometry | EdgeSource::LoopClosure => None,
-    };
-    w.add_factor(e.factor(robust)?)?;
-    projection.add(ProjectionEdge {
-        from: e.i.index() as usize,
-        to: e.j.index() as usize,
-        measured: e.measured,
-        covariance: e.covariance,
-    });
-    graph.edges.push(e);
-    Ok(())
-}
-
-fn apply(w: &mut Window, job: Job) -> Result<(), SlamError> {
-    let solution = job.join().map_err(|_| SlamError::GlobalThread)??;
-    w.apply_global(solution)?;
-    Ok(())
 }

@@ -1,0 +1,196 @@
+//! `slam`'s back end, keyframe by keyframe: the window with its global graph, the loop closures,
+//! and the global solves in the background.
+
+use super::chain::Chain;
+use super::loops::LoopDetector;
+use super::{kernel, SlamError, SlamParams};
+use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
+use crate::keys::pose_key;
+use crate::scan_odometry::ScanOdometry;
+use flatsam_factors::loop_closure::LoopClosure;
+use flatsam_factors::{Pose2, RobustKernel};
+use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
+use flatsam_solvers::{GlobalSolution, Lag, SolverError, Window, WindowParams};
+use std::sync::Arc;
+
+type Job = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
+
+/// The back end's state between keyframes.
+pub(super) struct Backend {
+    /// The fixed-lag window and its global graph.
+    pub w: Window,
+    /// Every keyframe and edge, for the final solve.
+    pub graph: KeyframeGraph,
+    /// The graph the closures' candidates are predicted on.
+    projection: ProjectionGraph,
+    /// The chain of sequential steps, for the closures' consistency.
+    chain: Chain,
+    /// For each keyframe, the front end's matches into it from earlier keyframes.
+    extra_into: Vec<Vec<usize>>,
+    /// The kernel on scan-match edges.
+    pub scan_kernel: Option<Arc<dyn RobustKernel>>,
+    /// The global solve running, and the keyframe at which it is applied.
+    running: Option<(usize, Job)>,
+    since_global: usize,
+    /// Global solves applied.
+    pub global_solves: usize,
+}
+
+impl Backend {
+    pub fn new(params: &SlamParams, front: &ScanOdometry) -> Result<Self, SlamError> {
+        let mut wp = WindowParams::with_lag(Lag::Poses(params.window.max(2)));
+        wp.common.max_iterations = params.window_iterations;
+        wp.common.fixed.insert(pose_key(0));
+        let mut extra_into = vec![Vec::new(); front.keyframes.len()];
+        for (e, m) in front.extra.iter().enumerate() {
+            extra_into[m.to].push(e);
+        }
+        Ok(Backend {
+            w: Window::new(wp)?,
+            graph: KeyframeGraph::default(),
+            projection: ProjectionGraph::new(),
+            chain: Chain::new(),
+            extra_into,
+            scan_kernel: kernel(params.scan_match_kernel),
+            running: None,
+            since_global: 0,
+            global_solves: 0,
+        })
+    }
+
+    /// Keyframe `k` into the window at its guess (the previous estimate and the step from it),
+    /// with its odometry and scan-match edges; then a window update.
+    pub fn add_keyframe(&mut self, front: &ScanOdometry, k: usize) -> Result<(), SlamError> {
+        let kf = &front.keyframes[k];
+        let mut edges: Vec<PoseEdge> = Vec::new();
+        let guess = if k == 0 {
+            kf.pose
+        } else {
+            let link = &front.links[k - 1];
+            let (step, step_cov) = match &link.scan_match {
+                Ok((z, c, _)) => (*z, *c),
+                Err(_) => (link.odometry.delta, link.odometry.covariance),
+            };
+            self.chain.push(&step, &step_cov);
+            let edge = |i: usize, measured, covariance, source| PoseEdge {
+                i: pose_key(i as u64),
+                j: pose_key(k as u64),
+                measured,
+                covariance,
+                source,
+            };
+            let o = &link.odometry;
+            edges.push(edge(k - 1, o.delta, o.covariance, EdgeSource::Odometry));
+            if let Ok((z, c, _)) = &link.scan_match {
+                edges.push(edge(k - 1, *z, *c, EdgeSource::ScanMatch));
+            }
+            for &e in &self.extra_into[k] {
+                let m = &front.extra[e];
+                edges.push(edge(
+                    m.from,
+                    m.measured,
+                    m.covariance,
+                    EdgeSource::ScanMatch,
+                ));
+            }
+            self.w
+                .value::<Pose2>(pose_key(k as u64 - 1))?
+                .compose(&step)
+        };
+        self.w.add_pose(pose_key(k as u64), guess, Some(kf.stamp))?;
+        self.graph.add_pose(pose_key(k as u64), guess, kf.stamp);
+        for e in edges {
+            self.add_edge(e)?;
+        }
+        self.w.update()?;
+        Ok(())
+    }
+
+    /// Keyframe `k`'s loop-closure query; the accepted closures into the window.
+    pub fn close_loops(&mut self, detector: &mut LoopDetector, k: usize) -> Result<(), SlamError> {
+        let w = &self.w;
+        let estimate = |i: usize| {
+            w.value::<Pose2>(pose_key(i as u64))
+                .copied()
+                .unwrap_or_default()
+        };
+        let found = detector.query(k, &estimate, &self.projection);
+        let accepted = detector.judge(found, &self.chain);
+        for c in &accepted {
+            self.add_edge(closure_edge(c))?;
+        }
+        if !accepted.is_empty() {
+            self.w.update()?;
+        }
+        detector.add_keyframe(k);
+        Ok(())
+    }
+
+    /// At keyframe `k`: apply the global solve that is due, start one when closures are pending
+    /// (started and applied at keyframes, never by the clock, so runs are reproducible).
+    pub fn global_solves_at(&mut self, k: usize, params: &SlamParams) -> Result<(), SlamError> {
+        self.since_global += 1;
+        if self.running.as_ref().is_some_and(|(due, _)| k >= *due) {
+            let (_, job) = self.running.take().expect("checked above");
+            self.apply(job)?;
+        }
+        if self.running.is_none()
+            && self.w.pending_late_factors() > 0
+            && self.since_global >= params.global_every
+        {
+            let job = self.w.global_job();
+            self.running = Some((
+                k + params.global_delay,
+                std::thread::spawn(move || job.solve()),
+            ));
+            self.since_global = 0;
+        }
+        Ok(())
+    }
+
+    /// Wait for the global solve still running, and apply it.
+    pub fn finish_global(&mut self) -> Result<(), SlamError> {
+        if let Some((_, job)) = self.running.take() {
+            self.apply(job)?;
+        }
+        Ok(())
+    }
+
+    fn apply(&mut self, job: Job) -> Result<(), SlamError> {
+        let solution = job.join().map_err(|_| SlamError::GlobalThread)??;
+        self.w.apply_global(solution)?;
+        self.global_solves += 1;
+        Ok(())
+    }
+
+    /// Put `e` into the window (a scan match robust), the graph and the projection graph.
+    fn add_edge(&mut self, e: PoseEdge) -> Result<(), SlamError> {
+        let Some(_) = e.information() else {
+            return Ok(());
+        };
+        let robust = match e.source {
+            EdgeSource::ScanMatch => self.scan_kernel.as_ref(),
+            EdgeSource::Odometry | EdgeSource::LoopClosure => None,
+        };
+        self.w.add_factor(e.factor(robust)?)?;
+        self.projection.add(ProjectionEdge {
+            from: e.i.index() as usize,
+            to: e.j.index() as usize,
+            measured: e.measured,
+            covariance: e.covariance,
+        });
+        self.graph.edges.push(e);
+        Ok(())
+    }
+}
+
+/// A closure as a graph edge.
+fn closure_edge(c: &LoopClosure) -> PoseEdge {
+    PoseEdge {
+        i: pose_key(c.reference as u64),
+        j: pose_key(c.current as u64),
+        measured: c.measured,
+        covariance: c.covariance,
+        source: EdgeSource::LoopClosure,
+    }
+}

@@ -2,8 +2,9 @@
 //! and the global solves in the background.
 
 use super::chain::Chain;
+use super::lines::LineMapper;
 use super::loops::LoopDetector;
-use super::{kernel, SlamError, SlamParams};
+use super::{kernel, Progress, SlamError, SlamParams, StageSeconds};
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::scan_odometry::ScanOdometry;
@@ -12,6 +13,7 @@ use flatsam_factors::{Pose2, RobustKernel};
 use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
 use flatsam_solvers::{GlobalSolution, Lag, SolverError, Window, WindowParams};
 use std::sync::Arc;
+use std::time::Instant;
 
 type Job = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
 
@@ -58,9 +60,45 @@ impl Backend {
         })
     }
 
+    /// Every keyframe of `front` in order: into the window, the lines, the loop closures, the
+    /// global solves.
+    pub fn run(
+        &mut self,
+        front: &ScanOdometry,
+        params: &SlamParams,
+        detector: &mut LoopDetector,
+        line_mapper: &mut Option<LineMapper>,
+        seconds: &mut StageSeconds,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<(), SlamError> {
+        let n = front.keyframes.len();
+        for k in 0..n {
+            let t = Instant::now();
+            self.add_keyframe(front, k)?;
+            seconds.window += t.elapsed().as_secs_f64();
+            if let Some(m) = line_mapper {
+                let t = Instant::now();
+                m.keyframe(k, &mut self.w, &mut self.graph, &self.scan_kernel)?;
+                seconds.lines += t.elapsed().as_secs_f64();
+            }
+            let t = Instant::now();
+            self.close_loops(detector, k)?;
+            seconds.loop_closure += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            self.global_solves_at(k, params)?;
+            seconds.global_wait += t.elapsed().as_secs_f64();
+            progress(Progress::Keyframe {
+                done: k + 1,
+                total: n,
+                closures: detector.closures.iter().filter(|c| c.added).count(),
+            });
+        }
+        self.finish_global()
+    }
+
     /// Keyframe `k` into the window at its guess (the previous estimate and the step from it),
     /// with its odometry and scan-match edges; then a window update.
-    pub fn add_keyframe(&mut self, front: &ScanOdometry, k: usize) -> Result<(), SlamError> {
+    fn add_keyframe(&mut self, front: &ScanOdometry, k: usize) -> Result<(), SlamError> {
         let kf = &front.keyframes[k];
         let mut edges: Vec<PoseEdge> = Vec::new();
         let guess = if k == 0 {
@@ -107,7 +145,7 @@ impl Backend {
     }
 
     /// Keyframe `k`'s loop-closure query; the accepted closures into the window.
-    pub fn close_loops(&mut self, detector: &mut LoopDetector, k: usize) -> Result<(), SlamError> {
+    fn close_loops(&mut self, detector: &mut LoopDetector, k: usize) -> Result<(), SlamError> {
         let w = &self.w;
         let estimate = |i: usize| {
             w.value::<Pose2>(pose_key(i as u64))
@@ -128,7 +166,7 @@ impl Backend {
 
     /// At keyframe `k`: apply the global solve that is due, start one when closures are pending
     /// (started and applied at keyframes, never by the clock, so runs are reproducible).
-    pub fn global_solves_at(&mut self, k: usize, params: &SlamParams) -> Result<(), SlamError> {
+    fn global_solves_at(&mut self, k: usize, params: &SlamParams) -> Result<(), SlamError> {
         self.since_global += 1;
         if self.running.as_ref().is_some_and(|(due, _)| k >= *due) {
             let (_, job) = self.running.take().expect("checked above");
@@ -149,7 +187,7 @@ impl Backend {
     }
 
     /// Wait for the global solve still running, and apply it.
-    pub fn finish_global(&mut self) -> Result<(), SlamError> {
+    fn finish_global(&mut self) -> Result<(), SlamError> {
         if let Some((_, job)) = self.running.take() {
             self.apply(job)?;
         }

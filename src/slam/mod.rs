@@ -28,9 +28,10 @@ pub mod lines;
 pub mod loops;
 mod prune;
 mod records;
+mod report;
 
 use crate::io::LaserLog;
-use crate::keyframes::{EdgeSource, KeyframeGraph};
+use crate::keyframes::KeyframeGraph;
 use crate::keys::pose_key;
 use crate::map::{MapParams, OccupancyGrid};
 use crate::robust::Robustness;
@@ -41,8 +42,10 @@ use backend::Backend;
 use flatsam_factors::loop_closure::{LoopClosureError, Vocabulary};
 use flatsam_factors::{Dcs, FactorError, Pose2, RobustKernel};
 use flatsam_solvers::{SolveReport, SolverError, WindowError};
-use loops::{LoopCounts, LoopDetector, LoopParams};
+use loops::{LoopDetector, LoopParams};
 pub use prune::Pruned;
+use report::Parts;
+pub use report::{Chi2Stats, SlamReport, StageSeconds};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -170,110 +173,6 @@ pub enum SlamError {
     Refine(#[from] crate::refine::RefineError),
 }
 
-/// Seconds per stage.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct StageSeconds {
-    /// Front end: keyframes, preparing scans, sequential matching.
-    pub front_end: f64,
-    /// Interest points and words of the keyframes' scans.
-    pub describe: f64,
-    /// Window updates.
-    pub window: f64,
-    /// Loop-closure queries: candidates and verification.
-    pub loop_closure: f64,
-    /// Waiting for background global solves.
-    pub global_wait: f64,
-    /// The final solve.
-    pub final_solve: f64,
-    /// The occupancy grid.
-    pub map: f64,
-    /// Extracting line segments and mapping them (0 without line landmarks).
-    pub lines: f64,
-    /// Placing every scan by a match against its keyframe.
-    pub trajectory: f64,
-    /// Refining the readings and poses (0 without it).
-    pub refine: f64,
-    /// All of it.
-    pub total: f64,
-}
-
-/// χ² of a class of edges after the final solve.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct Chi2Stats {
-    /// Edges in the class.
-    pub edges: usize,
-    /// Mean `rᵀ Σ⁻¹ r` (its dimension, 3, for consistent covariances before the solve; less
-    /// after it, by each edge's share of the fitted parameters).
-    pub mean: f64,
-    /// Median.
-    pub median: f64,
-    /// Edges above χ²₃(0.999) = 16.27.
-    pub above_999: usize,
-}
-
-impl Chi2Stats {
-    fn of(mut v: Vec<f64>) -> Self {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        Chi2Stats {
-            edges: n,
-            mean: if n > 0 {
-                v.iter().sum::<f64>() / n as f64
-            } else {
-                0.0
-            },
-            median: v.get(n / 2).copied().unwrap_or(0.0),
-            above_999: v.iter().filter(|&&x| x > 16.27).count(),
-        }
-    }
-}
-
-/// The account of a run.
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct SlamReport {
-    /// Scans in the log.
-    pub scans: usize,
-    /// Seconds of data.
-    pub duration_seconds: f64,
-    /// Keyframes.
-    pub keyframes: usize,
-    /// Sequential matches used, and dropped.
-    pub matches_used: usize,
-    /// Sequential matches that failed or disagreed with the odometry.
-    pub matches_dropped: usize,
-    /// The odometry covariance's scales, estimated from the log.
-    pub odometry_calibration: crate::scan_odometry::OdometryCalibration,
-    /// The offset (seconds) at which the odometry stream was read against the scans' stamps
-    /// ([`crate::scan_odometry::ScanOdometry::odometry_time_offset`]).
-    pub odometry_time_offset: f64,
-    /// Loop closures by source and what became of them.
-    pub loops: LoopCounts,
-    /// Closures in the final graph.
-    pub closures: usize,
-    /// Edges the final solve dropped.
-    pub pruned: Pruned,
-    /// Global solves during the run.
-    pub global_solves: usize,
-    /// The final solve.
-    pub final_error: f64,
-    /// Its iterations.
-    pub final_iterations: usize,
-    /// χ² per odometry edge after the final solve.
-    pub chi2_odometry: Chi2Stats,
-    /// χ² per scan-match edge after the final solve.
-    pub chi2_scan_match: Chi2Stats,
-    /// χ² per loop-closure edge after the final solve.
-    pub chi2_loop_closure: Chi2Stats,
-    /// Line landmarks (absent without them).
-    pub lines: Option<lines::LineReport>,
-    /// The refinement of readings and poses (absent without it).
-    pub refine: Option<crate::refine::RefinementReport>,
-    /// Time per stage.
-    pub seconds: StageSeconds,
-    /// Seconds of data per second of processing (absent for logs without time).
-    pub real_time_factor: Option<f64>,
-}
-
 /// The result of a run.
 pub struct Slam {
     /// Keyframes with their final poses, stamps and every edge.
@@ -337,6 +236,91 @@ pub fn run(
     seconds.front_end = t_start.elapsed().as_secs_f64();
     let n = front.keyframes.len();
     progress(Progress::FrontEnd(n));
+    let (mut detector, mut line_mapper) = prepare(log, params, &front, vocabulary, &mut seconds)?;
+
+    let mut back = Backend::new(params, &front)?;
+    back.run(
+        &front,
+        params,
+        &mut detector,
+        &mut line_mapper,
+        &mut seconds,
+        progress,
+    )?;
+    let Backend {
+        w,
+        mut graph,
+        scan_kernel,
+        global_solves,
+        ..
+    } = back;
+    progress(Progress::Finishing);
+
+    // the final solve over every factor, from the online estimate
+    let t = Instant::now();
+    graph.set_values(&w.estimate());
+    let (values, final_solve, pruned) =
+        final_solve(&mut graph, &line_mapper, &mut detector, scan_kernel, params)?;
+    seconds.final_solve = t.elapsed().as_secs_f64();
+
+    let (values, refined_scans, refine_report) = match &params.refine {
+        Some(p) => {
+            let t = Instant::now();
+            let r = crate::refine::refine_slam(log, &front, &mut graph, values, &params.map, p)?;
+            seconds.refine = t.elapsed().as_secs_f64();
+            (r.0, Some(r.1), Some(r.2))
+        }
+        None => (values, None, None),
+    };
+    let t = Instant::now();
+    let map = draw_map(log, &front, &values, refined_scans.as_deref(), &params.map);
+    seconds.map = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let trajectory = front.dense_trajectory(log, &params.front, matcher.as_ref(), |k| {
+        graph
+            .values()
+            .get::<Pose2>(pose_key(k as u64))
+            .copied()
+            .unwrap_or(front.keyframes[k].pose)
+    });
+    seconds.trajectory = t.elapsed().as_secs_f64();
+    seconds.total = t_start.elapsed().as_secs_f64();
+
+    let report = SlamReport::of(Parts {
+        log,
+        front: &front,
+        detector: &detector,
+        graph: &graph,
+        lines: line_mapper.as_ref(),
+        pruned,
+        global_solves,
+        final_solve: &final_solve,
+        refine: refine_report,
+        seconds,
+    });
+    let closures = std::mem::take(&mut detector.closures);
+    let rejections = std::mem::take(&mut detector.rejections);
+    Ok(Slam {
+        graph,
+        front,
+        closures,
+        rejections,
+        trajectory,
+        map,
+        final_solve,
+        refined_scans,
+        report,
+    })
+}
+
+/// The loop detector with every keyframe described, and the line mapper.
+fn prepare(
+    log: &LaserLog,
+    params: &SlamParams,
+    front: &ScanOdometry,
+    vocabulary: Option<Arc<Vocabulary>>,
+    seconds: &mut StageSeconds,
+) -> Result<(LoopDetector, Option<lines::LineMapper>), SlamError> {
     let offset = log.scans[front.keyframes[0].scan].laser_offset;
     let t = Instant::now();
     let mut detector = LoopDetector::try_new(
@@ -358,63 +342,38 @@ pub fn run(
     detector.describe(&scans);
     seconds.describe = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let mut line_mapper = match &params.lines {
-        Some(p) => Some(lines::LineMapper::try_new(p, log, &front)?),
+    let line_mapper = match &params.lines {
+        Some(p) => Some(lines::LineMapper::try_new(p, log, front)?),
         None => None,
     };
     seconds.lines = t.elapsed().as_secs_f64();
 
-    let mut back = Backend::new(params, &front)?;
-    for k in 0..n {
-        let t = Instant::now();
-        back.add_keyframe(&front, k)?;
-        seconds.window += t.elapsed().as_secs_f64();
-        if let Some(m) = &mut line_mapper {
-            let t = Instant::now();
-            m.keyframe(k, &mut back.w, &mut back.graph, &back.scan_kernel)?;
-            seconds.lines += t.elapsed().as_secs_f64();
-        }
-        let t = Instant::now();
-        back.close_loops(&mut detector, k)?;
-        seconds.loop_closure += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        back.global_solves_at(k, params)?;
-        seconds.global_wait += t.elapsed().as_secs_f64();
-        progress(Progress::Keyframe {
-            done: k + 1,
-            total: n,
-            closures: detector.closures.iter().filter(|c| c.added).count(),
-        });
-    }
-    back.finish_global()?;
-    let Backend {
-        w,
-        mut graph,
-        scan_kernel,
-        global_solves,
-        ..
-    } = back;
-    progress(Progress::Finishing);
+    Ok((detector, line_mapper))
+}
 
-    // the final solve over every factor, from the online estimate
-    let t = Instant::now();
-    let estimate = w.estimate();
-    graph.set_values(&estimate);
-    if let Some(m) = &line_mapper {
-        m.apply_merges(&mut graph);
+/// The final solve over the whole graph: the doubted edges judged first when asked
+/// ([`SlamParams::robust`]), then solved under the kernels and pruned; the closures marked.
+fn final_solve(
+    graph: &mut KeyframeGraph,
+    line_mapper: &Option<lines::LineMapper>,
+    detector: &mut LoopDetector,
+    scan_kernel: Option<Arc<dyn RobustKernel>>,
+    params: &SlamParams,
+) -> Result<(flatsam_factors::Values, SolveReport, Pruned), SlamError> {
+    if let Some(m) = line_mapper {
+        m.apply_merges(graph);
     }
-    let closure_kernel = kernel(params.closure_kernel);
     let kernels = prune::Kernels {
         scan_match: scan_kernel.clone(),
-        loop_closure: closure_kernel.clone(),
-        line: scan_kernel.clone(),
+        loop_closure: kernel(params.closure_kernel),
+        line: scan_kernel,
     };
     let judged = match &params.robust {
-        Some(r) => prune::drop_outliers(&mut graph, r, params.final_iterations)?,
+        Some(r) => prune::drop_outliers(graph, r, params.final_iterations)?,
         None => Pruned::default(),
     };
-    let (values, final_solve, mut pruned) = prune::solve_and_prune(
-        &mut graph,
+    let (values, report, mut pruned) = prune::solve_and_prune(
+        graph,
         &kernels,
         params.final_iterations,
         params.prune_weight,
@@ -424,24 +383,22 @@ pub fn run(
         let pair = (c.closure.reference, c.closure.current);
         c.pruned = c.added && pruned.closures.contains(&pair);
     }
-    seconds.final_solve = t.elapsed().as_secs_f64();
+    Ok((values, report, pruned))
+}
 
-    let (values, refined_scans, refine_report) = match &params.refine {
-        Some(p) => {
-            let t = Instant::now();
-            let r = crate::refine::refine_slam(log, &front, &mut graph, values, &params.map, p)?;
-            seconds.refine = t.elapsed().as_secs_f64();
-            (r.0, Some(r.1), Some(r.2))
-        }
-        None => (values, None, None),
-    };
-    let scan_of = |k: usize| match &refined_scans {
+/// The occupancy grid of the keyframes at `values`, from their refined scans when there are.
+fn draw_map(
+    log: &LaserLog,
+    front: &ScanOdometry,
+    values: &flatsam_factors::Values,
+    refined_scans: Option<&[flatsam_factors::LaserScan]>,
+    map: &MapParams,
+) -> OccupancyGrid {
+    let scan_of = |k: usize| match refined_scans {
         Some(r) => &r[k],
         None => &log.scans[front.keyframes[k].scan].scan,
     };
-
-    let t = Instant::now();
-    let map = OccupancyGrid::build(
+    OccupancyGrid::build(
         front.keyframes.iter().enumerate().map(|(k, kf)| {
             let x = values
                 .get::<Pose2>(pose_key(k as u64))
@@ -449,61 +406,6 @@ pub fn run(
                 .unwrap_or(kf.pose);
             (x.compose(&log.scans[kf.scan].laser_offset), scan_of(k))
         }),
-        &params.map,
-    );
-    seconds.map = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let trajectory = front.dense_trajectory(log, &params.front, matcher.as_ref(), |k| {
-        graph
-            .values()
-            .get::<Pose2>(pose_key(k as u64))
-            .copied()
-            .unwrap_or(front.keyframes[k].pose)
-    });
-    seconds.trajectory = t.elapsed().as_secs_f64();
-    seconds.total = t_start.elapsed().as_secs_f64();
-
-    let chi2 = graph.edge_chi2();
-    let of = |s: EdgeSource| Chi2Stats::of(chi2.iter().filter(|c| c.0 == s).map(|c| c.1).collect());
-    let duration = log.duration();
-    let report = SlamReport {
-        scans: log.scans.len(),
-        duration_seconds: duration,
-        keyframes: n,
-        matches_used: front.used_matches() + front.extra.len(),
-        matches_dropped: front.failed_matches() + front.rejected_matches() + front.extra_dropped,
-        odometry_calibration: front.odometry_calibration,
-        odometry_time_offset: front.odometry_time_offset,
-        loops: detector.counts.clone(),
-        closures: graph
-            .edges
-            .iter()
-            .filter(|e| e.source == EdgeSource::LoopClosure)
-            .count(),
-        pruned,
-        global_solves,
-        final_error: final_solve.final_error,
-        final_iterations: final_solve.iterations,
-        chi2_odometry: of(EdgeSource::Odometry),
-        chi2_scan_match: of(EdgeSource::ScanMatch),
-        chi2_loop_closure: of(EdgeSource::LoopClosure),
-        lines: line_mapper.as_ref().map(|m| m.report(&graph)),
-        refine: refine_report,
-        real_time_factor: (!log.synthetic_stamps && seconds.total > 0.0)
-            .then(|| duration / seconds.total),
-        seconds,
-    };
-    let closures = std::mem::take(&mut detector.closures);
-    let rejections = std::mem::take(&mut detector.rejections);
-    Ok(Slam {
-        graph,
-        front,
-        closures,
-        rejections,
-        trajectory,
         map,
-        final_solve,
-        refined_scans,
-        report,
-    })
+    )
 }

@@ -56,21 +56,7 @@ pub fn simulate_with(seed: u64, n: usize, sensor: Sensor) -> Sim {
             source: EdgeSource::Odometry,
         });
     }
-    let start = truth
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            if k == 0 {
-                *p
-            } else {
-                p.retract(&Vector3::new(
-                    0.02 * rng.normal(),
-                    0.02 * rng.normal(),
-                    0.005 * rng.normal(),
-                ))
-            }
-        })
-        .collect();
+    let start = perturbed(&truth, Vector3::new(0.02, 0.02, 0.005), &mut rng);
     Sim {
         truth,
         start,
@@ -179,21 +165,7 @@ pub fn two_passes(seed: u64) -> Sim {
     }
     let link = Vector3::new(1.0, 1.0, 30f64.to_radians());
     edges.push(edge(n - 1, n, link, &mut rng));
-    let mut start: Vec<Pose2> = first
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            if k == 0 {
-                *p
-            } else {
-                p.retract(&Vector3::new(
-                    0.01 * rng.normal(),
-                    0.01 * rng.normal(),
-                    0.003 * rng.normal(),
-                ))
-            }
-        })
-        .collect();
+    let mut start = perturbed(&first, Vector3::new(0.01, 0.01, 0.003), &mut rng);
     for j in 0..n {
         let drift = Vector3::new(0.1, 0.0, 1f64.to_radians())
             + Vector3::new(0.005, 0.002, 0.1f64.to_radians()) * j as f64;
@@ -206,4 +178,20 @@ pub fn two_passes(seed: u64) -> Sim {
         edges,
         room,
     }
+}
+
+/// `truth` with each pose but the first off by a draw of σ = `sigma` (x, y, θ).
+fn perturbed(truth: &[Pose2], sigma: Vector3<f64>, rng: &mut Rng) -> Vec<Pose2> {
+    truth
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            if k == 0 {
+                *p
+            } else {
+                let d = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+                p.retract(&sigma.component_mul(&d))
+            }
+        })
+        .collect()
 }

@@ -454,3 +454,40 @@ fn refined_readings_from_the_command_line() {
     );
     assert!(after < before, "wall thickness {before} -> {after}");
 }
+
+#[test]
+fn revisit_matches_join_the_passes_the_closures_missed() {
+    // the loop around the block with no loop closure at all: only the revisit matches after the
+    // final solve can join the passes
+    let room = block();
+    let (log, truth) = drive(
+        &room,
+        Pose2::new(-6.0, -5.0, 0.0),
+        &[
+            (9.0, -5.0),
+            (9.0, 5.0),
+            (-9.0, 5.0),
+            (-9.0, -5.0),
+            (9.0, -5.0),
+        ],
+        11,
+    );
+    let stamps: Vec<f64> = log.scans.iter().map(|s| s.stamp).collect();
+    let mut params = SlamParams::default();
+    params.loops.geometric = false;
+    let with = run(&log, &params, None, &|_| {}).unwrap();
+    params.revisit_matches = None;
+    let without = run(&log, &params, None, &|_| {}).unwrap();
+    assert!(with.closures.is_empty() && without.closures.is_empty());
+    let counts = with.report.revisit_matches;
+    assert!(counts.kept > 0 && counts.kept <= counts.pairs, "{counts:?}");
+    assert_eq!(without.report.revisit_matches.kept, 0);
+    let (a, _, pairs) = revisit_errors(&with, &truth, &stamps);
+    let (b, _, _) = revisit_errors(&without, &truth, &stamps);
+    eprintln!(
+        "{counts:?}; {pairs} revisits off by {:.4} m, {:.3}° with the matches, {:.4} m, {:.3}° without",
+        a.0, a.1, b.0, b.1
+    );
+    assert!(pairs > 20);
+    assert!(a.0 < 0.5 * b.0, "with {:.4} m, without {:.4} m", a.0, b.0);
+}

@@ -83,6 +83,10 @@ pub struct SlamArgs {
     /// of other passes whose scans overlap its own most (0: the neighbours in sequence alone).
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=50))]
     pub revisits: u64,
+    /// After the final solve, match each keyframe with up to N keyframes of other passes whose
+    /// scans overlap its own most where no edge joins them yet, and solve again (0: not).
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=50))]
+    pub revisit_matches: u64,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -200,6 +204,9 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
         },
         ..LineParams::default()
     });
+    if let Some(o) = &mut params.revisit_matches {
+        o.per_keyframe = a.revisit_matches as usize;
+    }
     params.refine = a.refine_readings.then(|| flatsam::refine::RefineParams {
         multi_scan: a.multi_scan as usize,
         revisits: a.revisits as usize,
@@ -437,6 +444,10 @@ fn print_text(r: &SlamReport, paths: &Paths) {
     println!(
         "loop time   candidates {:.2} s, fields {:.2} s, verification {:.2} s, consistency {:.2} s",
         l.candidate_seconds, l.grid_seconds, l.verify_seconds, l.consistency_seconds
+    );
+    println!(
+        "revisits    {} overlapping pairs without an edge after the final solve, {} matched and solved again",
+        r.revisit_matches.pairs, r.revisit_matches.kept
     );
     println!(
         "graph       {} closures; final error {:.4e} after {} iterations; {} global solves; \

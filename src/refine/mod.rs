@@ -41,7 +41,7 @@ mod round;
 use round::{build_round, range_key, Stage};
 
 pub use keyframes::{crispness, refine_slam, Crispness, RefinementReport};
-pub use pairs::{pairs, Pairs};
+pub use pairs::{overlapping, pairs, Overlap, Pairs};
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;

@@ -86,8 +86,36 @@ fn revisit_pairs(
     poses: &[Pose2],
     params: &RefineParams,
 ) -> BTreeSet<(usize, usize)> {
-    let w = params.multi_scan;
-    let points = sampled(surfaces, poses);
+    overlapping(
+        &sampled(surfaces, poses),
+        &Overlap {
+            min_gap: params.multi_scan,
+            per_keyframe: params.revisits,
+            min_overlap: params.revisit_overlap,
+            radius: params.readings.max_distance,
+        },
+    )
+}
+
+/// What [`overlapping`] takes as a revisit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Overlap {
+    /// Keyframes at least this many apart.
+    pub min_gap: usize,
+    /// At most this many per keyframe, at least `min_gap` apart from one another.
+    pub per_keyframe: usize,
+    /// The fewest of a keyframe's points with one of the other's within `radius` (a fraction).
+    pub min_overlap: f64,
+    /// How near a point of the other keyframe must be (metres).
+    pub radius: f64,
+}
+
+/// The revisit pairs `(a, b)`, `a < b`, of keyframes whose points in the world are `points`:
+/// each keyframe takes the [`Overlap::per_keyframe`] others that overlap it most, greedily from
+/// different passes (see the module docs).
+pub fn overlapping(points: &[Vec<Point2>], o: &Overlap) -> BTreeSet<(usize, usize)> {
+    let w = o.min_gap;
+    let n = points.len();
     let mut coords = Vec::new();
     let mut owner = Vec::new();
     for (k, pts) in points.iter().enumerate() {
@@ -96,17 +124,17 @@ fn revisit_pairs(
             owner.push(k);
         }
     }
-    if coords.is_empty() {
+    if coords.is_empty() || o.per_keyframe == 0 {
         return BTreeSet::new();
     }
     let tree: ImmutableKdTree<f64, u32, 2, 32> = ImmutableKdTree::new_from_slice(&coords);
-    let r = params.readings.max_distance;
+    let r = o.radius;
     let chosen: Vec<Vec<usize>> = points
         .par_iter()
         .enumerate()
         .map(|(a, pts)| {
             // how many of a's points each other keyframe has a point near
-            let mut hits = vec![0u32; poses.len()];
+            let mut hits = vec![0u32; n];
             let mut seen = Vec::new();
             for p in pts {
                 seen.clear();
@@ -122,13 +150,13 @@ fn revisit_pairs(
                     hits[b] += 1;
                 }
             }
-            let need = (params.revisit_overlap * pts.len() as f64).ceil().max(1.0) as u32;
-            let mut order: Vec<usize> = (0..poses.len()).filter(|&b| hits[b] >= need).collect();
+            let need = (o.min_overlap * pts.len() as f64).ceil().max(1.0) as u32;
+            let mut order: Vec<usize> = (0..n).filter(|&b| hits[b] >= need).collect();
             // most overlap first; ties by index, so every run chooses the same
             order.sort_by(|&x, &y| hits[y].cmp(&hits[x]).then(x.cmp(&y)));
             let mut taken: Vec<usize> = Vec::new();
             for b in order {
-                if taken.len() == params.revisits {
+                if taken.len() == o.per_keyframe {
                     break;
                 }
                 if taken.iter().all(|&t| t.abs_diff(b) >= w) {

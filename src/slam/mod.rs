@@ -6,7 +6,7 @@
 //!    the back end, in parallel, and the back end sees what an online run would.
 //! 2. **Back end**, keyframe by keyframe:
 //!    - the keyframe's pose and its odometry and scan-match factors enter the fixed-lag
-//!      [`Window`] (a scan match under a robust kernel), which updates;
+//!      [`Window`](flatsam_solvers::Window) (a scan match under a robust kernel), which updates;
 //!    - a loop-closure query ([`loops`]): candidates from geometry (the covariance projected
 //!      through the graph so far, [`flatsam_solvers::projection`]) and from appearance (when a
 //!      vocabulary is given), verified in parallel, judged for mutual consistency along the
@@ -18,7 +18,10 @@
 //!      same log gives the same map bit for bit).
 //! 3. **Final solve**: every factor, from the window's estimate, by Levenberg-Marquardt; the
 //!    scan-match and closure edges it rejects (weight under its kernel below
-//!    [`SlamParams::prune_weight`]) leave the graph, which is solved again ([`Pruned`]).
+//!    [`SlamParams::prune_weight`]) leave the graph, which is solved again ([`Pruned`]). Then the
+//!    revisit matches ([`SlamParams::revisit_matches`]): each keyframe matched, from that
+//!    estimate, with the keyframes of other passes whose scans overlap its own most where no
+//!    edge joins them yet (the places seen again that the closures missed), and one more solve.
 //! 4. **Outputs** ([`Slam`]): the keyframe graph with its stamps, the closures, an occupancy grid
 //!    ([`crate::map`]) and a report ([`SlamReport`]).
 
@@ -29,9 +32,10 @@ pub mod loops;
 mod prune;
 mod records;
 mod report;
+mod revisits;
 
 use crate::io::LaserLog;
-use crate::keyframes::KeyframeGraph;
+use crate::keyframes::{KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::map::{MapParams, OccupancyGrid};
 use crate::robust::Robustness;
@@ -46,6 +50,7 @@ use loops::{LoopDetector, LoopParams};
 pub use prune::Pruned;
 use report::Parts;
 pub use report::{Chi2Stats, SlamReport, StageSeconds};
+pub use revisits::RevisitCounts;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -107,6 +112,10 @@ pub struct SlamParams {
     /// they lower the revisit error against the corrected logs (0.067 → 0.058, 0.047 → 0.044,
     /// 0.082 → 0.047 m) and the long-span errors, at the cost of a tenth of a second.
     pub lines: Option<lines::LineParams>,
+    /// After the final solve, match each keyframe against the keyframes of other passes whose
+    /// scans overlap its own most at that estimate, where no edge joins them, and solve again
+    /// (None: not; see the `revisits` module).
+    pub revisit_matches: Option<crate::refine::Overlap>,
     /// After the final solve, refine the keyframes' readings and poses jointly (None: not; see
     /// [`crate::refine`]).
     pub refine: Option<crate::refine::RefineParams>,
@@ -135,6 +144,12 @@ impl Default for SlamParams {
             map: MapParams::default(),
             robust: None,
             lines: Some(lines::LineParams::default()),
+            revisit_matches: Some(crate::refine::Overlap {
+                min_gap: 5,
+                per_keyframe: 4,
+                min_overlap: 0.3,
+                radius: 0.15,
+            }),
             refine: None,
         }
     }
@@ -259,8 +274,18 @@ pub fn run(
     // the final solve over every factor, from the online estimate
     let t = Instant::now();
     graph.set_values(&w.estimate());
-    let (values, final_solve, pruned) =
-        final_solve(&mut graph, &line_mapper, &mut detector, scan_kernel, params)?;
+    let revisits = |g: &KeyframeGraph, v: &flatsam_factors::Values| match &params.revisit_matches {
+        Some(o) => revisits::revisit_matches(log, &front, g, v, o, matcher.as_ref()),
+        None => (Vec::new(), RevisitCounts::default()),
+    };
+    let (values, final_solve, pruned, revisit_counts) = final_solve(
+        &mut graph,
+        &line_mapper,
+        &mut detector,
+        scan_kernel,
+        params,
+        revisits,
+    )?;
     seconds.final_solve = t.elapsed().as_secs_f64();
 
     let (values, refined_scans, refine_report) = match &params.refine {
@@ -296,6 +321,7 @@ pub fn run(
         global_solves,
         final_solve: &final_solve,
         refine: refine_report,
+        revisits: revisit_counts,
         seconds,
     });
     let closures = std::mem::take(&mut detector.closures);
@@ -352,14 +378,16 @@ fn prepare(
 }
 
 /// The final solve over the whole graph: the doubted edges judged first when asked
-/// ([`SlamParams::robust`]), then solved under the kernels and pruned; the closures marked.
+/// ([`SlamParams::robust`]), then solved under the kernels and pruned; with the `revisits` matches
+/// at that solution, once more; the closures marked.
 fn final_solve(
     graph: &mut KeyframeGraph,
     line_mapper: &Option<lines::LineMapper>,
     detector: &mut LoopDetector,
     scan_kernel: Option<Arc<dyn RobustKernel>>,
     params: &SlamParams,
-) -> Result<(flatsam_factors::Values, SolveReport, Pruned), SlamError> {
+    revisits: impl FnOnce(&KeyframeGraph, &flatsam_factors::Values) -> (Vec<PoseEdge>, RevisitCounts),
+) -> Result<(flatsam_factors::Values, SolveReport, Pruned, RevisitCounts), SlamError> {
     if let Some(m) = line_mapper {
         m.apply_merges(graph);
     }
@@ -372,18 +400,30 @@ fn final_solve(
         Some(r) => prune::drop_outliers(graph, r, params.final_iterations)?,
         None => Pruned::default(),
     };
-    let (values, report, mut pruned) = prune::solve_and_prune(
+    let (mut values, mut report, mut pruned) = prune::solve_and_prune(
         graph,
         &kernels,
         params.final_iterations,
         params.prune_weight,
     )?;
     pruned.add(judged);
+    let (edges, counts) = revisits(graph, &values);
+    if !edges.is_empty() {
+        graph.edges.extend(edges);
+        let again;
+        (values, report, again) = prune::solve_and_prune(
+            graph,
+            &kernels,
+            params.final_iterations,
+            params.prune_weight,
+        )?;
+        pruned.add(again);
+    }
     for c in &mut detector.closures {
         let pair = (c.closure.reference, c.closure.current);
         c.pruned = c.added && pruned.closures.contains(&pair);
     }
-    Ok((values, report, pruned))
+    Ok((values, report, pruned, counts))
 }
 
 /// The occupancy grid of the keyframes at `values`, from their refined scans when there are.

@@ -104,6 +104,8 @@ pub struct SlamReport {
     pub chi2_loop_closure: Chi2Stats,
     /// Line landmarks (absent without them).
     pub lines: Option<super::lines::LineReport>,
+    /// The revisit matches after the final solve.
+    pub revisit_matches: super::RevisitCounts,
     /// The refinement of readings and poses (absent without it).
     pub refine: Option<crate::refine::RefinementReport>,
     /// Time per stage.
@@ -123,6 +125,7 @@ pub(super) struct Parts<'a> {
     pub global_solves: usize,
     pub final_solve: &'a SolveReport,
     pub refine: Option<crate::refine::RefinementReport>,
+    pub revisits: super::RevisitCounts,
     pub seconds: StageSeconds,
 }
 
@@ -158,6 +161,7 @@ impl SlamReport {
             chi2_loop_closure: of(EdgeSource::LoopClosure),
             lines: p.lines.map(|m| m.report(graph)),
             refine: p.refine,
+            revisit_matches: p.revisits,
             real_time_factor: (!p.log.synthetic_stamps && seconds.total > 0.0)
                 .then(|| duration / seconds.total),
             seconds,

@@ -48,6 +48,10 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "min_window" => l.verify.min_window = (f, (10.0 * f).to_radians().min(0.35)),
             "extra" => params.front.extra_neighbors = f as usize,
             "prune" => params.prune_weight = f,
+            "revisit_matches" => match &mut params.revisit_matches {
+                Some(o) if f > 0.0 => o.per_keyframe = f as usize,
+                _ => params.revisit_matches = None,
+            },
             "local_map" => params.front.dense_local_map = f as usize,
             "refine_map" => params.loops.refine_local_map = f as usize,
             "disagreement" => params.front.max_disagreement = f,

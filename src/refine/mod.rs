@@ -69,7 +69,8 @@ pub struct RefineParams {
     /// A revisit overlaps the keyframe's scan at least this much: the fraction of its readings
     /// with one of the revisit's within the association gate.
     pub revisit_overlap: f64,
-    /// Rounds of association and solve.
+    /// Rounds of association and solve (2: on ACES, Intel and MIT-CSAIL a third changed the wall
+    /// thickness by under 1% and the revisit errors by at most 3%, and cost a third more).
     pub rounds: usize,
     /// Levenberg-Marquardt iterations per round.
     pub iterations: usize,
@@ -84,7 +85,7 @@ impl Default for RefineParams {
             multi_scan: 5,
             revisits: 4,
             revisit_overlap: 0.3,
-            rounds: 3,
+            rounds: 2,
             iterations: 10,
             covariances: false,
         }

@@ -204,8 +204,9 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
         },
         ..LineParams::default()
     });
-    if let Some(o) = &mut params.revisit_matches {
-        o.per_keyframe = a.revisit_matches as usize;
+    match &mut params.revisit_matches {
+        Some(o) if a.revisit_matches > 0 => o.per_keyframe = a.revisit_matches as usize,
+        _ => params.revisit_matches = None,
     }
     params.refine = a.refine_readings.then(|| flatsam::refine::RefineParams {
         multi_scan: a.multi_scan as usize,

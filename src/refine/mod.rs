@@ -63,8 +63,8 @@ pub struct RefineParams {
     pub readings: ReadingsParams,
     /// Keyframes aligned jointly: each scan against the `multi_scan − 1` before and after it.
     pub multi_scan: usize,
-    /// Also against this many revisits: the nearest keyframes at least `multi_scan` away (0:
-    /// none).
+    /// Also against this many revisits: the keyframes at least `multi_scan` away whose scans
+    /// overlap its own most ([`mod@pairs`]; 0: none).
     pub revisits: usize,
     /// A revisit overlaps the keyframe's scan at least this much: the fraction of its readings
     /// with one of the revisit's within the association gate.
@@ -192,7 +192,6 @@ pub fn refine(
             &surfaces,
             &pairs,
             &ranges,
-            &measured,
             &values,
             &kept,
             &kernel,
@@ -224,7 +223,6 @@ pub fn refine(
                 surfaces: &surfaces,
                 pairs: &pairs,
                 ranges: &ranges,
-                measured: &measured,
                 poses: &values,
             };
             covariances = Some(pose_covariances(&at, &kept, &kernel, params)?);
@@ -299,7 +297,6 @@ struct Estimate<'a> {
     surfaces: &'a [ScanSurfaces],
     pairs: &'a [(usize, usize)],
     ranges: &'a [Vec<f64>],
-    measured: &'a [Vec<f64>],
     poses: &'a Values,
 }
 
@@ -315,7 +312,6 @@ fn pose_covariances(
         at.surfaces,
         at.pairs,
         at.ranges,
-        at.measured,
         at.poses,
         kept,
         kernel,
@@ -411,14 +407,9 @@ fn setup<'e>(
             .count(),
         ..Default::default()
     };
-    let measured: Vec<Vec<f64>> = scans
+    let measured: Vec<Vec<f64>> = surfaces
         .iter()
-        .map(|s| {
-            flatsam_factors::readings::readings(s, laser)
-                .iter()
-                .map(|r| r.range)
-                .collect()
-        })
+        .map(|s| s.readings.iter().map(|r| r.range).collect())
         .collect();
     let mut values = Values::new();
     for (k, p) in poses.iter().enumerate() {
@@ -462,7 +453,6 @@ pub fn refinement_problem(
     let round = build_round(
         &s.surfaces,
         &s.pairs,
-        &s.measured,
         &s.measured,
         &s.values,
         &s.kept,

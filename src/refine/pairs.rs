@@ -115,7 +115,6 @@ pub struct Overlap {
 /// different passes (see the module docs).
 pub fn overlapping(points: &[Vec<Point2>], o: &Overlap) -> BTreeSet<(usize, usize)> {
     let w = o.min_gap;
-    let n = points.len();
     let mut coords = Vec::new();
     let mut owner = Vec::new();
     for (k, pts) in points.iter().enumerate() {
@@ -133,8 +132,8 @@ pub fn overlapping(points: &[Vec<Point2>], o: &Overlap) -> BTreeSet<(usize, usiz
         .par_iter()
         .enumerate()
         .map(|(a, pts)| {
-            // how many of a's points each other keyframe has a point near
-            let mut hits = vec![0u32; n];
+            // each other keyframe once per point of a's it has a point near, then counted
+            let mut near = Vec::new();
             let mut seen = Vec::new();
             for p in pts {
                 seen.clear();
@@ -146,16 +145,19 @@ pub fn overlapping(points: &[Vec<Point2>], o: &Overlap) -> BTreeSet<(usize, usiz
                 }
                 seen.sort_unstable();
                 seen.dedup();
-                for &b in &seen {
-                    hits[b] += 1;
-                }
+                near.extend_from_slice(&seen);
             }
-            let need = (o.min_overlap * pts.len() as f64).ceil().max(1.0) as u32;
-            let mut order: Vec<usize> = (0..n).filter(|&b| hits[b] >= need).collect();
+            near.sort_unstable();
+            let need = (o.min_overlap * pts.len() as f64).ceil().max(1.0) as usize;
+            let mut order: Vec<(usize, usize)> = near
+                .chunk_by(|x, y| x == y)
+                .map(|c| (c[0], c.len()))
+                .filter(|&(_, hits)| hits >= need)
+                .collect();
             // most overlap first; ties by index, so every run chooses the same
-            order.sort_by(|&x, &y| hits[y].cmp(&hits[x]).then(x.cmp(&y)));
+            order.sort_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
             let mut taken: Vec<usize> = Vec::new();
-            for b in order {
+            for (b, _) in order {
                 if taken.len() == o.per_keyframe {
                     break;
                 }

@@ -54,7 +54,6 @@ pub(super) fn build_round(
     surfaces: &[ScanSurfaces],
     pairs: &[(usize, usize)],
     ranges: &[Vec<f64>],
-    measured: &[Vec<f64>],
     poses: &Values,
     kept: &[&PoseEdge],
     kernel: &Option<Arc<dyn RobustKernel>>,
@@ -99,7 +98,7 @@ pub(super) fn build_round(
                 .prepared
                 .surface(i)
                 .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
-            let sigma = params.readings.beam.sigma(measured[k][i], incidence);
+            let sigma = params.readings.beam.sigma(reading.range, incidence);
             match surfaces[k].prepared.surface_run(i) {
                 Some(run) if with_bias => {
                     let b = bias_key(k, run);

@@ -13,15 +13,13 @@
 use crate::io::LaserLog;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
+use crate::refine::pairs::SAMPLE;
 use crate::refine::{overlapping, Overlap};
 use crate::scan_odometry::ScanOdometry;
 use flatsam_factors::scan_match::{PreparedScan, ScanMatchFactor, ScanMatcher};
 use flatsam_factors::{Point2, Pose2, Values};
 use rayon::prelude::*;
 use std::collections::BTreeSet;
-
-/// Every `SAMPLE`-th point of a scan tells where it overlaps others.
-const SAMPLE: usize = 4;
 
 /// What the revisit matches found (see [`SlamParams::revisit_matches`](super::SlamParams::revisit_matches)).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]

@@ -224,10 +224,7 @@ impl LoopDetector {
     /// The likelihood field of keyframe `i`'s neighbourhood, and the local map the refining
     /// match uses (its scan joined with `refine_local_map` keyframes' on either side), both in
     /// its sensor frame and placed by `estimate`.
-    fn neighbourhood(&mut self, i: usize, estimate: Estimate) -> Option<Neighbourhood> {
-        if let Some(g) = self.grids.get(&i) {
-            return Some(g.clone());
-        }
+    fn build_neighbourhood(&self, i: usize, estimate: Estimate) -> Option<Neighbourhood> {
         let si = estimate(i).compose(&self.offset);
         let to_i = |j: usize| si.between(&estimate(j).compose(&self.offset));
         let around =
@@ -249,19 +246,46 @@ impl LoopDetector {
             }
             PreparedScan::merged(&parts).map(Arc::new)
         });
-        let n = Neighbourhood {
+        Some(Neighbourhood {
             grid,
             scan: own,
             map: map.flatten(),
-        };
-        self.grids.insert(i, n.clone());
-        self.grid_order.push_back(i);
-        while self.grid_order.len() > self.params.cache {
-            if let Some(old) = self.grid_order.pop_front() {
-                self.grids.remove(&old);
-            }
-        }
-        Some(n)
+        })
+    }
+
+    /// The neighbourhoods of keyframes `refs`, in order: those in the cache from it, the others
+    /// built (in parallel: each depends on the estimate alone) and cached in `refs`' order.
+    fn neighbourhoods(
+        &mut self,
+        refs: &[usize],
+        estimate: Estimate,
+    ) -> Vec<Option<Neighbourhood>> {
+        // `None`: cached
+        let built: Vec<Option<Option<Neighbourhood>>> = refs
+            .par_iter()
+            .map(|i| match self.grids.contains_key(i) {
+                true => None,
+                false => Some(self.build_neighbourhood(*i, estimate)),
+            })
+            .collect();
+        refs.iter()
+            .zip(built)
+            .map(|(&i, b)| {
+                if let Some(g) = self.grids.get(&i) {
+                    return Some(g.clone());
+                }
+                // (cached when the others were built, and pushed out by them since)
+                let n = b.unwrap_or_else(|| self.build_neighbourhood(i, estimate))?;
+                self.grids.insert(i, n.clone());
+                self.grid_order.push_back(i);
+                while self.grid_order.len() > self.params.cache {
+                    if let Some(old) = self.grid_order.pop_front() {
+                        self.grids.remove(&old);
+                    }
+                }
+                Some(n)
+            })
+            .collect()
     }
 
     /// Candidates for keyframe `k` from geometry.
@@ -434,12 +458,12 @@ impl LoopDetector {
         }
         let ranked = chosen;
         let t = std::time::Instant::now();
+        let refs: Vec<usize> = ranked.iter().map(|c| c.0.reference).collect();
+        let found = self.neighbourhoods(&refs, estimate);
         let jobs: Vec<(Candidate, Neighbourhood)> = ranked
             .into_iter()
-            .filter_map(|(c, _, _)| {
-                let n = self.neighbourhood(c.reference, estimate)?;
-                Some((c, n))
-            })
+            .zip(found)
+            .filter_map(|((c, _, _), n)| Some((c, n?)))
             .collect();
         // the query: the current scan and those of the keyframes just before it, in its frame
         let sk = estimate(k).compose(&self.offset);

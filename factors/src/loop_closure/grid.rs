@@ -162,41 +162,24 @@ impl LikelihoodGrid {
 }
 
 /// `G_h` from `G_{h−1}` (both with their margins): the maximum over a `2 × 2` arrangement of
-/// blocks `2^{h−1}` apart, in x then in y.
+/// blocks `s = 2^{h−1}` apart, in x then in y. In this level's coordinates (its margin is `s`
+/// cells wider), the previous level's cell `x` is this level's `x` and `x + s`, so each pass is
+/// `out[x] = max(prev[x], prev[x − s])`, zero outside.
 fn max_filter(prev: &[f32], width: usize, height: usize, h: usize) -> Vec<f32> {
-    let (pp, p) = ((1usize << (h - 1)) - 1, (1usize << h) - 1);
     let step = 1usize << (h - 1);
-    let (pw, ph) = (width + pp, height + pp);
-    let (w, hh) = (width + p, height + p);
-    // previous level at (x, y) in this level's coordinates: shift by the margins' difference
-    let shift = p - pp;
-    let get = |x: isize, y: isize| -> f32 {
-        if x < 0 || y < 0 || x as usize >= pw || y as usize >= ph {
-            0.0
-        } else {
-            prev[y as usize * pw + x as usize]
-        }
-    };
+    let (pw, ph) = (width + step - 1, height + step - 1);
+    let w = pw + step;
     let mut along_x = vec![0f32; w * ph];
-    for y in 0..ph {
-        for x in 0..w {
-            let x0 = x as isize - shift as isize;
-            along_x[y * w + x] = get(x0, y as isize).max(get(x0 + step as isize, y as isize));
+    for (row, out) in prev.chunks_exact(pw).zip(along_x.chunks_exact_mut(w)) {
+        out[..pw].copy_from_slice(row);
+        for (o, v) in out[step..].iter_mut().zip(row) {
+            *o = o.max(*v);
         }
     }
-    let gx = |x: usize, y: isize| -> f32 {
-        if y < 0 || y as usize >= ph {
-            0.0
-        } else {
-            along_x[y as usize * w + x]
-        }
-    };
-    let mut out = vec![0f32; w * hh];
-    for y in 0..hh {
-        let y0 = y as isize - shift as isize;
-        for x in 0..w {
-            out[y * w + x] = gx(x, y0).max(gx(x, y0 + step as isize));
-        }
+    let mut out = vec![0f32; w * (ph + step)];
+    out[..w * ph].copy_from_slice(&along_x);
+    for (o, v) in out[step * w..].iter_mut().zip(&along_x) {
+        *o = o.max(*v);
     }
     out
 }

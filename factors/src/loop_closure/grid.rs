@@ -21,6 +21,9 @@
 
 use crate::Point2;
 
+/// The field's unit as stored: `1 / QUANTUM` (a value of 1 is stored as `QUANTUM`).
+pub(super) const QUANTUM: u32 = u16::MAX as u32;
+
 /// A likelihood field with its branch-and-bound stack.
 #[derive(Clone, Debug)]
 pub struct LikelihoodGrid {
@@ -30,8 +33,10 @@ pub struct LikelihoodGrid {
     width: usize,
     height: usize,
     /// `levels[h]`, row-major, `(width + pad_h) × (height + pad_h)` with `pad_h = 2^h − 1` cells
-    /// of margin before the grid in x and y (a block starting there reaches into the grid).
-    levels: Vec<Vec<f32>>,
+    /// of margin before the grid in x and y (a block starting there reaches into the grid). The
+    /// field in units of `1 / QUANTUM` (exact integer sums, in any order, for the search; the
+    /// maximum commutes with the rounding, so the bounds stay exact).
+    levels: Vec<Vec<u16>>,
 }
 
 impl LikelihoodGrid {
@@ -105,6 +110,10 @@ impl LikelihoodGrid {
                 }
             }
         }
+        let base: Vec<u16> = base
+            .into_iter()
+            .map(|v| (v * QUANTUM as f32).round() as u16)
+            .collect();
         let mut levels = vec![base];
         for h in 1..depth.max(1) {
             let next = max_filter(&levels[h - 1], width, height, h);
@@ -151,7 +160,14 @@ impl LikelihoodGrid {
         if ix < 0 || iy < 0 || ix >= w || iy >= self.height as i64 + pad {
             return 0.0;
         }
-        self.levels[h][(iy * w + ix) as usize]
+        self.levels[h][(iy * w + ix) as usize] as f32 / QUANTUM as f32
+    }
+
+    /// Level `h` as stored: its cells row-major, its width and its height (the grid's plus the
+    /// level's margin `2^h − 1`, which is also the offset of cell `(0, 0)`).
+    pub(super) fn level(&self, h: usize) -> (&[u16], usize, usize) {
+        let pad = (1usize << h) - 1;
+        (&self.levels[h], self.width + pad, self.height + pad)
     }
 
     /// The field at a world point (the value of its cell).
@@ -165,21 +181,21 @@ impl LikelihoodGrid {
 /// blocks `s = 2^{h−1}` apart, in x then in y. In this level's coordinates (its margin is `s`
 /// cells wider), the previous level's cell `x` is this level's `x` and `x + s`, so each pass is
 /// `out[x] = max(prev[x], prev[x − s])`, zero outside.
-fn max_filter(prev: &[f32], width: usize, height: usize, h: usize) -> Vec<f32> {
+fn max_filter(prev: &[u16], width: usize, height: usize, h: usize) -> Vec<u16> {
     let step = 1usize << (h - 1);
     let (pw, ph) = (width + step - 1, height + step - 1);
     let w = pw + step;
-    let mut along_x = vec![0f32; w * ph];
+    let mut along_x = vec![0u16; w * ph];
     for (row, out) in prev.chunks_exact(pw).zip(along_x.chunks_exact_mut(w)) {
         out[..pw].copy_from_slice(row);
         for (o, v) in out[step..].iter_mut().zip(row) {
-            *o = o.max(*v);
+            *o = (*o).max(*v);
         }
     }
-    let mut out = vec![0f32; w * (ph + step)];
+    let mut out = vec![0u16; w * (ph + step)];
     out[..w * ph].copy_from_slice(&along_x);
     for (o, v) in out[step * w..].iter_mut().zip(&along_x) {
-        *o = o.max(*v);
+        *o = (*o).max(*v);
     }
     out
 }

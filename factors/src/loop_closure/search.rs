@@ -145,23 +145,32 @@ pub fn branch_and_bound(
     let mut best: Option<SearchResult> = None;
     let mut best_score = min_score;
     let mut nodes = 0usize;
-    let mut cells = vec![(0i64, 0i64); points.len()];
+    // per level, each point's cell in the level's stored array
+    let mut cells = vec![vec![(0i64, 0i64); points.len()]; grid.depth()];
     for j in -nth..=nth {
         let theta = window.center.theta() + j as f64 * dtheta;
         let rot = Rot2::from_angle(theta);
         // cell of each rotated point with the window's centre translation, offset by −wx so that
         // translation offsets run over 0 ..= 2 wx
-        for (c, p) in cells.iter_mut().zip(points) {
+        for (k, p) in points.iter().enumerate() {
             let q = rot.rotate(p) + window.center.t;
             let (x, y) = grid.cell(&q);
-            *c = (x - wx, y - wx);
+            for (h, level) in cells.iter_mut().enumerate() {
+                let pad = (1i64 << h) - 1;
+                level[k] = (x - wx + pad, y - wx + pad);
+            }
         }
         let score = |x: i64, y: i64, h: usize| -> f64 {
-            cells
-                .iter()
-                .map(|&(cx, cy)| grid.value(h, cx + x, cy + y) as f64)
-                .sum::<f64>()
-                / n
+            let (data, w, hh) = grid.level(h);
+            let (w, hh) = (w as i64, hh as i64);
+            let mut sum = 0u64;
+            for &(cx, cy) in &cells[h] {
+                let (ix, iy) = (cx + x, cy + y);
+                if (0..w).contains(&ix) && (0..hh).contains(&iy) {
+                    sum += data[(iy * w + ix) as usize] as u64;
+                }
+            }
+            sum as f64 / (n * super::grid::QUANTUM as f64)
         };
         let excluded_rotation =
             exclude.is_some_and(|(e, _, ang)| crate::wrap_angle(theta - e.theta()).abs() <= ang);

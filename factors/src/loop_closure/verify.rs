@@ -214,7 +214,7 @@ impl Verifier {
             polylines,
             p.resolution,
             p.kernel_width,
-            p.max_window.0,
+            0.0,
             p.depth,
         )
     }

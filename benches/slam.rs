@@ -129,8 +129,8 @@ fn main() {
     let mut appearance = true;
     overrides(&mut params, &mut appearance, &args);
     let voc = flatsam::slam::builtin_vocabulary();
-    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
-    println!("|---|---:|---|---|---|---|---:|---:|---:|---|---:|---:|");
+    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
+    println!("|---|---:|---|---|---|---|---:|---|---:|---:|---|---:|---:|");
     for (name, raw_file, corrected_file) in LOGS {
         if !chosen.is_empty() && !chosen.contains(&name) {
             continue;
@@ -174,7 +174,7 @@ fn main() {
         let r = &slam.report;
         let l = &r.loops;
         println!(
-            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
+            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
             r.keyframes,
             l.geometric.accepted,
             l.appearance.accepted,
@@ -187,6 +187,8 @@ fn main() {
             100.0 * strict.precision,
             strict.correct,
             strict.judged,
+            100.0 * strict.estimate_precision,
+            100.0 * strict.sequential_precision,
             100.0 * loose.precision,
             100.0 * strict.recall,
             strict.revisits_closed,

@@ -236,6 +236,17 @@ pub struct ClosureScores {
     pub mean_rotation_error_deg: f64,
     /// Mean absolute rotation error of the judged closures (degrees).
     pub mean_abs_rotation_error_deg: f64,
+    /// The same test applied to the estimate's relative pose between each judged closure's two
+    /// keyframes instead of its measurement: the share within the tolerances. What the final map
+    /// says of the pair, after every other edge had its say.
+    pub estimate_precision: f64,
+    /// The same test applied to the estimate's relative pose between consecutive keyframes (a
+    /// fraction of a metre apart, matched directly): the share within the tolerances. A floor for
+    /// what the reference can certify: where it falls short of 1, the reference and the
+    /// estimate disagree even where the estimate is surest.
+    pub sequential_precision: f64,
+    /// Consecutive keyframe pairs the reference could judge.
+    pub sequential_judged: usize,
 }
 
 /// A judged closure outside the tolerances.
@@ -264,6 +275,19 @@ pub fn closure_scores(
 ) -> ClosureScores {
     let mut out = ClosureScores::default();
     let max_gap = 2.0;
+    let within = |e: &Pose2| {
+        e.t.norm() <= tolerance.0
+            && flatsam_factors::wrap_angle(e.theta()).to_degrees().abs() <= tolerance.1
+    };
+    let estimated = |ta: f64, tb: f64| -> Option<Pose2> {
+        Some(
+            estimate
+                .pose_at(ta)
+                .pose()?
+                .between(&estimate.pose_at(tb).pose()?),
+        )
+    };
+    let mut estimate_correct = 0usize;
     for c in closures.iter().filter(|c| c.in_graph) {
         let (Some(ra), Some(rb)) = (
             reference.pose_at(estimate, c.reference_stamp, max_gap),
@@ -272,7 +296,11 @@ pub fn closure_scores(
             continue;
         };
         out.judged += 1;
-        let e = ra.between(&rb).inverse().compose(&c.measured);
+        let truth = ra.between(&rb);
+        let by_estimate = estimated(c.reference_stamp, c.current_stamp);
+        estimate_correct +=
+            by_estimate.is_some_and(|z| within(&truth.inverse().compose(&z))) as usize;
+        let e = truth.inverse().compose(&c.measured);
         let rotation = flatsam_factors::wrap_angle(e.theta()).to_degrees();
         out.mean_rotation_error_deg += rotation;
         out.mean_abs_rotation_error_deg += rotation.abs();
@@ -293,10 +321,23 @@ pub fn closure_scores(
     out.precision = out.correct as f64 / judged;
     out.mean_rotation_error_deg /= judged;
     out.mean_abs_rotation_error_deg /= judged;
+    out.estimate_precision = estimate_correct as f64 / judged;
     let refs: Vec<Option<Pose2>> = stamps
         .iter()
         .map(|&t| reference.pose_at(estimate, t, max_gap))
         .collect();
+    let mut sequential_correct = 0usize;
+    for k in 1..stamps.len() {
+        let (Some(ra), Some(rb)) = (refs[k - 1], refs[k]) else {
+            continue;
+        };
+        let Some(z) = estimated(stamps[k - 1], stamps[k]) else {
+            continue;
+        };
+        out.sequential_judged += 1;
+        sequential_correct += within(&ra.between(&rb).inverse().compose(&z)) as usize;
+    }
+    out.sequential_precision = sequential_correct as f64 / out.sequential_judged.max(1) as f64;
     let closed: std::collections::BTreeSet<u64> = closures
         .iter()
         .filter(|c| c.in_graph)

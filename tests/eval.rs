@@ -320,3 +320,53 @@ fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
     assert!((s.mean_rotation_error_deg - (-1.5 + 0.6) / 4.0).abs() < 1e-9);
     assert!((s.mean_abs_rotation_error_deg - (1.5 + 0.6) / 4.0).abs() < 1e-9);
 }
+
+#[test]
+fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
+    use flatsam::reference::{closure_scores, ClosureCheck, Reference};
+    let stamps: Vec<f64> = (0..100).map(|k| k as f64).collect();
+    let reference = Reference {
+        samples: stamps
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (k, t, circle(t)))
+            .collect(),
+        unlinked: 0,
+    };
+    // the estimate turns 2° too far between t = 64 and t = 65, and is exact otherwise
+    let kink = |t: f64| {
+        let p = circle(t);
+        match t >= 65.0 {
+            true => p.compose(&Pose2::new(0.0, 0.0, 2f64.to_radians())),
+            false => p,
+        }
+    };
+    let estimate = sampled(&stamps, kink);
+    // the closures measure the truth: the two across the kink disagree with the map, not with
+    // the reference
+    let closures: Vec<ClosureCheck> = [(3.0, 50.0), (10.0, 60.0), (20.0, 70.0), (30.0, 80.0)]
+        .iter()
+        .map(|&(a, b)| ClosureCheck {
+            reference_stamp: a,
+            current_stamp: b,
+            measured: circle(a).between(&circle(b)),
+            in_graph: true,
+        })
+        .collect();
+    let s = closure_scores(
+        &reference,
+        &estimate,
+        &stamps,
+        &closures,
+        (0.2, 1.0),
+        30.0,
+        1.0,
+    );
+    assert_eq!((s.judged, s.correct), (4, 4));
+    assert!((s.estimate_precision - 0.5).abs() < 1e-12, "{s:?}");
+    assert_eq!(s.sequential_judged, 99);
+    assert!(
+        (s.sequential_precision - 98.0 / 99.0).abs() < 1e-12,
+        "{s:?}"
+    );
+}

@@ -24,8 +24,8 @@ pub struct EvalArgs {
     /// The raw log the trajectory was made from (to link --reference to it).
     #[arg(long, requires = "reference")]
     pub log: Option<PathBuf>,
-    /// With --reference: the loop closures of `flatsam slam` (the `.closures` file beside a
-    /// .g2o trajectory by default), scored for precision and recall.
+    /// With --reference: the loop closures of `flatsam slam` (by default the `.closures` file
+    /// beside the trajectory, .g2o or .traj, when there is one), scored for precision and recall.
     #[arg(long, requires = "reference")]
     pub closures: Option<PathBuf>,
     /// For a .g2o trajectory: `<vertex id> <timestamp>` per line (default: the trajectory with the
@@ -139,10 +139,20 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
             lp.display()
         )));
     }
+    // `slam` writes the closures and the stamps beside both of its trajectories
     let closures_file = a.closures.clone().or_else(|| {
         let c = a.trajectory.with_extension("closures");
-        (is_g2o(&a.trajectory) && c.exists()).then_some(c)
+        let stamped = is_g2o(&a.trajectory) || a.trajectory.with_extension("stamps").exists();
+        (stamped && c.exists()).then_some(c)
     });
+    let dense = a.trajectory.with_extension("traj");
+    if is_g2o(&a.trajectory) && dense.exists() && !a.quiet {
+        eprintln!(
+            "note: {} holds keyframes only, and the reference is read between them by interpolation; {} beside it holds a pose per scan",
+            a.trajectory.display(),
+            dense.display()
+        );
+    }
     let closures = match closures_file {
         Some(path) => {
             let stamps = read_stamps(&stamps_path(a)?)?;
@@ -310,6 +320,10 @@ fn print_text(r: &Report) {
             println!(
                 "             rotation error mean {:+.3} deg, mean absolute {:.3} deg; {} outside, {} in rotation alone",
                 c.mean_rotation_error_deg, c.mean_abs_rotation_error_deg, c.wrong.len(), c.wrong_in_rotation_only
+            );
+            println!(
+                "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
+                100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
             );
         }
     }

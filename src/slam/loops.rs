@@ -255,11 +255,7 @@ impl LoopDetector {
 
     /// The neighbourhoods of keyframes `refs`, in order: those in the cache from it, the others
     /// built (in parallel: each depends on the estimate alone) and cached in `refs`' order.
-    fn neighbourhoods(
-        &mut self,
-        refs: &[usize],
-        estimate: Estimate,
-    ) -> Vec<Option<Neighbourhood>> {
+    fn neighbourhoods(&mut self, refs: &[usize], estimate: Estimate) -> Vec<Option<Neighbourhood>> {
         // `None`: cached
         let built: Vec<Option<Option<Neighbourhood>>> = refs
             .par_iter()

@@ -210,13 +210,7 @@ impl Verifier {
     /// polylines in the reference sensor frame.
     pub fn grid(&self, polylines: &[Vec<Point2>]) -> Option<LikelihoodGrid> {
         let p = &self.params;
-        LikelihoodGrid::from_polylines(
-            polylines,
-            p.resolution,
-            p.kernel_width,
-            0.0,
-            p.depth,
-        )
+        LikelihoodGrid::from_polylines(polylines, p.resolution, p.kernel_width, 0.0, p.depth)
     }
 
     /// The polylines of a scan's surfaces: its neighbouring points joined, within each run of

@@ -3,16 +3,18 @@
 //! and recall) and, for ACES, the Kümmerle relations; with the χ² of each edge class after the
 //! final solve and the speed.
 //!
-//! `cargo bench --bench slam [-- [aces|intel|mit ...] [key=value ...]]`: the logs to run (default
-//! all three) and parameter overrides for studies (`score`, `ambiguity`, `overlap`, `prediction`,
+//! `cargo bench --bench slam [-- [aces|intel|mit|derived|NAME* ...] [key=value ...]]`: the logs
+//! to run (default the three raw logs; `derived`: the twelve raw logs rebuilt from the corrected
+//! logs by [`raw_from_corrected`], `NAME*` one of them, e.g. `fhw*`) and parameter overrides for studies (`score`, `ambiguity`, `overlap`, `prediction`,
 //! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
 //! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png`.
 
+use flatsam::corrected::raw_from_corrected;
 use flatsam::eval::{evaluate, read_relations};
-use flatsam::io::{read_laser_log, LogOptions};
+use flatsam::io::{read_laser_log, LaserLog, LogOptions};
 use flatsam::reference::{closure_scores, ClosureCheck, Reference};
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam::trajectory::Trajectory;
@@ -23,6 +25,24 @@ const LOGS: [(&str, &str, &str); 3] = [
     ("aces", "aces.clf", "aces-corrected.log.gz"),
     ("intel", "intel.clf.gz", "intel-corrected.log.gz"),
     ("mit", "mit-csail.clf", "csail-corrected.log.gz"),
+];
+
+/// The corrected logs, mapped from the raw logs rebuilt from them ([`raw_from_corrected`]; their
+/// scans are the corrected logs' subsets, about one per keyframe). Eight have no raw log here; ACES,
+/// CSAIL and Intel are there to compare with their full raw logs. Örebro's is left out: it holds
+/// no wheel odometry between its scans (219 of 236 increments missing).
+const DERIVED: [&str; 11] = [
+    "acapulco",
+    "aces",
+    "belgioioso",
+    "csail",
+    "edmonton",
+    "fhw",
+    "freiburg-101",
+    "freiburg-campus",
+    "infinite-corridor",
+    "intel",
+    "seattle",
 ];
 
 fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
@@ -131,17 +151,33 @@ fn main() {
     let voc = flatsam::slam::builtin_vocabulary();
     println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
     println!("|---|---:|---|---|---|---|---:|---|---:|---:|---|---:|---:|");
+    let opts = LogOptions { lenient: true };
+    let read_corrected = |file: &str| {
+        read_laser_log(&data.join("corrected").join(file), &opts).expect("corrected log")
+    };
+    // the raw logs, then (with `derived`, or by name with a `*`) the logs rebuilt from the
+    // corrected logs
+    let mut logs: Vec<(String, LaserLog, LaserLog)> = Vec::new();
+    let derived = chosen.contains(&"derived");
     for (name, raw_file, corrected_file) in LOGS {
-        if !chosen.is_empty() && !chosen.contains(&name) {
-            continue;
+        if (chosen.is_empty() && !derived) || chosen.contains(&name) {
+            let raw = read_laser_log(&data.join(raw_file), &opts).expect("raw log");
+            logs.push((name.into(), raw, read_corrected(corrected_file)));
         }
-        let opts = LogOptions { lenient: true };
-        let raw = read_laser_log(&data.join(raw_file), &opts).expect("raw log");
-        let corrected = read_laser_log(&data.join("corrected").join(corrected_file), &opts)
-            .expect("corrected log");
-        let slam = run(&raw, &params, appearance.then(|| voc.clone()), &|_| {}).expect("slam runs");
+    }
+    for name in DERIVED {
+        let starred = format!("{name}*");
+        if derived || chosen.contains(&starred.as_str()) {
+            let corrected = read_corrected(&format!("{name}-corrected.log.gz"));
+            let raw = raw_from_corrected(&corrected).log;
+            logs.push((starred, raw, corrected));
+        }
+    }
+    for (name, raw, corrected) in &logs {
+        let name = name.as_str();
+        let slam = run(raw, &params, appearance.then(|| voc.clone()), &|_| {}).expect("slam runs");
         let trajectory = Trajectory::new(slam.trajectory.clone());
-        let reference = Reference::link(&raw, &corrected);
+        let reference = Reference::link(raw, corrected);
         let relations = if name == "aces" {
             let rel = read_relations(&data.join("../relations/aces.relations")).expect("relations");
             let r = evaluate(&trajectory, &rel);

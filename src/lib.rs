@@ -28,6 +28,7 @@ pub use flatsam_factors as factors;
 pub use flatsam_factors::nalgebra;
 pub use flatsam_solvers as solvers;
 
+pub mod corrected;
 pub mod eval;
 pub mod export;
 pub mod io;

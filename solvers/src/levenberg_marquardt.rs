@@ -113,7 +113,21 @@ impl Optimizer for LevenbergMarquardt<'_> {
         let stop = loop {
             inner += 1;
             let diagonal = self.damping == Damping::Diagonal;
-            e.system.factorize_damped(self.lambda, diagonal)?;
+            // a damped system that will not factorise (a pivot lost to rounding in a badly
+            // scaled graph) is a step refused: more damping makes it better conditioned
+            let factorized = match e.system.factorize_damped(self.lambda, diagonal) {
+                Err(SolverError::Factorization(_)) => false,
+                r => r.map(|_| true)?,
+            };
+            if !factorized {
+                self.lambda *= self.nu;
+                self.nu *= 2.0;
+                if self.lambda > self.lambda_max {
+                    e.error = old;
+                    break Some(StopReason::DampingLimit);
+                }
+                continue;
+            }
             let delta = e.system.solve();
             let g_dot = dot(e.system.gradient(), &delta);
             let d_norm = if diagonal {

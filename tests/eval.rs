@@ -264,16 +264,9 @@ fn eval_cli_text_and_g2o_trajectories() {
 
 #[test]
 fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
-    use flatsam::reference::{closure_scores, ClosureCheck, Reference};
+    use flatsam::reference::ClosureCheck;
     let stamps: Vec<f64> = (0..100).map(|k| k as f64).collect();
-    let reference = Reference {
-        samples: stamps
-            .iter()
-            .enumerate()
-            .map(|(k, &t)| (k, t, circle(t)))
-            .collect(),
-        unlinked: 0,
-    };
+    let reference = circle_reference(&stamps);
     let estimate = sampled(&stamps, circle);
     let truth = |a: f64, b: f64| circle(a).between(&circle(b));
     let off =
@@ -290,15 +283,7 @@ fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
         check(20.0, 70.0, off(truth(20.0, 70.0), 0.3, 0.0)),
         check(30.0, 80.0, off(truth(30.0, 80.0), 0.1, 0.6)),
     ];
-    let s = closure_scores(
-        &reference,
-        &estimate,
-        &stamps,
-        &closures,
-        (0.2, 1.0),
-        30.0,
-        1.0,
-    );
+    let s = hess_scores(&reference, &estimate, &stamps, &closures);
     assert_eq!((s.judged, s.correct), (4, 2));
     assert!((s.precision - 0.5).abs() < 1e-12);
     assert_eq!(s.wrong.len(), 2);
@@ -323,16 +308,9 @@ fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
 
 #[test]
 fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
-    use flatsam::reference::{closure_scores, ClosureCheck, Reference};
+    use flatsam::reference::ClosureCheck;
     let stamps: Vec<f64> = (0..100).map(|k| k as f64).collect();
-    let reference = Reference {
-        samples: stamps
-            .iter()
-            .enumerate()
-            .map(|(k, &t)| (k, t, circle(t)))
-            .collect(),
-        unlinked: 0,
-    };
+    let reference = circle_reference(&stamps);
     // the estimate turns 2° too far between t = 64 and t = 65, and is exact otherwise
     let kink = |t: f64| {
         let p = circle(t);
@@ -353,15 +331,7 @@ fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
             in_graph: true,
         })
         .collect();
-    let s = closure_scores(
-        &reference,
-        &estimate,
-        &stamps,
-        &closures,
-        (0.2, 1.0),
-        30.0,
-        1.0,
-    );
+    let s = hess_scores(&reference, &estimate, &stamps, &closures);
     assert_eq!((s.judged, s.correct), (4, 4));
     assert!((s.estimate_precision - 0.5).abs() < 1e-12, "{s:?}");
     assert_eq!(s.sequential_judged, 99);
@@ -369,4 +339,26 @@ fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
         (s.sequential_precision - 98.0 / 99.0).abs() < 1e-12,
         "{s:?}"
     );
+}
+
+/// The circle sampled at `stamps` as a reference linked scan for scan.
+fn circle_reference(stamps: &[f64]) -> flatsam::reference::Reference {
+    flatsam::reference::Reference {
+        samples: stamps
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (k, t, circle(t)))
+            .collect(),
+        unlinked: 0,
+    }
+}
+
+/// Closure scores at Hess et al.'s tolerances (0.2 m, 1°), revisits 30 s apart within 1 m.
+fn hess_scores(
+    reference: &flatsam::reference::Reference,
+    estimate: &Trajectory,
+    stamps: &[f64],
+    closures: &[flatsam::reference::ClosureCheck],
+) -> flatsam::reference::ClosureScores {
+    flatsam::reference::closure_scores(reference, estimate, stamps, closures, (0.2, 1.0), 30.0, 1.0)
 }

@@ -4,9 +4,9 @@
 //! final solve and the speed.
 //!
 //! `cargo bench --bench slam [-- [aces|intel|mit|derived|NAME* ...] [key=value ...]]`: the logs
-//! to run (default the three raw logs; `derived`: the twelve raw logs rebuilt from the corrected
-//! logs by [`raw_from_corrected`], `NAME*` one of them, e.g. `fhw*`) and parameter overrides for studies (`score`, `ambiguity`, `overlap`, `prediction`,
-//! `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
+//! to run (default the three raw logs; `derived`: the eleven logs rebuilt from the corrected logs
+//! by [`raw_from_corrected`], `NAME*` one of them, e.g. `fhw*`) and parameter overrides for
+//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;

@@ -9,7 +9,7 @@
 //! `i + 1` starting from `c_i`, so the raw odometry increment between the two scans is
 //!
 //! ```text
-//! u_i = c_i⁻¹ o_i          (the identity when no ODOM record lies between them)
+//! u_i = c_i⁻¹ o_i          (the identity when no ODOM record but the anchor lies between them)
 //! ```
 //!
 //! and the rebuilt log chains them, `x_0 = c_0`, `x_{i+1} = x_i u_i`, each scan carrying `x_i` as
@@ -28,7 +28,8 @@ pub struct Rebuilt {
     pub log: LaserLog,
     /// The stamps are the scans' indices (the corrected log's did not increase).
     pub indexed_stamps: bool,
-    /// Consecutive scans with no `ODOM` record between them: their increment is taken as the
+    /// Consecutive scans with no `ODOM` record between them but the anchor (no wheel motion
+    /// recorded): their increment is taken as the
     /// identity (a log without wheel odometry, such as Örebro's, rebuilds into one that stands
     /// still).
     pub missing_increments: usize,

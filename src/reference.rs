@@ -105,6 +105,12 @@ impl PairErrors {
     }
 }
 
+/// The estimate's relative pose `x(ta)⁻¹ x(tb)`, when it spans both instants.
+fn relative(estimate: &Trajectory, ta: f64, tb: f64) -> Option<Pose2> {
+    let (ea, eb) = (estimate.pose_at(ta).pose()?, estimate.pose_at(tb).pose()?);
+    Some(ea.between(&eb))
+}
+
 /// The error of the estimated relative pose between `ta` and `tb` against the reference's.
 fn pair_error(
     estimate: &Trajectory,
@@ -113,9 +119,10 @@ fn pair_error(
     ta: f64,
     tb: f64,
 ) -> Option<(f64, f64)> {
-    let (ea, eb) = (estimate.pose_at(ta).pose()?, estimate.pose_at(tb).pose()?);
-    let (est, truth) = (ea.between(&eb), ra.between(rb));
-    let e = truth.inverse().compose(&est);
+    let e = ra
+        .between(rb)
+        .inverse()
+        .compose(&relative(estimate, ta, tb)?);
     Some((
         e.t.norm(),
         flatsam_factors::wrap_angle(e.theta()).abs().to_degrees(),
@@ -279,14 +286,6 @@ pub fn closure_scores(
         e.t.norm() <= tolerance.0
             && flatsam_factors::wrap_angle(e.theta()).to_degrees().abs() <= tolerance.1
     };
-    let estimated = |ta: f64, tb: f64| -> Option<Pose2> {
-        Some(
-            estimate
-                .pose_at(ta)
-                .pose()?
-                .between(&estimate.pose_at(tb).pose()?),
-        )
-    };
     let mut estimate_correct = 0usize;
     for c in closures.iter().filter(|c| c.in_graph) {
         let (Some(ra), Some(rb)) = (
@@ -297,7 +296,7 @@ pub fn closure_scores(
         };
         out.judged += 1;
         let truth = ra.between(&rb);
-        let by_estimate = estimated(c.reference_stamp, c.current_stamp);
+        let by_estimate = relative(estimate, c.reference_stamp, c.current_stamp);
         estimate_correct +=
             by_estimate.is_some_and(|z| within(&truth.inverse().compose(&z))) as usize;
         let e = truth.inverse().compose(&c.measured);
@@ -305,7 +304,7 @@ pub fn closure_scores(
         out.mean_rotation_error_deg += rotation;
         out.mean_abs_rotation_error_deg += rotation.abs();
         let translation_ok = e.t.norm() <= tolerance.0;
-        if translation_ok && rotation.abs() <= tolerance.1 {
+        if within(&e) {
             out.correct += 1;
         } else {
             out.wrong_in_rotation_only += translation_ok as usize;
@@ -331,7 +330,7 @@ pub fn closure_scores(
         let (Some(ra), Some(rb)) = (refs[k - 1], refs[k]) else {
             continue;
         };
-        let Some(z) = estimated(stamps[k - 1], stamps[k]) else {
+        let Some(z) = relative(estimate, stamps[k - 1], stamps[k]) else {
             continue;
         };
         out.sequential_judged += 1;

@@ -119,39 +119,32 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 Err(SolverError::Factorization(_)) => false,
                 r => r.map(|_| true)?,
             };
-            if !factorized {
-                self.lambda *= self.nu;
-                self.nu *= 2.0;
-                if self.lambda > self.lambda_max {
-                    e.error = old;
-                    break Some(StopReason::DampingLimit);
-                }
-                continue;
-            }
-            let delta = e.system.solve();
-            let g_dot = dot(e.system.gradient(), &delta);
-            let d_norm = if diagonal {
-                e.system.damping_norm(&delta)
-            } else {
-                delta.iter().map(|v| v * v).sum()
-            };
-            let predicted = 0.5 * (self.lambda * d_norm - g_dot);
-            let new = e.evaluate_step(&delta)?;
-            if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
-                // the model test only for a step taken at once with the usual damping
-                if inner == 1 && self.lambda <= self.lambda_initial {
-                    model = Some((predicted, self.lambda * d_norm));
-                }
-                let rho = if predicted > 0.0 {
-                    (old - new) / predicted
+            if factorized {
+                let delta = e.system.solve();
+                let g_dot = dot(e.system.gradient(), &delta);
+                let d_norm = if diagonal {
+                    e.system.damping_norm(&delta)
                 } else {
-                    1.0
+                    delta.iter().map(|v| v * v).sum()
                 };
-                self.lambda = (self.lambda * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3)))
-                    .max(self.lambda_min);
-                self.nu = 2.0;
-                e.accept(new);
-                break None;
+                let predicted = 0.5 * (self.lambda * d_norm - g_dot);
+                let new = e.evaluate_step(&delta)?;
+                if new.is_finite() && new <= old && (predicted > 0.0 || new < old) {
+                    // the model test only for a step taken at once with the usual damping
+                    if inner == 1 && self.lambda <= self.lambda_initial {
+                        model = Some((predicted, self.lambda * d_norm));
+                    }
+                    let rho = if predicted > 0.0 {
+                        (old - new) / predicted
+                    } else {
+                        1.0
+                    };
+                    self.lambda = (self.lambda * 0.1f64.max(1.0 - (2.0 * rho - 1.0).powi(3)))
+                        .max(self.lambda_min);
+                    self.nu = 2.0;
+                    e.accept(new);
+                    break None;
+                }
             }
             self.lambda *= self.nu;
             self.nu *= 2.0;

@@ -154,13 +154,13 @@ impl LikelihoodGrid {
     /// (0 where the block misses the grid).
     #[inline]
     pub fn value(&self, h: usize, x: i64, y: i64) -> f32 {
+        let (data, w, hh) = self.level(h);
         let pad = (1i64 << h) - 1;
-        let w = self.width as i64 + pad;
         let (ix, iy) = (x + pad, y + pad);
-        if ix < 0 || iy < 0 || ix >= w || iy >= self.height as i64 + pad {
+        if !(0..w as i64).contains(&ix) || !(0..hh as i64).contains(&iy) {
             return 0.0;
         }
-        self.levels[h][(iy * w + ix) as usize] as f32 / QUANTUM as f32
+        data[iy as usize * w + ix as usize] as f32 / QUANTUM as f32
     }
 
     /// Level `h` as stored: its cells row-major, its width and its height (the grid's plus the

@@ -233,7 +233,7 @@ fn the_global_search_rescues_matches_from_a_wrong_basin() {
             local_ok += 1;
         }
         if match_with_search(matcher.as_ref(), &search, &ra, &rb, &guess, &cov)
-            .is_ok_and(|m| close(&m.delta))
+            .is_ok_and(|m| close(&m.result.delta))
         {
             search_ok += 1;
         }
@@ -337,4 +337,63 @@ fn a_late_odometry_clock_is_found_and_corrected() {
     assert_eq!(so.odometry_time_offset, 0.0);
     let lag = truth[200].between(&so.odometry[200]).t.norm();
     assert!(lag > 0.04, "{lag}");
+}
+
+/// A wheel slip: the odometry turns 12° in one step where the robot did not. The consecutive
+/// match that says so disagrees with the odometry far beyond `max_disagreement`; the global
+/// search finds the scans fit it much better than the odometry's own pose, so it is kept (a
+/// slip), and the trajectory keeps its heading. Without that evidence the match is dropped and
+/// the trajectory takes the slip.
+#[test]
+fn a_slipping_odometry_is_overruled_by_the_scans() {
+    use flatsam::scan_odometry::FrontSearchParams;
+    use flatsam_factors::odometry::PoseOdometryParams;
+    let (mut log, truth) = simulated_log();
+    // the slip, at the 150th scan: every later odometry pose turned by 12° about the 149th
+    let k0 = 150;
+    let pivot = log.scans[k0 - 1]
+        .odom
+        .expect("the simulated scans carry odometry");
+    let slip = pivot
+        .compose(&Pose2::new(0.0, 0.0, 12f64.to_radians()))
+        .compose(&pivot.inverse());
+    let t0 = log.scans[k0].stamp;
+    for s in &mut log.scans[k0..] {
+        s.odom = s.odom.map(|o| slip.compose(&o));
+    }
+    for o in log.odometry.iter_mut().filter(|o| o.stamp >= t0) {
+        o.pose = slip.compose(&o.pose);
+    }
+    let heading_error = |params: &ScanOdometryParams| {
+        let so = scan_odometry(&log, params).unwrap();
+        let (first, last) = (&so.keyframes[0], so.keyframes.last().unwrap());
+        let estimated = first.pose.between(&last.pose);
+        let true_motion = truth[first.scan].between(&truth[last.scan]);
+        let e = true_motion.between(&estimated).theta().abs().to_degrees();
+        (so.slips(), so.rejected_matches(), e)
+    };
+    // the search on, as `slam` runs it, and an odometry trusted in heading (σ 0.6° a metre and
+    // 1.3° a radian), which makes a 12° turn in one step far outside it
+    let params = ScanOdometryParams {
+        search: Some(FrontSearchParams::default()),
+        odometry: PoseOdometryParams {
+            heading_per_meter: 1e-4,
+            heading_per_radian: 5e-4,
+            ..PoseOdometryParams::default()
+        },
+        ..ScanOdometryParams::default()
+    };
+    let (slips, rejected, kept) = heading_error(&params);
+    assert_eq!((slips, rejected), (1, 0), "slips, rejected matches");
+    assert!(kept < 1.0, "heading error with the slip overruled: {kept}°");
+    let never = ScanOdometryParams {
+        slip_evidence: f64::INFINITY,
+        ..params
+    };
+    let (slips, rejected, dropped) = heading_error(&never);
+    assert_eq!((slips, rejected), (0, 1), "slips, rejected matches");
+    assert!(
+        dropped > 10.0,
+        "heading error with the match dropped: {dropped}°"
+    );
 }

@@ -2,7 +2,7 @@
 //! previous keyframe's (behind the global search when it is on) and against a few before that,
 //! and how a match becomes a robot-frame measurement or is dropped.
 
-use super::{match_with_search, Dropped, ExtraMatch, Link, ScanOdometryParams};
+use super::{match_with_search, Dropped, ExtraMatch, Link, ScanOdometryParams, SearchedMatch};
 use crate::io::LaserLog;
 use flatsam_factors::nalgebra::{Matrix3, Vector3};
 use flatsam_factors::odometry::OdometryIncrement;
@@ -34,7 +34,8 @@ pub(super) fn prepare(
 }
 
 /// Each keyframe's scan matched against the previous one's from the odometry's guess, in
-/// parallel (in order).
+/// parallel (in order), with the match's evidence over the guess when a global search ran
+/// ([`SearchedMatch`]).
 pub(super) fn consecutive_matches(
     log: &LaserLog,
     params: &ScanOdometryParams,
@@ -42,7 +43,7 @@ pub(super) fn consecutive_matches(
     chosen: &[usize],
     increments: &[OdometryIncrement],
     prepared: &[Result<Arc<PreparedScan>, ScanMatchError>],
-) -> Vec<Result<MatchResult, ScanMatchError>> {
+) -> Vec<Result<SearchedMatch, ScanMatchError>> {
     (1..chosen.len())
         .into_par_iter()
         .map(|k| {
@@ -58,7 +59,12 @@ pub(super) fn consecutive_matches(
                             let cov = to_sensor * inc.covariance * to_sensor.transpose();
                             match_with_search(matcher, search, a, b, &guess, &cov)
                         }
-                        None => matcher.match_scans(a, b, &guess),
+                        None => matcher
+                            .match_scans(a, b, &guess)
+                            .map(|result| SearchedMatch {
+                                result,
+                                evidence: None,
+                            }),
                     }
                 }
                 (Err(e), _) | (_, Err(e)) => Err(e.clone()),
@@ -117,6 +123,13 @@ pub(super) fn extra_matches(
             };
             let sensor_guess = l.inverse().compose(&guess).compose(&l);
             let r = matcher.match_scans(pa, pb, &sensor_guess).ok()?;
+            // across a slip the odometry is wrong: the chain of matches is the better prior
+            if links[a..b].iter().any(|link| link.slip) {
+                inc = OdometryIncrement {
+                    delta: guess,
+                    covariance: guess_cov,
+                };
+            }
             let (measured, covariance, _) =
                 robot_frame(&r, &l, &inc, params.max_extra_disagreement).ok()?;
             // and with the chain of consecutive estimates it started from: a match that jumped to

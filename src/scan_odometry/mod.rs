@@ -12,7 +12,10 @@
 //! 3. **Matching**: each keyframe's scan is matched against the previous keyframe's, starting from
 //!    the odometry (moved into the sensor frame, `L⁻¹ z L`); matches run in parallel. A match that
 //!    fails, or disagrees with the odometry by more than `max_disagreement` (squared Mahalanobis
-//!    distance under both covariances), is dropped and counted.
+//!    distance under both covariances), is dropped and counted, unless the global search behind
+//!    it (`search`) finds that the scans fit it better than the odometry's own pose by more than
+//!    the odometry's doubt about it costs (`slip_evidence`): then the odometry slipped, and the
+//!    match is kept ([`Link::slip`]).
 //!    Each keyframe is also matched against the `extra_neighbors` keyframes before the previous
 //!    one (from the chained estimate): overlapping sequential matches that `flatsam solve` fuses
 //!    into a trajectory that drifts less than the chain of consecutive matches (no loop closure:
@@ -48,7 +51,7 @@ pub use counted::CountedMatcher;
 use matching::{
     consecutive_matches, extra_matches, fuse, prepare, robot_frame, step_with_covariance,
 };
-pub use search::{match_with_search, FrontSearchParams};
+pub use search::{match_with_search, FrontSearchParams, SearchedMatch};
 
 /// Which scan matcher to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -99,6 +102,16 @@ pub struct ScanOdometryParams {
     /// The same for the matches to earlier keyframes, which start from a guess chained over
     /// several steps and fail more often.
     pub max_extra_disagreement: f64,
+    /// A consecutive match beyond `max_disagreement` is kept all the same when the global
+    /// search ran (`search`) and its evidence over the odometry's own pose
+    /// ([`SearchedMatch::evidence`], nats) exceeds this: the scans then say the odometry slipped
+    /// (a wheel's rotation slip of 10° in a metre is far outside any Gaussian odometry model, and
+    /// the match that corrects it is what the scans fit). A match that slid along a corridor or
+    /// turned into a wrong basin fits the scans no better than the odometry's pose and is
+    /// dropped as before. On the log rebuilt from the ACES corrected log (one scan a metre), the
+    /// 3 kept of 19 dropped are the three slips (odometry 9.7–14.5° off, matches ≤ 1.2°), with
+    /// evidence 150–263 against −81 to −6,943 for the 16 wrong matches. Infinite: never kept.
+    pub slip_evidence: f64,
     /// Matches to earlier keyframes farther than this from the chain of consecutive estimates
     /// they started from (squared Mahalanobis distance under both covariances, the chain's
     /// compounded step by step) are dropped too. Off (infinite) by default: the chain's
@@ -148,6 +161,7 @@ impl Default for ScanOdometryParams {
             min_points: 30,
             max_disagreement: 100.0,
             max_extra_disagreement: 100.0,
+            slip_evidence: 0.0,
             max_chain_disagreement: f64::INFINITY,
             forced_stamps: Vec::new(),
             extra_neighbors: 10,
@@ -190,6 +204,10 @@ pub struct Link {
     pub odometry: OdometryIncrement,
     /// Robot-frame measurement and covariance from the matcher, if used.
     pub scan_match: Result<(Pose2, Matrix3<f64>, MatchResult), Dropped>,
+    /// The match disagrees with the odometry beyond `max_disagreement` and was kept because the
+    /// scans' evidence outweighs the odometry's ([`ScanOdometryParams::slip_evidence`]): the
+    /// odometry slipped.
+    pub slip: bool,
 }
 
 /// A match between keyframes `from` and `to > from + 1` (robot frame).
@@ -278,6 +296,10 @@ impl ScanOdometry {
             .iter()
             .filter(|l| matches!(l.scan_match, Err(Dropped::Failed(_))))
             .count()
+    }
+    /// Consecutive matches kept against the odometry, which slipped ([`Link::slip`]).
+    pub fn slips(&self) -> usize {
+        self.links.iter().filter(|l| l.slip).count()
     }
     /// Consecutive matches dropped for disagreeing with the odometry.
     pub fn rejected_matches(&self) -> usize {
@@ -394,7 +416,14 @@ pub fn scan_odometry_with(
     let prepared = prepare(log, params, &chosen);
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let matched = consecutive_matches(log, params, matcher, &chosen, &increments, &prepared);
+    let (matched, evidence): (Vec<_>, Vec<_>) =
+        consecutive_matches(log, params, matcher, &chosen, &increments, &prepared)
+            .into_iter()
+            .map(|r| match r {
+                Ok(m) => (Ok(m.result), m.evidence),
+                Err(e) => (Err(e), None),
+            })
+            .unzip();
     // the odometry's clock against the laser's, from the matches (see `timing`)
     let mut time_offset = 0.0;
     if usable && params.estimate_time_offset {
@@ -429,12 +458,24 @@ pub fn scan_odometry_with(
         .map(|(k, r)| {
             let inc = &increments[k];
             let l = log.scans[chosen[k]].laser_offset;
-            let scan_match = r
-                .map_err(Dropped::Failed)
-                .and_then(|r| robot_frame(&r, &l, inc, params.max_disagreement));
+            let mut slip = false;
+            let scan_match = r.map_err(Dropped::Failed).and_then(|r| {
+                match robot_frame(&r, &l, inc, params.max_disagreement) {
+                    // the scans outweigh the odometry: it slipped
+                    Err(Dropped::Disagrees(_))
+                        if evidence[k].is_some_and(|e| e > params.slip_evidence) =>
+                    {
+                        let kept = robot_frame(&r, &l, inc, f64::INFINITY);
+                        slip = kept.is_ok();
+                        kept
+                    }
+                    other => other,
+                }
+            });
             Link {
                 odometry: *inc,
                 scan_match,
+                slip,
             }
         })
         .collect();

@@ -15,6 +15,13 @@
 //! field, so too short a step (on ACES, 6 of the 28 consecutive matches where the two differ
 //! took a step 0.2–0.6 m shorter than the odometry's, against it); the prior alone keeps a local
 //! match that stuck near the guess in a wrong basin.
+//!
+//! The same posterior, at the guess itself (no prior cost there), tells a wheel slip from a wrong
+//! match when the kept match disagrees with the odometry ([`SearchedMatch::evidence`]): after a
+//! slip the odometry's pose leaves most of the scan off the reference's surfaces, and the match
+//! that puts it back gains far more likelihood than its distance from the odometry costs; a
+//! match that slid along a corridor or turned into a wrong basin fits no better than the
+//! odometry's pose, and its distance from it makes its evidence negative.
 
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, search_points, Window,
@@ -62,9 +69,22 @@ impl Default for FrontSearchParams {
     }
 }
 
+/// A match from [`match_with_search`].
+#[derive(Clone, Debug)]
+pub struct SearchedMatch {
+    /// The more probable of the two refined matches.
+    pub result: MatchResult,
+    /// Its log-posterior over the guess's own: `ℓ(δ) − ½ d²(δ) − ℓ(guess)`, with `ℓ` the scan's
+    /// log-likelihood in the reference's field and `d²` the squared Mahalanobis distance from
+    /// the guess. Positive when the scans' evidence for the match outweighs the odometry's
+    /// doubt about it (a wheel slip the match corrects); `None` when the field could not be
+    /// built.
+    pub evidence: Option<f64>,
+}
+
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
 /// from the best pose of a global search around it; the more probable refined match (see the
-/// module notes). Fails only when both refinements fail.
+/// module notes), with its evidence over the guess. Fails only when both refinements fail.
 pub fn match_with_search(
     matcher: &dyn ScanMatcher,
     params: &FrontSearchParams,
@@ -72,7 +92,7 @@ pub fn match_with_search(
     current: &PreparedScan,
     guess: &Pose2,
     cov: &Matrix3<f64>,
-) -> Result<MatchResult, ScanMatchError> {
+) -> Result<SearchedMatch, ScanMatchError> {
     let local = matcher.match_scans(reference, current, guess);
     let polylines = Verifier::polylines(reference, &Pose2::identity());
     let Some(grid) = LikelihoodGrid::from_polylines(
@@ -82,7 +102,10 @@ pub fn match_with_search(
         params.max_window.0,
         params.depth.max(1),
     ) else {
-        return local;
+        return local.map(|result| SearchedMatch {
+            result,
+            evidence: None,
+        });
     };
     let points = search_points(
         current.points().iter().copied(),
@@ -96,26 +119,28 @@ pub fn match_with_search(
         params.min_window,
         params.max_window,
     );
-    let Some(best) = branch_and_bound(&grid, &points, &window, 0.0, None) else {
-        return local;
+    let searched = branch_and_bound(&grid, &points, &window, 0.0, None)
+        .map(|best| matcher.match_scans(reference, current, &best.pose));
+    let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
+    let log_posterior = |m: &MatchResult| {
+        let e = guess.between(&m.delta).log();
+        log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor) - 0.5 * e.dot(&(info * e))
     };
-    let searched = matcher.match_scans(reference, current, &best.pose);
-    match (local, searched) {
-        (Ok(a), Ok(b)) => {
-            let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
-            let log_posterior = |m: &MatchResult| {
-                let e = guess.between(&m.delta).log();
-                log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor)
-                    - 0.5 * e.dot(&(info * e))
-            };
-            Ok(if log_posterior(&b) > log_posterior(&a) {
+    let result = match (local, searched) {
+        (Ok(a), Some(Ok(b))) => {
+            if log_posterior(&b) > log_posterior(&a) {
                 b
             } else {
                 a
-            })
+            }
         }
-        (Ok(a), Err(_)) => Ok(a),
-        (Err(_), Ok(b)) => Ok(b),
-        (Err(e), Err(_)) => Err(e),
-    }
+        (Ok(a), _) => a,
+        (Err(_), Some(Ok(b))) => b,
+        (Err(e), _) => return Err(e),
+    };
+    let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
+    Ok(SearchedMatch {
+        evidence: Some(log_posterior(&result) - at_guess),
+        result,
+    })
 }

@@ -79,6 +79,9 @@ pub struct SlamReport {
     pub matches_used: usize,
     /// Sequential matches that failed or disagreed with the odometry.
     pub matches_dropped: usize,
+    /// Consecutive matches kept against the odometry, the scans' evidence saying it slipped
+    /// ([`crate::scan_odometry::Link::slip`]).
+    pub odometry_slips: usize,
     /// The odometry covariance's scales, estimated from the log.
     pub odometry_calibration: crate::scan_odometry::OdometryCalibration,
     /// The offset (seconds) at which the odometry stream was read against the scans' stamps
@@ -144,6 +147,7 @@ impl SlamReport {
             matches_dropped: front.failed_matches()
                 + front.rejected_matches()
                 + front.extra_dropped,
+            odometry_slips: front.slips(),
             odometry_calibration: front.odometry_calibration,
             odometry_time_offset: front.odometry_time_offset,
             loops: p.detector.counts.clone(),

@@ -5,7 +5,9 @@
 //!
 //! `cargo bench --bench slam [-- [aces|intel|mit|derived|NAME* ...] [key=value ...]]`: the logs
 //! to run (default the three raw logs; `derived`: the eleven logs rebuilt from the corrected logs
-//! by [`raw_from_corrected`], `NAME*` one of them, e.g. `fhw*`) and parameter overrides for
+//! by [`raw_from_corrected`] and read back through a CARMEN file, as the command line maps
+//! them; `NAME*` one of them, e.g. `fhw*`; a log stamped by index then runs at one second a
+//! scan, so its real-time factor means nothing) and parameter overrides for
 //! studies (`score`, `ambiguity`, `overlap`, `prediction`, `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
@@ -14,12 +16,34 @@
 
 use flatsam::corrected::raw_from_corrected;
 use flatsam::eval::{evaluate, read_relations};
-use flatsam::io::{read_laser_log, LaserLog, LogOptions};
+use flatsam::io::{read_laser_log, write_carmen, CarmenScan, LaserLog, LogOptions};
 use flatsam::reference::{closure_scores, ClosureCheck, Reference};
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam::trajectory::Trajectory;
 use flatsam_factors::odometry::KeyframeSelector;
 use std::path::Path;
+
+/// `log` written as a CARMEN log and read back, as `flatsam slam` reads the file the
+/// `raw_from_corrected` example writes: the printed odometry differs from the rebuilt one in its
+/// last digits, and on these sparse logs that can change the map, so the bench maps what a user
+/// of the command line maps.
+fn through_carmen(log: &LaserLog, opts: &LogOptions) -> LaserLog {
+    let scans = log.scans.iter().map(|s| CarmenScan {
+        stamp: s.stamp,
+        scan: &s.scan,
+        robot: s.odom.unwrap_or_default(),
+        laser_offset: s.laser_offset,
+    });
+    let file = tempfile::Builder::new()
+        .suffix(".clf")
+        .tempfile()
+        .expect("a temporary file");
+    let mut w = std::io::BufWriter::new(file.as_file());
+    write_carmen(&mut w, "rebuilt", scans).expect("written");
+    std::io::Write::flush(&mut w).expect("written");
+    drop(w);
+    read_laser_log(file.path(), opts).expect("read back")
+}
 
 const LOGS: [(&str, &str, &str); 3] = [
     ("aces", "aces.clf", "aces-corrected.log.gz"),
@@ -172,7 +196,7 @@ fn main() {
         let starred = format!("{name}*");
         if derived || chosen.contains(&starred.as_str()) {
             let corrected = read_corrected(&format!("{name}-corrected.log.gz"));
-            let raw = raw_from_corrected(&corrected).log;
+            let raw = through_carmen(&raw_from_corrected(&corrected).log, &opts);
             logs.push((starred, raw, corrected));
         }
     }

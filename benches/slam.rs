@@ -28,12 +28,7 @@ use std::path::Path;
 /// last digits, and on these sparse logs that can change the map, so the bench maps what a user
 /// of the command line maps.
 fn through_carmen(log: &LaserLog, opts: &LogOptions) -> LaserLog {
-    let scans = log.scans.iter().map(|s| CarmenScan {
-        stamp: s.stamp,
-        scan: &s.scan,
-        robot: s.odom.unwrap_or_default(),
-        laser_offset: s.laser_offset,
-    });
+    let scans = log.scans.iter().map(CarmenScan::recorded);
     let file = tempfile::Builder::new()
         .suffix(".clf")
         .tempfile()

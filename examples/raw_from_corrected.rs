@@ -15,12 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let corrected = read_laser_log(Path::new(input), &LogOptions { lenient: true })?;
     let rebuilt = raw_from_corrected(&corrected);
     let raw = &rebuilt.log;
-    let scans = raw.scans.iter().map(|s| CarmenScan {
-        stamp: s.stamp,
-        scan: &s.scan,
-        robot: s.odom.unwrap_or_default(),
-        laser_offset: s.laser_offset,
-    });
+    let scans = raw.scans.iter().map(CarmenScan::recorded);
     write_atomically(Path::new(output), |w| {
         write_carmen(w, &format!("rebuilt from {input}"), scans)
     })?;

@@ -122,25 +122,28 @@ pub fn match_with_search(
     let searched = branch_and_bound(&grid, &points, &window, 0.0, None)
         .map(|best| matcher.match_scans(reference, current, &best.pose));
     let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
-    let log_posterior = |m: &MatchResult| {
+    let scored = |m: MatchResult| {
         let e = guess.between(&m.delta).log();
-        log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor) - 0.5 * e.dot(&(info * e))
+        let log_posterior = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor)
+            - 0.5 * e.dot(&(info * e));
+        (m, log_posterior)
     };
-    let result = match (local, searched) {
+    let (result, log_posterior) = match (local, searched) {
         (Ok(a), Some(Ok(b))) => {
-            if log_posterior(&b) > log_posterior(&a) {
+            let (a, b) = (scored(a), scored(b));
+            if b.1 > a.1 {
                 b
             } else {
                 a
             }
         }
-        (Ok(a), _) => a,
-        (Err(_), Some(Ok(b))) => b,
+        (Ok(a), _) => scored(a),
+        (Err(_), Some(Ok(b))) => scored(b),
         (Err(e), _) => return Err(e),
     };
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
     Ok(SearchedMatch {
-        evidence: Some(log_posterior(&result) - at_guess),
+        evidence: Some(log_posterior - at_guess),
         result,
     })
 }

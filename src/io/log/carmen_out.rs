@@ -17,6 +17,19 @@ pub struct CarmenScan<'a> {
     pub laser_offset: Pose2,
 }
 
+impl<'a> CarmenScan<'a> {
+    /// A log's scan as it was recorded: its stamp, ranges and mounting, and the odometry pose
+    /// its record carries (the identity when it carries none).
+    pub fn recorded(s: &'a crate::io::StampedScan) -> CarmenScan<'a> {
+        CarmenScan {
+            stamp: s.stamp,
+            scan: &s.scan,
+            robot: s.odom.unwrap_or_default(),
+            laser_offset: s.laser_offset,
+        }
+    }
+}
+
 /// Write `scans` as `ROBOTLASER1` records, after a `#` header line naming `what`. Ranges at or
 /// beyond the scan's maximum are written as they are: a reader takes them as no return. Fails
 /// (`InvalidInput`) on a scan whose bearings are not evenly spaced.

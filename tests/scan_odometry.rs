@@ -339,6 +339,62 @@ fn a_late_odometry_clock_is_found_and_corrected() {
     assert!(lag > 0.04, "{lag}");
 }
 
+/// Every odometry pose from scan `k0` on turned by `degrees` about the one before: the odometry
+/// turns where the robot did not (a slip), or misses a turn the robot made.
+fn turn_odometry_at(log: &mut LaserLog, k0: usize, degrees: f64) {
+    let pivot = log.scans[k0 - 1]
+        .odom
+        .expect("the simulated scans carry odometry");
+    let turn = pivot
+        .compose(&Pose2::new(0.0, 0.0, degrees.to_radians()))
+        .compose(&pivot.inverse());
+    let t0 = log.scans[k0].stamp;
+    for s in &mut log.scans[k0..] {
+        s.odom = s.odom.map(|o| turn.compose(&o));
+    }
+    for o in log.odometry.iter_mut().filter(|o| o.stamp >= t0) {
+        o.pose = turn.compose(&o.pose);
+    }
+}
+
+/// The heading error (degrees) of the motion from the first keyframe to the last.
+fn heading_error(so: &flatsam::scan_odometry::ScanOdometry, truth: &[Pose2]) -> f64 {
+    let (first, last) = (&so.keyframes[0], so.keyframes.last().unwrap());
+    let estimated = first.pose.between(&last.pose);
+    let true_motion = truth[first.scan].between(&truth[last.scan]);
+    true_motion.between(&estimated).theta().abs().to_degrees()
+}
+
+/// A lost step: the odometry misses an 80° turn (a gap in its record), far beyond the global
+/// search's window (at most 25°). Neither the guess nor the window's best pose fits the scan, so
+/// the wide search runs, finds the turn, and the trajectory keeps its heading; without it the
+/// step is lost.
+#[test]
+fn a_turn_the_odometry_missed_is_found_by_the_wide_search() {
+    use flatsam::scan_odometry::FrontSearchParams;
+    let (mut log, truth) = simulated_log();
+    turn_odometry_at(&mut log, 150, -80.0);
+    let params = ScanOdometryParams {
+        search: Some(FrontSearchParams::default()),
+        ..ScanOdometryParams::default()
+    };
+    let so = scan_odometry(&log, &params).unwrap();
+    let found = heading_error(&so, &truth);
+    assert_eq!(so.recoveries(), 1, "steps recovered");
+    assert!(found < 1.0, "heading error with the step found: {found}°");
+    let without = ScanOdometryParams {
+        search: Some(FrontSearchParams {
+            recovery: None,
+            ..FrontSearchParams::default()
+        }),
+        ..params
+    };
+    let so = scan_odometry(&log, &without).unwrap();
+    let lost = heading_error(&so, &truth);
+    assert_eq!(so.recoveries(), 0);
+    assert!(lost > 50.0, "heading error with the step lost: {lost}°");
+}
+
 /// A wheel slip: the odometry turns 12° in one step where the robot did not. The consecutive
 /// match that says so disagrees with the odometry far beyond `max_disagreement`; the global
 /// search finds the scans fit it much better than the odometry's own pose, so it is kept (a
@@ -349,28 +405,15 @@ fn a_slipping_odometry_is_overruled_by_the_scans() {
     use flatsam::scan_odometry::FrontSearchParams;
     use flatsam_factors::odometry::PoseOdometryParams;
     let (mut log, truth) = simulated_log();
-    // the slip, at the 150th scan: every later odometry pose turned by 12° about the 149th
-    let k0 = 150;
-    let pivot = log.scans[k0 - 1]
-        .odom
-        .expect("the simulated scans carry odometry");
-    let slip = pivot
-        .compose(&Pose2::new(0.0, 0.0, 12f64.to_radians()))
-        .compose(&pivot.inverse());
-    let t0 = log.scans[k0].stamp;
-    for s in &mut log.scans[k0..] {
-        s.odom = s.odom.map(|o| slip.compose(&o));
-    }
-    for o in log.odometry.iter_mut().filter(|o| o.stamp >= t0) {
-        o.pose = slip.compose(&o.pose);
-    }
+    // the slip, at the 150th scan
+    turn_odometry_at(&mut log, 150, 12.0);
     let heading_error = |params: &ScanOdometryParams| {
         let so = scan_odometry(&log, params).unwrap();
-        let (first, last) = (&so.keyframes[0], so.keyframes.last().unwrap());
-        let estimated = first.pose.between(&last.pose);
-        let true_motion = truth[first.scan].between(&truth[last.scan]);
-        let e = true_motion.between(&estimated).theta().abs().to_degrees();
-        (so.slips(), so.rejected_matches(), e)
+        (
+            so.slips(),
+            so.rejected_matches(),
+            heading_error(&so, &truth),
+        )
     };
     // the search on, as `slam` runs it, and an odometry trusted in heading (σ 0.6° a metre and
     // 1.3° a radian), which makes a 12° turn in one step far outside it

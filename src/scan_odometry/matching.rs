@@ -64,6 +64,7 @@ pub(super) fn consecutive_matches(
                             .map(|result| SearchedMatch {
                                 result,
                                 evidence: None,
+                                recovered: false,
                             }),
                     }
                 }
@@ -123,8 +124,9 @@ pub(super) fn extra_matches(
             };
             let sensor_guess = l.inverse().compose(&guess).compose(&l);
             let r = matcher.match_scans(pa, pb, &sensor_guess).ok()?;
-            // across a slip the odometry is wrong: the chain of matches is the better prior
-            if links[a..b].iter().any(|link| link.slip) {
+            // across a slip or a lost step the odometry is wrong: the chain of matches is the better
+            // prior
+            if links[a..b].iter().any(|link| link.slip || link.recovered) {
                 inc = OdometryIncrement {
                     delta: guess,
                     covariance: guess_cov,

@@ -51,7 +51,7 @@ pub use counted::CountedMatcher;
 use matching::{
     consecutive_matches, extra_matches, fuse, prepare, robot_frame, step_with_covariance,
 };
-pub use search::{match_with_search, FrontSearchParams, SearchedMatch};
+pub use search::{match_with_search, FrontSearchParams, RecoveryParams, SearchedMatch};
 
 /// Which scan matcher to use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -208,6 +208,9 @@ pub struct Link {
     /// scans' evidence outweighs the odometry's ([`ScanOdometryParams::slip_evidence`]): the
     /// odometry slipped.
     pub slip: bool,
+    /// The step was lost (the odometry's guess and the search window's best fit the scans
+    /// badly) and the wide search found the match ([`SearchedMatch::recovered`]).
+    pub recovered: bool,
 }
 
 /// A match between keyframes `from` and `to > from + 1` (robot frame).
@@ -300,6 +303,10 @@ impl ScanOdometry {
     /// Consecutive matches kept against the odometry, which slipped ([`Link::slip`]).
     pub fn slips(&self) -> usize {
         self.links.iter().filter(|l| l.slip).count()
+    }
+    /// Consecutive matches found by the wide search of a lost step ([`Link::recovered`]).
+    pub fn recoveries(&self) -> usize {
+        self.links.iter().filter(|l| l.recovered).count()
     }
     /// Consecutive matches dropped for disagreeing with the odometry.
     pub fn rejected_matches(&self) -> usize {
@@ -416,14 +423,21 @@ pub fn scan_odometry_with(
     let prepared = prepare(log, params, &chosen);
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let (matched, evidence): (Vec<_>, Vec<_>) =
+    let mut evidence = Vec::new();
+    let matched: Vec<_> =
         consecutive_matches(log, params, matcher, &chosen, &increments, &prepared)
             .into_iter()
             .map(|r| match r {
-                Ok(m) => (Ok(m.result), m.evidence),
-                Err(e) => (Err(e), None),
+                Ok(m) => {
+                    evidence.push((m.evidence, m.recovered));
+                    Ok(m.result)
+                }
+                Err(e) => {
+                    evidence.push((None, false));
+                    Err(e)
+                }
             })
-            .unzip();
+            .collect();
     // the odometry's clock against the laser's, from the matches (see `timing`)
     let mut time_offset = 0.0;
     if usable && params.estimate_time_offset {
@@ -458,12 +472,13 @@ pub fn scan_odometry_with(
         .map(|(k, r)| {
             let inc = &increments[k];
             let l = log.scans[chosen[k]].laser_offset;
+            let (evidence, recovered) = evidence[k];
             let mut slip = false;
             let scan_match = r.map_err(Dropped::Failed).and_then(|r| {
                 match robot_frame(&r, &l, inc, params.max_disagreement) {
-                    // the scans outweigh the odometry: it slipped
+                    // the scans outweigh the odometry: it slipped, or missed the step
                     Err(Dropped::Disagrees(_))
-                        if evidence[k].is_some_and(|e| e > params.slip_evidence) =>
+                        if recovered || evidence.is_some_and(|e| e > params.slip_evidence) =>
                     {
                         let kept = robot_frame(&r, &l, inc, f64::INFINITY);
                         slip = kept.is_ok();
@@ -474,6 +489,7 @@ pub fn scan_odometry_with(
             });
             Link {
                 odometry: *inc,
+                recovered: recovered && scan_match.is_ok(),
                 scan_match,
                 slip,
             }

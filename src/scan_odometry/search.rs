@@ -22,13 +22,24 @@
 //! that puts it back gains far more likelihood than its distance from the odometry costs; a
 //! match that slid along a corridor or turned into a wrong basin fits no better than the
 //! odometry's pose, and its distance from it makes its evidence negative.
+//!
+//! **Lost.** Where the odometry says nothing of a step (a gap in the log: the robot turned in
+//! place with no wheel reading between the two scans, 80° on the log rebuilt from Seattle's
+//! corrected log), the true pose lies outside any window the odometry's covariance sets, and
+//! neither the guess nor the best pose in the window puts much of the scan on the reference's
+//! surfaces. When both explain less than [`RecoveryParams::lost_score`] of it (the mean field value
+//! at its points), the search runs again over a window that ignores the odometry's heading
+//! (`±π`), and its best pose is taken as the loop closures take theirs, without a prior:
+//! when it explains at least `min_score` of the scan, no pose farther than `ambiguity_radius` from
+//! it scores `ambiguity` times as much, and the local matcher refines it without moving far and
+//! pairs `min_overlap` of the scan ([`SearchedMatch::recovered`]).
 
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, search_points, Window,
 };
 use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier};
 use flatsam_factors::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatcher};
-use flatsam_factors::Pose2;
+use flatsam_factors::{Point2, Pose2};
 use nalgebra::Matrix3;
 
 /// The global search behind consecutive matches.
@@ -50,6 +61,47 @@ pub struct FrontSearchParams {
     pub max_range: f64,
     /// The likelihood of a point the reference's field does not explain, in `(0, 1]`.
     pub outlier_floor: f64,
+    /// The wide search where the odometry's guess and the window's best both fit badly (see the
+    /// module notes); `None`: never.
+    pub recovery: Option<RecoveryParams>,
+}
+
+/// The wide search of a lost step (module notes, **Lost**).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecoveryParams {
+    /// A step is lost when the guess and the window's best pose both score below this (mean
+    /// field value at the scan's points, in `[0, 1]`).
+    pub lost_score: f64,
+    /// Half-widths of the wide window around the guess (metres, radians).
+    pub window: (f64, f64),
+    /// Least score of the wide search's best pose.
+    pub min_score: f64,
+    /// A second pose at least this far from the best (metres, radians) ...
+    pub ambiguity_radius: (f64, f64),
+    /// ... scoring at least this fraction of the best refuses the recovery.
+    pub ambiguity: f64,
+    /// The refined pose may move at most this far from the search's (metres, radians).
+    pub max_refinement: (f64, f64),
+    /// Least fraction of the current scan's points the refining match pairs.
+    pub min_overlap: f64,
+}
+
+impl Default for RecoveryParams {
+    /// Lost below 0.3; a window of ±1 m and ±180°; the loop closures' tests (score 0.45,
+    /// ambiguity 0.85 beyond 0.5 m or 10°, refinement within 0.15 m and 2°, overlap 0.4).
+    /// On the bundled logs 1 (ACES), 5 (Intel) and 9 (MIT-CSAIL) of the consecutive matches
+    /// fit below 0.3, so the wide search costs little.
+    fn default() -> Self {
+        RecoveryParams {
+            lost_score: 0.3,
+            window: (1.0, std::f64::consts::PI),
+            min_score: 0.45,
+            ambiguity_radius: (0.5, 10f64.to_radians()),
+            ambiguity: 0.85,
+            max_refinement: (0.15, 2f64.to_radians()),
+            min_overlap: 0.4,
+        }
+    }
 }
 
 impl Default for FrontSearchParams {
@@ -65,6 +117,7 @@ impl Default for FrontSearchParams {
             max_window: (0.5, 25f64.to_radians()),
             max_range: 15.0,
             outlier_floor: 0.1,
+            recovery: Some(RecoveryParams::default()),
         }
     }
 }
@@ -80,6 +133,10 @@ pub struct SearchedMatch {
     /// doubt about it (a wheel slip the match corrects); `None` when the field could not be
     /// built.
     pub evidence: Option<f64>,
+    /// The step was lost and the wide search found the match ([`RecoveryParams`]); its evidence
+    /// is then the log-likelihood's gain over the guess alone (the odometry, which missed the
+    /// step, has no say).
+    pub recovered: bool,
 }
 
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
@@ -105,6 +162,7 @@ pub fn match_with_search(
         return local.map(|result| SearchedMatch {
             result,
             evidence: None,
+            recovered: false,
         });
     };
     let points = search_points(
@@ -142,8 +200,72 @@ pub fn match_with_search(
         (Err(e), _) => return Err(e),
     };
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
+    let fit = |pose: &Pose2| mean_field(&grid, &points, pose);
+    if let Some(recovery) = &params.recovery {
+        if fit(&result.delta).max(fit(guess)) < recovery.lost_score {
+            if let Some(m) = recover(matcher, recovery, &grid, &points, reference, current, guess) {
+                let gain = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor);
+                return Ok(SearchedMatch {
+                    evidence: Some(gain - at_guess),
+                    result: m,
+                    recovered: true,
+                });
+            }
+        }
+    }
     Ok(SearchedMatch {
         evidence: Some(log_posterior - at_guess),
         result,
+        recovered: false,
     })
+}
+
+/// The mean field value at `points` placed at `pose`: the fraction of the scan the reference's
+/// surfaces explain, in `[0, 1]`.
+fn mean_field(grid: &LikelihoodGrid, points: &[Point2], pose: &Pose2) -> f64 {
+    let sum: f64 = points
+        .iter()
+        .map(|p| grid.at(&pose.transform_from(p)) as f64)
+        .sum();
+    sum / points.len().max(1) as f64
+}
+
+/// The wide search of a lost step and its tests (module notes, **Lost**): the refined match, or
+/// `None` when a test refuses it.
+fn recover(
+    matcher: &dyn ScanMatcher,
+    params: &RecoveryParams,
+    grid: &LikelihoodGrid,
+    points: &[Point2],
+    reference: &PreparedScan,
+    current: &PreparedScan,
+    guess: &Pose2,
+) -> Option<MatchResult> {
+    let window = Window {
+        center: *guess,
+        linear: params.window.0,
+        angular: params.window.1,
+    };
+    let best = branch_and_bound(grid, points, &window, params.min_score, None)?;
+    let exclude = (
+        best.pose,
+        params.ambiguity_radius.0,
+        params.ambiguity_radius.1,
+    );
+    let second = branch_and_bound(
+        grid,
+        points,
+        &window,
+        params.ambiguity * best.score,
+        Some(exclude),
+    );
+    if second.is_some() {
+        return None;
+    }
+    let m = matcher.match_scans(reference, current, &best.pose).ok()?;
+    let moved = best.pose.between(&m.delta);
+    (moved.t.norm() <= params.max_refinement.0
+        && moved.theta().abs() <= params.max_refinement.1
+        && m.overlap >= params.min_overlap)
+        .then_some(m)
 }

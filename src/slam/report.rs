@@ -82,6 +82,9 @@ pub struct SlamReport {
     /// Consecutive matches kept against the odometry, the scans' evidence saying it slipped
     /// ([`crate::scan_odometry::Link::slip`]).
     pub odometry_slips: usize,
+    /// Consecutive matches found by the wide search of a step the odometry lost
+    /// ([`crate::scan_odometry::Link::recovered`]).
+    pub lost_steps_recovered: usize,
     /// The odometry covariance's scales, estimated from the log.
     pub odometry_calibration: crate::scan_odometry::OdometryCalibration,
     /// The offset (seconds) at which the odometry stream was read against the scans' stamps
@@ -148,6 +151,7 @@ impl SlamReport {
                 + front.rejected_matches()
                 + front.extra_dropped,
             odometry_slips: front.slips(),
+            lost_steps_recovered: front.recoveries(),
             odometry_calibration: front.odometry_calibration,
             odometry_time_offset: front.odometry_time_offset,
             loops: p.detector.counts.clone(),

@@ -17,7 +17,7 @@
 use flatsam::corrected::raw_from_corrected;
 use flatsam::eval::{evaluate, read_relations};
 use flatsam::io::{read_laser_log, write_carmen, CarmenScan, LaserLog, LogOptions};
-use flatsam::reference::{closure_scores, ClosureCheck, Reference};
+use flatsam::reference::{arbitrate, closure_scores, ClosureCheck, Reference};
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam::trajectory::Trajectory;
 use flatsam_factors::odometry::KeyframeSelector;
@@ -171,8 +171,8 @@ fn main() {
     let mut appearance = true;
     overrides(&mut params, &mut appearance, &args);
     let voc = flatsam::slam::builtin_vocabulary();
-    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
-    println!("|---|---:|---|---|---|---|---:|---|---:|---:|---|---:|---:|");
+    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | of those outside, the scans agree better at the closure / at the reference | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
+    println!("|---|---:|---|---|---|---|---:|---|---|---:|---:|---|---:|---:|");
     let opts = LogOptions { lenient: true };
     let read_corrected = |file: &str| {
         read_laser_log(&data.join("corrected").join(file), &opts).expect("corrected log")
@@ -229,10 +229,11 @@ fn main() {
             30.0,
             1.0,
         );
+        let arbitration = arbitrate(raw, &strict.wrong);
         let r = &slam.report;
         let l = &r.loops;
         println!(
-            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
+            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {} / {} | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
             r.keyframes,
             l.geometric.accepted,
             l.appearance.accepted,
@@ -245,6 +246,8 @@ fn main() {
             100.0 * strict.precision,
             strict.correct,
             strict.judged,
+            arbitration.measurement_favoured,
+            arbitration.reference_favoured,
             100.0 * strict.estimate_precision,
             100.0 * strict.sequential_precision,
             100.0 * loose.precision,

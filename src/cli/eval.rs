@@ -6,7 +6,8 @@ use flatsam::eval::{
     Trajectory,
 };
 use flatsam::reference::{
-    closure_scores, ClosureCheck, ClosureScores, PairErrors, Reference, SpanErrors,
+    arbitrate, closure_scores, Arbitration, ClosureCheck, ClosureScores, PairErrors, Reference,
+    SpanErrors, AGREEMENT_RADIUS,
 };
 use std::path::{Path, PathBuf};
 
@@ -110,6 +111,8 @@ struct ReferenceReport {
     spans: Vec<SpanErrors>,
     revisits: PairErrors,
     closures: Option<ClosureScores>,
+    /// The closures outside the tolerances, arbitrated by their scans.
+    arbitration: Option<Arbitration>,
 }
 
 /// What `eval --json` prints.
@@ -174,7 +177,9 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
         }
         None => None,
     };
+    let arbitration = closures.as_ref().map(|c| arbitrate(&raw, &c.wrong));
     Ok(Some(ReferenceReport {
+        arbitration,
         reference_file: rp.display().to_string(),
         linked: reference.samples.len(),
         unlinked: reference.unlinked,
@@ -324,6 +329,12 @@ fn print_text(r: &Report) {
             println!(
                 "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
                 100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
+            );
+        }
+        if let Some(a) = f.arbitration.filter(|a| a.judged > 0) {
+            println!(
+                "             the scans of the {} outside: {} agree better at the closure's measurement, {} at the reference's pose (points within {:.0} cm of the other scan: {:.1}% vs {:.1}%)",
+                a.judged, a.measurement_favoured, a.reference_favoured, 100.0 * AGREEMENT_RADIUS, 100.0 * a.mean_measurement_agreement, 100.0 * a.mean_reference_agreement
             );
         }
     }

@@ -11,6 +11,9 @@ use crate::trajectory::Trajectory;
 use flatsam_factors::{LaserScan, Pose2};
 use std::collections::HashMap;
 
+mod agreement;
+pub use agreement::{arbitrate, scan_agreement, Arbitration, AGREEMENT_RADIUS, AGREEMENT_RANGE};
+
 /// A scan's ranges rounded to centimetres (the key two copies of one scan share).
 fn range_key(scan: &LaserScan) -> Vec<i64> {
     scan.ranges()
@@ -267,6 +270,12 @@ pub struct WrongClosure {
     pub translation: f64,
     /// Its rotation error (degrees, signed).
     pub rotation_deg: f64,
+    /// Its measurement, `x_reference⁻¹ x_current`.
+    #[serde(skip)]
+    pub measured: Pose2,
+    /// The reference's relative pose between its keyframes.
+    #[serde(skip)]
+    pub reference_delta: Pose2,
 }
 
 /// Score `closures` of the keyframes stamped `stamps` with the estimate `estimate`: a closure is
@@ -313,6 +322,8 @@ pub fn closure_scores(
                 current_stamp: c.current_stamp,
                 translation: e.t.norm(),
                 rotation_deg: rotation,
+                measured: c.measured,
+                reference_delta: truth,
             });
         }
     }

@@ -171,7 +171,7 @@ fn main() {
     let mut appearance = true;
     overrides(&mut params, &mut appearance, &args);
     let voc = flatsam::slam::builtin_vocabulary();
-    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | of those outside, the scans agree better at the closure / at the reference | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
+    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | of those outside, the scans agree better at the estimate / at the reference: closures; consecutive keyframes | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
     println!("|---|---:|---|---|---|---|---:|---|---|---:|---:|---|---:|---:|");
     let opts = LogOptions { lenient: true };
     let read_corrected = |file: &str| {
@@ -230,10 +230,11 @@ fn main() {
             1.0,
         );
         let arbitration = arbitrate(raw, &strict.wrong);
+        let sequential = arbitrate(raw, &strict.sequential_wrong);
         let r = &slam.report;
         let l = &r.loops;
         println!(
-            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {} / {} | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
+            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {} / {}; {} / {} | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
             r.keyframes,
             l.geometric.accepted,
             l.appearance.accepted,
@@ -248,6 +249,8 @@ fn main() {
             strict.judged,
             arbitration.measurement_favoured,
             arbitration.reference_favoured,
+            sequential.measurement_favoured,
+            sequential.reference_favoured,
             100.0 * strict.estimate_precision,
             100.0 * strict.sequential_precision,
             100.0 * loose.precision,

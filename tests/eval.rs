@@ -339,6 +339,17 @@ fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
         (s.sequential_precision - 98.0 / 99.0).abs() < 1e-12,
         "{s:?}"
     );
+    // the one pair outside is the kink's, with the map's and the reference's relative poses
+    assert_eq!(s.sequential_wrong.len(), 1);
+    let w = &s.sequential_wrong[0];
+    assert_eq!((w.reference_stamp, w.current_stamp), (64.0, 65.0));
+    assert!((w.rotation_deg - 2.0).abs() < 1e-9, "{w:?}");
+    let map = estimate
+        .pose_at(64.0)
+        .pose()
+        .unwrap()
+        .between(&estimate.pose_at(65.0).pose().unwrap());
+    assert!(w.measured.between(&map).log().norm() < 1e-9, "{w:?}");
 }
 
 /// The circle sampled at `stamps` as a reference linked scan for scan.

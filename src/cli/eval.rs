@@ -113,6 +113,8 @@ struct ReferenceReport {
     closures: Option<ClosureScores>,
     /// The closures outside the tolerances, arbitrated by their scans.
     arbitration: Option<Arbitration>,
+    /// The consecutive keyframe pairs outside the tolerances, arbitrated alike.
+    sequential_arbitration: Option<Arbitration>,
 }
 
 /// What `eval --json` prints.
@@ -178,8 +180,12 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
         None => None,
     };
     let arbitration = closures.as_ref().map(|c| arbitrate(&raw, &c.wrong));
+    let sequential_arbitration = closures
+        .as_ref()
+        .map(|c| arbitrate(&raw, &c.sequential_wrong));
     Ok(Some(ReferenceReport {
         arbitration,
+        sequential_arbitration,
         reference_file: rp.display().to_string(),
         linked: reference.samples.len(),
         unlinked: reference.unlinked,
@@ -331,11 +337,16 @@ fn print_text(r: &Report) {
                 100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
             );
         }
-        if let Some(a) = f.arbitration.filter(|a| a.judged > 0) {
-            println!(
-                "             the scans of the {} outside: {} agree better at the closure's measurement, {} at the reference's pose (points within {:.0} cm of the other scan: {:.1}% vs {:.1}%)",
-                a.judged, a.measurement_favoured, a.reference_favoured, 100.0 * AGREEMENT_RADIUS, 100.0 * a.mean_measurement_agreement, 100.0 * a.mean_reference_agreement
-            );
+        for (what, arbitration) in [
+            ("closures outside", &f.arbitration),
+            ("consecutive pairs outside", &f.sequential_arbitration),
+        ] {
+            if let Some(a) = arbitration.filter(|a| a.judged > 0) {
+                println!(
+                    "             the scans of the {} {what}: {} agree better at the estimate's pose, {} at the reference's (points within {:.0} cm of the other scan: {:.1}% vs {:.1}%)",
+                    a.judged, a.measurement_favoured, a.reference_favoured, 100.0 * AGREEMENT_RADIUS, 100.0 * a.mean_measurement_agreement, 100.0 * a.mean_reference_agreement
+                );
+            }
         }
     }
 }

@@ -257,6 +257,10 @@ pub struct ClosureScores {
     pub sequential_precision: f64,
     /// Consecutive keyframe pairs the reference could judge.
     pub sequential_judged: usize,
+    /// The consecutive pairs outside the tolerances, the estimate's relative pose as the
+    /// measurement.
+    #[serde(skip)]
+    pub sequential_wrong: Vec<WrongClosure>,
 }
 
 /// A judged closure outside the tolerances.
@@ -345,7 +349,20 @@ pub fn closure_scores(
             continue;
         };
         out.sequential_judged += 1;
-        sequential_correct += within(&ra.between(&rb).inverse().compose(&z)) as usize;
+        let truth = ra.between(&rb);
+        let e = truth.inverse().compose(&z);
+        if within(&e) {
+            sequential_correct += 1;
+        } else {
+            out.sequential_wrong.push(WrongClosure {
+                reference_stamp: stamps[k - 1],
+                current_stamp: stamps[k],
+                translation: e.t.norm(),
+                rotation_deg: flatsam_factors::wrap_angle(e.theta()).to_degrees(),
+                measured: z,
+                reference_delta: truth,
+            });
+        }
     }
     out.sequential_precision = sequential_correct as f64 / out.sequential_judged.max(1) as f64;
     let closed: std::collections::BTreeSet<u64> = closures

@@ -12,7 +12,8 @@
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
-//! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png`.
+//! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png` (a rebuilt log's to
+//! `DIR/<log>-rebuilt.png`).
 
 use flatsam::corrected::raw_from_corrected;
 use flatsam::eval::{evaluate, read_relations};
@@ -288,7 +289,8 @@ fn main() {
         }
         if let Some(dir) = std::env::var_os("SLAM_BENCH_MAPS") {
             let png = slam.map.to_png().expect("the map as PNG");
-            std::fs::write(Path::new(&dir).join(format!("{name}.png")), png).expect("map written");
+            let file = format!("{}.png", name.replace('*', "-rebuilt"));
+            std::fs::write(Path::new(&dir).join(file), png).expect("map written");
         }
     }
 }

@@ -29,15 +29,16 @@
 //! neither the guess nor the best pose in the window puts much of the scan on the reference's
 //! surfaces. When both explain less than [`RecoveryParams::lost_score`] of it (the mean field value
 //! at its points), the search runs again over a window that ignores the odometry's heading
-//! (`±π`), and its best pose is taken as the loop closures take theirs, without a prior:
-//! when it explains at least `min_score` of the scan, no pose farther than `ambiguity_radius` from
-//! it scores `ambiguity` times as much, and the local matcher refines it without moving far and
-//! pairs `min_overlap` of the scan ([`SearchedMatch::recovered`]).
+//! (`±π`), and its best pose is taken as the loop closures take theirs, without a prior and under
+//! their tests ([`RecoveryParams::tests`]): when it explains at least `min_score` of the scan, no
+//! pose farther than `ambiguity_radius` from it scores `ambiguity` times as much, and the local
+//! matcher refines it without moving far and pairs `min_overlap` of the scan
+//! ([`SearchedMatch::recovered`]).
 
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, search_points, Window,
 };
-use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier};
+use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier, VerifyParams};
 use flatsam_factors::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatcher};
 use flatsam_factors::{Point2, Pose2};
 use nalgebra::Matrix3;
@@ -74,16 +75,10 @@ pub struct RecoveryParams {
     pub lost_score: f64,
     /// Half-widths of the wide window around the guess (metres, radians).
     pub window: (f64, f64),
-    /// Least score of the wide search's best pose.
-    pub min_score: f64,
-    /// A second pose at least this far from the best (metres, radians) ...
-    pub ambiguity_radius: (f64, f64),
-    /// ... scoring at least this fraction of the best refuses the recovery.
-    pub ambiguity: f64,
-    /// The refined pose may move at most this far from the search's (metres, radians).
-    pub max_refinement: (f64, f64),
-    /// Least fraction of the current scan's points the refining match pairs.
-    pub min_overlap: f64,
+    /// The tests of its best pose: those of a loop closure's, `min_score`, `ambiguity_radius`,
+    /// `ambiguity`, `max_refinement` and `min_overlap` (the rest of the struct sets the
+    /// closures' windows and field, and is not read here).
+    pub tests: VerifyParams,
 }
 
 impl Default for RecoveryParams {
@@ -95,11 +90,7 @@ impl Default for RecoveryParams {
         RecoveryParams {
             lost_score: 0.3,
             window: (1.0, std::f64::consts::PI),
-            min_score: 0.45,
-            ambiguity_radius: (0.5, 10f64.to_radians()),
-            ambiguity: 0.85,
-            max_refinement: (0.15, 2f64.to_radians()),
-            min_overlap: 0.4,
+            tests: VerifyParams::default(),
         }
     }
 }
@@ -246,26 +237,15 @@ fn recover(
         linear: params.window.0,
         angular: params.window.1,
     };
-    let best = branch_and_bound(grid, points, &window, params.min_score, None)?;
-    let exclude = (
-        best.pose,
-        params.ambiguity_radius.0,
-        params.ambiguity_radius.1,
-    );
-    let second = branch_and_bound(
-        grid,
-        points,
-        &window,
-        params.ambiguity * best.score,
-        Some(exclude),
-    );
+    let t = &params.tests;
+    let (best, second) = t.search(grid, points, &window)?;
     if second.is_some() {
         return None;
     }
     let m = matcher.match_scans(reference, current, &best.pose).ok()?;
     let moved = best.pose.between(&m.delta);
-    (moved.t.norm() <= params.max_refinement.0
-        && moved.theta().abs() <= params.max_refinement.1
-        && m.overlap >= params.min_overlap)
+    (moved.t.norm() <= t.max_refinement.0
+        && moved.theta().abs() <= t.max_refinement.1
+        && m.overlap >= t.min_overlap)
         .then_some(m)
 }

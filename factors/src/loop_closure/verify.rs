@@ -1,7 +1,7 @@
 //! Gating candidates, and verifying one: correlative search, ambiguity test, refinement by a scan
 //! matcher, agreement with the prediction.
 
-use super::search::{branch_and_bound, Window};
+use super::search::{branch_and_bound, SearchResult, Window};
 use super::{CandidateSource, LikelihoodGrid, LoopClosure, LoopClosureError, Uncertain};
 use crate::scan_match::{PreparedScan, ScanMatchError, ScanMatchFactor, ScanMatcher};
 use crate::{Point2, Pose2};
@@ -119,6 +119,25 @@ impl Default for VerifyParams {
             min_overlap: 0.4,
             max_prediction_chi2: 1000.0,
         }
+    }
+}
+
+impl VerifyParams {
+    /// The best pose of `points` in `grid` over `window` that scores at least `min_score`, and
+    /// the best of the poses beyond `ambiguity_radius` from it that scores at least `ambiguity`
+    /// times as much, if one does (the place is then ambiguous); `None` when no pose reaches
+    /// `min_score`.
+    pub fn search(
+        &self,
+        grid: &LikelihoodGrid,
+        points: &[Point2],
+        window: &Window,
+    ) -> Option<(SearchResult, Option<SearchResult>)> {
+        let best = branch_and_bound(grid, points, window, self.min_score, None)?;
+        let exclude = (best.pose, self.ambiguity_radius.0, self.ambiguity_radius.1);
+        let floor = self.ambiguity * best.score;
+        let second = branch_and_bound(grid, points, window, floor, Some(exclude));
+        Some((best, second))
     }
 }
 
@@ -283,16 +302,7 @@ impl Verifier {
     ) -> Result<Verification, Rejection> {
         let p = &self.params;
         let window = self.window(candidate, offset);
-        let best =
-            branch_and_bound(grid, points, &window, p.min_score, None).ok_or(Rejection::NoPose)?;
-        let exclude = (best.pose, p.ambiguity_radius.0, p.ambiguity_radius.1);
-        let second = branch_and_bound(
-            grid,
-            points,
-            &window,
-            p.ambiguity * best.score,
-            Some(exclude),
-        );
+        let (best, second) = p.search(grid, points, &window).ok_or(Rejection::NoPose)?;
         let nodes = best.nodes + second.as_ref().map_or(0, |s| s.nodes);
         if let Some(s) = &second {
             return Err(Rejection::Ambiguous {

@@ -133,6 +133,15 @@ impl LineEdge {
     }
 }
 
+/// Where an edge of [`KeyframeGraph::document_with_origins`]'s document comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EdgeOrigin {
+    /// `edges[n]`.
+    Pose(usize),
+    /// `line_edges[n]`.
+    Line(usize),
+}
+
 /// Poses with stamps, and edges between them; line landmarks and the keyframes' observations of
 /// them when the pipeline maps lines.
 #[derive(Clone, Debug, Default)]
@@ -238,6 +247,14 @@ impl KeyframeGraph {
     /// The graph as a document to write (g2o / TORO): a vertex per keyframe at its estimate, an
     /// edge per edge with its information. `name` is the document's file name.
     pub fn document(&self, name: &str) -> GraphFile {
+        self.document_with_origins(name).0
+    }
+
+    /// [`KeyframeGraph::document`], with the origin of each of its edges (edges with a
+    /// singular covariance, and observations of lines without an estimate, are left out of the
+    /// document).
+    pub fn document_with_origins(&self, name: &str) -> (GraphFile, Vec<EdgeOrigin>) {
+        let mut origins = Vec::new();
         let mut doc = GraphFile {
             name: name.to_string(),
             ..GraphFile::default()
@@ -247,10 +264,11 @@ impl KeyframeGraph {
                 doc.poses.insert(k.index(), *p);
             }
         }
-        for e in &self.edges {
+        for (n, e) in self.edges.iter().enumerate() {
             let Some(information) = e.information() else {
                 continue;
             };
+            origins.push(EdgeOrigin::Pose(n));
             doc.edges.push(Edge {
                 from: e.i.index(),
                 to: e.j.index(),
@@ -261,13 +279,13 @@ impl KeyframeGraph {
                 line: 0,
             });
         }
-        self.add_lines(&mut doc);
-        doc
+        self.add_lines(&mut doc, &mut origins);
+        (doc, origins)
     }
 
     /// Line landmarks as `VERTEX_LINE2D` after the poses' ids, their ends as fixed `VERTEX_XY`
     /// after those, and the observations as `EDGE_SE2_LINE2D`.
-    fn add_lines(&self, doc: &mut GraphFile) {
+    fn add_lines(&self, doc: &mut GraphFile, origins: &mut Vec<EdgeOrigin>) {
         if self.line_edges.is_empty() {
             return;
         }
@@ -295,10 +313,11 @@ impl KeyframeGraph {
                 next += 1;
             }
         }
-        for e in &self.line_edges {
+        for (n, e) in self.line_edges.iter().enumerate() {
             let (Some(information), Some(&to)) = (e.information(), ids.get(&e.line)) else {
                 continue;
             };
+            origins.push(EdgeOrigin::Line(n));
             doc.edges.push(Edge {
                 from: e.pose.index(),
                 to,

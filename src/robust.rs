@@ -379,6 +379,9 @@ pub struct Doubted {
 /// The verdict on one doubted edge after a solve.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Verdict {
+    /// The edge's index in the document's edges.
+    #[serde(skip)]
+    pub edge: usize,
     /// The edge's line in its file.
     pub line: usize,
     /// The ids it joins.
@@ -415,6 +418,7 @@ pub fn verdicts(problem: &Problem, edges: &[Edge], values: &Values, chart: Chart
                 .map(|s| s.0[0]);
             let (weight, outlier) = robust.judge(e.dim(), c2, s.map(|s| s.clamp(0.0, 1.0)));
             Some(Verdict {
+                edge: d.edge,
                 line: e.line,
                 from: e.from,
                 to: e.to,

@@ -134,6 +134,45 @@ fn a_loop_around_the_block_closes_and_runs_bit_for_bit() {
     assert_eq!(s.map.to_pgm(), again.map.to_pgm());
 }
 
+/// A robust method over every edge before the final solve (`slam --robust gnc --robust-on all`)
+/// judges the line observations too, which follow the pose edges in the graph's document: their
+/// verdicts map back to them (this once indexed the pose edges past their end), and the map
+/// stays as good.
+#[test]
+fn a_robust_method_over_every_edge_judges_the_line_observations_too() {
+    use flatsam::robust::{RobustMethod, RobustOn, Robustness};
+    let room = block();
+    let (log, truth) = drive(
+        &room,
+        Pose2::new(-6.0, -5.0, 0.0),
+        &[(9.0, -5.0), (9.0, 5.0), (-9.0, 5.0)],
+        7,
+    );
+    let params = SlamParams {
+        robust: Robustness::new(RobustMethod::Gnc, RobustOn::All, None),
+        ..SlamParams::default()
+    };
+    let end_error = |s: &Slam| {
+        let last = s.front.keyframes.len() - 1;
+        let kf = |k: usize| truth[s.front.keyframes[k].scan];
+        error(
+            &kf(0).between(&kf(last)),
+            &pose(s, 0).between(&pose(s, last)),
+        )
+    };
+    let judged = run(&log, &params, None, &|_| {}).expect("slam with GNC over every edge");
+    assert!(
+        !judged.graph.line_edges.is_empty(),
+        "line observations in the graph"
+    );
+    let plain = run(&log, &SlamParams::default(), None, &|_| {}).unwrap();
+    let ((dt, dr), (pt, pr)) = (end_error(&judged), end_error(&plain));
+    assert!(
+        dt < pt + 0.05 && dr < pr + 0.5,
+        "end off by {dt:.3} m, {dr:.2}° (without the method: {pt:.3} m, {pr:.2}°)"
+    );
+}
+
 /// Two identical rooms (10 m × 8 m, a pillar, a slanted cabinet, a box on a wall), their doors
 /// on a corridor.
 fn twin_rooms() -> Room {

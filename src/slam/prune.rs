@@ -15,7 +15,7 @@
 //! With `Φ = 11.34` and a weight of 0.05 the cut is at `e² = (2Φ/√0.05) − Φ ≈ 90`.
 
 use super::SlamError;
-use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
+use crate::keyframes::{EdgeOrigin, EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::problem::{build_problem, Init, ProblemOptions};
 use crate::robust::{verdicts, Robustness};
@@ -62,18 +62,14 @@ impl Kernels {
 
 /// Judge the doubted edges of `graph` by `robust` (graduated non-convexity, switchable
 /// constraints… over the whole graph, from its values) and drop the scan-match and closure edges
-/// it finds to be outliers; odometry edges stay whatever it says. The graph keeps the method's
+/// and the line observations it finds to be outliers; odometry edges stay whatever it says. The graph keeps the method's
 /// solution, for the final solve to start from.
 pub(super) fn drop_outliers(
     graph: &mut KeyframeGraph,
     robust: &Robustness,
     iterations: usize,
 ) -> Result<Pruned, SlamError> {
-    let doc = graph.document("slam");
-    // the document leaves out edges with a singular covariance: map its edges back
-    let kept: Vec<usize> = (0..graph.edges.len())
-        .filter(|&n| graph.edges[n].information().is_some())
-        .collect();
+    let (doc, origins) = graph.document_with_origins("slam");
     let opts = ProblemOptions {
         init: Init::Vertices,
         robust: Some(robust.clone()),
@@ -85,16 +81,32 @@ pub(super) fn drop_outliers(
     let solution = solve_problem(&problem, Method::LevenbergMarquardt, p, |_| {})?;
     let verdicts = verdicts(&problem, &doc.edges, &solution.values, Chart::Log);
     let mut drop = vec![false; graph.edges.len()];
-    for (d, v) in problem.doubted.iter().zip(&verdicts) {
-        let n = kept[d.edge];
-        drop[n] = v.outlier && graph.edges[n].source != EdgeSource::Odometry;
+    let mut drop_lines = vec![false; graph.line_edges.len()];
+    for v in verdicts.iter().filter(|v| v.outlier) {
+        match origins.get(v.edge) {
+            Some(&EdgeOrigin::Pose(n)) => drop[n] = graph.edges[n].source != EdgeSource::Odometry,
+            Some(&EdgeOrigin::Line(n)) => drop_lines[n] = true,
+            None => {}
+        }
     }
     let mut values = graph.values().clone();
     for (k, x) in solution.values.iter_typed::<Pose2>() {
         values.set(k, *x);
     }
     graph.set_values(&values);
-    Ok(remove(graph, &drop))
+    let mut pruned = remove(graph, &drop);
+    pruned.lines += remove_lines(graph, &drop_lines);
+    Ok(pruned)
+}
+
+/// Take the line observations marked in `drop` out of `graph` (and the lines left unseen);
+/// how many.
+fn remove_lines(graph: &mut KeyframeGraph, drop: &[bool]) -> usize {
+    let mut keep = drop.iter().map(|d| !d);
+    let before = graph.line_edges.len();
+    graph.line_edges.retain(|_| keep.next().unwrap_or(true));
+    graph.drop_orphan_lines();
+    before - graph.line_edges.len()
 }
 
 /// Take the edges marked in `drop` out of `graph`, counted.
@@ -182,11 +194,7 @@ pub(super) fn solve_and_prune(
             return Ok((values, report, pruned));
         }
         pruned.add(remove(graph, &drop));
-        let mut keep = drop_lines.iter().map(|d| !d);
-        let before = graph.line_edges.len();
-        graph.line_edges.retain(|_| keep.next().unwrap_or(true));
-        pruned.lines += before - graph.line_edges.len();
-        graph.drop_orphan_lines();
+        pruned.lines += remove_lines(graph, &drop_lines);
     }
 }
 

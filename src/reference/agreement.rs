@@ -23,11 +23,59 @@ pub const AGREEMENT_RADIUS: f64 = 0.05;
 /// Beams farther than this (metres) are left out: few, sparse and noisy.
 pub const AGREEMENT_RANGE: f64 = 15.0;
 
+/// A scan's points within range, in its sensor frame.
 fn points(scan: &LaserScan, max_range: f64) -> Vec<Point2> {
-    (0..scan.len())
-        .filter(|&i| scan.is_valid(i) && scan.ranges()[i] <= max_range)
-        .map(|i| scan.point(i))
-        .collect()
+    crate::refine::crisp::map_points(std::iter::once((Pose2::identity(), scan)), max_range)
+}
+
+/// Two scans ready to be compared at any number of relative poses: the reference scan's points
+/// in a k-d tree, built once ([`scan_agreement`] at one pose).
+pub struct ScanAgreement {
+    tree: ImmutableKdTree<f64, u32, 2, 32>,
+    query: Vec<Point2>,
+    radius2: f64,
+}
+
+impl ScanAgreement {
+    /// `reference` and `current` (points within `max_range`), agreeing within `radius`; `None`
+    /// when either scan has no point in range.
+    pub fn new(
+        reference: &LaserScan,
+        current: &LaserScan,
+        radius: f64,
+        max_range: f64,
+    ) -> Option<Self> {
+        let target: Vec<[f64; 2]> = points(reference, max_range)
+            .iter()
+            .map(|p| [p.x, p.y])
+            .collect();
+        let query = points(current, max_range);
+        if target.is_empty() || query.is_empty() {
+            return None;
+        }
+        Some(ScanAgreement {
+            tree: ImmutableKdTree::new_from_slice(&target),
+            query,
+            radius2: radius * radius,
+        })
+    }
+
+    /// The share of the current scan's points within the radius of a reference point when the
+    /// current sensor is at `delta` in the reference's sensor frame.
+    pub fn at(&self, delta: &Pose2) -> f64 {
+        let near = self
+            .query
+            .iter()
+            .filter(|p| {
+                let q = delta.transform_from(p);
+                self.tree
+                    .nearest_one::<SquaredEuclidean>(&[q.x, q.y])
+                    .distance
+                    <= self.radius2
+            })
+            .count();
+        near as f64 / self.query.len() as f64
+    }
 }
 
 /// The share of `current`'s points (sensor frame, within `max_range`) that lie within `radius` of
@@ -40,24 +88,7 @@ pub fn scan_agreement(
     radius: f64,
     max_range: f64,
 ) -> Option<f64> {
-    let target: Vec<[f64; 2]> = points(reference, max_range)
-        .iter()
-        .map(|p| [p.x, p.y])
-        .collect();
-    let query = points(current, max_range);
-    if target.is_empty() || query.is_empty() {
-        return None;
-    }
-    let tree: ImmutableKdTree<f64, u32, 2, 32> = ImmutableKdTree::new_from_slice(&target);
-    let r2 = radius * radius;
-    let near = query
-        .iter()
-        .filter(|p| {
-            let q = delta.transform_from(p);
-            tree.nearest_one::<SquaredEuclidean>(&[q.x, q.y]).distance <= r2
-        })
-        .count();
-    Some(near as f64 / query.len() as f64)
+    Some(ScanAgreement::new(reference, current, radius, max_range)?.at(delta))
 }
 
 /// The closures outside the tolerances, arbitrated by their scans ([`scan_agreement`]).
@@ -95,19 +126,14 @@ pub fn arbitrate(raw: &LaserLog, wrong: &[WrongClosure]) -> Arbitration {
         let (Some(a), Some(b)) = (scan_at(w.reference_stamp), scan_at(w.current_stamp)) else {
             continue;
         };
-        let sensor = |z: &Pose2| a.laser_offset.inverse().compose(z).compose(&b.laser_offset);
-        let agree = |z: &Pose2| {
-            scan_agreement(
-                &a.scan,
-                &b.scan,
-                &sensor(z),
-                AGREEMENT_RADIUS,
-                AGREEMENT_RANGE,
-            )
-        };
-        let (Some(m), Some(r)) = (agree(&w.measured), agree(&w.reference_delta)) else {
+        let Some(agreement) =
+            ScanAgreement::new(&a.scan, &b.scan, AGREEMENT_RADIUS, AGREEMENT_RANGE)
+        else {
             continue;
         };
+        let agree =
+            |z: &Pose2| agreement.at(&a.laser_offset.inverse().compose(z).compose(&b.laser_offset));
+        let (m, r) = (agree(&w.measured), agree(&w.reference_delta));
         out.judged += 1;
         out.measurement_favoured += (m > r) as usize;
         out.reference_favoured += (r > m) as usize;

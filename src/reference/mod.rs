@@ -12,7 +12,9 @@ use flatsam_factors::{LaserScan, Pose2};
 use std::collections::HashMap;
 
 mod agreement;
-pub use agreement::{arbitrate, scan_agreement, Arbitration, AGREEMENT_RADIUS, AGREEMENT_RANGE};
+pub use agreement::{
+    arbitrate, scan_agreement, Arbitration, ScanAgreement, AGREEMENT_RADIUS, AGREEMENT_RANGE,
+};
 
 /// A scan's ranges rounded to centimetres (the key two copies of one scan share).
 fn range_key(scan: &LaserScan) -> Vec<i64> {
@@ -282,6 +284,27 @@ pub struct WrongClosure {
     pub reference_delta: Pose2,
 }
 
+impl WrongClosure {
+    /// The pair stamped `reference_stamp`, `current_stamp` with its measurement and the
+    /// reference's relative pose, and the error between the two.
+    fn of(
+        reference_stamp: f64,
+        current_stamp: f64,
+        measured: Pose2,
+        reference_delta: Pose2,
+    ) -> Self {
+        let e = reference_delta.inverse().compose(&measured);
+        WrongClosure {
+            reference_stamp,
+            current_stamp,
+            translation: e.t.norm(),
+            rotation_deg: flatsam_factors::wrap_angle(e.theta()).to_degrees(),
+            measured,
+            reference_delta,
+        }
+    }
+}
+
 /// Score `closures` of the keyframes stamped `stamps` with the estimate `estimate`: a closure is
 /// correct when it agrees with the reference within `tolerance` (metres, degrees).
 pub fn closure_scores(
@@ -312,23 +335,14 @@ pub fn closure_scores(
         let by_estimate = relative(estimate, c.reference_stamp, c.current_stamp);
         estimate_correct +=
             by_estimate.is_some_and(|z| within(&truth.inverse().compose(&z))) as usize;
-        let e = truth.inverse().compose(&c.measured);
-        let rotation = flatsam_factors::wrap_angle(e.theta()).to_degrees();
-        out.mean_rotation_error_deg += rotation;
-        out.mean_abs_rotation_error_deg += rotation.abs();
-        let translation_ok = e.t.norm() <= tolerance.0;
-        if within(&e) {
+        let w = WrongClosure::of(c.reference_stamp, c.current_stamp, c.measured, truth);
+        out.mean_rotation_error_deg += w.rotation_deg;
+        out.mean_abs_rotation_error_deg += w.rotation_deg.abs();
+        if within(&truth.inverse().compose(&c.measured)) {
             out.correct += 1;
         } else {
-            out.wrong_in_rotation_only += translation_ok as usize;
-            out.wrong.push(WrongClosure {
-                reference_stamp: c.reference_stamp,
-                current_stamp: c.current_stamp,
-                translation: e.t.norm(),
-                rotation_deg: rotation,
-                measured: c.measured,
-                reference_delta: truth,
-            });
+            out.wrong_in_rotation_only += (w.translation <= tolerance.0) as usize;
+            out.wrong.push(w);
         }
     }
     let judged = out.judged.max(1) as f64;
@@ -350,18 +364,11 @@ pub fn closure_scores(
         };
         out.sequential_judged += 1;
         let truth = ra.between(&rb);
-        let e = truth.inverse().compose(&z);
-        if within(&e) {
+        if within(&truth.inverse().compose(&z)) {
             sequential_correct += 1;
         } else {
-            out.sequential_wrong.push(WrongClosure {
-                reference_stamp: stamps[k - 1],
-                current_stamp: stamps[k],
-                translation: e.t.norm(),
-                rotation_deg: flatsam_factors::wrap_angle(e.theta()).to_degrees(),
-                measured: z,
-                reference_delta: truth,
-            });
+            let w = WrongClosure::of(stamps[k - 1], stamps[k], z, truth);
+            out.sequential_wrong.push(w);
         }
     }
     out.sequential_precision = sequential_correct as f64 / out.sequential_judged.max(1) as f64;

@@ -423,21 +423,14 @@ pub fn scan_odometry_with(
     let prepared = prepare(log, params, &chosen);
     let prepare_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let mut evidence = Vec::new();
-    let matched: Vec<_> =
+    let (matched, evidence): (Vec<_>, Vec<_>) =
         consecutive_matches(log, params, matcher, &chosen, &increments, &prepared)
             .into_iter()
             .map(|r| match r {
-                Ok(m) => {
-                    evidence.push((m.evidence, m.recovered));
-                    Ok(m.result)
-                }
-                Err(e) => {
-                    evidence.push((None, false));
-                    Err(e)
-                }
+                Ok(m) => (Ok(m.result), (m.evidence, m.recovered)),
+                Err(e) => (Err(e), (None, false)),
             })
-            .collect();
+            .unzip();
     // the odometry's clock against the laser's, from the matches (see `timing`)
     let mut time_offset = 0.0;
     if usable && params.estimate_time_offset {

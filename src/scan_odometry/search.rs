@@ -36,7 +36,7 @@
 //! ([`SearchedMatch::recovered`]).
 
 use flatsam_factors::loop_closure::search::{
-    branch_and_bound, log_likelihood_at, search_points, Window,
+    branch_and_bound, log_likelihood_at, mean_field_at, search_points, Window,
 };
 use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier, VerifyParams};
 use flatsam_factors::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatcher};
@@ -191,7 +191,7 @@ pub fn match_with_search(
         (Err(e), _) => return Err(e),
     };
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
-    let fit = |pose: &Pose2| mean_field(&grid, &points, pose);
+    let fit = |pose: &Pose2| mean_field_at(&grid, &points, pose);
     if let Some(recovery) = &params.recovery {
         if fit(&result.delta).max(fit(guess)) < recovery.lost_score {
             if let Some(m) = recover(matcher, recovery, &grid, &points, reference, current, guess) {
@@ -209,16 +209,6 @@ pub fn match_with_search(
         result,
         recovered: false,
     })
-}
-
-/// The mean field value at `points` placed at `pose`: the fraction of the scan the reference's
-/// surfaces explain, in `[0, 1]`.
-fn mean_field(grid: &LikelihoodGrid, points: &[Point2], pose: &Pose2) -> f64 {
-    let sum: f64 = points
-        .iter()
-        .map(|p| grid.at(&pose.transform_from(p)) as f64)
-        .sum();
-    sum / points.len().max(1) as f64
 }
 
 /// The wide search of a lost step and its tests (module notes, **Lost**): the refined match, or

@@ -115,6 +115,17 @@ pub fn log_likelihood_at(
         .sum()
 }
 
+/// The mean field value at `points` placed at `pose`: the share of the scan the reference's
+/// surfaces explain, in `[0, 1]` (what [`branch_and_bound`] scores, at one pose, without
+/// discretisation; 0 for no points).
+pub fn mean_field_at(grid: &LikelihoodGrid, points: &[Point2], pose: &Pose2) -> f64 {
+    let sum: f64 = points
+        .iter()
+        .map(|p| grid.at(&pose.transform_from(p)) as f64)
+        .sum();
+    sum / points.len().max(1) as f64
+}
+
 struct Node {
     x: i64,
     y: i64,

@@ -90,10 +90,11 @@ impl Residual2 for RelativeTranslation {
     }
 }
 
-/// `θ_j − θ_i − θ̃'` with the wrap already resolved in `θ̃'`.
-struct AngleDifference(f64);
+/// `b − a − c` for scalars: an angle difference `θ_j − θ_i − θ̃'` with the wrap already resolved
+/// in `θ̃'`, or one coordinate of a position difference.
+struct Difference(f64);
 
-impl Residual2 for AngleDifference {
+impl Residual2 for Difference {
     type A = VectorVar<1>;
     type B = VectorVar<1>;
     const DIM: usize = 1;
@@ -123,7 +124,25 @@ fn err(e: flatsam_factors::FactorError) -> SolverError {
 
 /// Positions by linear least squares for fixed orientations `rot[n]`, pose 0 at `anchor`,
 /// eliminated in `order` (node indices but 0, as [`solve_linear`] returns them) when given.
+///
+/// When every edge's translation information is isotropic (`Λ_tt = λ I`, as in most pose-graph
+/// files), `λ ‖R_iᵀ (t_j − t_i) − t̃‖² = λ ‖t_j − t_i − R_i t̃‖²`: the normal matrix is the graph's
+/// weighted Laplacian for each coordinate alike, so one scalar factorisation (a ninth of a pose
+/// graph's, a quarter of the coupled system's) serves both ([`isotropic_positions`]).
 pub(crate) fn positions(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+    order: Option<&[u64]>,
+) -> Result<Values, SolverError> {
+    match isotropic_weights(g) {
+        Some(weights) => isotropic_positions(g, rot, anchor, order, &weights),
+        None => coupled_positions(g, rot, anchor, order),
+    }
+}
+
+/// [`positions`] for any translation information: both coordinates in one system.
+fn coupled_positions(
     g: &PlanarPoseGraph,
     rot: &[Rot2],
     anchor: &Pose2,
@@ -163,6 +182,80 @@ pub(crate) fn positions(
             .get::<VectorVar<2>>(Key::symbol('T', n as u64))
             .map_err(err)?
             .0;
+        out.set(*k, Pose2::from_parts(t, rot[n]));
+    }
+    Ok(out)
+}
+
+/// Each edge's translational weight `λ` when every edge's translation information is `λ I` (to
+/// rounding), else `None`.
+fn isotropic_weights(g: &PlanarPoseGraph) -> Option<Vec<f64>> {
+    g.edges()
+        .iter()
+        .map(|e| {
+            let l = &e.information;
+            let (a, c) = (l[(0, 0)], l[(1, 1)]);
+            let b = 0.5 * (l[(0, 1)] + l[(1, 0)]);
+            let s = a + c;
+            (s > 0.0 && (a - c).abs() <= 1e-12 * s && b.abs() <= 1e-12 * s).then_some(0.5 * s)
+        })
+        .collect()
+}
+
+/// [`positions`] for isotropic translation weights `λ`: `Σ λ (u_j − u_i − d)²` per coordinate,
+/// `d = R_i t̃`, on one scalar system factorised once. The x coordinate's gradient comes from
+/// linearising its graph, the y coordinate's from the same sum by hand.
+fn isotropic_positions(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+    order: Option<&[u64]>,
+    weights: &[f64],
+) -> Result<Values, SolverError> {
+    let key = |n: usize| Key::symbol('T', n as u64);
+    let mut fg = FactorGraph::new();
+    let mut d = Vec::with_capacity(g.edges().len());
+    for (e, &w) in g.edges().iter().zip(weights) {
+        let (i, j) = (g.index(e.i), g.index(e.j));
+        let dij = rot[i].matrix() * e.measured.t;
+        let noise = NoiseModel::from_information(DMatrix::from_element(1, 1, w)).map_err(err)?;
+        fg.add(Factor2::new(key(i), key(j), noise, Difference(dij.x)).map_err(err)?);
+        d.push((i, j, dij.y, w));
+    }
+    let mut v = Values::new();
+    for n in 0..g.len() {
+        let u = if n == 0 { anchor.t.x } else { 0.0 };
+        v.set(key(n), VectorVar(Vector1::new(u)));
+    }
+    let fixed: BTreeSet<Key> = [key(0)].into_iter().collect();
+    let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut sys = LinearSystem::new(&fg, &v, &fixed, &ordering, threads)?;
+    sys.linearize(&fg, &v)?;
+    sys.factorize(0.0)?;
+    let dx = sys.solve();
+    // the y coordinate: gradient λ Jᵀ r at u = 0 (the anchor at its y), J = (−1, 1)
+    let layout = sys.layout();
+    let offset = |n: usize| layout.block(key(n)).map(|b| layout.offsets()[b]);
+    let mut rhs = vec![0.0; layout.dim()];
+    for &(i, j, dy, w) in &d {
+        let at = |n: usize| if n == 0 { anchor.t.y } else { 0.0 };
+        let r = at(j) - at(i) - dy;
+        if let Some(o) = offset(i) {
+            rhs[o] += w * r;
+        }
+        if let Some(o) = offset(j) {
+            rhs[o] -= w * r;
+        }
+    }
+    let slots: Vec<Option<usize>> = (0..g.len()).map(offset).collect();
+    sys.solve_in_place(&mut rhs);
+    let mut out = Values::new();
+    for (n, k) in g.keys().iter().enumerate() {
+        let t = match slots[n] {
+            Some(o) => Vector2::new(dx[o], rhs[o]),
+            None => anchor.t,
+        };
         out.set(*k, Pose2::from_parts(t, rot[n]));
     }
     Ok(out)
@@ -238,7 +331,7 @@ pub fn lago_initialization_ordered(
             Key::symbol('A', i as u64),
             Key::symbol('A', j as u64),
             noise,
-            AngleDifference(th + 2.0 * PI * k),
+            Difference(th + 2.0 * PI * k),
         )
         .map_err(err)?;
         fg.add(f);
@@ -258,4 +351,83 @@ pub fn lago_initialization_ordered(
         .collect::<Result<_, _>>()?;
     let values = positions(g, &rot, anchor, Some(&order))?;
     Ok((values, pose_order(g, &order)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::certify::PlanarEdge;
+    use flatsam_factors::nalgebra::{Matrix3, Vector3};
+
+    /// A square loop walked twice with a closure at each corner, measurements bent by a
+    /// deterministic pattern, and the orientations of the truth turned a little.
+    fn graph(information: Matrix3<f64>) -> (PlanarPoseGraph, Vec<Rot2>) {
+        let mut truth = vec![Pose2::new(2.0, -1.0, 0.3)];
+        for k in 1..24 {
+            let turn = if k % 3 == 0 {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                0.0
+            };
+            truth.push(truth[k - 1].compose(&Pose2::new(1.0, 0.0, turn)));
+        }
+        let bend = |k: usize| 0.03 * ((k as f64) * 1.7).sin();
+        let mut edges = Vec::new();
+        let mut add = |i: usize, j: usize| {
+            let z = truth[i].between(&truth[j]);
+            let k = edges.len();
+            edges.push(PlanarEdge {
+                i: Key::pose(i as u64),
+                j: Key::pose(j as u64),
+                measured: Pose2::new(z.x() + bend(k), z.y() - bend(k + 5), z.theta()),
+                information,
+            });
+        };
+        for i in 0..23 {
+            add(i, i + 1);
+        }
+        for i in 0..12 {
+            add(i, i + 12);
+        }
+        let rot = truth
+            .iter()
+            .enumerate()
+            .map(|(k, p)| Rot2::from_angle(p.theta() + 0.01 * bend(k)))
+            .collect();
+        (PlanarPoseGraph::new(edges).unwrap(), rot)
+    }
+
+    #[test]
+    fn the_scalar_position_solve_equals_the_coupled_one() {
+        let information = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
+        let (g, rot) = graph(information);
+        let anchor = Pose2::new(2.0, -1.0, 0.3);
+        assert!(isotropic_weights(&g).is_some());
+        let scalar = positions(&g, &rot, &anchor, None).unwrap();
+        let coupled = coupled_positions(&g, &rot, &anchor, None).unwrap();
+        let mut moved = 0.0f64;
+        for k in g.keys() {
+            let (a, b) = (
+                scalar.get::<Pose2>(*k).unwrap(),
+                coupled.get::<Pose2>(*k).unwrap(),
+            );
+            assert!((a.t - b.t).norm() < 1e-10, "{k:?}: {a:?} against {b:?}");
+            assert_eq!(a.r, b.r);
+            moved = moved.max((a.t - anchor.t).norm());
+        }
+        assert_eq!(scalar.get::<Pose2>(g.keys()[0]).unwrap().t, anchor.t);
+        assert!(
+            moved > 2.0,
+            "the poses were solved for, not left at the anchor"
+        );
+    }
+
+    #[test]
+    fn anisotropic_translation_information_takes_the_coupled_solve() {
+        let mut information = Matrix3::from_diagonal(&Vector3::new(250.0, 40.0, 900.0));
+        information[(0, 1)] = 10.0;
+        information[(1, 0)] = 10.0;
+        let (g, _) = graph(information);
+        assert!(isotropic_weights(&g).is_none());
+    }
 }

@@ -398,20 +398,8 @@ pub fn scan_odometry_with(
     }
     params.keyframes.validate()?;
     let model = PoseOdometryModel::try_new(params.odometry)?;
-    let from_ticks;
-    let stream: &[StampedOdometry] = if log.odometry.is_empty()
-        && log.scans.iter().all(|s| s.odom.is_none())
-        && !log.wheel_ticks.is_empty()
-    {
-        let wheels = params
-            .wheels
-            .as_ref()
-            .ok_or_else(|| ScanOdometryError::NoWheelGeometry(log.source.clone()))?;
-        from_ticks = odometry_from_ticks(log, wheels)?;
-        &from_ticks
-    } else {
-        &log.odometry
-    };
+    let from_ticks = ticks_odometry(log, params)?;
+    let stream: &[StampedOdometry] = from_ticks.as_deref().unwrap_or(&log.odometry);
     let usable = timing::stream_usable(log);
     let trajectory = timing::stream_trajectory(stream);
     let mut odom = timing::odometry_at_scans(log, &trajectory, usable, 0.0)?;
@@ -443,23 +431,96 @@ pub fn scan_odometry_with(
     }
     // How far the odometry is from the matches, to set its covariance's scale
     let calibration = if params.calibrate_odometry {
-        let pairs: Vec<(OdometryIncrement, Pose2, Matrix3<f64>)> = matched
-            .iter()
-            .enumerate()
-            .filter_map(|(k, r)| {
-                let r = r.as_ref().ok()?;
-                let (z, cov) = ScanMatchFactor::robot_motion(r, &log.scans[chosen[k]].laser_offset);
-                Some((increments[k], z, cov))
-            })
-            .collect();
-        OdometryCalibration::estimate(&pairs)
+        calibrate(log, &chosen, &matched, &increments)
     } else {
         OdometryCalibration::default()
     };
     for inc in &mut increments {
         inc.covariance = calibration.apply(&inc.covariance);
     }
-    let links: Vec<Link> = matched
+    let links = links_of(log, params, &chosen, &increments, matched, &evidence);
+
+    // Matches to earlier keyframes, starting from the chain of consecutive estimates.
+    let extra_results = extra_matches(
+        log,
+        params,
+        matcher,
+        &chosen,
+        &increments,
+        &links,
+        &prepared,
+    );
+    let extra_dropped = extra_results.iter().filter(|r| r.is_none()).count();
+    let extra: Vec<ExtraMatch> = extra_results.into_iter().flatten().collect();
+    let match_seconds = t1.elapsed().as_secs_f64();
+
+    let keyframes = chain_keyframes(log, &chosen, &odom, &links);
+    Ok(ScanOdometry {
+        keyframes,
+        links,
+        extra,
+        extra_dropped,
+        sparse_scans,
+        matcher: name.to_string(),
+        prepare_seconds,
+        match_seconds,
+        prepared,
+        odometry: odom,
+        odometry_calibration: calibration,
+        odometry_time_offset: time_offset,
+    })
+}
+
+/// The odometry integrated from the wheels' encoder counts, for a log that records nothing else
+/// (`None` when it has an odometry stream or poses at its scans).
+fn ticks_odometry(
+    log: &LaserLog,
+    params: &ScanOdometryParams,
+) -> Result<Option<Vec<StampedOdometry>>, ScanOdometryError> {
+    if !(log.odometry.is_empty()
+        && log.scans.iter().all(|s| s.odom.is_none())
+        && !log.wheel_ticks.is_empty())
+    {
+        return Ok(None);
+    }
+    let wheels = params
+        .wheels
+        .as_ref()
+        .ok_or_else(|| ScanOdometryError::NoWheelGeometry(log.source.clone()))?;
+    odometry_from_ticks(log, wheels).map(Some)
+}
+
+/// The odometry's calibration against the consecutive matches ([`OdometryCalibration`]).
+fn calibrate(
+    log: &LaserLog,
+    chosen: &[usize],
+    matched: &[Result<MatchResult, ScanMatchError>],
+    increments: &[OdometryIncrement],
+) -> OdometryCalibration {
+    let pairs: Vec<(OdometryIncrement, Pose2, Matrix3<f64>)> = matched
+        .iter()
+        .enumerate()
+        .filter_map(|(k, r)| {
+            let r = r.as_ref().ok()?;
+            let (z, cov) = ScanMatchFactor::robot_motion(r, &log.scans[chosen[k]].laser_offset);
+            Some((increments[k], z, cov))
+        })
+        .collect();
+    OdometryCalibration::estimate(&pairs)
+}
+
+/// The links between consecutive keyframes: each match in the robot frame, dropped when it
+/// disagrees with the odometry unless the scans' evidence says the odometry slipped (or the
+/// step was lost and the wide search found it).
+fn links_of(
+    log: &LaserLog,
+    params: &ScanOdometryParams,
+    chosen: &[usize],
+    increments: &[OdometryIncrement],
+    matched: Vec<Result<MatchResult, ScanMatchError>>,
+    evidence: &[(Option<f64>, bool)],
+) -> Vec<Link> {
+    matched
         .into_iter()
         .enumerate()
         .map(|(k, r)| {
@@ -487,28 +548,21 @@ pub fn scan_odometry_with(
                 slip,
             }
         })
-        .collect();
+        .collect()
+}
 
-    // Matches to earlier keyframes, starting from the chain of consecutive estimates.
-    let extra_results = extra_matches(
-        log,
-        params,
-        matcher,
-        &chosen,
-        &increments,
-        &links,
-        &prepared,
-    );
-    let extra_dropped = extra_results.iter().filter(|r| r.is_none()).count();
-    let extra: Vec<ExtraMatch> = extra_results.into_iter().flatten().collect();
-    let match_seconds = t1.elapsed().as_secs_f64();
-
-    // Chain the keyframe poses from the first odometry pose.
+/// The keyframe poses chained from the first odometry pose by the links' steps.
+fn chain_keyframes(
+    log: &LaserLog,
+    chosen: &[usize],
+    odom: &[Pose2],
+    links: &[Link],
+) -> Vec<Keyframe> {
     let mut keyframes = Vec::with_capacity(chosen.len());
     let mut pose = odom[chosen[0]];
     for (k, &i) in chosen.iter().enumerate() {
         if k > 0 {
-            pose = pose.compose(&step_with_covariance(&links, k).0);
+            pose = pose.compose(&step_with_covariance(links, k).0);
         }
         keyframes.push(Keyframe {
             stamp: log.scans[i].stamp,
@@ -517,20 +571,7 @@ pub fn scan_odometry_with(
             pose,
         });
     }
-    Ok(ScanOdometry {
-        keyframes,
-        links,
-        extra,
-        extra_dropped,
-        sparse_scans,
-        matcher: name.to_string(),
-        prepare_seconds,
-        match_seconds,
-        prepared,
-        odometry: odom,
-        odometry_calibration: calibration,
-        odometry_time_offset: time_offset,
-    })
+    keyframes
 }
 
 /// The keyframes (indices of scans dense enough to match) and the odometry increments between

@@ -29,12 +29,12 @@ use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::odometry::{
-    DiffDrive, DiffDriveParams, KeyframeSelector, OdometryIncrement, OdometryPreintegrator,
-    PoseOdometryModel, PoseOdometryParams,
+    DiffDriveParams, KeyframeSelector, OdometryIncrement, OdometryPreintegrator, PoseOdometryModel,
+    PoseOdometryParams,
 };
 use flatsam_factors::scan_match::{
-    MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatchFactor,
-    ScanMatcher, SurfaceParams, Wlsm,
+    MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatcher,
+    SurfaceParams, Wlsm,
 };
 use flatsam_factors::{FactorError, Pose2};
 use std::sync::Arc;
@@ -43,14 +43,14 @@ use std::time::Instant;
 mod calibration;
 mod counted;
 mod dense;
+mod links;
 mod matching;
 mod search;
+mod ticks;
 mod timing;
 pub use calibration::OdometryCalibration;
 pub use counted::CountedMatcher;
-use matching::{
-    consecutive_matches, extra_matches, fuse, prepare, robot_frame, step_with_covariance,
-};
+use matching::{consecutive_matches, extra_matches, fuse, prepare, robot_frame};
 pub use search::{match_with_search, FrontSearchParams, RecoveryParams, SearchedMatch};
 
 /// Which scan matcher to use.
@@ -352,30 +352,6 @@ impl ScanOdometry {
     }
 }
 
-/// Odometry poses integrated from wheel encoder counts by a differential-drive model.
-fn odometry_from_ticks(
-    log: &LaserLog,
-    wheels: &DiffDriveParams,
-) -> Result<Vec<StampedOdometry>, ScanOdometryError> {
-    let model = DiffDrive::try_new(*wheels)?;
-    let mut out = Vec::with_capacity(log.wheel_ticks.len());
-    let mut pose = Pose2::identity();
-    for (k, t) in log.wheel_ticks.iter().enumerate() {
-        if k > 0 {
-            let prev = &log.wheel_ticks[k - 1];
-            let inc = model.increment_from_ticks(t.left - prev.left, t.right - prev.right)?;
-            pose = pose.compose(&inc.delta);
-        }
-        out.push(StampedOdometry {
-            stamp: t.stamp,
-            pose,
-            velocity: None,
-            source_index: t.source_index,
-        });
-    }
-    Ok(out)
-}
-
 /// Run scan odometry over `log` with the built-in matcher `params.matcher`.
 pub fn scan_odometry(
     log: &LaserLog,
@@ -398,7 +374,7 @@ pub fn scan_odometry_with(
     }
     params.keyframes.validate()?;
     let model = PoseOdometryModel::try_new(params.odometry)?;
-    let from_ticks = ticks_odometry(log, params)?;
+    let from_ticks = ticks::ticks_odometry(log, params)?;
     let stream: &[StampedOdometry] = from_ticks.as_deref().unwrap_or(&log.odometry);
     let usable = timing::stream_usable(log);
     let trajectory = timing::stream_trajectory(stream);
@@ -431,14 +407,14 @@ pub fn scan_odometry_with(
     }
     // How far the odometry is from the matches, to set its covariance's scale
     let calibration = if params.calibrate_odometry {
-        calibrate(log, &chosen, &matched, &increments)
+        links::calibrate(log, &chosen, &matched, &increments)
     } else {
         OdometryCalibration::default()
     };
     for inc in &mut increments {
         inc.covariance = calibration.apply(&inc.covariance);
     }
-    let links = links_of(log, params, &chosen, &increments, matched, &evidence);
+    let links = links::links_of(log, params, &chosen, &increments, matched, &evidence);
 
     // Matches to earlier keyframes, starting from the chain of consecutive estimates.
     let extra_results = extra_matches(
@@ -454,7 +430,7 @@ pub fn scan_odometry_with(
     let extra: Vec<ExtraMatch> = extra_results.into_iter().flatten().collect();
     let match_seconds = t1.elapsed().as_secs_f64();
 
-    let keyframes = chain_keyframes(log, &chosen, &odom, &links);
+    let keyframes = links::chain_keyframes(log, &chosen, &odom, &links);
     Ok(ScanOdometry {
         keyframes,
         links,
@@ -469,109 +445,6 @@ pub fn scan_odometry_with(
         odometry_calibration: calibration,
         odometry_time_offset: time_offset,
     })
-}
-
-/// The odometry integrated from the wheels' encoder counts, for a log that records nothing else
-/// (`None` when it has an odometry stream or poses at its scans).
-fn ticks_odometry(
-    log: &LaserLog,
-    params: &ScanOdometryParams,
-) -> Result<Option<Vec<StampedOdometry>>, ScanOdometryError> {
-    if !(log.odometry.is_empty()
-        && log.scans.iter().all(|s| s.odom.is_none())
-        && !log.wheel_ticks.is_empty())
-    {
-        return Ok(None);
-    }
-    let wheels = params
-        .wheels
-        .as_ref()
-        .ok_or_else(|| ScanOdometryError::NoWheelGeometry(log.source.clone()))?;
-    odometry_from_ticks(log, wheels).map(Some)
-}
-
-/// The odometry's calibration against the consecutive matches ([`OdometryCalibration`]).
-fn calibrate(
-    log: &LaserLog,
-    chosen: &[usize],
-    matched: &[Result<MatchResult, ScanMatchError>],
-    increments: &[OdometryIncrement],
-) -> OdometryCalibration {
-    let pairs: Vec<(OdometryIncrement, Pose2, Matrix3<f64>)> = matched
-        .iter()
-        .enumerate()
-        .filter_map(|(k, r)| {
-            let r = r.as_ref().ok()?;
-            let (z, cov) = ScanMatchFactor::robot_motion(r, &log.scans[chosen[k]].laser_offset);
-            Some((increments[k], z, cov))
-        })
-        .collect();
-    OdometryCalibration::estimate(&pairs)
-}
-
-/// The links between consecutive keyframes: each match in the robot frame, dropped when it
-/// disagrees with the odometry unless the scans' evidence says the odometry slipped (or the
-/// step was lost and the wide search found it).
-fn links_of(
-    log: &LaserLog,
-    params: &ScanOdometryParams,
-    chosen: &[usize],
-    increments: &[OdometryIncrement],
-    matched: Vec<Result<MatchResult, ScanMatchError>>,
-    evidence: &[(Option<f64>, bool)],
-) -> Vec<Link> {
-    matched
-        .into_iter()
-        .enumerate()
-        .map(|(k, r)| {
-            let inc = &increments[k];
-            let l = log.scans[chosen[k]].laser_offset;
-            let (evidence, recovered) = evidence[k];
-            let mut slip = false;
-            let scan_match = r.map_err(Dropped::Failed).and_then(|r| {
-                match robot_frame(&r, &l, inc, params.max_disagreement) {
-                    // the scans outweigh the odometry: it slipped, or missed the step
-                    Err(Dropped::Disagrees(_))
-                        if recovered || evidence.is_some_and(|e| e > params.slip_evidence) =>
-                    {
-                        let kept = robot_frame(&r, &l, inc, f64::INFINITY);
-                        slip = kept.is_ok();
-                        kept
-                    }
-                    other => other,
-                }
-            });
-            Link {
-                odometry: *inc,
-                recovered: recovered && scan_match.is_ok(),
-                scan_match,
-                slip,
-            }
-        })
-        .collect()
-}
-
-/// The keyframe poses chained from the first odometry pose by the links' steps.
-fn chain_keyframes(
-    log: &LaserLog,
-    chosen: &[usize],
-    odom: &[Pose2],
-    links: &[Link],
-) -> Vec<Keyframe> {
-    let mut keyframes = Vec::with_capacity(chosen.len());
-    let mut pose = odom[chosen[0]];
-    for (k, &i) in chosen.iter().enumerate() {
-        if k > 0 {
-            pose = pose.compose(&step_with_covariance(links, k).0);
-        }
-        keyframes.push(Keyframe {
-            stamp: log.scans[i].stamp,
-            scan: i,
-            odometry: odom[i],
-            pose,
-        });
-    }
-    keyframes
 }
 
 /// The keyframes (indices of scans dense enough to match) and the odometry increments between

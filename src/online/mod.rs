@@ -14,16 +14,18 @@
 //! applied ([`Window::apply_global`]) between the updates once it is ready. The final error is over every edge of the file
 //! (GTSAM's `½ Σ ‖whitened residual‖²`), on [`Window::estimate`].
 
-use crate::io::{EdgeKind, GraphFile};
-use crate::keys::{point_key, pose_key};
+use crate::io::GraphFile;
+use crate::keys::pose_key;
 use crate::problem::Problem;
 use flatsam_factors::{Chart, Factor, FactorError, Pose2, Values};
 use flatsam_solvers::{
-    GlobalSolution, Lag, Placement, PriorStats, SolverError, Timings, Window, WindowError,
-    WindowOptimizer, WindowParams,
+    Lag, PriorStats, SolverError, Timings, Window, WindowError, WindowOptimizer, WindowParams,
 };
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
+
+mod steps;
+use steps::{add_edge, arrivals, edge_factor, fill_report, initial_guess, Globals};
 
 /// Options of [`replay`].
 #[derive(Clone, Debug)]
@@ -261,15 +263,7 @@ pub fn replay_with(
 
     let ids: Vec<u64> = doc.pose_ids().into_iter().collect();
     let pos: BTreeMap<u64, usize> = ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
-    // edges by the position of the pose at which both ends exist
-    let mut arriving: Vec<Vec<usize>> = vec![Vec::new(); ids.len()];
-    for (ei, e) in doc.edges.iter().enumerate() {
-        let at = match e.kind {
-            EdgeKind::Pose { .. } => pos[&e.from].max(pos[&e.to]),
-            EdgeKind::Point { .. } | EdgeKind::Line { .. } => pos[&e.from],
-        };
-        arriving[at].push(ei);
-    }
+    let arriving = arrivals(doc, &ids, &pos);
     let mut report = OnlineReport {
         poses: ids.len(),
         edges: doc.edges.len(),
@@ -277,10 +271,7 @@ pub fn replay_with(
         ..Default::default()
     };
     let mut updates = Vec::with_capacity(ids.len());
-    let mut global_times = Vec::new();
-    let mut apply_times = Vec::new();
-    let mut since_global = 0;
-    let mut running: Option<GlobalThread> = None;
+    let mut globals = Globals::default();
     for (i, &id) in ids.iter().enumerate() {
         let factors: Vec<(usize, Box<dyn Factor>)> = arriving[i]
             .iter()
@@ -291,36 +282,7 @@ pub fn replay_with(
         let guess = initial_guess(doc, problem, &w, &ids, &pos, i, &arriving[i])?;
         w.add_pose(pose_key(id), guess, None)?;
         for (ei, f) in factors {
-            let e = &doc.edges[ei];
-            match &e.kind {
-                EdgeKind::Point { measured, .. } => {
-                    let l = point_key(e.to);
-                    if !w.is_active(l) && w.value::<flatsam_factors::Point2>(l).is_err() {
-                        let x = *w.value::<Pose2>(pose_key(e.from))?;
-                        w.add_landmark(l, x.transform_from(measured))?;
-                    }
-                }
-                EdgeKind::Line { measured, .. } => {
-                    let l = crate::keys::line_key(e.to);
-                    if !w.is_active(l) && w.value::<flatsam_factors::Line2>(l).is_err() {
-                        let x = *w.value::<Pose2>(pose_key(e.from))?;
-                        w.add_landmark(l, measured.transform_from(&x))?;
-                    }
-                }
-                EdgeKind::Pose { .. } => {}
-            }
-            let placement = w.add_boxed_factor(f)?;
-            match (&e.kind, placement) {
-                (EdgeKind::Pose { .. }, _) if pos[&e.from].abs_diff(pos[&e.to]) == 1 => {}
-                (EdgeKind::Pose { .. }, Placement::Window) => report.loop_closures_window += 1,
-                (EdgeKind::Pose { .. }, Placement::Global { .. }) => {
-                    report.loop_closures_global += 1
-                }
-                (EdgeKind::Point { .. } | EdgeKind::Line { .. }, Placement::Global { .. }) => {
-                    report.late_point_edges += 1
-                }
-                _ => {}
-            }
+            add_edge(&mut w, &doc.edges[ei], f, &pos, &mut report)?;
         }
         let u = w.update()?;
         let _ = w.value::<Pose2>(pose_key(id))?;
@@ -336,33 +298,9 @@ pub fn replay_with(
             pose: id,
             window: &w,
         });
-        since_global += 1;
-        if opts.global_thread {
-            if running.as_ref().is_some_and(|h| h.is_finished()) {
-                apply(&mut w, running.take(), &mut global_times, &mut apply_times)?;
-            }
-            if running.is_none()
-                && w.pending_late_factors() > 0
-                && since_global >= opts.global_every
-            {
-                let job = w.global_job();
-                running = Some(std::thread::spawn(move || job.solve()));
-                since_global = 0;
-            }
-        } else if w.pending_late_factors() > 0 && since_global >= opts.global_every {
-            let c = w.solve_global()?;
-            global_times.push(c.elapsed);
-            since_global = 0;
-        }
+        globals.after_update(&mut w, opts)?;
     }
-    if running.is_some() {
-        apply(&mut w, running.take(), &mut global_times, &mut apply_times)?;
-    }
-    if w.pending_late_factors() > 0 {
-        let c = w.solve_global()?;
-        global_times.push(c.elapsed);
-        w.update()?;
-    }
+    globals.finish(&mut w)?;
     let mut estimate = w.estimate();
     // vertices no edge reached keep their initial value
     for (k, v) in problem.values.iter() {
@@ -370,121 +308,15 @@ pub fn replay_with(
             estimate.set_boxed(k, v.clone_box());
         }
     }
-    let wall: Vec<Duration> = updates.iter().map(|u| u.wall).collect();
-    let cpu: Vec<Duration> = updates.iter().map(|u| u.cpu).collect();
-    report.latency = Latency::from_durations(&wall);
-    report.latency_cpu = Latency::from_durations(&cpu);
-    report.slowest_update = wall
-        .iter()
-        .enumerate()
-        .max_by_key(|x| *x.1)
-        .map_or(0, |x| x.0);
-    report.updates = updates;
-    report.global = Latency::from_durations(&global_times);
-    report.global_thread = opts.global_thread;
-    report.global_apply = Latency::from_durations(&apply_times);
     report.final_error = problem.graph.error(&estimate)?;
-    report.max_prior = w.stats().max_prior.clone();
-    report.dense_updates = w.stats().dense_updates;
-    let stats = w.stats();
-    report.marginalized = stats.marginalized;
-    report.optimized_updates = stats.optimized_updates;
-    report.iterations = stats.iterations;
-    report.reused_analyses = stats.reused_analyses;
-    report.timings = stats.timings;
-    report.marginalize_seconds = stats.marginalize_time.as_secs_f64();
+    report.global_thread = opts.global_thread;
+    fill_report(&mut report, &w, updates, &globals);
     report.total_seconds = t_start.elapsed().as_secs_f64();
     Ok(OnlineRun {
         window: w,
         estimate,
         report,
     })
-}
-
-type GlobalThread = std::thread::JoinHandle<Result<GlobalSolution, SolverError>>;
-
-/// Apply the solution of a global solve that ran on its own thread; records its solve and apply
-/// times.
-fn apply(
-    w: &mut Window,
-    h: Option<GlobalThread>,
-    solve_times: &mut Vec<Duration>,
-    apply_times: &mut Vec<Duration>,
-) -> Result<(), OnlineError> {
-    let h = h.ok_or(OnlineError::GlobalThread)?;
-    let solution = h.join().map_err(|_| OnlineError::GlobalThread)??;
-    let t = Instant::now();
-    let c = w.apply_global(solution)?;
-    apply_times.push(t.elapsed());
-    solve_times.push(c.elapsed);
-    Ok(())
-}
-
-/// Edge `ei`'s factor, under the problem's kernel when the problem doubts it (the window takes
-/// the kernel methods; GNC and switchable constraints need the whole graph at once).
-fn edge_factor(
-    doc: &GraphFile,
-    ei: usize,
-    chart: Chart,
-    problem: &Problem,
-) -> Result<Box<dyn Factor>, OnlineError> {
-    let e = &doc.edges[ei];
-    // The problem's doubted edges, in edge order.
-    let doubted = problem
-        .doubted
-        .binary_search_by_key(&ei, |d| d.edge)
-        .is_ok();
-    let kernel = problem
-        .robust
-        .as_ref()
-        .filter(|_| doubted)
-        .and_then(|r| r.kernel(e.dim()));
-    crate::problem::edge_factor(e, chart, kernel).map_err(|source| OnlineError::Edge {
-        file: doc.name.clone(),
-        line: e.line,
-        source,
-    })
-}
-
-/// The new pose through an arriving pose edge (from the previous pose if there is one), else its
-/// offset in the initial values from the previous pose.
-fn initial_guess(
-    doc: &GraphFile,
-    problem: &Problem,
-    w: &Window,
-    ids: &[u64],
-    pos: &BTreeMap<u64, usize>,
-    i: usize,
-    arriving: &[usize],
-) -> Result<Pose2, OnlineError> {
-    let id = ids[i];
-    let initial = |id: u64| problem.values.get::<Pose2>(pose_key(id)).copied();
-    if i == 0 {
-        return Ok(initial(id)?);
-    }
-    let mut best: Option<(usize, Pose2)> = None;
-    for &ei in arriving {
-        let e = &doc.edges[ei];
-        if let EdgeKind::Pose { measured, .. } = &e.kind {
-            let (other, z) = if e.to == id && e.from != id {
-                (e.from, *measured)
-            } else if e.from == id && e.to != id {
-                (e.to, measured.inverse())
-            } else {
-                continue;
-            };
-            let p = pos[&other];
-            if best.is_none_or(|(bp, _)| p > bp) {
-                best = Some((p, w.value::<Pose2>(pose_key(other))?.compose(&z)));
-            }
-        }
-    }
-    if let Some((_, x)) = best {
-        return Ok(x);
-    }
-    let prev = ids[i - 1];
-    let rel = initial(prev)?.between(&initial(id)?);
-    Ok(w.value::<Pose2>(pose_key(prev))?.compose(&rel))
 }
 
 impl OnlineReport {

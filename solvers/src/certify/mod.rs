@@ -18,6 +18,7 @@
 
 mod ambient;
 pub mod init;
+mod local;
 pub mod relaxation;
 #[cfg(feature = "sdp")]
 pub mod sdp;

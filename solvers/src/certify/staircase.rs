@@ -9,13 +9,12 @@
 //! `Σ Y_iᵀ Y_i`), refined at rank 1 and verified again.
 
 use super::ambient::TranslationSolver;
-use super::relaxation::{rank_graph, rank_values, read_rank_values, PlanarPoseGraph};
-use super::relaxation::{x_key, y_key};
-use super::sphere::SphereVec;
+use super::local::local_solve;
+use super::relaxation::{rank_graph, rank_values, PlanarPoseGraph};
 use super::verify::{Certificate, CertifyParams, Verifier};
-use crate::{LinearSystem, SolverError};
-use flatsam_factors::nalgebra::{DMatrix, DVector, SVector, Vector2};
-use flatsam_factors::{FactorError, Key, Pose2, Rot2, Values, VectorVar};
+use crate::SolverError;
+use flatsam_factors::nalgebra::{DMatrix, DVector, Vector2};
+use flatsam_factors::{FactorError, Pose2, Rot2, Values};
 use std::time::{Duration, Instant};
 
 /// Parameters of [`solve_global`].
@@ -70,14 +69,14 @@ pub struct GlobalSolution {
     pub verify_time: Duration,
 }
 
-type Columns = Vec<Vec<Vector2<f64>>>;
+pub(super) type Columns = Vec<Vec<Vector2<f64>>>;
 
 /// Relative-decrease tolerances of the local solves: a first pass, and the polish applied when a
 /// certificate fails for want of accuracy rather than for a negative direction.
 const COARSE: f64 = 1e-9;
 const FINE: f64 = 1e-13;
 
-fn err(e: FactorError) -> SolverError {
+pub(super) fn err(e: FactorError) -> SolverError {
     SolverError::Factor {
         index: usize::MAX,
         source: e,
@@ -85,7 +84,7 @@ fn err(e: FactorError) -> SolverError {
 }
 
 /// Columns `[k][n]` to blocks `[n]` of length `2r`.
-fn to_blocks(cols: &Columns, n: usize) -> Vec<DVector<f64>> {
+pub(super) fn to_blocks(cols: &Columns, n: usize) -> Vec<DVector<f64>> {
     (0..n)
         .map(|i| {
             let mut v = DVector::zeros(2 * cols.len());
@@ -98,7 +97,7 @@ fn to_blocks(cols: &Columns, n: usize) -> Vec<DVector<f64>> {
         .collect()
 }
 
-fn to_columns(blocks: &[DVector<f64>]) -> Columns {
+pub(super) fn to_columns(blocks: &[DVector<f64>]) -> Columns {
     let r = blocks.first().map_or(0, |b| b.len() / 2);
     (0..r)
         .map(|k| {
@@ -108,286 +107,6 @@ fn to_columns(blocks: &[DVector<f64>]) -> Columns {
                 .collect()
         })
         .collect()
-}
-
-/// Normal components `λ_i = ⟨Y_i, ∇_{Y_i} f⟩` of the Euclidean gradient at columns `ys`, `xs`.
-fn normal_components(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns) -> Vec<f64> {
-    let mut lambda = vec![0.0; g.len()];
-    for (e, (kappa, tau, r, t)) in g.edges().iter().zip(g.weights()) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
-        let (wr2, wt2) = (4.0 * kappa, 2.0 * tau);
-        for (y, x) in ys.iter().zip(xs) {
-            let ry = r * y[i];
-            let rr = y[j] - ry;
-            lambda[j] += wr2 * rr.dot(&y[j]);
-            lambda[i] -= wr2 * rr.dot(&ry);
-            let ty = t * y[i];
-            let rt = x[j] - x[i] - ty;
-            lambda[i] -= wt2 * rt.dot(&ty);
-        }
-    }
-    lambda
-}
-
-/// Riemannian Newton on the rank-`N/2` problem: the Gauss-Newton matrix of the (ambient-linear)
-/// residuals is the exact Euclidean Hessian projected on the tangent spaces, and the sphere's
-/// curvature adds `−λ_i I` on each rotation block. Where that Hessian is positive definite the
-/// step is Newton's (quadratic convergence, where Gauss-Newton on the sphere only converges
-/// linearly since its matrix overestimates the Hessian by `λ_i`); elsewhere it is the damped
-/// Gauss-Newton step, a descent direction that walks away from saddles.
-///
-/// The damping `μ · max|H|` acts as a trust region: it falls fast while the quadratic model
-/// predicts the decrease well, and rises (geometrically faster on repeated failures, and at least
-/// to the step's own curvature) when it does not.
-///
-/// The relaxed cost is invariant to a global rotation, a null direction of the Hessian at the
-/// optimum. At rank 1 that is the whole residual gauge (`X_0` anchors the translations), so `Y_0`
-/// is held fixed too and the damping may vanish: a floor on it (needed to keep the null pivot
-/// positive) sits far above the smallest eigenvalues of large graphs' Hessians (soft deformation
-/// modes: on manhattan `1e-11 · max|H|` is about their size) and turns Newton's quadratic
-/// convergence into a slow linear one. Pinning `Y_0` alone is no better, though: the step then
-/// turns the poses far from pose 0 a lot, where the model is poor, so the rotation about `X_0`
-/// that makes it the minimum-norm step is added back ([`add_gauge_turn`]). At higher ranks the
-/// gauge (`O(r)` acting on the right as well) cannot be pinned by fixing one block, and the floor
-/// stays.
-fn local_solve_n<const N: usize>(
-    g: &PlanarPoseGraph,
-    ys: &Columns,
-    xs: &Columns,
-    max_iterations: usize,
-    tolerance: f64,
-) -> Result<(Columns, Columns, f64, usize), SolverError> {
-    let n = g.len();
-    let graph = rank_graph::<N>(g);
-    let mut values = rank_values::<N>(&to_blocks(ys, n), &to_blocks(xs, n));
-    let pinned = N == 2 && n > 1;
-    let mut fixed: std::collections::BTreeSet<Key> = [x_key(0)].into_iter().collect();
-    if pinned {
-        fixed.insert(y_key(0));
-    }
-    let mu_floor = if pinned { 1e-16 } else { 1e-11 };
-    let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Auto, 1)?;
-    let layout_y: Vec<(usize, usize)> = sys
-        .layout()
-        .key_offsets()
-        .filter(|(k, _)| k.chr() == 'Y')
-        .map(|(k, off)| (k.index() as usize, off))
-        .collect();
-    let dim = sys.layout().dim();
-    let mut f = sys.evaluate(&graph, &values)?;
-    let mut mu: f64 = 1e-10;
-    let mut it = 0;
-    let mut converged = false;
-    let mut newton_shift = vec![0.0; dim];
-    let mut gn_shift = vec![0.0; dim];
-    while it < max_iterations && !converged {
-        it += 1;
-        let (yc, xc) = read_rank_values::<N>(&values, n)?;
-        let (ycol, xcol) = (to_columns(&yc), to_columns(&xc));
-        let lambda = normal_components(g, &ycol, &xcol);
-        sys.linearize(&graph, &values)?;
-        let scale = sys
-            .hessian_values()
-            .iter()
-            .fold(0.0f64, |a, b| a.max(b.abs()))
-            .max(1e-300);
-        let mut accepted = false;
-        let mut growth = 10.0;
-        for _ in 0..40 {
-            // Newton's matrix where it is positive definite (near a minimum); Gauss-Newton's,
-            // always a descent direction, elsewhere (it leaves saddles, Newton would approach them)
-            let damping = mu * scale;
-            newton_shift.iter_mut().for_each(|s| *s = damping);
-            gn_shift.iter_mut().for_each(|s| *s = damping);
-            for &(i, off) in &layout_y {
-                for s in &mut newton_shift[off..off + N - 1] {
-                    *s -= lambda[i];
-                }
-            }
-            let newton = sys.factorize_shifted(&newton_shift)?;
-            if !newton && !sys.factorize_shifted(&gn_shift)? {
-                mu = (mu * growth).max(mu_floor);
-                growth *= 2.0;
-                continue;
-            }
-            let mut delta = sys.solve();
-            // the decrease predicted by the undamped model of the matrix just factorised, and the
-            // step's curvature under it
-            let shift = if newton { &newton_shift } else { &gn_shift };
-            let hd = sys.multiply(&delta);
-            let (mut predicted, mut curvature, mut length2) = (0.0, 0.0, 0.0);
-            for (k, d) in delta.iter().enumerate() {
-                let hk = hd[k] + (shift[k] - damping) * d;
-                predicted -= d * (sys.gradient()[k] + 0.5 * hk);
-                curvature += d * hk;
-                length2 += d * d;
-            }
-            // the damping equal to that curvature roughly halves the step
-            let halving = if length2 > 0.0 {
-                (curvature / length2).max(0.0) / scale
-            } else {
-                0.0
-            };
-            // Newton's decrement: with barely any damping, the model's decrease measures the
-            // distance to a critical point, accurately where a difference of costs is noise
-            let critical = newton && mu <= 1e-7 && predicted <= tolerance * f;
-            let turn = if pinned {
-                add_gauge_turn::<N>(&values, sys.layout(), &mut delta)?
-            } else {
-                0.0
-            };
-            let mut cand = retract_exp::<N>(&values, sys.layout(), &delta)?;
-            if turn != 0.0 {
-                let y0 = cand.get_mut::<SphereVec<N>>(y_key(0)).map_err(err)?;
-                y0.0 = (y0.0 * turn.cos() + left_turn(&y0.0) * turn.sin()).normalize();
-            }
-            let fc = sys.evaluate(&graph, &cand)?;
-            if fc <= f {
-                let decrease = f - fc;
-                values = cand;
-                f = fc;
-                converged = critical
-                    || (decrease <= tolerance * f
-                        && mu <= 1e-7
-                        && (newton || decrease <= 1e-15 * f));
-                let rho = if predicted > 0.0 {
-                    decrease / predicted
-                } else {
-                    0.0
-                };
-                if rho > 0.9 {
-                    mu = (mu * 1e-3).max(mu_floor);
-                } else if rho > 0.75 {
-                    mu = (mu * 0.1).max(mu_floor);
-                } else if rho < 0.25 {
-                    mu = (mu * 4.0).max(0.25 * halving);
-                }
-                accepted = true;
-                break;
-            }
-            if critical {
-                // the step is below the cost's rounding: this is the critical point
-                converged = true;
-                accepted = true;
-                break;
-            }
-            mu = (mu * growth).max(mu_floor).max(halving);
-            growth *= 2.0;
-        }
-        if !accepted {
-            break;
-        }
-    }
-    let (yb, xb) = read_rank_values::<N>(&values, n)?;
-    Ok((to_columns(&yb), to_columns(&xb), f, it))
-}
-
-/// `values` moved by the tangent step `delta` (layout coordinates), each sphere block along its
-/// geodesic: `Y ← cos t · Y + sin t · v / t` with `v = B δ`, `t = ‖δ‖`. The normalising retraction
-/// `(Y + v) / ‖Y + v‖` agrees to second order (so Newton's model is the same) but turns a tangent
-/// step `t` into an angle `atan t`, short of it on the large rotation steps of the first
-/// iterations; along the geodesic a rank-1 block turns by exactly `t`, as an angle would (and a
-/// rotation added to every block by [`add_gauge_turn`] stays a rotation).
-fn retract_exp<const N: usize>(
-    values: &Values,
-    layout: &crate::Layout,
-    delta: &[f64],
-) -> Result<Values, SolverError> {
-    let mut cand = values.clone();
-    let mut scaled = delta.to_vec();
-    let mut geodesic = Vec::new();
-    for (k, off) in layout.key_offsets() {
-        if k.chr() != 'Y' {
-            continue;
-        }
-        let d = &mut scaled[off..off + N - 1];
-        let t = d.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if t < 1e-8 {
-            continue;
-        }
-        if t < 1.4 {
-            // the normalising retraction of `tan t / t · δ` is the geodesic step
-            let c = t.tan() / t;
-            d.iter_mut().for_each(|v| *v *= c);
-        } else {
-            let y = values.get::<SphereVec<N>>(k).map_err(err)?;
-            let v = y.tangent_basis() * DVector::from_column_slice(d);
-            let moved =
-                y.0 * t.cos() + SVector::<f64, N>::from_column_slice(v.as_slice()) * (t.sin() / t);
-            geodesic.push((k, moved.normalize()));
-            d.iter_mut().for_each(|v| *v = 0.0);
-        }
-    }
-    cand.retract_slices(layout.key_offsets(), &scaled)
-        .map_err(err)?;
-    for (k, y) in geodesic {
-        cand.get_mut::<SphereVec<N>>(k).map_err(err)?.0 = y;
-    }
-    Ok(cand)
-}
-
-/// The generator of a global rotation applied to a stacked block: each column pair turned by 90°.
-fn left_turn<const N: usize>(v: &SVector<f64, N>) -> SVector<f64, N> {
-    let mut out = SVector::<f64, N>::zeros();
-    for k in 0..N / 2 {
-        out[2 * k] = -v[2 * k + 1];
-        out[2 * k + 1] = v[2 * k];
-    }
-    out
-}
-
-/// With `Y_0` and `X_0` held fixed, `delta` is the step that leaves pose 0 where it is. The
-/// relaxed cost is invariant to a global rotation about `X_0`, whose generator `ξ` (in tangent
-/// coordinates: `Bᵢᵀ J Yᵢ` on each rotation, `J (Xᵢ − X₀)` on each translation, and a unit turn of
-/// `Y_0`) the gradient is orthogonal to; adding `c ξ` with `c = −⟨δ, ξ⟩ / ⟨ξ, ξ⟩` gives the
-/// minimum-norm step, the one Levenberg-Marquardt damping would pick on the unpinned problem.
-/// It moves every pose a little rather than the far ones a lot, which keeps the large steps of the
-/// first iterations where the quadratic model holds. Adds `c ξ` to `delta` and returns `c`, the
-/// angle `Y_0` must turn by.
-fn add_gauge_turn<const N: usize>(
-    values: &Values,
-    layout: &crate::Layout,
-    delta: &mut [f64],
-) -> Result<f64, SolverError> {
-    let x0 = values.get::<VectorVar<N>>(x_key(0)).map_err(err)?.0;
-    let mut xi = vec![0.0; delta.len()];
-    for (k, off) in layout.key_offsets() {
-        match k.chr() {
-            'Y' => {
-                let y = values.get::<SphereVec<N>>(k).map_err(err)?;
-                let t = y.tangent_basis().transpose()
-                    * DVector::from_column_slice(left_turn(&y.0).as_slice());
-                xi[off..off + N - 1].copy_from_slice(t.as_slice());
-            }
-            _ => {
-                let x = values.get::<VectorVar<N>>(k).map_err(err)?.0;
-                xi[off..off + N].copy_from_slice(left_turn(&(x - x0)).as_slice());
-            }
-        }
-    }
-    // Y_0's own turn has unit norm (J Y_0 is a unit tangent vector)
-    let xx = 1.0 + xi.iter().map(|v| v * v).sum::<f64>();
-    let c = -xi.iter().zip(delta.iter()).map(|(a, b)| a * b).sum::<f64>() / xx;
-    delta.iter_mut().zip(&xi).for_each(|(d, x)| *d += c * x);
-    Ok(c)
-}
-
-fn local_solve(
-    g: &PlanarPoseGraph,
-    ys: &Columns,
-    xs: &Columns,
-    max_iterations: usize,
-    tolerance: f64,
-) -> Result<(Columns, Columns, f64, usize), SolverError> {
-    match ys.len() {
-        1 => local_solve_n::<2>(g, ys, xs, max_iterations, tolerance),
-        2 => local_solve_n::<4>(g, ys, xs, max_iterations, tolerance),
-        3 => local_solve_n::<6>(g, ys, xs, max_iterations, tolerance),
-        4 => local_solve_n::<8>(g, ys, xs, max_iterations, tolerance),
-        r => Err(SolverError::Certification(format!(
-            "rank {r} is not supported (1 to 4)"
-        ))),
-    }
 }
 
 fn rank_cost(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns) -> Result<f64, SolverError> {
@@ -505,56 +224,15 @@ pub fn solve_global(
             break;
         };
         // escape along the new column, with a step that lowers the cost
-        let scale = u
-            .iter()
-            .map(|v| v.norm())
-            .fold(0.0, f64::max)
-            .max(f64::MIN_POSITIVE);
-        let mut accepted = None;
-        let mut eps = 1.0;
-        for _ in 0..30 {
-            let mut y2 = ys.clone();
-            y2.push(u.iter().map(|v| v * (eps / scale)).collect());
-            normalize(&mut y2);
-            let mut x2 = xs.clone();
-            x2.push(vec![Vector2::zeros(); n]);
-            if rank_cost(g, &y2, &x2)? < f {
-                accepted = Some((y2, x2));
-                break;
-            }
-            eps *= 0.5;
-        }
-        let Some((y2, x2)) = accepted else { break };
+        let Some((y2, x2)) = escape(g, &ys, &xs, &u, f)? else {
+            break;
+        };
         ys = y2;
         xs = x2;
     }
     // round to rank 1 and refine
     if ys.len() > 1 {
-        let mut gram = DMatrix::<f64>::zeros(ys.len(), ys.len());
-        for i in 0..n {
-            let yi = DMatrix::from_fn(2, ys.len(), |r, k| ys[k][i][r]);
-            gram += yi.transpose() * yi;
-        }
-        let eig = gram.symmetric_eigen();
-        let top = eig
-            .eigenvalues
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(i, _)| i)
-            .unwrap_or(0);
-        let u = eig.eigenvectors.column(top);
-        let c: Vec<Vector2<f64>> = (0..n)
-            .map(|i| {
-                let v: Vector2<f64> = ys.iter().zip(u.iter()).map(|(col, w)| col[i] * *w).sum();
-                let nrm = v.norm();
-                if nrm > 0.0 {
-                    v / nrm
-                } else {
-                    Vector2::new(1.0, 0.0)
-                }
-            })
-            .collect();
+        let c = round_to_rank_one(&ys, n);
         ys = vec![c];
         xs = optimal_translations(&mut ts, &ys)?;
         let (y, _, f, it) = local_solve(g, &ys, &xs, params.max_iterations, FINE)?;
@@ -570,6 +248,81 @@ pub fn solve_global(
     } else {
         last
     };
+    keep_best_bound(&mut cert, best_lower, params);
+    let poses = aligned_poses(g, &ys, &xs, &anchor);
+    Ok(GlobalSolution {
+        poses,
+        certificate: cert,
+        rank,
+        costs,
+        iterations,
+        time: t0.elapsed(),
+        verify_time,
+    })
+}
+
+/// A step out of the saddle along the new column `u` (the certificate's eigenvector) that lowers
+/// the cost below `f`: the largest of `1, ½, ¼, …` (30 tries) times `u` scaled to unit blocks.
+fn escape(
+    g: &PlanarPoseGraph,
+    ys: &Columns,
+    xs: &Columns,
+    u: &[Vector2<f64>],
+    f: f64,
+) -> Result<Option<(Columns, Columns)>, SolverError> {
+    let scale = u
+        .iter()
+        .map(|v| v.norm())
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let mut eps = 1.0;
+    for _ in 0..30 {
+        let mut y2 = ys.clone();
+        y2.push(u.iter().map(|v| v * (eps / scale)).collect());
+        normalize(&mut y2);
+        let mut x2 = xs.clone();
+        x2.push(vec![Vector2::zeros(); g.len()]);
+        if rank_cost(g, &y2, &x2)? < f {
+            return Ok(Some((y2, x2)));
+        }
+        eps *= 0.5;
+    }
+    Ok(None)
+}
+
+/// The rank-1 rounding of the blocks: each `Y_i u` normalised, `u` the top eigenvector of
+/// `Σ Y_iᵀ Y_i`.
+fn round_to_rank_one(ys: &Columns, n: usize) -> Vec<Vector2<f64>> {
+    let mut gram = DMatrix::<f64>::zeros(ys.len(), ys.len());
+    for i in 0..n {
+        let yi = DMatrix::from_fn(2, ys.len(), |r, k| ys[k][i][r]);
+        gram += yi.transpose() * yi;
+    }
+    let eig = gram.symmetric_eigen();
+    let top = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map(|(i, _)| i)
+        .unwrap_or(0);
+    let u = eig.eigenvectors.column(top);
+    (0..n)
+        .map(|i| {
+            let v: Vector2<f64> = ys.iter().zip(u.iter()).map(|(col, w)| col[i] * *w).sum();
+            let nrm = v.norm();
+            if nrm > 0.0 {
+                v / nrm
+            } else {
+                Vector2::new(1.0, 0.0)
+            }
+        })
+        .collect()
+}
+
+/// A lower bound proved at a higher rank holds for the rounded solution too: keep the best, and
+/// judge the gap by it.
+fn keep_best_bound(cert: &mut Certificate, best_lower: f64, params: &GlobalParams) {
     if best_lower > cert.lower_bound {
         cert.lower_bound = best_lower;
         cert.duality_gap = cert.relaxed_cost - best_lower;
@@ -580,7 +333,10 @@ pub fn solve_global(
             cert.eigenvector = None;
         }
     }
-    // poses, aligned so the first sits where it started
+}
+
+/// The rank-1 blocks as poses, aligned so the first sits at `anchor`.
+fn aligned_poses(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns, anchor: &Pose2) -> Values {
     let mut poses = Values::new();
     let p0 = Pose2::from_parts(
         xs[0][0],
@@ -591,13 +347,5 @@ pub fn solve_global(
         let r = Rot2::try_from_cos_sin(ys[0][i].x, ys[0][i].y).unwrap_or_default();
         poses.set(*k, align.compose(&Pose2::from_parts(xs[0][i], r)));
     }
-    Ok(GlobalSolution {
-        poses,
-        certificate: cert,
-        rank,
-        costs,
-        iterations,
-        time: t0.elapsed(),
-        verify_time,
-    })
+    poses
 }

@@ -4,12 +4,11 @@
 use super::chain::Chain;
 use flatsam_factors::loop_closure::bow::bag;
 use flatsam_factors::loop_closure::consistency::cycle_distance2;
-use flatsam_factors::loop_closure::keypoints::{keypoints, Keypoint, KeypointParams};
+use flatsam_factors::loop_closure::keypoints::{keypoints, Keypoint};
 use flatsam_factors::loop_closure::word_order::{word_order, RunWeight};
 use flatsam_factors::loop_closure::{
-    alignment, gate, Candidate, CandidateSource, ConsistencySet, Database, GateParams,
-    LikelihoodGrid, LoopClosure, LoopClosureError, Rejection, Uncertain, Verification, Verifier,
-    VerifyParams, Vocabulary,
+    alignment, gate, Candidate, CandidateSource, ConsistencySet, Database, LikelihoodGrid,
+    LoopClosure, LoopClosureError, Rejection, Uncertain, Verification, Verifier, Vocabulary,
 };
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::scan_match::{PreparedScan, ScanMatcher};
@@ -20,105 +19,10 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
 use super::records::rejection_name;
+
+mod params;
 pub use super::records::{ClosureRecord, LoopCounts, RejectionRecord, SourceCounts};
-
-/// Candidates from appearance.
-#[derive(Clone, Debug, PartialEq)]
-pub struct AppearanceParams {
-    /// Interest points and descriptors.
-    pub keypoints: KeypointParams,
-    /// The most similar documents the database returns.
-    pub top: usize,
-    /// A scan with fewer words is not looked up.
-    pub min_words: usize,
-    /// Least `g` (3.9) of the word-order check.
-    pub min_order_score: f64,
-    /// Least matched interest points in order, and least inliers of the alignment.
-    pub min_matches: usize,
-    /// Inlier distance of the alignment (metres).
-    pub tolerance: f64,
-    /// The verification window around the aligned pose (metres, radians).
-    pub window: (f64, f64),
-}
-
-impl Default for AppearanceParams {
-    fn default() -> Self {
-        AppearanceParams {
-            keypoints: KeypointParams::default(),
-            top: 5,
-            min_words: 4,
-            min_order_score: 0.1,
-            min_matches: 3,
-            tolerance: 0.2,
-            window: (0.6, 15f64.to_radians()),
-        }
-    }
-}
-
-/// How loop closures are found and accepted.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LoopParams {
-    /// Look for candidates from the estimate and its uncertainty.
-    pub geometric: bool,
-    /// Which keyframes the current one may see.
-    pub gate: GateParams,
-    /// Verification.
-    pub verify: VerifyParams,
-    /// Appearance, when a vocabulary is given.
-    pub appearance: AppearanceParams,
-    /// Keyframes this close in sequence to the current one are never candidates: they are
-    /// matched in sequence already.
-    pub recent: usize,
-    /// Verifications per keyframe at most (the best candidates first).
-    pub max_candidates: usize,
-    /// Candidates chosen for verification are more than this many keyframes apart (a candidate
-    /// next to a better one would verify the same piece of map again); 0 keeps the best ones
-    /// whatever their places.
-    pub candidate_separation: usize,
-    /// The likelihood field of a candidate holds its scan and those of this many keyframes on
-    /// either side of it.
-    pub neighbourhood: usize,
-    /// The accepted match is refined once more against the candidate's scan joined with those of
-    /// this many keyframes on either side (0: not at all; see [`Verifier::verify_with_map`]).
-    pub refine_local_map: usize,
-    /// Two closures are consistent when the cycle they close with the sequential chain is within
-    /// this χ²₃ quantile (11.34: 99%).
-    pub consistency_chi2: f64,
-    /// Closures enter the graph once this many are mutually consistent.
-    pub min_consistent: usize,
-    /// A closure is judged against this many closures before it.
-    pub consistency_window: usize,
-    /// Paths of the covariance projection stop past this uncertainty (trace of the
-    /// translational block, m²).
-    pub max_projection: f64,
-    /// Likelihood fields kept for reuse.
-    pub cache: usize,
-    /// The query holds the current scan and those of this many keyframes before it (a larger
-    /// piece of the place is more distinctive).
-    pub query_keyframes: usize,
-}
-
-impl Default for LoopParams {
-    fn default() -> Self {
-        LoopParams {
-            geometric: true,
-            gate: GateParams::default(),
-            verify: VerifyParams::default(),
-            appearance: AppearanceParams::default(),
-            recent: 20,
-            max_candidates: 6,
-            candidate_separation: 3,
-            neighbourhood: 3,
-            refine_local_map: 1,
-            consistency_chi2: 11.34,
-            min_consistent: 2,
-            consistency_window: 50,
-            max_projection: 400.0,
-            cache: 48,
-            query_keyframes: 2,
-        }
-    }
-}
+pub use params::{AppearanceParams, LoopParams};
 
 /// The prediction of `x_i⁻¹ x_k` from the estimates of keyframes `k` and `i` and the covariance
 /// `c` the projection gives for `x_k⁻¹ x_i` (its right tangent): the inverse, its covariance
@@ -405,6 +309,45 @@ impl LoopDetector {
         let geometric = self.geometric(k, estimate, projection);
         let appearance = self.appearance(k, estimate, projection);
         self.counts.candidate_seconds += t.elapsed().as_secs_f64();
+        let ranked = self.choose(geometric, appearance);
+        let t = std::time::Instant::now();
+        let refs: Vec<usize> = ranked.iter().map(|c| c.0.reference).collect();
+        let found = self.neighbourhoods(&refs, estimate);
+        let jobs: Vec<(Candidate, Neighbourhood)> = ranked
+            .into_iter()
+            .zip(found)
+            .filter_map(|((c, _, _), n)| Some((c, n?)))
+            .collect();
+        let points = self.query_points(k, estimate);
+        self.counts.grid_seconds += t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let results: Vec<(&Candidate, Result<Verification, Rejection>)> = jobs
+            .par_iter()
+            .map(|(c, n)| {
+                let r = self.verifier.verify_with_map(
+                    c,
+                    &n.grid,
+                    &n.scan,
+                    n.map.as_deref(),
+                    &points,
+                    &current,
+                    &self.offset,
+                );
+                (c, r)
+            })
+            .collect();
+        self.counts.verify_seconds += t.elapsed().as_secs_f64();
+        self.record(results)
+    }
+
+    /// One candidate per reference keyframe (found by both, it keeps the geometric prior's window
+    /// but counts as both), counted; the best few, apart from each other: found by both first,
+    /// then the geometric by predicted distance (the closest first), then the appearance by score.
+    fn choose(
+        &mut self,
+        geometric: Vec<(Candidate, f64)>,
+        appearance: Vec<(Candidate, f64)>,
+    ) -> Vec<(Candidate, f64, f64)> {
         // one candidate per reference keyframe; found by both, it keeps the geometric prior's
         // window but counts as both
         let mut by_ref: BTreeMap<usize, (Candidate, f64, f64)> = BTreeMap::new();
@@ -452,15 +395,12 @@ impl LoopDetector {
                 chosen.push(c);
             }
         }
-        let ranked = chosen;
-        let t = std::time::Instant::now();
-        let refs: Vec<usize> = ranked.iter().map(|c| c.0.reference).collect();
-        let found = self.neighbourhoods(&refs, estimate);
-        let jobs: Vec<(Candidate, Neighbourhood)> = ranked
-            .into_iter()
-            .zip(found)
-            .filter_map(|((c, _, _), n)| Some((c, n?)))
-            .collect();
+        chosen
+    }
+
+    /// The query's points for the search grid: the current scan and those of the keyframes just
+    /// before it, in its frame.
+    fn query_points(&self, k: usize, estimate: Estimate) -> Vec<Point2> {
         // the query: the current scan and those of the keyframes just before it, in its frame
         let sk = estimate(k).compose(&self.offset);
         let query = (k.saturating_sub(self.params.query_keyframes)..=k).flat_map(|j| {
@@ -470,25 +410,14 @@ impl LoopDetector {
                 .flat_map(move |s| s.points().iter().map(move |p| to_k.transform_from(p)))
                 .collect::<Vec<_>>()
         });
-        let points = self.verifier.search_points(query);
-        self.counts.grid_seconds += t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
-        let results: Vec<(&Candidate, Result<Verification, Rejection>)> = jobs
-            .par_iter()
-            .map(|(c, n)| {
-                let r = self.verifier.verify_with_map(
-                    c,
-                    &n.grid,
-                    &n.scan,
-                    n.map.as_deref(),
-                    &points,
-                    &current,
-                    &self.offset,
-                );
-                (c, r)
-            })
-            .collect();
-        self.counts.verify_seconds += t.elapsed().as_secs_f64();
+        self.verifier.search_points(query)
+    }
+
+    /// The verifications counted by source, the rejections by reason and recorded.
+    fn record(
+        &mut self,
+        results: Vec<(&Candidate, Result<Verification, Rejection>)>,
+    ) -> Vec<Verification> {
         let mut out = Vec::new();
         for (c, r) in results {
             self.counts.source(c.source).verified += 1;

@@ -1,0 +1,102 @@
+//! The loop closures' parameters: where candidates come from, how they are verified and judged.
+
+use flatsam_factors::loop_closure::keypoints::KeypointParams;
+use flatsam_factors::loop_closure::{GateParams, VerifyParams};
+
+/// Candidates from appearance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AppearanceParams {
+    /// Interest points and descriptors.
+    pub keypoints: KeypointParams,
+    /// The most similar documents the database returns.
+    pub top: usize,
+    /// A scan with fewer words is not looked up.
+    pub min_words: usize,
+    /// Least `g` (3.9) of the word-order check.
+    pub min_order_score: f64,
+    /// Least matched interest points in order, and least inliers of the alignment.
+    pub min_matches: usize,
+    /// Inlier distance of the alignment (metres).
+    pub tolerance: f64,
+    /// The verification window around the aligned pose (metres, radians).
+    pub window: (f64, f64),
+}
+
+impl Default for AppearanceParams {
+    fn default() -> Self {
+        AppearanceParams {
+            keypoints: KeypointParams::default(),
+            top: 5,
+            min_words: 4,
+            min_order_score: 0.1,
+            min_matches: 3,
+            tolerance: 0.2,
+            window: (0.6, 15f64.to_radians()),
+        }
+    }
+}
+
+/// How loop closures are found and accepted.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopParams {
+    /// Look for candidates from the estimate and its uncertainty.
+    pub geometric: bool,
+    /// Which keyframes the current one may see.
+    pub gate: GateParams,
+    /// Verification.
+    pub verify: VerifyParams,
+    /// Appearance, when a vocabulary is given.
+    pub appearance: AppearanceParams,
+    /// Keyframes this close in sequence to the current one are never candidates: they are
+    /// matched in sequence already.
+    pub recent: usize,
+    /// Verifications per keyframe at most (the best candidates first).
+    pub max_candidates: usize,
+    /// Candidates chosen for verification are more than this many keyframes apart (a candidate
+    /// next to a better one would verify the same piece of map again); 0 keeps the best ones
+    /// whatever their places.
+    pub candidate_separation: usize,
+    /// The likelihood field of a candidate holds its scan and those of this many keyframes on
+    /// either side of it.
+    pub neighbourhood: usize,
+    /// The accepted match is refined once more against the candidate's scan joined with those of
+    /// this many keyframes on either side (0: not at all; see [`Verifier::verify_with_map`]).
+    pub refine_local_map: usize,
+    /// Two closures are consistent when the cycle they close with the sequential chain is within
+    /// this χ²₃ quantile (11.34: 99%).
+    pub consistency_chi2: f64,
+    /// Closures enter the graph once this many are mutually consistent.
+    pub min_consistent: usize,
+    /// A closure is judged against this many closures before it.
+    pub consistency_window: usize,
+    /// Paths of the covariance projection stop past this uncertainty (trace of the
+    /// translational block, m²).
+    pub max_projection: f64,
+    /// Likelihood fields kept for reuse.
+    pub cache: usize,
+    /// The query holds the current scan and those of this many keyframes before it (a larger
+    /// piece of the place is more distinctive).
+    pub query_keyframes: usize,
+}
+
+impl Default for LoopParams {
+    fn default() -> Self {
+        LoopParams {
+            geometric: true,
+            gate: GateParams::default(),
+            verify: VerifyParams::default(),
+            appearance: AppearanceParams::default(),
+            recent: 20,
+            max_candidates: 6,
+            candidate_separation: 3,
+            neighbourhood: 3,
+            refine_local_map: 1,
+            consistency_chi2: 11.34,
+            min_consistent: 2,
+            consistency_window: 50,
+            max_projection: 400.0,
+            cache: 48,
+            query_keyframes: 2,
+        }
+    }
+}

@@ -212,12 +212,7 @@ pub fn run(a: SolveArgs) -> CliResult {
     popts.robust = a.robust.robustness()?;
     let problem = build_problem(&doc, &popts)?;
     let load = t0.elapsed();
-    let mut params = NonlinearParams::default();
-    params.max_iterations = a.max_iterations;
-    params.relative_tolerance = a.rel_tol;
-    params.absolute_tolerance = a.abs_tol;
-    params.ordering = a.ordering.ordering();
-    params.model_convergence = a.model_convergence;
+    let params = nonlinear_params(&a);
     let chatty = !a.quiet && !a.json;
     if chatty {
         for n in &problem.notes {
@@ -225,37 +220,13 @@ pub fn run(a: SolveArgs) -> CliResult {
         }
     }
     let t1 = Instant::now();
-    let progress = |r: &IterationRecord| {
-        if !a.quiet {
-            print_iteration(a.optimizer, r);
-        }
-    };
-    let (mut gnc, mut dcs_scale) = (None, None);
-    let (values, report, global) = if a.global {
-        let g = pose_graph_only(&doc)?;
-        let start = match a.init {
-            Init::Auto | Init::Best => GlobalStart::Chordal,
-            _ => GlobalStart::Initial,
-        };
-        let run = solve_global_then_refine(
-            &problem,
-            &g,
-            start,
-            &GlobalParams::default(),
-            a.optimizer,
-            params,
-            progress,
-        )?;
-        if chatty {
-            print_global(&run.global);
-        }
-        (run.values, run.report, Some(run.global))
-    } else {
-        let s = solve_problem(&problem, a.optimizer, params, progress)?;
-        gnc = s.gnc;
-        dcs_scale = s.dcs;
-        (s.values, s.report, None)
-    };
+    let Solved {
+        values,
+        report,
+        global,
+        gnc,
+        dcs_scale,
+    } = optimize(&a, &doc, &problem, params, chatty)?;
     let solve_time = t1.elapsed();
     let verdicts = problem
         .robust
@@ -295,23 +266,7 @@ pub fn run(a: SolveArgs) -> CliResult {
         write_seconds: write_time,
         output: a.output.as_ref().map(|p| p.display().to_string()),
         global: global.as_ref(),
-        robust: problem
-            .robust
-            .as_ref()
-            .zip(verdicts.as_deref())
-            .map(|(r, v)| RobustReport {
-                method: r.method.as_str(),
-                on: match r.on {
-                    RobustOn::Loops => "loops",
-                    RobustOn::All => "all",
-                },
-                width: r.width(),
-                doubted: v.len(),
-                outliers: v.iter().filter(|v| v.outlier).count(),
-                gnc,
-                dcs_scale,
-                edges: v,
-            }),
+        robust: robust_report(&problem, verdicts.as_deref(), gnc, dcs_scale),
     };
     if a.json {
         print_json(&report)
@@ -325,6 +280,102 @@ pub fn run(a: SolveArgs) -> CliResult {
         }
         Ok(())
     }
+}
+
+/// The optimizer's parameters from the command line.
+fn nonlinear_params(a: &SolveArgs) -> NonlinearParams {
+    let mut params = NonlinearParams::default();
+    params.max_iterations = a.max_iterations;
+    params.relative_tolerance = a.rel_tol;
+    params.absolute_tolerance = a.abs_tol;
+    params.ordering = a.ordering.ordering();
+    params.model_convergence = a.model_convergence;
+    params
+}
+
+/// What the solve found.
+struct Solved {
+    values: flatsam_factors::Values,
+    report: SolveReport,
+    global: Option<GlobalSolution>,
+    gnc: Option<GncSummary>,
+    dcs_scale: Option<DcsScale>,
+}
+
+/// The solve `a` asks for: from the certified global solve (`--global`), or by the optimizer
+/// from the problem's start.
+fn optimize(
+    a: &SolveArgs,
+    doc: &GraphFile,
+    problem: &Problem,
+    params: NonlinearParams,
+    chatty: bool,
+) -> Result<Solved, CliError> {
+    let progress = |r: &IterationRecord| {
+        if !a.quiet {
+            print_iteration(a.optimizer, r);
+        }
+    };
+    if !a.global {
+        let s = solve_problem(problem, a.optimizer, params, progress)?;
+        return Ok(Solved {
+            values: s.values,
+            report: s.report,
+            global: None,
+            gnc: s.gnc,
+            dcs_scale: s.dcs,
+        });
+    }
+    let g = pose_graph_only(doc)?;
+    let start = match a.init {
+        Init::Auto | Init::Best => GlobalStart::Chordal,
+        _ => GlobalStart::Initial,
+    };
+    let run = solve_global_then_refine(
+        problem,
+        &g,
+        start,
+        &GlobalParams::default(),
+        a.optimizer,
+        params,
+        progress,
+    )?;
+    if chatty {
+        print_global(&run.global);
+    }
+    Ok(Solved {
+        values: run.values,
+        report: run.report,
+        global: Some(run.global),
+        gnc: None,
+        dcs_scale: None,
+    })
+}
+
+/// The robust method's part of the report, with every doubted edge's verdict.
+fn robust_report<'a>(
+    problem: &Problem,
+    verdicts: Option<&'a [Verdict]>,
+    gnc: Option<GncSummary>,
+    dcs_scale: Option<DcsScale>,
+) -> Option<RobustReport<'a>> {
+    problem
+        .robust
+        .as_ref()
+        .zip(verdicts)
+        .map(|(r, v)| RobustReport {
+            method: r.method.as_str(),
+            on: match r.on {
+                RobustOn::Loops => "loops",
+                RobustOn::All => "all",
+            },
+            width: r.width(),
+            doubted: v.len(),
+            outliers: v.iter().filter(|v| v.outlier).count(),
+            gnc,
+            dcs_scale,
+            edges: v,
+        })
 }
 
 fn print_iteration(method: Method, r: &IterationRecord) {

@@ -60,7 +60,7 @@ pub struct LoopParams {
     /// either side of it.
     pub neighbourhood: usize,
     /// The accepted match is refined once more against the candidate's scan joined with those of
-    /// this many keyframes on either side (0: not at all; see [`Verifier::verify_with_map`]).
+    /// this many keyframes on either side (0: not at all; see [`Verifier::verify_with_map`](flatsam_factors::loop_closure::Verifier::verify_with_map)).
     pub refine_local_map: usize,
     /// Two closures are consistent when the cycle they close with the sequential chain is within
     /// this χ²₃ quantile (11.34: 99%).

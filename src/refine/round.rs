@@ -6,10 +6,13 @@ use crate::keyframes::PoseEdge;
 use crate::keys::pose_key;
 use flatsam_factors::readings::{
     associate, reading_on_surface, reading_prior, BeamRange, ScanSurfaces, SurfaceBias,
-    SurfaceFactor,
+    SurfaceFactor, SurfaceMatch,
 };
-use flatsam_factors::{FactorError, FactorGraph, Key, NoiseModel, Pose2, RobustKernel, Values};
+use flatsam_factors::{
+    FactorError, FactorGraph, Key, NoiseModel, Pose2, PriorFactor, RobustKernel, Values,
+};
 use rayon::prelude::*;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 /// The key of reading `i` of keyframe `k`.
@@ -49,6 +52,27 @@ pub(super) enum Stage {
     Covariance,
 }
 
+/// The graph and values under construction, and the surface biases added so far.
+struct Builder<'a> {
+    graph: FactorGraph,
+    values: Values,
+    bias_keys: BTreeSet<Key>,
+    sigma_s: NoiseModel,
+    params: &'a RefineParams,
+}
+
+impl Builder<'_> {
+    /// The bias `b` of a surface run with its prior, once.
+    fn bias(&mut self, b: Key) -> Result<(), RefineError> {
+        if self.bias_keys.insert(b) {
+            self.graph
+                .add(PriorFactor::new(b, SurfaceBias(0.0), self.sigma_s.clone())?);
+            self.values.insert(b, SurfaceBias(0.0))?;
+        }
+        Ok(())
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(super) fn build_round(
     surfaces: &[ScanSurfaces],
@@ -62,7 +86,7 @@ pub(super) fn build_round(
 ) -> Result<Round, RefineError> {
     let pose = |k: usize| poses.get::<Pose2>(pose_key(k as u64)).copied();
     // every pair associated in parallel, collected in order
-    let matches: Vec<_> = pairs
+    let matches: Vec<Vec<SurfaceMatch>> = pairs
         .par_iter()
         .map(|&(a, b)| -> Result<_, FactorError> {
             Ok(associate(
@@ -75,21 +99,46 @@ pub(super) fn build_round(
             ))
         })
         .collect::<Result<_, _>>()?;
-    let mut graph = FactorGraph::new();
+    let mut b = Builder {
+        graph: FactorGraph::new(),
+        values: poses.clone(),
+        bias_keys: BTreeSet::new(),
+        sigma_s: NoiseModel::isotropic(1, params.readings.noise.sigma_surface.max(1e-9))?,
+        params,
+    };
     for e in kept {
-        graph.add(e.factor(None)?);
+        b.graph.add(e.factor(None)?);
     }
-    // the readings that found a surface, in key order
+    let with_bias = params.readings.noise.sigma_surface > 0.0 && stage == Stage::Covariance;
+    let range_keys = add_readings(&mut b, surfaces, pairs, &matches, ranges, with_bias)?;
+    let surface_list = add_surfaces(&mut b, surfaces, pairs, &matches, kernel, stage, with_bias)?;
+    Ok(Round {
+        graph: b.graph,
+        values: b.values,
+        range_keys,
+        biases: b.bias_keys.into_iter().collect(),
+        surfaces: surface_list,
+    })
+}
+
+/// The readings that found a surface, in key order, as range variables with their priors (on
+/// their surface run's bias when `with_bias`); their keys.
+fn add_readings(
+    b: &mut Builder,
+    surfaces: &[ScanSurfaces],
+    pairs: &[(usize, usize)],
+    matches: &[Vec<SurfaceMatch>],
+    ranges: &[Vec<f64>],
+    with_bias: bool,
+) -> Result<Vec<Key>, RefineError> {
     let mut used: Vec<Vec<bool>> = ranges.iter().map(|r| vec![false; r.len()]).collect();
-    for (&(a, _), m) in pairs.iter().zip(&matches) {
+    for (&(a, _), m) in pairs.iter().zip(matches) {
         for s in m {
             used[a][s.reading] = true;
         }
     }
-    let with_bias = params.readings.noise.sigma_surface > 0.0 && stage == Stage::Covariance;
-    let mut values = poses.clone();
+    let beam = &b.params.readings.beam;
     let mut range_keys = Vec::new();
-    let mut bias_keys = std::collections::BTreeSet::new();
     for (k, u) in used.iter().enumerate() {
         for (i, _) in u.iter().enumerate().filter(|(_, u)| **u) {
             let key = range_key(k, i);
@@ -98,68 +147,71 @@ pub(super) fn build_round(
                 .prepared
                 .surface(i)
                 .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
-            let sigma = params.readings.beam.sigma(reading.range, incidence);
+            let sigma = beam.sigma(reading.range, incidence);
             match surfaces[k].prepared.surface_run(i) {
                 Some(run) if with_bias => {
-                    let b = bias_key(k, run);
-                    graph.add(reading_on_surface(
-                        [key, b],
+                    let bias = bias_key(k, run);
+                    b.graph.add(reading_on_surface(
+                        [key, bias],
                         reading,
                         sigma,
                         incidence,
-                        params.readings.beam.min_incidence,
+                        beam.min_incidence,
                     )?);
-                    bias_keys.insert(b);
+                    b.bias_keys.insert(bias);
                 }
                 _ => {
-                    graph.add(reading_prior(key, reading, sigma)?);
+                    b.graph.add(reading_prior(key, reading, sigma)?);
                 }
             }
-            values.insert(key, BeamRange(ranges[k][i]))?;
+            b.values.insert(key, BeamRange(ranges[k][i]))?;
             range_keys.push(key);
         }
     }
-    let sigma_s = NoiseModel::isotropic(1, params.readings.noise.sigma_surface.max(1e-9))?;
-    for &b in &bias_keys {
-        graph.add(flatsam_factors::PriorFactor::new(
-            b,
-            SurfaceBias(0.0),
-            sigma_s.clone(),
-        )?);
-        values.insert(b, SurfaceBias(0.0))?;
+    // the readings' biases, with their priors
+    for &bias in &b.bias_keys {
+        b.graph
+            .add(PriorFactor::new(bias, SurfaceBias(0.0), b.sigma_s.clone())?);
+        b.values.insert(bias, SurfaceBias(0.0))?;
     }
+    Ok(range_keys)
+}
+
+/// A surface factor per association, weighted for `stage`; with their σ.
+#[allow(clippy::too_many_arguments)]
+fn add_surfaces(
+    b: &mut Builder,
+    surfaces: &[ScanSurfaces],
+    pairs: &[(usize, usize)],
+    matches: &[Vec<SurfaceMatch>],
+    kernel: &Option<Arc<dyn RobustKernel>>,
+    stage: Stage,
+    with_bias: bool,
+) -> Result<Vec<(SurfaceFactor, f64)>, RefineError> {
     // how many scans lean on each measured reading's line: a line fitted to measured readings is
     // held fixed in each factor that uses it, so the scans that use it share what it tells
-    let mut users: std::collections::BTreeMap<(usize, usize), std::collections::BTreeSet<usize>> =
-        Default::default();
-    for (&(a, b), m) in pairs.iter().zip(&matches) {
+    let mut users: BTreeMap<(usize, usize), BTreeSet<usize>> = Default::default();
+    for (&(a, sb), m) in pairs.iter().zip(matches) {
         for s in m {
-            users.entry((b, s.nearest)).or_default().insert(a);
+            users.entry((sb, s.nearest)).or_default().insert(a);
         }
     }
     let mut surface_list = Vec::new();
-    for (&(a, b), m) in pairs.iter().zip(&matches) {
+    for (&(a, sb), m) in pairs.iter().zip(matches) {
         for s in m {
-            let bias = s.run.filter(|_| with_bias).map(|run| bias_key(b, run));
+            let bias = s.run.filter(|_| with_bias).map(|run| bias_key(sb, run));
             if let Some(k) = bias {
-                if bias_keys.insert(k) {
-                    graph.add(flatsam_factors::PriorFactor::new(
-                        k,
-                        SurfaceBias(0.0),
-                        sigma_s.clone(),
-                    )?);
-                    values.insert(k, SurfaceBias(0.0))?;
-                }
+                b.bias(k)?;
             }
             // each pair of scans is matched both ways, so a factor carries half of what the two
             // views of the surface tell; and a line that m scans lean on tells each of them 1/m
             let sigma = match stage {
                 Stage::Covariance => {
-                    let m_users = users.get(&(b, s.nearest)).map_or(1, |u| u.len());
+                    let m_users = users.get(&(sb, s.nearest)).map_or(1, |u| u.len());
                     s.sigma * (2.0 * m_users as f64).sqrt()
                 }
                 Stage::Estimate => {
-                    let ss = params.readings.noise.sigma_surface;
+                    let ss = b.params.readings.noise.sigma_surface;
                     (s.sigma * s.sigma + ss * ss).sqrt()
                 }
             };
@@ -171,7 +223,7 @@ pub(super) fn build_round(
                 [
                     pose_key(a as u64),
                     range_key(a, s.reading),
-                    pose_key(b as u64),
+                    pose_key(sb as u64),
                 ],
                 bias,
                 &surfaces[a].readings[s.reading],
@@ -180,14 +232,8 @@ pub(super) fn build_round(
                 noise,
             )?;
             surface_list.push((f.clone(), sigma));
-            graph.add(f);
+            b.graph.add(f);
         }
     }
-    Ok(Round {
-        graph,
-        values,
-        range_keys,
-        biases: bias_keys.into_iter().collect(),
-        surfaces: surface_list,
-    })
+    Ok(surface_list)
 }

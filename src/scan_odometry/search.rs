@@ -232,10 +232,5 @@ fn recover(
     if second.is_some() {
         return None;
     }
-    let m = matcher.match_scans(reference, current, &best.pose).ok()?;
-    let moved = best.pose.between(&m.delta);
-    (moved.t.norm() <= t.max_refinement.0
-        && moved.theta().abs() <= t.max_refinement.1
-        && m.overlap >= t.min_overlap)
-        .then_some(m)
+    t.refine(matcher, reference, current, &best.pose).ok()
 }

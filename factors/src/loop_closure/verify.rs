@@ -3,7 +3,7 @@
 
 use super::search::{branch_and_bound, SearchResult, Window};
 use super::{CandidateSource, LikelihoodGrid, LoopClosure, LoopClosureError, Uncertain};
-use crate::scan_match::{PreparedScan, ScanMatchError, ScanMatchFactor, ScanMatcher};
+use crate::scan_match::{MatchResult, PreparedScan, ScanMatchError, ScanMatchFactor, ScanMatcher};
 use crate::{Point2, Pose2};
 
 /// Which earlier keyframes the current one may see.
@@ -138,6 +138,32 @@ impl VerifyParams {
         let floor = self.ambiguity * best.score;
         let second = branch_and_bound(grid, points, window, floor, Some(exclude));
         Some((best, second))
+    }
+
+    /// Is `moved` (a refinement's step from the pose it started at) within `max_refinement`?
+    pub fn within_refinement(&self, moved: &Pose2) -> bool {
+        moved.t.norm() <= self.max_refinement.0 && moved.theta().abs() <= self.max_refinement.1
+    }
+
+    /// The search's best pose refined by `matcher` (sensor frames), accepted when the refinement
+    /// stays within `max_refinement` of it and pairs at least `min_overlap` of the scan.
+    pub fn refine(
+        &self,
+        matcher: &dyn ScanMatcher,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        best: &Pose2,
+    ) -> Result<MatchResult, Rejection> {
+        let m = matcher
+            .match_scans(reference, current, best)
+            .map_err(Rejection::Match)?;
+        if !self.within_refinement(&best.between(&m.delta)) {
+            return Err(Rejection::Diverged);
+        }
+        if m.overlap < self.min_overlap {
+            return Err(Rejection::LowOverlap(m.overlap));
+        }
+        Ok(m)
     }
 }
 
@@ -310,23 +336,10 @@ impl Verifier {
                 second: s.score,
             });
         }
-        let m = self
-            .matcher
-            .match_scans(reference, current, &best.pose)
-            .map_err(Rejection::Match)?;
-        let moved = best.pose.between(&m.delta);
-        if moved.t.norm() > p.max_refinement.0 || moved.theta().abs() > p.max_refinement.1 {
-            return Err(Rejection::Diverged);
-        }
-        if m.overlap < p.min_overlap {
-            return Err(Rejection::LowOverlap(m.overlap));
-        }
+        let m = p.refine(self.matcher.as_ref(), reference, current, &best.pose)?;
         let m = local_map
             .and_then(|map| self.matcher.match_scans(map, current, &m.delta).ok())
-            .filter(|r| {
-                let d = m.delta.between(&r.delta);
-                d.t.norm() <= p.max_refinement.0 && d.theta().abs() <= p.max_refinement.1
-            })
+            .filter(|r| p.within_refinement(&m.delta.between(&r.delta)))
             .unwrap_or(m);
         let (measured, covariance) = ScanMatchFactor::robot_motion(&m, offset);
         let innovation = Uncertain {

@@ -2,12 +2,10 @@
 //! consistency (first-estimate Jacobians), late loop closures through the global graph.
 
 mod common;
-use common::Draws;
-use flatsam_factors::nalgebra::{DMatrix, DVector, SVector};
+use common::{v2, Draws, Linear, V2};
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
-    BetweenFactor, Factor, FactorError, FactorGraph, Key, LinearizedFactor, NoiseModel, Point2,
-    Pose2, PriorFactor, Values, VectorVar,
+    BetweenFactor, Factor, FactorGraph, Key, NoiseModel, Point2, Pose2, PriorFactor, Values,
 };
 use flatsam_solvers::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Marginals,
@@ -15,63 +13,6 @@ use flatsam_solvers::{
 };
 use flatsam_solvers::{Lag, NonlinearParams};
 use std::collections::BTreeSet;
-
-type V2 = VectorVar<2>;
-
-/// `r = Σ A_i x_i − z` with unit noise: a linear-Gaussian factor on 2-vectors.
-struct Linear {
-    keys: Vec<Key>,
-    a: Vec<DMatrix<f64>>,
-    z: DVector<f64>,
-}
-
-impl Factor for Linear {
-    fn keys(&self) -> &[Key] {
-        &self.keys
-    }
-    fn dim(&self) -> usize {
-        self.z.len()
-    }
-    fn linearize(&self, values: &Values, out: &mut LinearizedFactor) -> Result<(), FactorError> {
-        let r = self.residual(values)?;
-        out.reset(&self.keys, self.z.len(), &vec![2; self.keys.len()]);
-        for (j, a) in out.jacobians.iter_mut().zip(&self.a) {
-            j.copy_from(a);
-        }
-        out.error = 0.5 * r.norm_squared();
-        out.residual = r;
-        Ok(())
-    }
-    fn error(&self, values: &Values) -> Result<f64, FactorError> {
-        Ok(0.5 * self.residual(values)?.norm_squared())
-    }
-}
-
-impl Linear {
-    fn residual(&self, values: &Values) -> Result<DVector<f64>, FactorError> {
-        let mut r = -self.z.clone();
-        for (k, a) in self.keys.iter().zip(&self.a) {
-            let x = values.get::<V2>(*k)?;
-            r += a * DVector::from_column_slice(x.0.as_slice());
-        }
-        Ok(r)
-    }
-    fn random(keys: Vec<Key>, rng: &mut Draws) -> Self {
-        let a = keys
-            .iter()
-            .map(|_| DMatrix::from_fn(2, 2, |i, j| if i == j { 2.0 } else { 0.0 } + rng.next()))
-            .collect();
-        Linear {
-            keys,
-            a,
-            z: DVector::from_fn(2, |_, _| rng.next()),
-        }
-    }
-}
-
-fn v2(x: f64, y: f64) -> V2 {
-    VectorVar(SVector::<f64, 2>::new(x, y))
-}
 
 fn gn(lag: usize) -> WindowParams {
     let mut p = WindowParams::with_lag(Lag::Poses(lag));

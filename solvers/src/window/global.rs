@@ -172,8 +172,7 @@ impl crate::Window {
     /// Snapshot the global problem: every factor so far, the old variables' global estimates and
     /// the active ones' window estimates as the warm start.
     pub fn global_job(&self) -> GlobalJob {
-        let mut values = self.global.values.clone();
-        values.extend(self.values.iter().map(|(k, x)| (k, x.clone_box())));
+        let values = self.estimate();
         let mut params = self.params.global.clone();
         params
             .common
@@ -310,6 +309,7 @@ impl crate::Window {
                     .values
                     .get_dyn(k)
                     .or_else(|| self.global.values.get_dyn(k))
+                    .or_else(|| self.local_left.get_dyn(k))
                     .ok_or(super::WindowError::UnknownVariable(k))?;
                 at.set_boxed(k, x.clone_box());
             }

@@ -126,7 +126,12 @@ pub(crate) fn marginalize(
         return Ok((None, PriorStats::default()));
     }
     let nb = n - nm;
-    let (ht, gt) = if nm == 0 { (h, g) } else { schur(&h, &g, nm) };
+    let leaving_dims = &cols.dims[..cols.dims.len() - blanket.len()];
+    let (ht, gt) = if nm == 0 {
+        (h, g)
+    } else {
+        schur(&h, &g, nm, leaving_dims)
+    };
     let stats = stats(
         &ht,
         &cols.dims[cols.dims.len() - blanket.len()..],
@@ -162,24 +167,103 @@ fn accumulate(cols: &Columns, lin: &LinearizedFactor, h: &mut DMatrix<f64>, g: &
 
 /// `H̃ = H_BB − H_BM H_MM⁻¹ H_MB`, `g̃ = g_B − H_BM H_MM⁻¹ g_M`. A singular `H_MM` (a direction of
 /// the leaving variables nothing constrains) is inverted on its range only: that direction carries
-/// no information about the blanket.
-fn schur(h: &DMatrix<f64>, g: &DVector<f64>, nm: usize) -> (DMatrix<f64>, DVector<f64>) {
+/// no information about the blanket. A large `H_MM` whose variables fall into groups sharing no
+/// factor (a scan's readings, each tied to poses only) is block-diagonal: each group is solved on
+/// its own.
+fn schur(
+    h: &DMatrix<f64>,
+    g: &DVector<f64>,
+    nm: usize,
+    dims: &[usize],
+) -> (DMatrix<f64>, DVector<f64>) {
     let n = h.nrows();
     let nb = n - nm;
-    let hmm = h.view((0, 0), (nm, nm)).into_owned();
     let mut rhs = DMatrix::zeros(nm, nb + 1);
     rhs.view_mut((0, 0), (nm, nb))
         .copy_from(&h.view((0, nm), (nm, nb)));
     rhs.column_mut(nb).copy_from(&g.rows(0, nm));
+    let groups = if nm >= BLOCK_DIAGONAL_MIN {
+        uncoupled_groups(h, dims)
+    } else {
+        vec![(0..nm).collect()]
+    };
+    let x = if groups.len() == 1 {
+        solve_psd(h.view((0, 0), (nm, nm)).into_owned(), &rhs)
+    } else {
+        let mut x = DMatrix::zeros(nm, nb + 1);
+        for rows in &groups {
+            let hmm = DMatrix::from_fn(rows.len(), rows.len(), |i, j| h[(rows[i], rows[j])]);
+            let r = DMatrix::from_fn(rows.len(), nb + 1, |i, j| rhs[(rows[i], j)]);
+            let xi = solve_psd(hmm, &r);
+            for (i, &row) in rows.iter().enumerate() {
+                x.row_mut(row).copy_from(&xi.row(i));
+            }
+        }
+        x
+    };
+    let hbm = h.view((nm, 0), (nb, nm));
+    let ht = h.view((nm, nm), (nb, nb)) - hbm * x.view((0, 0), (nm, nb));
+    let gt = g.rows(nm, nb) - hbm * x.column(nb);
+    ((&ht + ht.transpose()) * 0.5, gt)
+}
+
+/// Below this many leaving dimensions one dense solve is cheap: no search for groups.
+const BLOCK_DIAGONAL_MIN: usize = 64;
+
+/// The leaving variables (of dimensions `dims`, laid out first in `h`) grouped by the non-zero
+/// blocks that join them, each group as its scalar rows in increasing order; groups ordered by
+/// their first row.
+fn uncoupled_groups(h: &DMatrix<f64>, dims: &[usize]) -> Vec<Vec<usize>> {
+    let mut offsets = Vec::with_capacity(dims.len());
+    let mut n = 0;
+    for &d in dims {
+        offsets.push(n);
+        n += d;
+    }
+    // union-find over the variables
+    let mut parent: Vec<usize> = (0..dims.len()).collect();
+    fn root(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    for a in 0..dims.len() {
+        for b in a + 1..dims.len() {
+            let block = h.view((offsets[a], offsets[b]), (dims[a], dims[b]));
+            if block.iter().any(|x| *x != 0.0) {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                parent[ra.max(rb)] = ra.min(rb);
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut index_of = vec![usize::MAX; dims.len()];
+    for v in 0..dims.len() {
+        let r = root(&mut parent, v);
+        if index_of[r] == usize::MAX {
+            index_of[r] = groups.len();
+            groups.push(Vec::new());
+        }
+        groups[index_of[r]].extend(offsets[v]..offsets[v] + dims[v]);
+    }
+    groups
+}
+
+/// `H⁻¹ R` for a positive semi-definite `H`: by Cholesky when it is well conditioned, else on the
+/// range of its eigen-decomposition.
+fn solve_psd(hmm: DMatrix<f64>, rhs: &DMatrix<f64>) -> DMatrix<f64> {
+    let nm = hmm.nrows();
     let max_diag = hmm.diagonal().iter().cloned().fold(0.0f64, f64::max);
-    let x = match hmm.clone().cholesky() {
+    match hmm.clone().cholesky() {
         Some(c)
             if c.l_dirty()
                 .diagonal()
                 .iter()
                 .all(|&d| d * d > 1e-12 * max_diag) =>
         {
-            c.solve(&rhs)
+            c.solve(rhs)
         }
         _ => {
             let eig = hmm.symmetric_eigen();
@@ -194,11 +278,7 @@ fn schur(h: &DMatrix<f64>, g: &DVector<f64>, nm: usize) -> (DMatrix<f64>, DVecto
             }
             inv * rhs
         }
-    };
-    let hbm = h.view((nm, 0), (nb, nm));
-    let ht = h.view((nm, nm), (nb, nb)) - hbm * x.view((0, 0), (nm, nb));
-    let gt = g.rows(nm, nb) - hbm * x.column(nb);
-    ((&ht + ht.transpose()) * 0.5, gt)
+    }
 }
 
 fn stats(h: &DMatrix<f64>, dims: &[usize], dense_variables: usize) -> PriorStats {

@@ -24,8 +24,21 @@
 //! its old end held at the global estimate, so the window's estimate stays consistent with the map
 //! between global solves. [`Window::estimate`] is one estimate of the whole trajectory: the global
 //! graph's for the variables that left, the window's for the active ones.
+//!
+//! ## What the window keeps to itself
+//!
+//! Some measurements serve the window and not the map: a laser scan's readings as variables, tied
+//! to the surfaces the neighbouring scans see, align the window's scans jointly, but a global
+//! graph holding every reading of a long log would grow a hundredfold. *Local* variables and
+//! factors ([`Window::add_local_variable`], [`Window::add_local_factor`]) live in the window
+//! alone, and leave it by the Schur complement like any other variable: when the caller retires
+//! them ([`Window::retire`]) or when a state they share a factor with leaves, whichever is first.
+//! What they told about the states stays in the prior. The map then takes what the caller gives it
+//! in their place ([`Window::add_global_factor`]: e.g. the pairwise matches of those scans), so no
+//! measurement counts twice in either graph.
 
 mod global;
+mod local;
 mod marginalize;
 mod rigid;
 mod shared;
@@ -74,6 +87,9 @@ pub enum WindowError {
     /// The variable is not (or no longer) active.
     #[error("variable {0} is not active in the window")]
     NotActive(Key),
+    /// A factor for the global graph touches a variable the window keeps to itself.
+    #[error("variable {0} is local to the window: only a local factor may touch it")]
+    LocalVariable(Key),
     /// A parameter outside its domain; the payload says which.
     #[error("invalid window parameter: {0}")]
     InvalidParameter(String),
@@ -221,6 +237,10 @@ pub struct WindowStats {
     pub window_factors: usize,
     /// Factors touching a variable that had left (they went to the global graph).
     pub late_factors: usize,
+    /// Factors the window alone holds ([`Window::add_local_factor`]).
+    pub local_factors: usize,
+    /// Factors the global graph alone holds ([`Window::add_global_factor`]).
+    pub global_only_factors: usize,
     /// Global solutions applied.
     pub global_solves: usize,
     /// Wall time of the applied global solves, summed.
@@ -260,6 +280,12 @@ pub struct Window {
     landmarks: BTreeSet<Key>,
     /// Variables that have left.
     left: BTreeSet<Key>,
+    /// The local variables, active or left.
+    local: BTreeSet<Key>,
+    /// Local variables to marginalise at the next update.
+    retired: BTreeSet<Key>,
+    /// The values of left local variables that a boundary factor still needs.
+    local_left: Values,
     factors: BTreeMap<u64, Entry>,
     adjacency: BTreeMap<Key, BTreeSet<u64>>,
     next_factor: u64,
@@ -302,6 +328,9 @@ impl Window {
             states: VecDeque::new(),
             landmarks: BTreeSet::new(),
             left: BTreeSet::new(),
+            local: BTreeSet::new(),
+            retired: BTreeSet::new(),
+            local_left: Values::new(),
             factors: BTreeMap::new(),
             adjacency: BTreeMap::new(),
             next_factor: 0,
@@ -389,6 +418,9 @@ impl Window {
         let mut late = false;
         let mut any_active = false;
         for &k in factor.keys() {
+            if self.local.contains(&k) {
+                return Err(WindowError::LocalVariable(k));
+            }
             if self.values.contains(k) {
                 any_active = true;
             } else if self.left.contains(&k) {
@@ -472,12 +504,21 @@ impl Window {
     pub fn values(&self) -> &Values {
         &self.values
     }
-    /// One estimate of every variable: the global graph's for those that left the window, the
-    /// window's for the active ones.
+    /// One estimate of every variable but the local ones: the global graph's for those that left
+    /// the window, the window's for the active ones.
     pub fn estimate(&self) -> Values {
         let mut v = self.global.values.clone();
-        v.extend(self.values.iter().map(|(k, x)| (k, x.clone_box())));
+        v.extend(self.shared_values());
         v
+    }
+    /// The active variables the global graph knows (all but the local ones).
+    fn shared_values(
+        &self,
+    ) -> impl Iterator<Item = (Key, Box<dyn flatsam_factors::DynVariable>)> + '_ {
+        self.values
+            .iter()
+            .filter(|(k, _)| !self.local.contains(k))
+            .map(|(k, x)| (k, x.clone_box()))
     }
     /// The current estimate of one variable, active or not.
     pub fn value<V: Variable>(&self, key: Key) -> Result<&V, WindowError> {

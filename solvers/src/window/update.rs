@@ -174,18 +174,23 @@ impl Window {
         }
         let is_kept_state =
             |k: &Key| !m.contains(k) && !self.landmarks.contains(k) && self.values.contains(*k);
+        // a local variable leaves with the first state it shares a factor with; the others stay
+        // while some remaining state observes them
         let leaving_landmarks: Vec<Key> = candidates
             .into_iter()
             .filter(|l| {
-                !self
-                    .adjacency
-                    .get(l)
-                    .into_iter()
-                    .flatten()
-                    .any(|id| self.factors[id].factor.keys().iter().any(is_kept_state))
+                self.local.contains(l)
+                    || !self
+                        .adjacency
+                        .get(l)
+                        .into_iter()
+                        .flatten()
+                        .any(|id| self.factors[id].factor.keys().iter().any(is_kept_state))
             })
             .collect();
         m.extend(leaving_landmarks);
+        let retired = std::mem::take(&mut self.retired);
+        m.extend(retired.into_iter().filter(|k| self.values.contains(*k)));
         m
     }
 
@@ -213,7 +218,11 @@ impl Window {
         self.prior_stats = stats;
         for &k in &m {
             if let Some(v) = self.values.remove(k) {
-                self.global.values.set_boxed(k, v);
+                if self.local.contains(&k) {
+                    self.local_left.set_boxed(k, v);
+                } else {
+                    self.global.values.set_boxed(k, v);
+                }
             }
             self.landmarks.remove(&k);
             self.adjacency.remove(&k);
@@ -224,6 +233,22 @@ impl Window {
         let values = &self.values;
         self.boundary
             .retain(|f| f.keys().iter().any(|k| values.contains(*k)));
+        if !self.local_left.is_empty() {
+            // the left local values only the remaining boundary factors still read
+            let needed: BTreeSet<Key> = self
+                .boundary
+                .iter()
+                .flat_map(|f| f.keys().iter().copied())
+                .filter(|k| self.local_left.contains(*k))
+                .collect();
+            let mut kept = flatsam_factors::Values::new();
+            for k in needed {
+                if let Some(v) = self.local_left.get_dyn(k) {
+                    kept.set_boxed(k, v.clone_box());
+                }
+            }
+            self.local_left = kept;
+        }
         Ok(m.into_iter().collect())
     }
 }

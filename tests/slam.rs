@@ -267,7 +267,15 @@ fn identical_rooms_are_not_taken_for_one_another() {
 
 fn outputs(stem: &Path) -> Vec<std::path::PathBuf> {
     [
-        "g2o", "stamps", "traj", "closures", "pgm", "yaml", "png", "view.png",
+        "g2o",
+        "stamps",
+        "traj",
+        "online.traj",
+        "closures",
+        "pgm",
+        "yaml",
+        "png",
+        "view.png",
     ]
     .iter()
     .map(|e| stem.with_extension(e))

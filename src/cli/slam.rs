@@ -19,7 +19,8 @@ pub struct SlamArgs {
     /// The log (CARMEN .clf/.log, optionally gzipped, ROS 2 .mcap, DP-SLAM, tinySLAM).
     pub log: PathBuf,
     /// The keyframe graph (g2o). Beside it, with the same stem: `.stamps` (vertex stamps),
-    /// `.traj` (`t x y θ`, a pose per scan), `.closures` (the loop closures), `.pgm` + `.yaml` (the
+    /// `.traj` (`t x y θ`, a pose per scan), `.online.traj` (each keyframe's pose as the window
+    /// estimated it when it was the newest), `.closures` (the loop closures), `.pgm` + `.yaml` (the
     /// occupancy grid for ROS map_server), `.png` (the grid as an image) and `.view.png` (the
     /// grid with the keyframes, their sequential edges and the loop closures drawn over it).
     #[arg(short, long)]
@@ -87,6 +88,12 @@ pub struct SlamArgs {
     /// scans overlap its own most where no edge joins them yet, and solve again (0: not).
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u64).range(0..=50))]
     pub revisit_matches: u64,
+    /// Multi-scan odometry in the window: align each new keyframe's scan jointly with the N − 1
+    /// before it, its readings refined online (range variables tied to the surfaces the other
+    /// scans see, marginalised once aligned); the pairwise matches between them go to the map
+    /// alone. 0: pairwise matches in the window too.
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=30))]
+    pub online_multi_scan: u64,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -118,6 +125,7 @@ struct Paths {
     graph: PathBuf,
     stamps: PathBuf,
     trajectory: PathBuf,
+    online: PathBuf,
     closures: PathBuf,
     pgm: PathBuf,
     yaml: PathBuf,
@@ -132,6 +140,7 @@ impl Paths {
             graph: output.to_path_buf(),
             stamps: output.with_extension("stamps"),
             trajectory: output.with_extension("traj"),
+            online: output.with_extension("online.traj"),
             closures: output.with_extension("closures"),
             pgm: output.with_extension("pgm"),
             yaml: output.with_extension("yaml"),
@@ -145,6 +154,7 @@ impl Paths {
             &self.graph,
             &self.stamps,
             &self.trajectory,
+            &self.online,
             &self.closures,
             &self.pgm,
             &self.yaml,
@@ -213,6 +223,11 @@ fn slam_params(a: &SlamArgs) -> CliResult<SlamParams> {
         revisits: a.revisits as usize,
         ..Default::default()
     });
+    params.multi_scan =
+        (a.online_multi_scan > 0).then(|| flatsam::slam::multiscan::MultiScanParams {
+            keyframes: a.online_multi_scan as usize,
+            ..Default::default()
+        });
     Ok(params)
 }
 
@@ -327,6 +342,16 @@ fn write_outputs(
     outputs.stage(&paths.trajectory, |w| {
         writeln!(w, "# flatsam trajectory, a pose per scan: t x y theta")?;
         for (t, p) in &slam.trajectory {
+            writeln!(w, "{t:.6} {:.6} {:.6} {:.6}", p.x(), p.y(), p.theta())?;
+        }
+        Ok(())
+    })?;
+    outputs.stage(&paths.online, |w| {
+        writeln!(
+            w,
+            "# flatsam online estimate, a pose per keyframe when it was the newest: t x y theta"
+        )?;
+        for (t, p) in &slam.online {
             writeln!(w, "{t:.6} {:.6} {:.6} {:.6}", p.x(), p.y(), p.theta())?;
         }
         Ok(())

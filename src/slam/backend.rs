@@ -4,7 +4,9 @@
 use super::chain::Chain;
 use super::lines::LineMapper;
 use super::loops::LoopDetector;
+use super::multiscan::MultiScan;
 use super::{kernel, Progress, SlamError, SlamParams, StageSeconds};
+use crate::io::LaserLog;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::scan_odometry::ScanOdometry;
@@ -36,10 +38,18 @@ pub(super) struct Backend {
     since_global: usize,
     /// Global solves applied.
     pub global_solves: usize,
+    /// The window's multi-scan odometry, when on.
+    pub multi: Option<MultiScan>,
+    /// Each keyframe's stamp and pose when it was the newest (after its update and closures).
+    pub online: Vec<(f64, Pose2)>,
 }
 
 impl Backend {
-    pub fn new(params: &SlamParams, front: &ScanOdometry) -> Result<Self, SlamError> {
+    pub fn new(
+        log: &LaserLog,
+        params: &SlamParams,
+        front: &ScanOdometry,
+    ) -> Result<Self, SlamError> {
         let mut wp = WindowParams::with_lag(Lag::Poses(params.window.max(2)));
         wp.common.max_iterations = params.window_iterations;
         wp.common.fixed.insert(pose_key(0));
@@ -47,6 +57,11 @@ impl Backend {
         for (e, m) in front.extra.iter().enumerate() {
             extra_into[m.to].push(e);
         }
+        let lag = params.window.max(2);
+        let multi = match &params.multi_scan {
+            Some(p) => Some(MultiScan::new(log, front, p, lag)?),
+            None => None,
+        };
         Ok(Backend {
             w: Window::new(wp)?,
             graph: KeyframeGraph::default(),
@@ -57,6 +72,8 @@ impl Backend {
             running: None,
             since_global: 0,
             global_solves: 0,
+            multi,
+            online: Vec::with_capacity(front.keyframes.len()),
         })
     }
 
@@ -87,6 +104,8 @@ impl Backend {
             let t = Instant::now();
             self.global_solves_at(k, params)?;
             seconds.global_wait += t.elapsed().as_secs_f64();
+            let pose = *self.w.value::<Pose2>(pose_key(k as u64))?;
+            self.online.push((front.keyframes[k].stamp, pose));
             progress(Progress::Keyframe {
                 done: k + 1,
                 total: n,
@@ -138,9 +157,19 @@ impl Backend {
         self.w.add_pose(pose_key(k as u64), guess, Some(kf.stamp))?;
         self.graph.add_pose(pose_key(k as u64), guess, kf.stamp);
         for e in edges {
-            self.add_edge(e)?;
+            let replaced = self.multi.as_ref().is_some_and(|m| {
+                e.source == EdgeSource::ScanMatch
+                    && m.replaces(e.i.index() as usize, e.j.index() as usize)
+            });
+            self.add_edge(e, !replaced)?;
+        }
+        if let Some(m) = &mut self.multi {
+            m.keyframe(k, &mut self.w)?;
         }
         self.w.update()?;
+        if let Some(m) = &mut self.multi {
+            m.retire(k, &mut self.w)?;
+        }
         Ok(())
     }
 
@@ -155,7 +184,7 @@ impl Backend {
         let found = detector.query(k, &estimate, &self.projection);
         let accepted = detector.judge(found, &self.chain);
         for c in &accepted {
-            self.add_edge(closure_edge(c))?;
+            self.add_edge(closure_edge(c), true)?;
         }
         if !accepted.is_empty() {
             self.w.update()?;
@@ -201,8 +230,9 @@ impl Backend {
         Ok(())
     }
 
-    /// Put `e` into the window (a scan match robust), the graph and the projection graph.
-    fn add_edge(&mut self, e: PoseEdge) -> Result<(), SlamError> {
+    /// Put `e` into the window (a scan match robust; the global graph alone unless `window`), the
+    /// graph and the projection graph.
+    fn add_edge(&mut self, e: PoseEdge, window: bool) -> Result<(), SlamError> {
         let Some(_) = e.information() else {
             return Ok(());
         };
@@ -210,7 +240,14 @@ impl Backend {
             EdgeSource::ScanMatch => self.scan_kernel.as_ref(),
             EdgeSource::Odometry | EdgeSource::LoopClosure => None,
         };
-        self.w.add_factor(e.factor(robust)?)?;
+        if window {
+            self.w.add_factor(e.factor(robust)?)?;
+        } else {
+            self.w.add_global_factor(e.factor(robust)?)?;
+            if let Some(m) = &mut self.multi {
+                m.report.global_only_matches += 1;
+            }
+        }
         self.projection.add(ProjectionEdge {
             from: e.i.index() as usize,
             to: e.j.index() as usize,

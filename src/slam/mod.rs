@@ -29,6 +29,7 @@ mod backend;
 pub mod chain;
 pub mod lines;
 pub mod loops;
+pub mod multiscan;
 mod prune;
 mod records;
 mod report;
@@ -119,6 +120,9 @@ pub struct SlamParams {
     /// After the final solve, refine the keyframes' readings and poses jointly (None: not; see
     /// [`crate::refine`]).
     pub refine: Option<crate::refine::RefineParams>,
+    /// Multi-scan odometry in the window: each new keyframe's scan aligned jointly with those
+    /// before it, its readings refined online (None: pairwise matches; see [`multiscan`]).
+    pub multi_scan: Option<multiscan::MultiScanParams>,
 }
 
 impl Default for SlamParams {
@@ -151,6 +155,7 @@ impl Default for SlamParams {
                 radius: 0.15,
             }),
             refine: None,
+            multi_scan: None,
         }
     }
 }
@@ -186,6 +191,12 @@ pub enum SlamError {
     /// Refining the readings.
     #[error(transparent)]
     Refine(#[from] crate::refine::RefineError),
+    /// The readings of the window's multi-scan odometry.
+    #[error(transparent)]
+    Readings(#[from] flatsam_factors::readings::ReadingsError),
+    /// A parameter out of range; the payload says which.
+    #[error("invalid slam parameter: {0}")]
+    Invalid(String),
 }
 
 /// The result of a run.
@@ -207,6 +218,9 @@ pub struct Slam {
     pub final_solve: SolveReport,
     /// The keyframes' scans with their refined ranges (with refinement on).
     pub refined_scans: Option<Vec<flatsam_factors::LaserScan>>,
+    /// The online estimate: each keyframe's stamp and its pose in the window when it was the
+    /// newest keyframe (after its update and its loop closures), before any later correction.
+    pub online: Vec<(f64, Pose2)>,
     /// The account.
     pub report: SlamReport,
 }
@@ -253,7 +267,7 @@ pub fn run(
     progress(Progress::FrontEnd(n));
     let (mut detector, mut line_mapper) = prepare(log, params, &front, vocabulary, &mut seconds)?;
 
-    let mut back = Backend::new(params, &front)?;
+    let mut back = Backend::new(log, params, &front)?;
     back.run(
         &front,
         params,
@@ -267,6 +281,8 @@ pub fn run(
         mut graph,
         scan_kernel,
         global_solves,
+        multi,
+        online,
         ..
     } = back;
     progress(Progress::Finishing);
@@ -321,6 +337,7 @@ pub fn run(
         global_solves,
         final_solve: &final_solve,
         refine: refine_report,
+        multi_scan: multi.map(|m| m.report),
         revisits: revisit_counts,
         seconds,
     });
@@ -335,6 +352,7 @@ pub fn run(
         map,
         final_solve,
         refined_scans,
+        online,
         report,
     })
 }

@@ -114,6 +114,8 @@ pub struct SlamReport {
     pub revisit_matches: super::RevisitCounts,
     /// The refinement of readings and poses (absent without it).
     pub refine: Option<crate::refine::RefinementReport>,
+    /// The window's multi-scan odometry (absent without it).
+    pub multi_scan: Option<super::multiscan::MultiScanReport>,
     /// Time per stage.
     pub seconds: StageSeconds,
     /// Seconds of data per second of processing (absent for logs without time).
@@ -131,6 +133,7 @@ pub(super) struct Parts<'a> {
     pub global_solves: usize,
     pub final_solve: &'a SolveReport,
     pub refine: Option<crate::refine::RefinementReport>,
+    pub multi_scan: Option<super::multiscan::MultiScanReport>,
     pub revisits: super::RevisitCounts,
     pub seconds: StageSeconds,
 }
@@ -169,6 +172,7 @@ impl SlamReport {
             chi2_loop_closure: of(EdgeSource::LoopClosure),
             lines: p.lines.map(|m| m.report(graph)),
             refine: p.refine,
+            multi_scan: p.multi_scan,
             revisit_matches: p.revisits,
             real_time_factor: (!p.log.synthetic_stamps && seconds.total > 0.0)
                 .then(|| duration / seconds.total),

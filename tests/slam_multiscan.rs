@@ -12,8 +12,10 @@ use flatsam::slam::{run, Slam, SlamParams};
 use flatsam_factors::Pose2;
 
 fn slam(log: &LaserLog, multi: bool) -> Slam {
-    let mut p = SlamParams::default();
-    p.multi_scan = multi.then(MultiScanParams::default);
+    let p = SlamParams {
+        multi_scan: multi.then(MultiScanParams::default),
+        ..Default::default()
+    };
     run(log, &p, None, &|_| {}).unwrap()
 }
 

@@ -2,26 +2,17 @@
 //! consistency (first-estimate Jacobians), late loop closures through the global graph.
 
 mod common;
-use common::{v2, Draws, Linear, V2};
+use common::{gn, v2, Draws, Linear, V2};
 use flatsam_factors::pose_point::pose_point;
 use flatsam_factors::{
     BetweenFactor, Factor, FactorGraph, Key, NoiseModel, Point2, Pose2, PriorFactor, Values,
 };
 use flatsam_solvers::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams, Marginals,
-    Optimizer, Placement, Window, WindowError, WindowOptimizer, WindowParams,
+    Optimizer, Placement, Window, WindowError, WindowParams,
 };
 use flatsam_solvers::{Lag, NonlinearParams};
 use std::collections::BTreeSet;
-
-fn gn(lag: usize) -> WindowParams {
-    let mut p = WindowParams::with_lag(Lag::Poses(lag));
-    p.optimizer = WindowOptimizer::GaussNewton;
-    p.common.max_iterations = 5;
-    p.common.relative_tolerance = 1e-14;
-    p.common.absolute_tolerance = 1e-14;
-    p
-}
 
 #[test]
 fn linear_gaussian_marginalisation_is_exact() {

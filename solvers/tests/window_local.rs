@@ -3,22 +3,10 @@
 //! linear-Gaussian problems like every other variable.
 
 mod common;
-use common::{v2, Draws, Linear, V2};
+use common::{gn, v2, Draws, Linear, V2};
 use flatsam_factors::{FactorGraph, Key, Values};
-use flatsam_solvers::{
-    GaussNewton, GaussNewtonParams, Lag, Marginals, Optimizer, Window, WindowError,
-    WindowOptimizer, WindowParams,
-};
+use flatsam_solvers::{GaussNewton, GaussNewtonParams, Marginals, Optimizer, Window, WindowError};
 use std::collections::BTreeSet;
-
-fn gn(lag: usize) -> WindowParams {
-    let mut p = WindowParams::with_lag(Lag::Poses(lag));
-    p.optimizer = WindowOptimizer::GaussNewton;
-    p.common.max_iterations = 5;
-    p.common.relative_tolerance = 1e-14;
-    p.common.absolute_tolerance = 1e-14;
-    p
-}
 
 /// The key of local variable `j` of state `i`.
 fn local(i: u64, j: u64) -> Key {

@@ -78,3 +78,13 @@ impl Linear {
 pub fn v2(x: f64, y: f64) -> V2 {
     VectorVar(SVector::<f64, 2>::new(x, y))
 }
+
+/// A window of `lag` poses updated by Gauss-Newton to convergence (at most 5 iterations).
+pub fn gn(lag: usize) -> flatsam_solvers::WindowParams {
+    let mut p = flatsam_solvers::WindowParams::with_lag(flatsam_solvers::Lag::Poses(lag));
+    p.optimizer = flatsam_solvers::WindowOptimizer::GaussNewton;
+    p.common.max_iterations = 5;
+    p.common.relative_tolerance = 1e-14;
+    p.common.absolute_tolerance = 1e-14;
+    p
+}

@@ -168,3 +168,66 @@ fn local_variables_are_kept_from_the_global_graph() {
         .prior()
         .is_some_and(|p| flatsam_factors::Factor::keys(p) == [Key::pose(0)]));
 }
+
+/// A square driven with odometry that turns too little, then a late closure to the start: the
+/// map bends the loop. With `adopt_global` the active poses take the map's values; without, the
+/// window keeps its own shape, moved rigidly onto the map at the newest pose that left.
+#[test]
+fn a_window_that_keeps_its_shape_is_moved_rigidly_onto_the_map() {
+    use flatsam_factors::{BetweenFactor, NoiseModel, Pose2, PriorFactor};
+    use flatsam_solvers::{Lag, WindowParams};
+    let run = |adopt: bool| {
+        let mut p = WindowParams::with_lag(Lag::Poses(4));
+        p.adopt_global = adopt;
+        let mut w = Window::new(p).unwrap();
+        let noise = NoiseModel::from_sigmas(&[0.05, 0.05, 0.02]).unwrap();
+        let step = Pose2::new(1.0, 0.0, 0.5 * std::f64::consts::FRAC_PI_2);
+        let mut x = Pose2::identity();
+        for i in 0..8u64 {
+            let k = Key::pose(i);
+            w.add_pose(k, x, None).unwrap();
+            if i == 0 {
+                let tight = NoiseModel::isotropic(3, 1e-3).unwrap();
+                w.add_factor(PriorFactor::new(k, x, tight).unwrap())
+                    .unwrap();
+            } else {
+                let f = BetweenFactor::new(Key::pose(i - 1), k, step, noise.clone());
+                w.add_factor(f.unwrap()).unwrap();
+            }
+            w.update().unwrap();
+            x = x.compose(&step);
+        }
+        // the truth turns by 90° per step: pose 7 is one step before the start
+        let back = Pose2::new(1.0, 0.0, std::f64::consts::FRAC_PI_2).inverse();
+        let f = BetweenFactor::new(Key::pose(7), Key::pose(0), back.inverse(), noise);
+        w.add_factor(f.unwrap()).unwrap();
+        w.update().unwrap();
+        let before: Vec<Pose2> = w
+            .active_states()
+            .map(|k| *w.value::<Pose2>(k).unwrap())
+            .collect();
+        let job = w.global_job();
+        let solution = job.solve().unwrap();
+        let solved: Vec<Pose2> = w
+            .active_states()
+            .map(|k| *solution.values().get::<Pose2>(k).unwrap())
+            .collect();
+        w.apply_global(solution).unwrap();
+        let after: Vec<Pose2> = w
+            .active_states()
+            .map(|k| *w.value::<Pose2>(k).unwrap())
+            .collect();
+        (before, solved, after)
+    };
+    let close = |a: &Pose2, b: &Pose2| a.local(b).norm() < 1e-9;
+    let (before, solved, after) = run(true);
+    assert!(after.iter().zip(&solved).all(|(a, s)| close(a, s)));
+    // the map changed the window's shape
+    let step = |v: &[Pose2], i: usize| v[i].between(&v[i + 1]);
+    assert!(!close(&step(&before, 0), &step(&solved, 0)));
+    let (before, _, after) = run(false);
+    for i in 0..before.len() - 1 {
+        assert!(close(&step(&before, i), &step(&after, i)), "step {i}");
+    }
+    assert!(!close(&before[0], &after[0]), "moved onto the map");
+}

@@ -53,6 +53,8 @@ impl Backend {
         let mut wp = WindowParams::with_lag(Lag::Poses(params.window.max(2)));
         wp.common.max_iterations = params.window_iterations;
         wp.common.fixed.insert(pose_key(0));
+        // the map does not hold the readings: the window keeps its own shape at a global solve
+        wp.adopt_global = params.multi_scan.is_none();
         let mut extra_into = vec![Vec::new(); front.keyframes.len()];
         for (e, m) in front.extra.iter().enumerate() {
             extra_into[m.to].push(e);

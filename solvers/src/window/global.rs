@@ -222,24 +222,8 @@ impl crate::Window {
             }
         }
         self.reanchor(&t)?;
-        // warm start from the map, and centre the prior on it (same information, same
-        // first-estimate Jacobians and linearisation points)
-        let fixed = &self.params.common.fixed;
-        let solved: Vec<Key> = self
-            .values
-            .keys()
-            .filter(|k| !fixed.contains(k) && s.values.contains(*k))
-            .collect();
-        self.values.assign_copies(&s.values, solved)?;
-        if let Some(prior) = self.prior.take() {
-            // with the late factors in the window, the map is then a stationary point of the
-            // window's problem; without them, the prior's minimum is put on the map
-            let g = if self.params.anchor_late_factors {
-                self.boundary_gradient(&prior)?
-            } else {
-                flatsam_factors::nalgebra::DVector::zeros(prior.jacobian().ncols())
-            };
-            self.prior = Some(Arc::new(recentred_prior(&prior, &self.values, &g)?));
+        if self.params.adopt_global {
+            self.adopt(&s)?;
         }
         self.refresh_anchors()?;
         self.settled = false;
@@ -261,6 +245,29 @@ impl crate::Window {
             iterations: s.report.iterations,
             elapsed: s.elapsed,
         })
+    }
+
+    /// Warm start from the map, and centre the prior on it (same information, same first-estimate
+    /// Jacobians and linearisation points).
+    fn adopt(&mut self, s: &GlobalSolution) -> Result<(), super::WindowError> {
+        let fixed = &self.params.common.fixed;
+        let solved: Vec<Key> = self
+            .values
+            .keys()
+            .filter(|k| !fixed.contains(k) && s.values.contains(*k))
+            .collect();
+        self.values.assign_copies(&s.values, solved)?;
+        if let Some(prior) = self.prior.take() {
+            // with the late factors in the window, the map is then a stationary point of the
+            // window's problem; without them, the prior's minimum is put on the map
+            let g = if self.params.anchor_late_factors {
+                self.boundary_gradient(&prior)?
+            } else {
+                flatsam_factors::nalgebra::DVector::zeros(prior.jacobian().ncols())
+            };
+            self.prior = Some(Arc::new(recentred_prior(&prior, &self.values, &g)?));
+        }
+        Ok(())
     }
 
     /// Move the active variables, the prior's linearisation points and the reference by `t`.

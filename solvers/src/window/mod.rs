@@ -35,7 +35,9 @@
 //! them ([`Window::retire`]) or when a state they share a factor with leaves, whichever is first.
 //! What they told about the states stays in the prior. The map then takes what the caller gives it
 //! in their place ([`Window::add_global_factor`]: e.g. the pairwise matches of those scans), so no
-//! measurement counts twice in either graph.
+//! measurement counts twice in either graph. Such a window should keep its own estimate when a
+//! global solution lands, moved rigidly onto the map, rather than take the map's values, which
+//! lack what it knows ([`WindowParams::adopt_global`]).
 
 mod global;
 mod local;
@@ -147,6 +149,12 @@ pub struct WindowParams {
     /// variables held at their global estimate. On by default; off, the window ignores late factors
     /// until the global graph's correction re-anchors it (and its covariances stay conservative).
     pub anchor_late_factors: bool,
+    /// When a global solution is applied, the active variables take the map's values (on by
+    /// default: the window then starts from the map). Off, the window is only moved rigidly onto
+    /// the map, keeping its own estimate of its variables: for a window that holds what the map
+    /// does not (local factors, [`Window::add_local_factor`]), whose shape the map's values would
+    /// undo.
+    pub adopt_global: bool,
     /// A prior coupling at least this many variables with at least half of its information
     /// non-zero is reported dense ([`PriorStats::dense`]).
     pub dense_prior_variables: usize,
@@ -168,6 +176,7 @@ impl WindowParams {
             optimizer: WindowOptimizer::default(),
             common,
             anchor_late_factors: true,
+            adopt_global: true,
             dense_prior_variables: 20,
             global: LevenbergMarquardtParams::default(),
         }

@@ -228,6 +228,11 @@ impl Window {
             self.adjacency.remove(&k);
             self.left.insert(k);
         }
+        if !(self.params.adopt_global && self.params.anchor_late_factors) {
+            // nothing recentres the prior on the map: the boundary is never read
+            self.local_left = flatsam_factors::Values::new();
+            return Ok(m.into_iter().collect());
+        }
         self.boundary
             .extend(removed.into_iter().map(|e| e.late.unwrap_or(e.factor)));
         let values = &self.values;

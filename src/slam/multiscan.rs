@@ -84,8 +84,9 @@ pub(super) struct MultiScan {
     /// readings and held fixed is leaned on by the readings of the `N − 1` scans around it, and
     /// each pair is matched both ways, so each factor tells that share of it (the batch
     /// refinement's covariance weighting, [`crate::refine`]). Weighting each factor by the whole
-    /// fit was measured and not kept: on ACES it rejected 115 of 149 loop closures, the window's
-    /// estimate leaving their gates.
+    /// fit was measured and not kept: the online estimate's 1 s spans were off by 0.193 m (at
+    /// most 6.2) on ACES and 0.093 m (at most 7.8) on MIT-CSAIL, against 0.143 (1.5) and 0.074
+    /// (3.0) with the share.
     reuse: f64,
     pub report: MultiScanReport,
 }

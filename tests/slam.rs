@@ -3,7 +3,7 @@
 //! command on a bundled excerpt and on broken logs.
 
 mod common;
-use common::laser::{block, drive, laser, polygon};
+use common::laser::{block, drive, intel_excerpt, laser, polygon};
 use common::{flatsam, temp_dir};
 use flatsam::io::LaserLog;
 use flatsam::keys::pose_key;
@@ -280,24 +280,6 @@ fn outputs(stem: &Path) -> Vec<std::path::PathBuf> {
     .iter()
     .map(|e| stem.with_extension(e))
     .collect()
-}
-
-/// The first `scans` laser records of the bundled Intel log (and the odometry between them), as a
-/// plain CARMEN file.
-fn intel_excerpt(scans: usize, to: &Path) {
-    use std::io::{BufRead, Write};
-    let file = std::fs::File::open(common::data("../../data/logs/intel.clf.gz")).unwrap();
-    let lines = std::io::BufReader::new(flate2::read::GzDecoder::new(file)).lines();
-    let mut out = std::io::BufWriter::new(std::fs::File::create(to).unwrap());
-    let mut n = 0;
-    for line in lines {
-        let line = line.unwrap();
-        n += usize::from(line.starts_with("FLASER"));
-        if n > scans {
-            break;
-        }
-        writeln!(out, "{line}").unwrap();
-    }
 }
 
 #[test]

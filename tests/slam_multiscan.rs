@@ -103,3 +103,46 @@ fn a_multi_scan_longer_than_the_window_is_refused() {
     let e = run(&log, &p, None, &|_| {}).err().expect("refused");
     assert!(e.to_string().contains("multi-scan"), "{e}");
 }
+
+#[test]
+fn online_multi_scan_from_the_command_line() {
+    use common::laser::intel_excerpt;
+    use common::{flatsam, temp_dir};
+    let dir = temp_dir("slam-multiscan");
+    let log = dir.join("intel-600.clf");
+    intel_excerpt(600, &log);
+    let out = dir.join("intel.g2o");
+    let run = |extra: &[&str]| {
+        let mut args = vec!["slam", log.to_str().unwrap(), "-o", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--json", "-q"]);
+        let o = flatsam(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let report = run(&["--online-multi-scan", "3"]);
+    let m = &report["multi_scan"];
+    assert_eq!(m["keyframes"].as_u64(), Some(3));
+    assert!(m["readings"].as_u64().unwrap() > 5_000, "{m}");
+    // the online estimate: a pose per keyframe, in stamp order
+    let online = common::numeric_rows(&out.with_extension("online.traj"));
+    assert_eq!(online.len() as u64, report["keyframes"].as_u64().unwrap());
+    assert!(online.windows(2).all(|w| w[0][0] < w[1][0]));
+    assert!(report["outputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|p| p.as_str().unwrap().ends_with(".online.traj")));
+    // without the flag the report has none, and a window longer than the lag is refused
+    assert!(run(&[])["multi_scan"].is_null());
+    let o = flatsam(&[
+        "slam",
+        log.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--online-multi-scan",
+        "31",
+        "-q",
+    ]);
+    assert!(!o.status.success());
+}

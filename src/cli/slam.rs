@@ -503,6 +503,12 @@ fn print_text(r: &SlamReport, paths: &Paths) {
             c.refused_overlap, c.refused_confidence, r.pruned.lines, l.chi2_mean, l.chi2_median
         );
     }
+    if let Some(m) = &r.multi_scan {
+        println!(
+            "multi-scan  {}-keyframe window: {} readings, {} surface factors; {} pairwise matches to the map alone",
+            m.keyframes, m.readings, m.surface_factors, m.global_only_matches
+        );
+    }
     if let Some(f) = &r.refine {
         let g = &f.refine;
         println!(
@@ -529,7 +535,7 @@ fn print_text(r: &SlamReport, paths: &Paths) {
         s.front_end, s.describe, s.window, s.lines, s.loop_closure, s.global_wait, s.final_solve, s.map, s.total
     );
     println!(
-        "wrote       {} and beside it .stamps .traj .closures .pgm .yaml .png .view.png{}",
+        "wrote       {} and beside it .stamps .traj .online.traj .closures .pgm .yaml .png .view.png{}",
         paths.graph.display(),
         if paths.refined.is_some() {
             " .refined.clf"

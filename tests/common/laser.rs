@@ -148,3 +148,21 @@ pub fn block() -> Room {
     walls.extend(polygon(&[(-9.8, -1.0), (-9.4, -0.5), (-9.8, 0.0)]));
     Room { walls }
 }
+
+/// The first `scans` laser records of the bundled Intel log (and the odometry between them), as a
+/// plain CARMEN file.
+pub fn intel_excerpt(scans: usize, to: &std::path::Path) {
+    use std::io::{BufRead, Write};
+    let file = std::fs::File::open(super::data("../../data/logs/intel.clf.gz")).unwrap();
+    let lines = std::io::BufReader::new(flate2::read::GzDecoder::new(file)).lines();
+    let mut out = std::io::BufWriter::new(std::fs::File::create(to).unwrap());
+    let mut n = 0;
+    for line in lines {
+        let line = line.unwrap();
+        n += usize::from(line.starts_with("FLASER"));
+        if n > scans {
+            break;
+        }
+        writeln!(out, "{line}").unwrap();
+    }
+}

@@ -42,17 +42,18 @@
 mod global;
 mod local;
 mod marginalize;
+mod params;
+mod report;
 mod rigid;
 mod shared;
 mod update;
 
 pub use global::{GlobalCorrection, GlobalJob, GlobalSolution};
 pub use marginalize::PriorStats;
+pub use params::{Lag, WindowOptimizer, WindowParams};
+pub use report::{UpdateReport, WindowStats};
 
-use crate::{
-    LevenbergMarquardtParams, LinearSystem, Marginals, NonlinearParams, SolverError, StopReason,
-    Timings,
-};
+use crate::{LinearSystem, Marginals, SolverError};
 use flatsam_factors::nalgebra::DMatrix;
 use flatsam_factors::{
     Factor, FactorError, FactorGraph, Key, LinearPrior, Pose2, Values, Variable,
@@ -61,7 +62,6 @@ use global::GlobalGraph;
 use shared::{AnchoredFactor, SharedFactor};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
-use std::time::Duration;
 
 /// Errors of the window.
 #[derive(Debug, thiserror::Error)]
@@ -109,87 +109,6 @@ pub enum WindowError {
     Solver(#[from] SolverError),
 }
 
-/// How long a state stays in the window.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Lag {
-    /// The newest `n` states stay active.
-    Poses(usize),
-    /// States with a timestamp at least the newest one minus this many seconds stay active.
-    Seconds(f64),
-}
-
-/// The optimizer each [`Window::update`] runs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-pub enum WindowOptimizer {
-    /// Gauss-Newton.
-    #[cfg_attr(feature = "clap", value(name = "gn"))]
-    GaussNewton,
-    /// Levenberg-Marquardt.
-    #[default]
-    #[cfg_attr(feature = "clap", value(name = "lm"))]
-    LevenbergMarquardt,
-}
-
-/// Parameters of a [`Window`].
-#[derive(Clone, Debug)]
-#[non_exhaustive]
-pub struct WindowParams {
-    /// How long a state stays in the window.
-    pub lag: Lag,
-    /// The optimizer each update runs.
-    pub optimizer: WindowOptimizer,
-    /// Per-update iterations and stopping rule, ordering, and the fixed variables (held at their
-    /// value; a fixed variable that leaves the window is conditioned on). Default: at most 3
-    /// iterations, relative / absolute decrease 1e-5, [`NonlinearParams::model_convergence`] on
-    /// (a loop closure is usually absorbed by one iteration, which the model then shows), one
-    /// thread.
-    pub common: NonlinearParams,
-    /// Also give a late factor (one touching a variable that left) to the window, with the old
-    /// variables held at their global estimate. On by default; off, the window ignores late factors
-    /// until the global graph's correction re-anchors it (and its covariances stay conservative).
-    pub anchor_late_factors: bool,
-    /// When a global solution is applied, the active variables take the map's values (on by
-    /// default: the window then starts from the map). Off, the window is only moved rigidly onto
-    /// the map, keeping its own estimate of its variables: for a window that holds what the map
-    /// does not (local factors, [`Window::add_local_factor`]), whose shape the map's values would
-    /// undo.
-    pub adopt_global: bool,
-    /// A prior coupling at least this many variables with at least half of its information
-    /// non-zero is reported dense ([`PriorStats::dense`]).
-    pub dense_prior_variables: usize,
-    /// The global graph's solve: warm-started Levenberg-Marquardt, GTSAM's defaults.
-    pub global: LevenbergMarquardtParams,
-}
-
-impl WindowParams {
-    /// Defaults with the given lag.
-    pub fn with_lag(lag: Lag) -> Self {
-        let common = NonlinearParams {
-            max_iterations: 3,
-            model_convergence: true,
-            threads: 1,
-            ..Default::default()
-        };
-        WindowParams {
-            lag,
-            optimizer: WindowOptimizer::default(),
-            common,
-            anchor_late_factors: true,
-            adopt_global: true,
-            dense_prior_variables: 20,
-            global: LevenbergMarquardtParams::default(),
-        }
-    }
-}
-
-impl Default for WindowParams {
-    /// A lag of 100 poses.
-    fn default() -> Self {
-        Self::with_lag(Lag::Poses(100))
-    }
-}
-
 /// Where [`Window::add_factor`] put a factor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Placement {
@@ -201,76 +120,6 @@ pub enum Placement {
         /// Whether the window also holds the factor.
         anchored: bool,
     },
-}
-
-/// The account of one [`Window::update`].
-#[derive(Clone, Debug)]
-#[non_exhaustive]
-pub struct UpdateReport {
-    /// Iterations run: 0 when the update had nothing to do (the last update converged and the new
-    /// factors are met at the current estimate, as a new pose predicted by its odometry is).
-    pub iterations: usize,
-    /// The window's error (its factors and prior) before and after the iterations.
-    pub initial_error: f64,
-    /// The window's error after the iterations.
-    pub error: f64,
-    /// Why the iterations stopped ([`StopReason::AbsoluteDecrease`] when there was nothing to do).
-    pub stop_reason: StopReason,
-    /// Variables marginalised by this update, in key order.
-    pub marginalized: Vec<Key>,
-    /// The prior after this update.
-    pub prior: PriorStats,
-    /// Active states after the update.
-    pub active_states: usize,
-    /// Active landmarks after the update.
-    pub active_landmarks: usize,
-    /// Factors in the window after the update (the prior not counted).
-    pub active_factors: usize,
-    /// Time spent optimizing.
-    pub optimize_time: Duration,
-    /// Time spent marginalising.
-    pub marginalize_time: Duration,
-    /// The optimizer's stages within `optimize_time` (all zero when the update had nothing to do).
-    pub timings: Timings,
-}
-
-/// Counters over the window's life.
-#[derive(Clone, Debug, Default)]
-#[non_exhaustive]
-pub struct WindowStats {
-    /// Updates run.
-    pub updates: usize,
-    /// Variables marginalised, summed over the updates.
-    pub marginalized: usize,
-    /// Factors whose variables were all active when added.
-    pub window_factors: usize,
-    /// Factors touching a variable that had left (they went to the global graph).
-    pub late_factors: usize,
-    /// Factors the window alone holds ([`Window::add_local_factor`]).
-    pub local_factors: usize,
-    /// Factors the global graph alone holds ([`Window::add_global_factor`]).
-    pub global_only_factors: usize,
-    /// Global solutions applied.
-    pub global_solves: usize,
-    /// Wall time of the applied global solves, summed.
-    pub global_time: Duration,
-    /// Wall time of the longest applied global solve.
-    pub max_global_time: Duration,
-    /// The largest prior so far.
-    pub max_prior: PriorStats,
-    /// Updates after which the prior was dense.
-    pub dense_updates: usize,
-    /// Updates that ran the optimizer (the others found the estimate still optimal).
-    pub optimized_updates: usize,
-    /// Optimizer iterations, summed over the updates.
-    pub iterations: usize,
-    /// Optimized updates whose graph had the previous optimized one's shape, so that the ordering
-    /// and the symbolic factorisation were reused ([`crate::LinearSystem::reanalyze`]).
-    pub reused_analyses: usize,
-    /// The optimizer's stages, summed over the updates.
-    pub timings: Timings,
-    /// Time spent marginalising, summed.
-    pub marginalize_time: Duration,
 }
 
 pub(crate) struct Entry {

@@ -49,11 +49,13 @@ struct Columns {
     keys: Vec<Key>,
     offsets: Vec<usize>,
     dims: Vec<usize>,
+    /// Each key's position in `keys`.
+    index: std::collections::BTreeMap<Key, usize>,
 }
 
 impl Columns {
     fn find(&self, k: Key) -> Option<usize> {
-        self.keys.iter().position(|&x| x == k)
+        self.index.get(&k).copied()
     }
 }
 
@@ -90,6 +92,7 @@ pub(crate) fn marginalize(
         keys: Vec::new(),
         offsets: Vec::new(),
         dims: Vec::new(),
+        index: Default::default(),
     };
     let mut n = 0;
     let mut nm = 0;
@@ -100,6 +103,7 @@ pub(crate) fn marginalize(
                 continue;
             }
             let d = point.dim(k).ok_or(WindowError::UnknownVariable(k))?;
+            cols.index.insert(k, cols.keys.len());
             cols.keys.push(k);
             cols.offsets.push(n);
             cols.dims.push(d);

@@ -158,15 +158,15 @@ impl Backend {
         };
         self.w.add_pose(pose_key(k as u64), guess, Some(kf.stamp))?;
         self.graph.add_pose(pose_key(k as u64), guess, kf.stamp);
+        if let Some(m) = &mut self.multi {
+            m.keyframe(k, &mut self.w)?;
+        }
         for e in edges {
             let replaced = self.multi.as_ref().is_some_and(|m| {
                 e.source == EdgeSource::ScanMatch
                     && m.replaces(e.i.index() as usize, e.j.index() as usize)
             });
             self.add_edge(e, !replaced)?;
-        }
-        if let Some(m) = &mut self.multi {
-            m.keyframe(k, &mut self.w)?;
         }
         self.w.update()?;
         if let Some(m) = &mut self.multi {

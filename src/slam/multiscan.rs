@@ -16,9 +16,13 @@
 //!   retired ([`Window::retire`]): the next update marginalises them, the Schur complement of
 //!   what they told onto the poses they touched entering the window's prior. Each reading shares
 //!   factors with poses only, so this costs a few flops per reading;
-//! - the pairwise matches between keyframes fewer than `N` apart go to the global graph alone
+//! - the pairwise matches between keyframes aligned so go to the global graph alone
 //!   ([`Window::add_global_factor`]) and to the final solve: the map keeps one measurement of each
-//!   pair, and the window does not count the scans twice.
+//!   pair, and the window does not count the scans twice;
+//! - a pair whose scans overlap too little (less than [`MultiScanParams::min_overlap`] of either
+//!   scan's readings on the other's surfaces, at a turn or across a gap in a sparse log) is not
+//!   aligned by its readings: its pairwise match, found by the front end's wider search, stays in
+//!   the window.
 //!
 //! The window's estimate of each keyframe when it is the newest is the online odometry
 //! ([`crate::slam::Slam::online`]).
@@ -28,7 +32,7 @@ use crate::io::LaserLog;
 use crate::keys::pose_key;
 use crate::scan_odometry::ScanOdometry;
 use flatsam_factors::readings::{
-    associate, reading_prior, BeamRange, ReadingsParams, ScanSurfaces, SurfaceFactor,
+    associate, reading_prior, BeamRange, ReadingsParams, ScanSurfaces, SurfaceFactor, SurfaceMatch,
 };
 use flatsam_factors::{Dcs, Key, NoiseModel, Pose2, RobustKernel};
 use flatsam_solvers::Window;
@@ -43,6 +47,10 @@ pub struct MultiScanParams {
     pub keyframes: usize,
     /// The readings' model and association.
     pub readings: ReadingsParams,
+    /// Two keyframes are aligned by their readings when each has at least this share of its
+    /// readings on the other's surfaces; otherwise their pairwise match stays in the window (the
+    /// batch refinement's gate for revisits, [`crate::refine::RefineParams::revisit_overlap`]).
+    pub min_overlap: f64,
 }
 
 impl Default for MultiScanParams {
@@ -50,6 +58,7 @@ impl Default for MultiScanParams {
         MultiScanParams {
             keyframes: 5,
             readings: ReadingsParams::default(),
+            min_overlap: 0.3,
         }
     }
 }
@@ -65,6 +74,8 @@ pub struct MultiScanReport {
     pub surface_factors: usize,
     /// Pairwise matches given to the global graph alone.
     pub global_only_matches: usize,
+    /// Keyframe pairs whose scans overlap too little to be aligned by their readings.
+    pub weak_pairs: usize,
 }
 
 /// The key of reading `i` of keyframe `k`.
@@ -88,6 +99,9 @@ pub(super) struct MultiScan {
     /// most 6.2) on ACES and 0.093 m (at most 7.8) on MIT-CSAIL, against 0.143 (1.5) and 0.074
     /// (3.0) with the share.
     reuse: f64,
+    /// The newest keyframe, and the keyframes its readings were aligned with.
+    current: usize,
+    aligned: Vec<usize>,
     pub report: MultiScanReport,
 }
 
@@ -101,6 +115,12 @@ impl MultiScan {
         lag: usize,
     ) -> Result<Self, SlamError> {
         params.readings.validate()?;
+        if !(0.0..=1.0).contains(&params.min_overlap) {
+            return Err(SlamError::Invalid(format!(
+                "multi-scan min_overlap {} must be in [0, 1]",
+                params.min_overlap
+            )));
+        }
         if params.keyframes < 2 || params.keyframes > lag {
             return Err(SlamError::Invalid(format!(
                 "multi-scan keyframes {} must be in 2..={lag} (the window's lag)",
@@ -127,6 +147,8 @@ impl MultiScan {
             open,
             kernel,
             reuse: (2.0 * (params.keyframes - 1) as f64).sqrt(),
+            current: 0,
+            aligned: Vec::new(),
             report: MultiScanReport {
                 keyframes: params.keyframes,
                 ..Default::default()
@@ -134,20 +156,34 @@ impl MultiScan {
         })
     }
 
-    /// Whether the pairwise match from `i` to `j` goes to the global graph alone.
-    pub fn replaces(&self, i: usize, j: usize) -> bool {
-        i.abs_diff(j) < self.params.keyframes
-    }
-
     /// Keyframe `k` (already in the window) aligned with the keyframes before it: the readings
-    /// of each pair on the other's surfaces, into the window.
+    /// of each pair on the other's surfaces, into the window, for the pairs whose scans overlap
+    /// at least [`MultiScanParams::min_overlap`] both ways. The others keep their pairwise match
+    /// in the window ([`MultiScan::replaces`]).
     pub fn keyframe(&mut self, k: usize, w: &mut Window) -> Result<(), SlamError> {
         let first = (k + 1).saturating_sub(self.params.keyframes);
+        self.current = k;
+        self.aligned.clear();
         for b in first..k {
-            self.align(k, b, w)?;
-            self.align(b, k, w)?;
+            let (kb, bk) = (self.associate(k, b, w)?, self.associate(b, k, w)?);
+            let share = |m: &[SurfaceMatch], a: usize| {
+                m.len() as f64 / self.surfaces[a].readings.len().max(1) as f64
+            };
+            if share(&kb, k).min(share(&bk, b)) < self.params.min_overlap {
+                self.report.weak_pairs += 1;
+                continue;
+            }
+            self.add(k, b, kb, w)?;
+            self.add(b, k, bk, w)?;
+            self.aligned.push(b);
         }
         Ok(())
+    }
+
+    /// Whether the pairwise match from `i` into the current keyframe `j` goes to the global
+    /// graph alone: the two were aligned by their readings.
+    pub fn replaces(&self, i: usize, j: usize) -> bool {
+        j == self.current && self.aligned.contains(&i)
     }
 
     /// After keyframe `k`'s update: the readings of the keyframe that has now been aligned with
@@ -164,8 +200,8 @@ impl MultiScan {
         Ok(())
     }
 
-    /// The readings of `a` on the surfaces of `b`, at the window's estimate.
-    fn align(&mut self, a: usize, b: usize, w: &mut Window) -> Result<(), SlamError> {
+    /// The readings of `a` that land on the surfaces of `b`, at the window's estimate.
+    fn associate(&self, a: usize, b: usize, w: &Window) -> Result<Vec<SurfaceMatch>, SlamError> {
         let pose = |w: &Window, k: usize| w.value::<Pose2>(pose_key(k as u64)).copied();
         let (xa, xb) = (pose(w, a)?, pose(w, b)?);
         let (sa, sb) = (&self.surfaces[a], &self.surfaces[b]);
@@ -176,7 +212,18 @@ impl MultiScan {
                 current.flatten().map_or(sa.readings[i].range, |r| r.0)
             })
             .collect();
-        let matches = associate(sa, &ranges, &xa, sb, &xb, &self.params.readings);
+        Ok(associate(sa, &ranges, &xa, sb, &xb, &self.params.readings))
+    }
+
+    /// The readings of `a` matched to `b`'s surfaces, with their priors when new, into the window.
+    fn add(
+        &mut self,
+        a: usize,
+        b: usize,
+        matches: Vec<SurfaceMatch>,
+        w: &mut Window,
+    ) -> Result<(), SlamError> {
+        let sa = &self.surfaces[a];
         let beam = &self.params.readings.beam;
         let ss = self.params.readings.noise.sigma_surface;
         for m in matches {

@@ -85,8 +85,8 @@ fn print_extras(r: &SlamReport) {
     }
     if let Some(m) = &r.multi_scan {
         println!(
-            "multi-scan  {}-keyframe window: {} readings, {} surface factors; {} pairwise matches to the map alone",
-            m.keyframes, m.readings, m.surface_factors, m.global_only_matches
+            "multi-scan  {}-keyframe window: {} readings, {} surface factors; {} pairwise matches to the map alone, {} pairs overlapping too little",
+            m.keyframes, m.readings, m.surface_factors, m.global_only_matches, m.weak_pairs
         );
     }
     if let Some(f) = &r.refine {

@@ -342,23 +342,11 @@ fn write_outputs(
     let doc = g.document(&paths.graph.display().to_string());
     stage_graph(outputs, &paths.graph, &doc, g.values())?;
     outputs.stage(&paths.stamps, |w| w.write_all(g.stamps_text().as_bytes()))?;
-    outputs.stage(&paths.trajectory, |w| {
-        writeln!(w, "# flatsam trajectory, a pose per scan: t x y theta")?;
-        for (t, p) in &slam.trajectory {
-            writeln!(w, "{t:.6} {:.6} {:.6} {:.6}", p.x(), p.y(), p.theta())?;
-        }
-        Ok(())
-    })?;
-    outputs.stage(&paths.online, |w| {
-        writeln!(
-            w,
-            "# flatsam online estimate, a pose per keyframe when it was the newest: t x y theta"
-        )?;
-        for (t, p) in &slam.online {
-            writeln!(w, "{t:.6} {:.6} {:.6} {:.6}", p.x(), p.y(), p.theta())?;
-        }
-        Ok(())
-    })?;
+    let header = "# flatsam trajectory, a pose per scan: t x y theta";
+    stage_poses(outputs, &paths.trajectory, header, &slam.trajectory)?;
+    let header =
+        "# flatsam online estimate, a pose per keyframe when it was the newest: t x y theta";
+    stage_poses(outputs, &paths.online, header, &slam.online)?;
     outputs.stage(&paths.closures, |w| {
         writeln!(
             w,
@@ -395,6 +383,23 @@ fn write_outputs(
     outputs.stage(&paths.png, |w| w.write_all(&png))?;
     let view = map_view(scene).map_err(|e| e.to_string())?;
     outputs.stage(&paths.view, |w| w.write_all(&view))?;
+    Ok(())
+}
+
+/// Stamped poses as `t x y θ` text under a header line.
+fn stage_poses(
+    outputs: &mut Outputs,
+    path: &Path,
+    header: &str,
+    poses: &[(f64, flatsam_factors::Pose2)],
+) -> CliResult {
+    outputs.stage(path, |w| {
+        writeln!(w, "{header}")?;
+        for (t, p) in poses {
+            writeln!(w, "{t:.6} {:.6} {:.6} {:.6}", p.x(), p.y(), p.theta())?;
+        }
+        Ok(())
+    })?;
     Ok(())
 }
 

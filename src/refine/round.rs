@@ -3,7 +3,8 @@
 
 use super::{RefineError, RefineParams};
 use crate::keyframes::PoseEdge;
-use crate::keys::pose_key;
+pub(super) use crate::keys::range_key;
+use crate::keys::{bias_key, pose_key};
 use flatsam_factors::readings::{
     associate, reading_on_surface, reading_prior, BeamRange, ScanSurfaces, SurfaceBias,
     SurfaceFactor, SurfaceMatch,
@@ -14,16 +15,6 @@ use flatsam_factors::{
 use rayon::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
-
-/// The key of reading `i` of keyframe `k`.
-pub(super) fn range_key(k: usize, i: usize) -> Key {
-    Key::symbol('r', ((k as u64) << 20) | i as u64)
-}
-
-/// The key of the bias of surface run `run` of keyframe `k`.
-pub(super) fn bias_key(k: usize, run: u32) -> Key {
-    Key::symbol('b', ((k as u64) << 20) | run as u64)
-}
 
 /// One round's problem: the kept pose edges, then the range priors, then the surface factors.
 pub(super) struct Round {
@@ -143,10 +134,7 @@ fn add_readings(
         for (i, _) in u.iter().enumerate().filter(|(_, u)| **u) {
             let key = range_key(k, i);
             let reading = &surfaces[k].readings[i];
-            let incidence = surfaces[k]
-                .prepared
-                .surface(i)
-                .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
+            let incidence = surfaces[k].incidence(i);
             let sigma = beam.sigma(reading.range, incidence);
             match surfaces[k].prepared.surface_run(i) {
                 Some(run) if with_bias => {

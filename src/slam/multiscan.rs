@@ -29,12 +29,12 @@
 
 use super::SlamError;
 use crate::io::LaserLog;
-use crate::keys::pose_key;
+use crate::keys::{pose_key, range_key};
 use crate::scan_odometry::ScanOdometry;
 use flatsam_factors::readings::{
     associate, reading_prior, BeamRange, ReadingsParams, ScanSurfaces, SurfaceFactor, SurfaceMatch,
 };
-use flatsam_factors::{Dcs, Key, NoiseModel, Pose2, RobustKernel};
+use flatsam_factors::{Key, NoiseModel, Pose2, RobustKernel};
 use flatsam_solvers::Window;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -76,11 +76,6 @@ pub struct MultiScanReport {
     pub global_only_matches: usize,
     /// Keyframe pairs whose scans overlap too little to be aligned by their readings.
     pub weak_pairs: usize,
-}
-
-/// The key of reading `i` of keyframe `k`.
-fn range_key(k: usize, i: usize) -> Key {
-    Key::symbol('r', ((k as u64) << 20) | i as u64)
 }
 
 /// The multi-scan odometry's state.
@@ -139,8 +134,7 @@ impl MultiScan {
             .iter()
             .map(|s| vec![false; s.readings.len()])
             .collect();
-        let kernel = (params.readings.kernel > 0.0)
-            .then(|| Arc::new(Dcs(params.readings.kernel)) as Arc<dyn RobustKernel>);
+        let kernel = super::kernel(params.readings.kernel);
         Ok(MultiScan {
             params: params.clone(),
             surfaces,
@@ -230,10 +224,7 @@ impl MultiScan {
             let key = range_key(a, m.reading);
             let reading = &sa.readings[m.reading];
             if !self.open[a][m.reading] {
-                let incidence = sa
-                    .prepared
-                    .surface(m.reading)
-                    .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence);
+                let incidence = sa.incidence(m.reading);
                 w.add_local_variable(key, BeamRange(reading.range))?;
                 w.add_local_factor(reading_prior(
                     key,

@@ -17,6 +17,16 @@ pub struct ScanSurfaces {
     pub prepared: PreparedScan,
 }
 
+impl ScanSurfaces {
+    /// The incidence of reading `i` on its own scan's surface there (radians; `π/2`, head-on,
+    /// where the scan has no fit), for its beam model.
+    pub fn incidence(&self, i: usize) -> f64 {
+        self.prepared
+            .surface(i)
+            .map_or(std::f64::consts::FRAC_PI_2, |s| s.incidence)
+    }
+}
+
 /// A reading matched to a surface of another scan.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfaceMatch {

@@ -55,17 +55,7 @@ impl Window {
     /// active variables reaches the window through the next applied global solve). It counts as
     /// late, and so schedules a global solve, when it touches a variable that has left.
     pub fn add_global_factor(&mut self, factor: impl Factor + 'static) -> Result<(), WindowError> {
-        let mut late = false;
-        for &k in factor.keys() {
-            if self.local.contains(&k) {
-                return Err(WindowError::LocalVariable(k));
-            }
-            if self.left.contains(&k) {
-                late = true;
-            } else if !self.values.contains(k) {
-                return Err(WindowError::UnknownVariable(k));
-            }
-        }
+        let (late, _) = self.global_keys(factor.keys())?;
         self.global.factors.push(Arc::new(factor));
         if late {
             self.global.pending += 1;

@@ -130,11 +130,11 @@ pub(crate) fn marginalize(
         return Ok((None, PriorStats::default()));
     }
     let nb = n - nm;
-    let leaving_dims = &cols.dims[..cols.dims.len() - blanket.len()];
+    let nl = cols.dims.len() - blanket.len();
     let (ht, gt) = if nm == 0 {
         (h, g)
     } else {
-        schur(&h, &g, nm, leaving_dims)
+        schur(&h, &g, nm, &cols.offsets[..nl], &cols.dims[..nl])
     };
     let stats = stats(
         &ht,
@@ -178,6 +178,7 @@ fn schur(
     h: &DMatrix<f64>,
     g: &DVector<f64>,
     nm: usize,
+    offsets: &[usize],
     dims: &[usize],
 ) -> (DMatrix<f64>, DVector<f64>) {
     let n = h.nrows();
@@ -187,7 +188,7 @@ fn schur(
         .copy_from(&h.view((0, nm), (nm, nb)));
     rhs.column_mut(nb).copy_from(&g.rows(0, nm));
     let groups = if nm >= BLOCK_DIAGONAL_MIN {
-        uncoupled_groups(h, dims)
+        uncoupled_groups(h, offsets, dims)
     } else {
         vec![(0..nm).collect()]
     };
@@ -214,16 +215,10 @@ fn schur(
 /// Below this many leaving dimensions one dense solve is cheap: no search for groups.
 const BLOCK_DIAGONAL_MIN: usize = 64;
 
-/// The leaving variables (of dimensions `dims`, laid out first in `h`) grouped by the non-zero
+/// The leaving variables (at `offsets` in `h`, of dimensions `dims`) grouped by the non-zero
 /// blocks that join them, each group as its scalar rows in increasing order; groups ordered by
 /// their first row.
-fn uncoupled_groups(h: &DMatrix<f64>, dims: &[usize]) -> Vec<Vec<usize>> {
-    let mut offsets = Vec::with_capacity(dims.len());
-    let mut n = 0;
-    for &d in dims {
-        offsets.push(n);
-        n += d;
-    }
+fn uncoupled_groups(h: &DMatrix<f64>, offsets: &[usize], dims: &[usize]) -> Vec<Vec<usize>> {
     // union-find over the variables
     let mut parent: Vec<usize> = (0..dims.len()).collect();
     fn root(p: &mut [usize], mut i: usize) -> usize {

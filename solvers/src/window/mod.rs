@@ -272,10 +272,11 @@ impl Window {
     pub fn add_boxed_factor(&mut self, factor: Box<dyn Factor>) -> Result<Placement, WindowError> {
         self.add_factor_shared(Arc::from(factor))
     }
-    fn add_factor_shared(&mut self, factor: Arc<dyn Factor>) -> Result<Placement, WindowError> {
-        let mut late = false;
-        let mut any_active = false;
-        for &k in factor.keys() {
+    /// For a factor of the global graph: whether it touches a variable that has left, and whether
+    /// it touches an active one. `Err` on a local or an unknown variable.
+    fn global_keys(&self, keys: &[Key]) -> Result<(bool, bool), WindowError> {
+        let (mut late, mut any_active) = (false, false);
+        for &k in keys {
             if self.local.contains(&k) {
                 return Err(WindowError::LocalVariable(k));
             }
@@ -287,6 +288,10 @@ impl Window {
                 return Err(WindowError::UnknownVariable(k));
             }
         }
+        Ok((late, any_active))
+    }
+    fn add_factor_shared(&mut self, factor: Arc<dyn Factor>) -> Result<Placement, WindowError> {
+        let (late, any_active) = self.global_keys(factor.keys())?;
         self.global.factors.push(factor.clone());
         if !late {
             self.insert_entry(Entry { factor, late: None });

@@ -216,10 +216,14 @@ impl Window {
         )?;
         self.prior = prior.map(Arc::new);
         self.prior_stats = stats;
+        // the boundary serves only to recentre the prior on the map when a solution is adopted
+        let keep_boundary = self.params.adopt_global && self.params.anchor_late_factors;
         for &k in &m {
             if let Some(v) = self.values.remove(k) {
                 if self.local.contains(&k) {
-                    self.local_left.set_boxed(k, v);
+                    if keep_boundary {
+                        self.local_left.set_boxed(k, v);
+                    }
                 } else {
                     self.global.values.set_boxed(k, v);
                 }
@@ -228,9 +232,7 @@ impl Window {
             self.adjacency.remove(&k);
             self.left.insert(k);
         }
-        if !(self.params.adopt_global && self.params.anchor_late_factors) {
-            // nothing recentres the prior on the map: the boundary is never read
-            self.local_left = flatsam_factors::Values::new();
+        if !keep_boundary {
             return Ok(m.into_iter().collect());
         }
         self.boundary

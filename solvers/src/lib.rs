@@ -28,6 +28,7 @@
 
 #![warn(missing_docs)]
 
+pub mod backend;
 pub mod certify;
 pub mod cholesky;
 pub mod dogleg;
@@ -38,6 +39,7 @@ pub mod hessian;
 pub mod layout;
 pub mod levenberg_marquardt;
 pub mod marginals;
+pub mod multigrid;
 pub mod optimizer;
 pub mod ordering;
 pub mod projection;
@@ -54,6 +56,7 @@ pub(crate) fn serialize_seconds<S: serde::Serializer>(
     s.serialize_f64(d.as_secs_f64())
 }
 
+pub use backend::{IterativeReport, LinearSolver};
 pub use cholesky::SparseCholesky;
 pub use dogleg::{Dogleg, DoglegParams};
 pub use error::SolverError;
@@ -65,6 +68,7 @@ pub use hessian::HessianPattern;
 pub use layout::Layout;
 pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};
 pub use marginals::Marginals;
+pub use multigrid::{Multigrid, MultigridParams, PcgOutcome};
 pub use optimizer::{
     check_convergence, check_model_convergence, IterationRecord, NonlinearParams, Optimizer,
     SolveReport, StopReason,

@@ -1,6 +1,6 @@
 //! What the nonlinear optimizers share: parameters, stopping rule, reports.
 
-use crate::{LinearSystem, Ordering, SolverError, Timings};
+use crate::{LinearSolver, LinearSystem, Ordering, SolverError, Timings};
 use flatsam_factors::{FactorGraph, Key, Values};
 use std::collections::BTreeSet;
 use std::fmt;
@@ -43,8 +43,11 @@ pub struct NonlinearParams {
     pub error_tolerance: f64,
     /// Also stop when the quadratic model predicted the last decrease (see above).
     pub model_convergence: bool,
-    /// Elimination ordering of the variables.
+    /// Elimination ordering of the variables (direct solves).
     pub ordering: Ordering,
+    /// How the normal equations are solved: sparse Cholesky, or multigrid-preconditioned
+    /// conjugate gradients on very large graphs ([`LinearSolver::Auto`]).
+    pub linear_solver: LinearSolver,
     /// Variables held at their initial value.
     pub fixed: BTreeSet<Key>,
     /// Threads used to linearise large graphs (results do not depend on it).
@@ -60,6 +63,7 @@ impl Default for NonlinearParams {
             error_tolerance: 0.0,
             model_convergence: false,
             ordering: Ordering::Auto,
+            linear_solver: LinearSolver::Auto,
             fixed: BTreeSet::new(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
@@ -208,6 +212,9 @@ pub struct SolveReport {
     pub rank_deficient: bool,
     /// Variables with a direction no factor constrains.
     pub unconstrained: Vec<Key>,
+    /// Conjugate gradients' account, when the system was solved iteratively
+    /// ([`NonlinearParams::linear_solver`]).
+    pub iterative: Option<crate::backend::IterativeReport>,
 }
 
 /// The state every optimizer carries.
@@ -240,8 +247,18 @@ impl<'g> Engine<'g> {
     ) -> Result<Self, SolverError> {
         let (fixed, ordering, threads) = (&params.fixed, &params.ordering, params.threads);
         let mut system = match previous {
-            Some(p) => p.reanalyze(graph, &values, fixed, ordering, threads)?,
-            None => LinearSystem::new(graph, &values, fixed, ordering, threads)?,
+            Some(mut p) => {
+                p.set_linear_solver(&params.linear_solver);
+                p.reanalyze(graph, &values, fixed, ordering, threads)?
+            }
+            None => LinearSystem::with_solver(
+                graph,
+                &values,
+                fixed,
+                ordering,
+                &params.linear_solver,
+                threads,
+            )?,
         };
         let stop = if system.layout().is_empty() {
             Some(StopReason::NothingToEstimate)
@@ -365,6 +382,7 @@ impl<'g> Engine<'g> {
                 u.sort();
                 u
             },
+            iterative: self.system.iterative_report(),
         }
     }
 }

@@ -1,7 +1,8 @@
 //! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
 
+use crate::backend::{Backend, Iterative};
 use crate::hessian::{linearize_all, lower_block_pairs, renumbered_pairs};
-use crate::{HessianPattern, Layout, Ordering, SolverError, SparseCholesky};
+use crate::{HessianPattern, Layout, LinearSolver, Ordering, SolverError, SparseCholesky};
 use faer::Par;
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
 use std::collections::BTreeSet;
@@ -62,7 +63,8 @@ pub struct LinearSystem {
     /// Block elimination order (blocks of the key-ordered layout).
     order: Vec<usize>,
     pattern: HessianPattern,
-    chol: SparseCholesky,
+    solver: LinearSolver,
+    backend: Backend,
     lins: Vec<LinearizedFactor>,
     h: Vec<f64>,
     g: Vec<f64>,
@@ -123,7 +125,28 @@ impl LinearSystem {
         ordering: &Ordering,
         threads: usize,
     ) -> Result<Self, SolverError> {
-        Self::build(graph, values, fixed, ordering, threads, None)
+        Self::build(
+            graph,
+            values,
+            fixed,
+            ordering,
+            &LinearSolver::Cholesky,
+            threads,
+            None,
+        )
+    }
+
+    /// As [`LinearSystem::new`], solved by `solver` (the optimizers' choice,
+    /// [`crate::NonlinearParams::linear_solver`]).
+    pub fn with_solver(
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+        ordering: &Ordering,
+        solver: &LinearSolver,
+        threads: usize,
+    ) -> Result<Self, SolverError> {
+        Self::build(graph, values, fixed, ordering, solver, threads, None)
     }
 
     /// The system of another graph, reusing what it can of `self`: its buffers always, and its
@@ -140,7 +163,13 @@ impl LinearSystem {
         ordering: &Ordering,
         threads: usize,
     ) -> Result<Self, SolverError> {
-        Self::build(graph, values, fixed, ordering, threads, Some(self))
+        let solver = self.solver.clone();
+        Self::build(graph, values, fixed, ordering, &solver, threads, Some(self))
+    }
+
+    /// The solver the next [`LinearSystem::reanalyze`] uses.
+    pub(crate) fn set_linear_solver(&mut self, solver: &LinearSolver) {
+        self.solver = solver.clone();
     }
 
     /// Whether the last [`LinearSystem::reanalyze`] (or `new`) found the previous analysis reusable.
@@ -153,12 +182,14 @@ impl LinearSystem {
         values: &Values,
         fixed: &BTreeSet<Key>,
         ordering: &Ordering,
+        solver: &LinearSolver,
         threads: usize,
         previous: Option<LinearSystem>,
     ) -> Result<Self, SolverError> {
         let t0 = Instant::now();
         let natural = Layout::new(graph, values, fixed)?;
         let shape = Shape::new(graph, &natural);
+        let multigrid = solver.multigrid(natural.dim());
         // buffers to refill, and the analysis when the shape is the same under other names
         let (previous, mut buffers) = match previous {
             Some(p) => {
@@ -171,14 +202,25 @@ impl LinearSystem {
                 };
                 let reusable = p.shape == shape
                     && p.ordering == *ordering
+                    && multigrid.is_none()
                     && !matches!(ordering, Ordering::Custom(_) | Ordering::EliminateFirst(_));
-                (reusable.then_some((p.order, p.chol)), buffers)
+                let chol = match p.backend {
+                    Backend::Direct(c) if reusable => Some(c),
+                    _ => None,
+                };
+                (chol.map(|c| (p.order, c)), buffers)
             }
             None => (None, Buffers::default()),
         };
         let reused = previous.is_some();
         let (order, chol) = match previous {
             Some((order, chol)) => (order, Some(chol)),
+            // conjugate gradients need no fill-reducing order, but neighbours close in memory
+            None if multigrid.is_some() => {
+                let (ptr, idx) =
+                    crate::hessian::adjacency_from_lower_pairs(natural.len(), &shape.pairs);
+                (crate::ordering::locality::cuthill_mckee(&ptr, &idx), None)
+            }
             None => (
                 ordering.block_order_from_pairs(&natural, || &shape.pairs)?,
                 None,
@@ -195,13 +237,24 @@ impl LinearSystem {
             &layout,
             &renumbered_pairs(&shape.pairs, &position),
         );
-        let chol = match chol {
-            Some(mut c) => {
+        let backend = match (chol, multigrid) {
+            (Some(mut c), _) => {
                 debug_assert!(c.has_pattern(pattern.col_ptr(), pattern.row_idx()));
                 c.invalidate();
-                c
+                Backend::Direct(c)
             }
-            None => SparseCholesky::analyze(pattern.col_ptr(), pattern.row_idx(), Par::Seq)?,
+            (None, Some(params)) => Backend::Iterative(Box::new(Iterative::new(
+                pattern.col_ptr(),
+                pattern.row_idx(),
+                &layout,
+                params,
+                threads.max(1),
+            ))),
+            (None, None) => Backend::Direct(Box::new(SparseCholesky::analyze(
+                pattern.col_ptr(),
+                pattern.row_idx(),
+                Par::Seq,
+            )?)),
         };
         let n = layout.dim();
         let diag_pos = pattern.diagonal_positions();
@@ -220,7 +273,8 @@ impl LinearSystem {
             ordering: ordering.clone(),
             order,
             pattern,
-            chol,
+            solver: solver.clone(),
+            backend,
             lins: buffers.lins,
             h: buffers.h,
             g: buffers.g,
@@ -243,9 +297,39 @@ impl LinearSystem {
     pub fn pattern(&self) -> &HessianPattern {
         &self.pattern
     }
-    /// Non-zeros of the Cholesky factor.
+    /// Non-zeros of the Cholesky factor, or of the multigrid hierarchy (every level's operator
+    /// and prolongators) when the system is solved iteratively.
     pub fn factor_nnz(&self) -> usize {
-        self.chol.factor_nnz()
+        match &self.backend {
+            Backend::Direct(c) => c.factor_nnz(),
+            Backend::Iterative(it) => it.nnz(),
+        }
+    }
+    /// Whether the system is solved by multigrid-preconditioned conjugate gradients.
+    pub fn is_iterative(&self) -> bool {
+        matches!(self.backend, Backend::Iterative(_))
+    }
+    /// Give an iterative system its near-null space (`layout().dim() × k`, row-major, see
+    /// [`crate::multigrid::near_null_space`]) instead of the one read off the values at each
+    /// linearisation; a direct system ignores it.
+    pub fn set_near_null_space(&mut self, b: Vec<f64>, k: usize) {
+        if let Backend::Iterative(it) = &mut self.backend {
+            it.set_near_null(b, k);
+        }
+    }
+    /// What conjugate gradients did since the system was built (iterative systems only).
+    pub fn iterative_report(&self) -> Option<crate::backend::IterativeReport> {
+        match &self.backend {
+            Backend::Direct(_) => None,
+            Backend::Iterative(it) => Some(it.report.clone()),
+        }
+    }
+    /// The last conjugate-gradient solve's outcome (iterative systems only).
+    pub fn last_pcg(&self) -> Option<crate::PcgOutcome> {
+        match &self.backend {
+            Backend::Direct(_) => None,
+            Backend::Iterative(it) => Some(it.last),
+        }
     }
     /// The gradient `g = Σ_f A_fᵀ b_f` at the last linearisation.
     pub fn gradient(&self) -> &[f64] {
@@ -268,6 +352,9 @@ impl LinearSystem {
         }
         for (d, &p) in self.diag.iter_mut().zip(&self.diag_pos) {
             *d = self.h[p];
+        }
+        if let Backend::Iterative(it) = &mut self.backend {
+            it.linearized(&self.layout, values);
         }
         let t2 = Instant::now();
         self.timings.linearize += t1 - t0;
@@ -296,7 +383,10 @@ impl LinearSystem {
             self.h[p] = damped;
             max_diag = max_diag.max(damped.abs());
         }
-        let r = self.chol.factorize(&self.h, max_diag);
+        let r = match &mut self.backend {
+            Backend::Direct(c) => c.factorize(&self.h, max_diag),
+            Backend::Iterative(it) => it.factorize(&self.h),
+        };
         // keep `h` undamped for products and diagnostics
         for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
             self.h[p] = d;
@@ -319,7 +409,12 @@ impl LinearSystem {
         for ((&p, &d), s) in self.diag_pos.iter().zip(&self.diag).zip(shift) {
             self.h[p] = d + s;
         }
-        let r = self.chol.try_factorize_strict(&self.h);
+        let r = match &mut self.backend {
+            Backend::Direct(c) => c.try_factorize_strict(&self.h),
+            Backend::Iterative(_) => Err(SolverError::Factorization(
+                "a definiteness test needs the direct solver (LinearSolver::Cholesky)".into(),
+            )),
+        };
         for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
             self.h[p] = d;
         }
@@ -340,7 +435,7 @@ impl LinearSystem {
     pub fn solve(&mut self) -> Vec<f64> {
         let t0 = Instant::now();
         let mut d: Vec<f64> = self.g.iter().map(|v| -v).collect();
-        self.chol.solve_in_place(&mut d);
+        self.backend_solve(&mut d);
         self.timings.solve += t0.elapsed();
         d
     }
@@ -348,8 +443,15 @@ impl LinearSystem {
     /// Solve `(H + λD) x = rhs` in place.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
         let t0 = Instant::now();
-        self.chol.solve_in_place(rhs);
+        self.backend_solve(rhs);
         self.timings.solve += t0.elapsed();
+    }
+
+    fn backend_solve(&mut self, rhs: &mut [f64]) {
+        match &mut self.backend {
+            Backend::Direct(c) => c.solve_in_place(rhs),
+            Backend::Iterative(it) => it.solve_in_place(rhs),
+        }
     }
 
     /// `H x` (undamped).
@@ -377,6 +479,10 @@ impl LinearSystem {
     /// unobserved direction) returns `x` differing from `v` along the null space, since those
     /// directions were decoupled. Only meaningful after an undamped factorisation.
     pub fn is_singular(&mut self) -> bool {
+        if let Backend::Iterative(it) = &self.backend {
+            // conjugate gradients converge on a positive definite system
+            return !it.last.converged;
+        }
         let n = self.layout.dim();
         // deterministic, well-spread probe vector
         let v: Vec<f64> = (0..n)

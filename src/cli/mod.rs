@@ -2,6 +2,7 @@
 //! reading and writing graph files.
 
 pub mod certify;
+mod choices;
 pub mod eval;
 pub mod info;
 pub mod log_info;

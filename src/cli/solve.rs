@@ -1,5 +1,6 @@
 //! `flatsam solve`: a graph file optimised in batch, optionally from the certified global solve.
 
+pub use super::choices::{LinearSolverChoice, OrderingChoice};
 use super::{ms, print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
@@ -9,7 +10,7 @@ use flatsam::solve::{
 };
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
-use flatsam_solvers::{IterationRecord, NonlinearParams, Ordering, SolveReport};
+use flatsam_solvers::{IterationRecord, NonlinearParams, SolveReport};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -56,6 +57,10 @@ pub struct SolveArgs {
     /// natural (key order).
     #[arg(long, value_enum, default_value = "auto")]
     pub ordering: OrderingChoice,
+    /// Linear solver: auto (sparse Cholesky, or on graphs of 600,000 unknowns or more conjugate
+    /// gradients preconditioned by smoothed-aggregation multigrid), cholesky or multigrid.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub linear_solver: LinearSolverChoice,
     /// Skip lines with unknown tags instead of failing.
     #[arg(long)]
     pub skip_unknown: bool,
@@ -69,27 +74,6 @@ pub struct SolveArgs {
     /// or from --init when given; certified), then refine in the full cost.
     #[arg(long)]
     pub global: bool,
-}
-
-/// The elimination orderings a command line chooses from (see [`Ordering`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum OrderingChoice {
-    Auto,
-    Amd,
-    Nd,
-    Natural,
-}
-
-impl OrderingChoice {
-    /// The solver's ordering.
-    pub fn ordering(self) -> Ordering {
-        match self {
-            OrderingChoice::Auto => Ordering::Auto,
-            OrderingChoice::Amd => Ordering::Amd,
-            OrderingChoice::Nd => Ordering::NestedDissection,
-            OrderingChoice::Natural => Ordering::Natural,
-        }
-    }
 }
 
 /// The choice of a robust method, shared by `solve` and `slam`.
@@ -289,6 +273,7 @@ fn nonlinear_params(a: &SolveArgs) -> NonlinearParams {
     params.relative_tolerance = a.rel_tol;
     params.absolute_tolerance = a.abs_tol;
     params.ordering = a.ordering.ordering();
+    params.linear_solver = a.linear_solver.solver();
     params.model_convergence = a.model_convergence;
     params
 }
@@ -448,6 +433,22 @@ fn print_report(
                 "(a direction spanning several variables)".to_string()
             } else {
                 u.join(" ")
+            }
+        )?;
+    }
+    if let Some(it) = &s.iterative {
+        writeln!(
+            w,
+            "linear      multigrid-preconditioned CG: {} solves, {} iterations (at most {}), {} hierarchies of levels {:?}{}",
+            it.solves,
+            it.iterations,
+            it.max_iterations,
+            it.hierarchies,
+            it.levels,
+            if it.unconverged > 0 {
+                format!(", {} unconverged", it.unconverged)
+            } else {
+                String::new()
             }
         )?;
     }

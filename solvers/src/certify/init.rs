@@ -12,7 +12,7 @@
 
 use super::ambient::{ambient_graph, c_key};
 use super::relaxation::PlanarPoseGraph;
-use crate::{LinearSystem, Ordering, SolverError};
+use crate::{LinearSolver, LinearSystem, Ordering, SolverError};
 use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Vector1, Vector2};
 use flatsam_factors::{
     Factor2, FactorGraph, Key, NoiseModel, Pose2, Residual2, Rot2, Values, VectorVar,
@@ -26,15 +26,30 @@ use std::f64::consts::PI;
 /// The orientation and position systems of one pose graph have the same block pattern, and so
 /// does the pose graph itself: the order computed for the first serves the others (on large
 /// graphs nested dissection's order costs as much as a factorisation).
+///
+/// Systems of [`crate::backend::AUTO_MULTIGRID_DIM`] unknowns or more are solved by multigrid
+/// ([`start_solver`]), with the near-null space `near_null` gives for the layout when
+/// given; they return no order.
 fn solve_linear(
     graph: &FactorGraph,
     values: &Values,
     fixed: &BTreeSet<Key>,
     ordering: &Ordering,
-) -> Result<(Values, Vec<u64>), SolverError> {
+    near_null: Option<&NearNull<'_>>,
+) -> Result<(Values, Option<Vec<u64>>), SolverError> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut sys = LinearSystem::new(graph, values, fixed, ordering, threads)?;
+    let dim = values
+        .iter()
+        .filter(|(k, _)| !fixed.contains(k))
+        .map(|(_, v)| v.dim())
+        .sum();
+    let mut sys =
+        LinearSystem::with_solver(graph, values, fixed, ordering, &start_solver(dim), threads)?;
     sys.linearize(graph, values)?;
+    if let (true, Some(f)) = (sys.is_iterative(), near_null) {
+        let (b, k) = f(sys.layout());
+        sys.set_near_null_space(b, k);
+    }
     sys.factorize(0.0)?;
     let d = sys.solve();
     let mut v = values.clone();
@@ -43,9 +58,31 @@ fn solve_linear(
             index: usize::MAX,
             source,
         })?;
-    let order = sys.layout().keys().iter().map(|k| k.index()).collect();
+    let order =
+        (!sys.is_iterative()).then(|| sys.layout().keys().iter().map(|k| k.index()).collect());
     Ok((v, order))
 }
+
+/// A near-null space for a layout (see [`crate::multigrid::near_null_space`]).
+type NearNull<'a> = dyn Fn(&crate::Layout) -> (Vec<f64>, usize) + 'a;
+
+/// The starts' linear solver for `dim` unknowns: [`LinearSolver::Auto`]'s choice, with conjugate
+/// gradients stopped at a relative residual of [`START_TOLERANCE`].
+fn start_solver(dim: usize) -> LinearSolver {
+    if LinearSolver::Auto.is_iterative(dim) {
+        LinearSolver::Multigrid(crate::MultigridParams {
+            tolerance: START_TOLERANCE,
+            ..Default::default()
+        })
+    } else {
+        LinearSolver::Cholesky
+    }
+}
+
+/// Relative residual at which the starts' conjugate gradients stop: a start is refined by the
+/// solve that follows, and at `10⁻⁴` its final error on the 1M-pose city is the same to eight
+/// digits as at `10⁻⁸`, in half the iterations.
+pub const START_TOLERANCE: f64 = 1e-4;
 
 /// `order` (node indices) as an ordering of the keys `chr(n)`.
 fn ordering_of(chr: char, order: &[u64]) -> Ordering {
@@ -175,7 +212,7 @@ fn coupled_positions(
     }
     let fixed: BTreeSet<Key> = [Key::symbol('T', 0)].into_iter().collect();
     let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
-    let (sol, _) = solve_linear(&fg, &v, &fixed, &ordering)?;
+    let (sol, _) = solve_linear(&fg, &v, &fixed, &ordering, None)?;
     let mut out = Values::new();
     for (n, k) in g.keys().iter().enumerate() {
         let t = sol
@@ -230,7 +267,8 @@ fn isotropic_positions(
     let fixed: BTreeSet<Key> = [key(0)].into_iter().collect();
     let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut sys = LinearSystem::new(&fg, &v, &fixed, &ordering, threads)?;
+    let solver = start_solver(g.len().saturating_sub(1));
+    let mut sys = LinearSystem::with_solver(&fg, &v, &fixed, &ordering, &solver, threads)?;
     sys.linearize(&fg, &v)?;
     sys.factorize(0.0)?;
     let dx = sys.solve();
@@ -284,15 +322,41 @@ pub fn chordal_initialization_ordered(
         v.set(c_key(n), VectorVar(c));
     }
     let fixed: BTreeSet<Key> = [c_key(0)].into_iter().collect();
-    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto)?;
+    // the chordal cost is blind to one rotation of every column: near-null on a spanning tree
+    let tree = tree_angles(g, anchor.theta());
+    let rotations = |layout: &crate::Layout| {
+        let mut b = vec![0.0; layout.dim() * 2];
+        for (key, off) in layout.key_offsets() {
+            let (sn, cs) = tree[key.index() as usize].sin_cos();
+            b[off * 2..off * 2 + 4].copy_from_slice(&[cs, -sn, sn, cs]);
+        }
+        (b, 2)
+    };
+    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto, Some(&rotations))?;
     let mut rot = Vec::with_capacity(g.len());
     for n in 0..g.len() {
         let c = sol.get::<VectorVar<2>>(c_key(n)).map_err(err)?.0;
         // a vanishing column (no information about the pose's heading) keeps the anchor's
         rot.push(Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r));
     }
-    let values = positions(g, &rot, anchor, Some(&order))?;
-    Ok((values, pose_order(g, &order)))
+    let values = positions(g, &rot, anchor, order.as_deref())?;
+    Ok((values, order.map_or_else(Vec::new, |o| pose_order(g, &o))))
+}
+
+/// Each node's heading unwrapped along a breadth-first spanning tree from node 0 at `theta0`.
+fn tree_angles(g: &PlanarPoseGraph, theta0: f64) -> Vec<f64> {
+    let pairs: Vec<(usize, usize)> = g
+        .edges()
+        .iter()
+        .map(|e| (g.index(e.i), g.index(e.j)))
+        .collect();
+    let mut tree = vec![f64::NAN; g.len()];
+    tree[0] = theta0;
+    for s in crate::tree::spanning_forest(g.len(), &pairs).1 {
+        let th = g.edges()[s.edge].measured.theta();
+        tree[s.node] = tree[s.parent] + if s.forward { th } else { -th };
+    }
+    tree
 }
 
 /// LAGO initialisation with the first pose at `anchor`.
@@ -307,18 +371,7 @@ pub fn lago_initialization_ordered(
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
     let n = g.len();
-    // unwrapped angles along a breadth-first spanning tree
-    let pairs: Vec<(usize, usize)> = g
-        .edges()
-        .iter()
-        .map(|e| (g.index(e.i), g.index(e.j)))
-        .collect();
-    let mut tree = vec![f64::NAN; n];
-    tree[0] = anchor.theta();
-    for s in crate::tree::spanning_forest(n, &pairs).1 {
-        let th = g.edges()[s.edge].measured.theta();
-        tree[s.node] = tree[s.parent] + if s.forward { th } else { -th };
-    }
+    let tree = tree_angles(g, anchor.theta());
     let mut fg = FactorGraph::new();
     for e in g.edges() {
         let (i, j) = (g.index(e.i), g.index(e.j));
@@ -341,7 +394,7 @@ pub fn lago_initialization_ordered(
         v.set(Key::symbol('A', i as u64), VectorVar(Vector1::new(*t)));
     }
     let fixed: BTreeSet<Key> = [Key::symbol('A', 0)].into_iter().collect();
-    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto)?;
+    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto, None)?;
     let rot: Vec<Rot2> = (0..n)
         .map(|i| {
             sol.get::<VectorVar<1>>(Key::symbol('A', i as u64))
@@ -349,8 +402,8 @@ pub fn lago_initialization_ordered(
                 .map_err(err)
         })
         .collect::<Result<_, _>>()?;
-    let values = positions(g, &rot, anchor, Some(&order))?;
-    Ok((values, pose_order(g, &order)))
+    let values = positions(g, &rot, anchor, order.as_deref())?;
+    Ok((values, order.map_or_else(Vec::new, |o| pose_order(g, &o))))
 }
 
 #[cfg(test)]

@@ -23,6 +23,7 @@
 mod dissection;
 pub mod fill;
 mod first;
+pub(crate) mod locality;
 
 use crate::{Layout, SolverError};
 use faer::dyn_stack::{MemBuffer, MemStack};

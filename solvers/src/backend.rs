@@ -1,0 +1,275 @@
+//! How a [`crate::LinearSystem`] solves its normal equations: by sparse Cholesky, or by conjugate
+//! gradients preconditioned by multigrid ([`crate::multigrid`]).
+
+use crate::multigrid::{near_null_space, Multigrid, MultigridParams, PcgOutcome};
+use crate::{Layout, SolverError, SparseCholesky};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
+use flatsam_factors::Values;
+
+/// Systems of at least this many unknowns are solved by multigrid under [`LinearSolver::Auto`].
+///
+/// Measured on the synthetic city (`benches/scale`, both solvers in one run): the direct
+/// factorisation's cost grows as `n^1.5`, multigrid's as `n`, and they cross between 100k and
+/// 1M poses. See the README's scale table.
+pub const AUTO_MULTIGRID_DIM: usize = 600_000;
+
+/// A hierarchy reused for later systems ([`Multigrid::update_finest`]) is rebuilt once a solve
+/// takes more than this many times the iterations of its first. Building one costs about as
+/// much as 70 iterations on the synthetic city, 100k to 1M poses; a stale hierarchy took 1.8
+/// to 2.5 times the iterations of a fresh one on the next Levenberg-Marquardt systems there.
+const REBUILD_RATIO: usize = 3;
+
+/// The relative change of the near-null space past which a hierarchy is rebuilt (see
+/// [`Iterative::linearized`]): about 3° of rotation.
+const NULL_SPACE_MOVED: f64 = 0.05;
+
+/// Whether some column of the near-null space `b` (`n × k`) moved from `built` by more than
+/// [`NULL_SPACE_MOVED`] times one plus its largest entry.
+fn moved(built: &[f64], b: &[f64], k: usize) -> bool {
+    built.len() != b.len()
+        || (0..k).any(|c| {
+            let scale = 1.0
+                + built
+                    .iter()
+                    .skip(c)
+                    .step_by(k)
+                    .fold(0.0f64, |m, v| m.max(v.abs()));
+            let change = built
+                .iter()
+                .zip(b)
+                .skip(c)
+                .step_by(k)
+                .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+            change > NULL_SPACE_MOVED * scale
+        })
+}
+
+/// The linear solver of the normal equations.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum LinearSolver {
+    /// Sparse Cholesky below [`AUTO_MULTIGRID_DIM`] unknowns, multigrid-preconditioned conjugate
+    /// gradients from there.
+    #[default]
+    Auto,
+    /// Sparse Cholesky on a fill-reducing ordering: exact, and what marginals need.
+    Cholesky,
+    /// Conjugate gradients preconditioned by smoothed-aggregation multigrid: memory and time
+    /// linear in the graph's size, steps exact to the tolerance.
+    Multigrid(MultigridParams),
+}
+
+impl LinearSolver {
+    /// Whether a system of `dim` unknowns is solved iteratively.
+    pub fn is_iterative(&self, dim: usize) -> bool {
+        match self {
+            LinearSolver::Auto => dim >= AUTO_MULTIGRID_DIM,
+            LinearSolver::Cholesky => false,
+            LinearSolver::Multigrid(_) => true,
+        }
+    }
+    /// The multigrid parameters a system of `dim` unknowns uses, if it is solved iteratively.
+    pub(crate) fn multigrid(&self, dim: usize) -> Option<MultigridParams> {
+        match self {
+            LinearSolver::Multigrid(p) => Some(p.clone()),
+            _ if self.is_iterative(dim) => Some(MultigridParams::default()),
+            _ => None,
+        }
+    }
+}
+
+/// The solver state of a system.
+pub(crate) enum Backend {
+    Direct(Box<SparseCholesky>),
+    Iterative(Box<Iterative>),
+}
+
+/// Multigrid's state: the full symmetric pattern of `H` and where each entry comes from in the
+/// lower triangle, the near-null space and the hierarchy of the last factorisation.
+pub(crate) struct Iterative {
+    params: MultigridParams,
+    threads: usize,
+    full: SymbolicSparseColMat<usize>,
+    /// Per full entry, its index in the lower-triangle values.
+    source: Vec<usize>,
+    offsets: Vec<usize>,
+    near_null: Vec<f64>,
+    k: usize,
+    /// The near-null space was given ([`Iterative::set_near_null`]).
+    given: bool,
+    /// The near-null space the hierarchy was built on.
+    built_null: Vec<f64>,
+    mg: Option<Multigrid>,
+    /// Iterations of the first solve on the current hierarchy, and whether to rebuild it.
+    base_iterations: usize,
+    stale: bool,
+    pub(crate) last: PcgOutcome,
+    pub(crate) report: IterativeReport,
+}
+
+/// What the iterative solver did over a solve.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+pub struct IterativeReport {
+    /// Linear systems solved.
+    pub solves: usize,
+    /// Conjugate-gradient iterations in all.
+    pub iterations: usize,
+    /// Conjugate-gradient iterations of the longest solve.
+    pub max_iterations: usize,
+    /// Solves that stopped at the iteration limit before the tolerance.
+    pub unconverged: usize,
+    /// Multigrid hierarchies built (the others reused one, [`Multigrid::update_finest`]).
+    pub hierarchies: usize,
+    /// Dimension of each level of the last hierarchy, finest first.
+    pub levels: Vec<usize>,
+}
+
+impl Iterative {
+    /// The state for the lower-triangle pattern `(col_ptr, row_idx)` (rows sorted) on `layout`.
+    pub(crate) fn new(
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        layout: &Layout,
+        params: MultigridParams,
+        threads: usize,
+    ) -> Self {
+        let n = col_ptr.len() - 1;
+        // column j of the full matrix: row j of the lower triangle (entries of the columns
+        // before j, in column order, so sorted), then column j of the lower triangle
+        let mut count = vec![0usize; n + 1];
+        for j in 0..n {
+            for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
+                count[j + 1] += 1;
+                if i != j {
+                    count[i + 1] += 1;
+                }
+            }
+        }
+        for j in 0..n {
+            count[j + 1] += count[j];
+        }
+        let full_ptr = count.clone();
+        let mut fill = count;
+        let nnz = full_ptr[n];
+        let mut rows = vec![0usize; nnz];
+        let mut source = vec![0usize; nnz];
+        for j in 0..n {
+            let column = col_ptr[j]..col_ptr[j + 1];
+            for (e, &i) in column.clone().zip(&row_idx[column.clone()]) {
+                if i != j {
+                    rows[fill[i]] = j;
+                    source[fill[i]] = e;
+                    fill[i] += 1;
+                }
+            }
+            // every upper entry of column j, (r, j) with r < j, came from an earlier column
+            for (e, &i) in column.clone().zip(&row_idx[column]) {
+                rows[fill[j]] = i;
+                source[fill[j]] = e;
+                fill[j] += 1;
+            }
+        }
+        let full = SymbolicSparseColMat::new_checked(n, n, full_ptr, None, rows);
+        let mut offsets = layout.offsets().to_vec();
+        offsets.push(layout.dim());
+        Iterative {
+            params,
+            threads,
+            full,
+            source,
+            offsets,
+            near_null: Vec::new(),
+            k: layout.dims().iter().copied().fold(3, usize::max),
+            given: false,
+            built_null: Vec::new(),
+            mg: None,
+            base_iterations: 0,
+            stale: true,
+            last: PcgOutcome::default(),
+            report: IterativeReport::default(),
+        }
+    }
+    /// Record the near-null space at the linearisation point (unless one was given).
+    ///
+    /// A hierarchy is built on the rigid motions of the variables where they were; once they
+    /// have turned (the change of some column of the near-null space exceeds
+    /// [`NULL_SPACE_MOVED`] of its largest entry, plus one), it is stale and the next
+    /// factorisation builds a new one rather than pay for a poor preconditioner.
+    pub(crate) fn linearized(&mut self, layout: &Layout, values: &Values) {
+        if !self.given {
+            (self.near_null, self.k) = near_null_space(layout, values);
+            if !self.built_null.is_empty() && moved(&self.built_null, &self.near_null, self.k) {
+                self.stale = true;
+            }
+        }
+    }
+    /// Use `b` (`n × k`) as the near-null space from now on.
+    pub(crate) fn set_near_null(&mut self, b: Vec<f64>, k: usize) {
+        (self.near_null, self.k, self.given) = (b, k, true);
+        self.stale = true;
+    }
+    /// Prepare to solve with the lower-triangle values `h`: a new hierarchy, or the last one
+    /// with `h` as its finest operator (see [`Multigrid::update_finest`]) unless conjugate
+    /// gradients took more than twice as many iterations on it as on its first solve.
+    pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
+        let vals: Vec<f64> = self.source.iter().map(|&e| h[e]).collect();
+        let mut a = SparseColMat::new(self.full.clone(), vals);
+        if let (false, Some(mg)) = (self.stale, self.mg.as_mut()) {
+            match mg.update_finest(a) {
+                Ok(()) => return Ok(()),
+                Err(back) => a = back,
+            }
+        }
+        self.mg = None;
+        if self.near_null.is_empty() {
+            // no linearisation recorded one: each unknown its own constant
+            let k = self.k;
+            self.near_null = vec![0.0; a.nrows() * k];
+            for w in self.offsets.windows(2) {
+                for r in 0..(w[1] - w[0]).min(k) {
+                    self.near_null[(w[0] + r) * k + r] = 1.0;
+                }
+            }
+        }
+        self.built_null.clone_from(&self.near_null);
+        self.mg = Some(Multigrid::new(
+            a,
+            self.offsets.clone(),
+            self.near_null.clone(),
+            self.k,
+            self.params.clone(),
+            self.threads,
+        )?);
+        self.stale = false;
+        self.base_iterations = 0;
+        self.report.hierarchies += 1;
+        self.report.levels = self
+            .mg
+            .as_ref()
+            .map_or_else(Vec::new, Multigrid::level_sizes);
+        Ok(())
+    }
+    /// Solve with the last hierarchy, `rhs` overwritten by the solution.
+    pub(crate) fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        let Some(mg) = self.mg.as_mut() else {
+            return;
+        };
+        let b = rhs.to_vec();
+        self.last = mg.solve(&b, rhs);
+        let r = &mut self.report;
+        r.solves += 1;
+        r.iterations += self.last.iterations;
+        r.max_iterations = r.max_iterations.max(self.last.iterations);
+        r.unconverged += usize::from(!self.last.converged);
+        if self.base_iterations == 0 {
+            self.base_iterations = self.last.iterations;
+        } else if self.last.iterations > REBUILD_RATIO * self.base_iterations
+            || !self.last.converged
+        {
+            self.stale = true;
+        }
+    }
+    pub(crate) fn nnz(&self) -> usize {
+        self.mg.as_ref().map_or(0, Multigrid::nnz)
+    }
+}

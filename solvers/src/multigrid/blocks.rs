@@ -1,0 +1,224 @@
+//! Matrices of uniform dense blocks, for the products of the cycle.
+//!
+//! A scalar compressed column stores one row index per value; a pose graph's operators are made
+//! of dense `3 × 3` blocks, so storing one index per block cuts the memory a product streams
+//! from 16 to about 8.4 bytes per value. The cycle is bound by that stream.
+
+use faer::sparse::SparseColMat;
+
+/// A stored value: `f64`, or `f32` where a preconditioner's values need no more (half the
+/// memory to stream; every product still sums in `f64`).
+pub(super) trait Value: Copy + Default + Into<f64> + Send + Sync {
+    fn of(v: f64) -> Self;
+}
+
+impl Value for f64 {
+    fn of(v: f64) -> Self {
+        v
+    }
+}
+
+impl Value for f32 {
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+}
+
+/// A sparse matrix of `rb × cb` dense blocks, stored by block columns; each block column-major.
+pub(super) struct BlockCols<T> {
+    rb: usize,
+    cb: usize,
+    col_ptr: Vec<usize>,
+    rows: Vec<u32>,
+    vals: Vec<T>,
+}
+
+impl<T: Value> BlockCols<T> {
+    /// `m` as blocks of `rb × cb` on the grid of its rows and columns, if its pattern is made of
+    /// full blocks (every block column's scalar columns alike, every block complete).
+    pub(super) fn from_csc(m: &SparseColMat<usize, f64>, rb: usize, cb: usize) -> Option<Self> {
+        let mr = m.as_ref();
+        if rb == 0 || cb == 0 || !m.nrows().is_multiple_of(rb) || !m.ncols().is_multiple_of(cb) {
+            return None;
+        }
+        if m.nrows() / rb > u32::MAX as usize {
+            return None;
+        }
+        let nbc = m.ncols() / cb;
+        let mut col_ptr = Vec::with_capacity(nbc + 1);
+        col_ptr.push(0);
+        let mut rows = Vec::new();
+        let mut vals = Vec::with_capacity(mr.compute_nnz());
+        for jb in 0..nbc {
+            let first = mr.row_idx_of_col_raw(jb * cb);
+            if first.len() % rb != 0 {
+                return None;
+            }
+            for c in 1..cb {
+                if mr.row_idx_of_col_raw(jb * cb + c) != first {
+                    return None;
+                }
+            }
+            for blk in first.chunks(rb) {
+                let i0 = blk[0];
+                if i0 % rb != 0 || blk.iter().enumerate().any(|(r, &i)| i != i0 + r) {
+                    return None;
+                }
+                rows.push((i0 / rb) as u32);
+            }
+            let start = vals.len();
+            vals.resize(start + first.len() * cb, T::default());
+            for c in 0..cb {
+                for (p, &v) in mr.val_of_col(jb * cb + c).iter().enumerate() {
+                    let (b, r) = (p / rb, p % rb);
+                    vals[start + b * rb * cb + c * rb + r] = T::of(v);
+                }
+            }
+            col_ptr.push(rows.len());
+        }
+        Some(BlockCols {
+            rb,
+            cb,
+            col_ptr,
+            rows,
+            vals,
+        })
+    }
+
+    /// Stored values.
+    pub(super) fn nnz(&self) -> usize {
+        self.vals.len()
+    }
+
+    /// `y = Mᵀ x` (for a symmetric `M`, `M x`), block columns split over threads.
+    pub(super) fn gather(&self, x: &[f64], y: &mut [f64], threads: usize) {
+        match (self.rb, self.cb) {
+            (3, 3) => self.gather_n::<3, 3>(x, y, threads),
+            (2, 2) => self.gather_n::<2, 2>(x, y, threads),
+            (1, 1) => self.gather_n::<1, 1>(x, y, threads),
+            (3, 1) => self.gather_n::<3, 1>(x, y, threads),
+            (1, 3) => self.gather_n::<1, 3>(x, y, threads),
+            (2, 1) => self.gather_n::<2, 1>(x, y, threads),
+            (1, 2) => self.gather_n::<1, 2>(x, y, threads),
+            (3, 2) => self.gather_n::<3, 2>(x, y, threads),
+            (2, 3) => self.gather_n::<2, 3>(x, y, threads),
+            _ => self.gather_dyn(x, y),
+        }
+    }
+
+    fn gather_n<const RB: usize, const CB: usize>(&self, x: &[f64], y: &mut [f64], threads: usize) {
+        use rayon::prelude::*;
+        let column = |jb: usize, out: &mut [f64]| {
+            let mut acc = [0.0; CB];
+            let (s, e) = (self.col_ptr[jb], self.col_ptr[jb + 1]);
+            for (k, &ib) in self.rows[s..e].iter().enumerate() {
+                let blk = &self.vals[(s + k) * RB * CB..(s + k + 1) * RB * CB];
+                let xi = &x[ib as usize * RB..ib as usize * RB + RB];
+                for (c, a) in acc.iter_mut().enumerate() {
+                    for r in 0..RB {
+                        *a += blk[c * RB + r].into() * xi[r];
+                    }
+                }
+            }
+            out.copy_from_slice(&acc);
+        };
+        let nbc = self.col_ptr.len() - 1;
+        if threads <= 1 || nbc < 8192 {
+            y.chunks_mut(CB)
+                .enumerate()
+                .for_each(|(jb, out)| column(jb, out));
+        } else {
+            let per = nbc.div_ceil(4 * threads);
+            y.par_chunks_mut(per * CB)
+                .enumerate()
+                .for_each(|(t, part)| {
+                    part.chunks_mut(CB)
+                        .enumerate()
+                        .for_each(|(j, out)| column(t * per + j, out));
+                });
+        }
+    }
+
+    fn gather_dyn(&self, x: &[f64], y: &mut [f64]) {
+        let (rb, cb) = (self.rb, self.cb);
+        for (jb, out) in y.chunks_mut(cb).enumerate() {
+            out.iter_mut().for_each(|v| *v = 0.0);
+            for k in self.col_ptr[jb]..self.col_ptr[jb + 1] {
+                let ib = self.rows[k] as usize;
+                let blk = &self.vals[k * rb * cb..(k + 1) * rb * cb];
+                for (c, o) in out.iter_mut().enumerate() {
+                    for r in 0..rb {
+                        *o += blk[c * rb + r].into() * x[ib * rb + r];
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::Triplet;
+
+    fn gather_scalar(m: &SparseColMat<usize, f64>, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; m.ncols()];
+        crate::multigrid::cycle::gather(m, x, &mut y, 1);
+        y
+    }
+
+    /// A random pattern of full `3 × 2` blocks, 40 × 30 blocks.
+    fn blocked() -> SparseColMat<usize, f64> {
+        let mut rng = flatsam_factors::testing::Rng::new(3);
+        let mut t = Vec::new();
+        for jb in 0..30 {
+            for ib in 0..40 {
+                if rng.below(4) == 0 {
+                    for c in 0..2 {
+                        for r in 0..3 {
+                            t.push(Triplet::new(3 * ib + r, 2 * jb + c, rng.symmetric(1.0)));
+                        }
+                    }
+                }
+            }
+        }
+        SparseColMat::try_new_from_triplets(120, 60, &t).unwrap()
+    }
+
+    #[test]
+    fn block_products_equal_the_scalar_ones() {
+        let m = blocked();
+        let x: Vec<f64> = (0..120).map(|i| (i as f64 * 0.37).sin()).collect();
+        let want = gather_scalar(&m, &x);
+        let b = BlockCols::<f64>::from_csc(&m, 3, 2).expect("full blocks");
+        for threads in [1, 2] {
+            let mut y = vec![0.0; 60];
+            b.gather(&x, &mut y, threads);
+            assert_eq!(y, want);
+        }
+        let single = BlockCols::<f32>::from_csc(&m, 3, 2).unwrap();
+        let mut y = vec![0.0; 60];
+        single.gather(&x, &mut y, 1);
+        for (p, q) in y.iter().zip(&want) {
+            assert!((p - q).abs() < 1e-6, "{p} against {q}");
+        }
+    }
+
+    #[test]
+    fn a_pattern_not_made_of_blocks_is_refused() {
+        let m = blocked();
+        assert!(
+            BlockCols::<f64>::from_csc(&m, 2, 2).is_none(),
+            "rows of 3 cut in 2"
+        );
+        let mut t: Vec<Triplet<usize, usize, f64>> = Vec::new();
+        for c in 0..2 {
+            for r in 0..3 {
+                t.push(Triplet::new(r, c, 1.0));
+            }
+        }
+        t.pop(); // one entry of the block missing
+        let partial = SparseColMat::try_new_from_triplets(3, 2, &t).unwrap();
+        assert!(BlockCols::<f64>::from_csc(&partial, 3, 2).is_none());
+    }
+}

@@ -1,0 +1,440 @@
+//! Conjugate gradients preconditioned by smoothed-aggregation algebraic multigrid: the linear
+//! solver of graphs too large to factorise.
+//!
+//! # Why
+//!
+//! A direct factorisation of a planar graph's `H` costs `O(n^1.5)` flops and `O(n log n)` memory
+//! even under nested dissection: from 100k to 1M poses the factor grows 14× and one factorisation
+//! 28×. An iterative solver needs only products with `H`, which cost `O(nnz(H))`, and converges in
+//! a number of iterations set by the preconditioner's quality. Multigrid makes that number nearly
+//! independent of the graph's size.
+//!
+//! # Conjugate gradients
+//!
+//! For `A x = b` with `A` symmetric positive definite and a symmetric positive definite
+//! preconditioner `M ≈ A⁻¹`, start from `x₀ = 0`, `r₀ = b`, `p₀ = z₀ = M r₀`; then
+//!
+//! ```text
+//! α = rᵀz / pᵀAp,   x ← x + α p,   r ← r − α A p,   z = M r,   β = rᵀz_new / rᵀz,   p ← z + β p
+//! ```
+//!
+//! until `‖r‖ ≤ tol · ‖b‖`. The error in the `A`-norm falls at least as
+//! `2 ((√κ − 1)/(√κ + 1))^k` with `κ = κ(M A)`.
+//!
+//! # Smoothed aggregation (Vaněk, Mandel, Brezina 1996)
+//!
+//! The preconditioner `M` is one V-cycle of a hierarchy `A₀ = A, A₁, …, A_L`:
+//!
+//! 1. **Aggregates.** The variables (the *nodes*, each with its block of `d` unknowns) are grouped
+//!    by their coupling graph: a node whose neighbours are all free seeds an aggregate of itself and
+//!    its neighbours; each node left joins an aggregate of a neighbour; an isolated node is an
+//!    aggregate of its own. Aggregates of a pose graph hold about five poses.
+//! 2. **Tentative prolongator `P̂`.** The error a smoother cannot reduce is the smooth one, and on
+//!    a pose graph the smoothest is a rigid motion of the whole graph (the gauge): its *near-null
+//!    space* `B`, `k = 3` columns in SE(2). A global motion `ξ = (v, ω)` moves a pose `X = (R, t)`
+//!    by `Ad(X⁻¹) ξ` in its tangent space (`X ⊕ δ = X Exp(δ)`) and a point `p` by `v + ω J p`.
+//!    Restricted to an aggregate, `B` is orthonormalised (`B_a = Q_a R_a`): `Q_a` is `P̂`'s block
+//!    and `R_a` the coarse level's near-null space, so a coarse node holds an aggregate's rigid
+//!    motion.
+//! 3. **Smoothing.** `P = (I − ω D⁻¹ A) P̂` with `D` the block diagonal of `A` and
+//!    `ω = 4 / (3 ρ(D⁻¹ A))` (`ρ` by power iteration): it lowers the energy of the coarse basis
+//!    functions, which is what makes the hierarchy converge in few cycles.
+//! 4. **Galerkin coarse operator** `A_{l+1} = Pᵀ A_l P`, until a level has few nodes or stops
+//!    shrinking; that level is factorised by sparse Cholesky.
+//!
+//! A V-cycle on level `l` runs `ν` sweeps of damped block Jacobi (`x ← x + ω D⁻¹(b − A x)`),
+//! restricts the residual (`Pᵀ r`), cycles on level `l + 1`, prolongs its correction (`P x_c`)
+//! and runs `ν` more sweeps. Pre- and post-smoothing are the same symmetric relaxation, so the
+//! cycle is a symmetric positive definite `M`, as conjugate gradients need.
+//!
+//! Every product is split by columns (rows of the symmetric matrix) over threads, and every sum
+//! runs in a fixed order: the result is the same bit for bit whatever the thread count.
+
+mod blocks;
+mod cycle;
+mod nullspace;
+mod setup;
+
+pub use nullspace::near_null_space;
+
+use faer::sparse::SparseColMat;
+
+/// Parameters of [`Multigrid`] and of its conjugate-gradient solve.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub struct MultigridParams {
+    /// Stop when `‖b − A x‖ ≤ tolerance · ‖b‖`.
+    pub tolerance: f64,
+    /// Conjugate-gradient iterations at most.
+    pub max_iterations: usize,
+    /// A level with at most this many nodes is factorised directly.
+    pub coarse_nodes: usize,
+    /// Damped block-Jacobi sweeps before and after the coarse correction.
+    pub sweeps: usize,
+    /// Smooth the tentative prolongator (smoothed aggregation); `false` gives plain aggregation.
+    pub smooth: bool,
+    /// This many of the finest levels aggregate twice (aggressive coarsening).
+    pub aggressive_levels: usize,
+    /// Store the cycle's operators and transfers in single precision: half the memory the
+    /// cycle streams. Conjugate gradients keep the operator in double precision and, since the
+    /// rounded cycle is not exactly symmetric, use the flexible (Polak-Ribière) update
+    /// `β = r_newᵀ (z_new − z) / rᵀz`.
+    pub single_precision: bool,
+}
+
+impl Default for MultigridParams {
+    fn default() -> Self {
+        MultigridParams {
+            tolerance: 1e-6,
+            max_iterations: 500,
+            coarse_nodes: 1000,
+            sweeps: 1,
+            smooth: true,
+            aggressive_levels: 0,
+            single_precision: true,
+        }
+    }
+}
+
+/// The outcome of one conjugate-gradient solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PcgOutcome {
+    /// Iterations taken.
+    pub iterations: usize,
+    /// `‖b − A x‖ / ‖b‖` at the end.
+    pub relative_residual: f64,
+    /// Whether the tolerance was reached.
+    pub converged: bool,
+}
+
+/// A level's operator or transfer: dense blocks when its pattern is made of them (pose graphs),
+/// in double precision for the exact products of conjugate gradients and in single precision
+/// for the cycle's; else scalar columns.
+enum Operator {
+    Blocks(blocks::BlockCols<f64>),
+    Single(blocks::BlockCols<f32>),
+    Scalar(SparseColMat<usize, f64>),
+}
+
+impl Operator {
+    /// `m` as blocks of `rb × cb` if it can be, in single precision if `single`.
+    fn new(
+        m: SparseColMat<usize, f64>,
+        rb: Option<usize>,
+        cb: Option<usize>,
+        single: bool,
+    ) -> Self {
+        let (Some(rb), Some(cb)) = (rb, cb) else {
+            return Operator::Scalar(m);
+        };
+        if single {
+            blocks::BlockCols::from_csc(&m, rb, cb).map_or(Operator::Scalar(m), Operator::Single)
+        } else {
+            blocks::BlockCols::from_csc(&m, rb, cb).map_or(Operator::Scalar(m), Operator::Blocks)
+        }
+    }
+    /// `y = Mᵀ x`.
+    fn gather(&self, x: &[f64], y: &mut [f64], threads: usize) {
+        match self {
+            Operator::Blocks(b) => b.gather(x, y, threads),
+            Operator::Single(b) => b.gather(x, y, threads),
+            Operator::Scalar(m) => cycle::gather(m, x, y, threads),
+        }
+    }
+    fn nnz(&self) -> usize {
+        match self {
+            Operator::Blocks(b) => b.nnz(),
+            Operator::Single(b) => b.nnz(),
+            Operator::Scalar(m) => m.compute_nnz(),
+        }
+    }
+}
+
+/// Damped block Jacobi: each node's diagonal block inverted.
+struct Jacobi {
+    /// Dof offset of each node (one more entry than nodes).
+    offsets: Vec<usize>,
+    /// Inverse of each node's diagonal block, row-major, at `inv_start[u]`.
+    inv: Vec<f64>,
+    inv_start: Vec<usize>,
+    /// Damping `4 / (3 ρ(D⁻¹A))`.
+    omega: f64,
+}
+
+/// One level of the hierarchy: its operator, smoother and prolongator from the next coarser
+/// level.
+struct Level {
+    /// The symmetric operator, for the cycle.
+    a: Operator,
+    /// On the finest level, the operator in double precision, for conjugate gradients' products.
+    exact: Option<Operator>,
+    jacobi: Jacobi,
+    /// Prolongator from the next level (`n × n_c`), and its transpose (`n_c × n`).
+    p: Operator,
+    r: Operator,
+    /// Cycle buffers: right-hand side, iterate, residual.
+    b: Vec<f64>,
+    x: Vec<f64>,
+    res: Vec<f64>,
+}
+
+/// The common dimension of the nodes at `offsets`, if they have one.
+fn uniform(offsets: &[usize]) -> Option<usize> {
+    let d = offsets.get(1)? - offsets[0];
+    offsets.windows(2).all(|w| w[1] - w[0] == d).then_some(d)
+}
+
+/// A smoothed-aggregation hierarchy of a symmetric positive definite matrix, applied as the
+/// preconditioner of conjugate gradients (see the module docs).
+pub struct Multigrid {
+    levels: Vec<Level>,
+    coarse: cycle::CoarseSolver,
+    params: MultigridParams,
+    threads: usize,
+    /// PCG buffers.
+    work: [Vec<f64>; 5],
+}
+
+impl std::fmt::Debug for Multigrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Multigrid(levels = {:?})", self.level_sizes())
+    }
+}
+
+impl Multigrid {
+    /// The hierarchy of `a` (symmetric positive definite, both triangles stored, rows sorted),
+    /// whose unknowns are grouped into nodes at `offsets` (`offsets[u]..offsets[u + 1]`), with
+    /// near-null space `near_null` (`n × k`, row-major; see [`near_null_space`]).
+    pub fn new(
+        a: SparseColMat<usize, f64>,
+        offsets: Vec<usize>,
+        near_null: Vec<f64>,
+        k: usize,
+        params: MultigridParams,
+        threads: usize,
+    ) -> Result<Self, crate::SolverError> {
+        setup::build(a, offsets, near_null, k, params, threads.max(1))
+    }
+    /// Dimension of each level, finest first, the directly factorised one last.
+    pub fn level_sizes(&self) -> Vec<usize> {
+        let mut s: Vec<usize> = self.levels.iter().map(|l| l.x.len()).collect();
+        s.push(self.coarse.dim());
+        s
+    }
+    /// Non-zeros of every level's operator, summed (the coarsest's factor included).
+    pub fn nnz(&self) -> usize {
+        self.levels
+            .iter()
+            .map(|l| {
+                l.a.nnz()
+                    + l.exact.as_ref().map_or(0, Operator::nnz)
+                    + l.p.nnz()
+                    + l.r.nnz()
+                    + l.jacobi.inv.len()
+            })
+            .sum::<usize>()
+            + self.coarse.nnz()
+    }
+    /// Replace the finest operator by `a`, of the same pattern, keeping the coarse levels: the
+    /// cycle stays a symmetric positive definite preconditioner (of an operator it was not built
+    /// from), and conjugate gradients stay exact to their tolerance, in a few more iterations
+    /// when `a` differs little (the next linearisation, another damping). `a` must have the
+    /// pattern of the operator the hierarchy was built from; it is handed back, and nothing
+    /// changed, when the hierarchy is a single level or its size differs.
+    pub fn update_finest(
+        &mut self,
+        a: SparseColMat<usize, f64>,
+    ) -> Result<(), SparseColMat<usize, f64>> {
+        let Some(l0) = self.levels.first_mut() else {
+            return Err(a);
+        };
+        if a.nrows() != l0.x.len() || a.compute_nnz() != l0.a.nnz() {
+            return Err(a);
+        }
+        (l0.jacobi.inv, l0.jacobi.inv_start) = setup::block_inverses(&a, &l0.jacobi.offsets);
+        let d = uniform(&l0.jacobi.offsets);
+        if self.params.single_precision {
+            l0.a = Operator::new(a.clone(), d, d, true);
+            l0.exact = Some(Operator::new(a, d, d, false));
+        } else {
+            l0.a = Operator::new(a, d, d, false);
+            l0.exact = None;
+        }
+        Ok(())
+    }
+    /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0`; `x` is overwritten.
+    pub fn solve(&mut self, b: &[f64], x: &mut [f64]) -> PcgOutcome {
+        cycle::pcg(self, b, x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::Triplet;
+
+    /// A 2D grid of `side²` nodes of dimension 3, coupled to their four neighbours by
+    /// `[[2,0,0],[0,2,0],[0,0,1]]`-weighted differences, plus a small shift.
+    fn grid(side: usize) -> (SparseColMat<usize, f64>, Vec<usize>) {
+        let n = side * side;
+        let w = [2.0, 2.0, 1.0];
+        let mut t = Vec::new();
+        let mut diag = vec![[1e-3; 3]; n];
+        for yy in 0..side {
+            for xx in 0..side {
+                let u = yy * side + xx;
+                let mut link = |v: usize| {
+                    for c in 0..3 {
+                        t.push(Triplet::new(3 * u + c, 3 * v + c, -w[c]));
+                        t.push(Triplet::new(3 * v + c, 3 * u + c, -w[c]));
+                        diag[u][c] += w[c];
+                        diag[v][c] += w[c];
+                    }
+                };
+                if xx + 1 < side {
+                    link(u + 1);
+                }
+                if yy + 1 < side {
+                    link(u + side);
+                }
+            }
+        }
+        for (u, d) in diag.iter().enumerate() {
+            for (c, &dc) in d.iter().enumerate() {
+                for c2 in 0..3 {
+                    let v = if c == c2 { dc } else { 0.0 };
+                    t.push(Triplet::new(3 * u + c, 3 * u + c2, v));
+                }
+            }
+        }
+        let a = SparseColMat::try_new_from_triplets(3 * n, 3 * n, &t).unwrap();
+        (a, (0..=n).map(|u| 3 * u).collect())
+    }
+
+    fn rhs(n: usize) -> Vec<f64> {
+        (0..n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect()
+    }
+
+    fn identity_null_space(n: usize) -> Vec<f64> {
+        let mut b = vec![0.0; n * 3];
+        for i in 0..n {
+            b[i * 3 + i % 3] = 1.0;
+        }
+        b
+    }
+
+    #[test]
+    fn conjugate_gradients_solve_a_grid_in_few_iterations() {
+        let (a, offsets) = grid(60);
+        let n = a.nrows();
+        let b = rhs(n);
+        let direct = {
+            let llt = a.as_ref().sp_cholesky(faer::Side::Lower).unwrap();
+            let mut x = b.clone();
+            faer::linalg::solvers::Solve::solve_in_place(
+                &llt,
+                faer::MatMut::from_column_major_slice_mut(&mut x, n, 1),
+            );
+            x
+        };
+        for (single, smooth, at_most) in [(false, true, 20), (true, true, 20), (false, false, 60)] {
+            let params = MultigridParams {
+                coarse_nodes: 50,
+                tolerance: 1e-10,
+                smooth,
+                single_precision: single,
+                ..Default::default()
+            };
+            let mut mg = Multigrid::new(
+                a.clone(),
+                offsets.clone(),
+                identity_null_space(n),
+                3,
+                params,
+                1,
+            )
+            .unwrap();
+            assert!(mg.level_sizes().len() >= 4, "{:?}", mg.level_sizes());
+            let mut x = vec![0.0; n];
+            let out = mg.solve(&b, &mut x);
+            assert!(out.converged && out.iterations <= at_most, "{out:?}");
+            let err = x
+                .iter()
+                .zip(&direct)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
+            let scale = direct.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            assert!(err < 1e-7 * scale, "{err} against {scale}");
+        }
+    }
+
+    #[test]
+    fn the_solution_does_not_depend_on_the_thread_count() {
+        let (a, offsets) = grid(100); // large enough for every parallel product
+        let n = a.nrows();
+        let run = |threads: usize| {
+            let mut mg = Multigrid::new(
+                a.clone(),
+                offsets.clone(),
+                identity_null_space(n),
+                3,
+                MultigridParams::default(),
+                threads,
+            )
+            .unwrap();
+            let mut x = vec![0.0; n];
+            let out = mg.solve(&rhs(n), &mut x);
+            (out, x)
+        };
+        let (o1, x1) = run(1);
+        let (o2, x2) = run(2);
+        assert_eq!(o1, o2);
+        assert!(x1.iter().zip(&x2).all(|(p, q)| p.to_bits() == q.to_bits()));
+    }
+
+    #[test]
+    fn a_reused_hierarchy_still_solves_exactly() {
+        let (a, offsets) = grid(40);
+        let n = a.nrows();
+        let mut mg = Multigrid::new(
+            a.clone(),
+            offsets,
+            identity_null_space(n),
+            3,
+            MultigridParams::default(),
+            1,
+        )
+        .unwrap();
+        // the same pattern, every value scaled and the diagonal raised: another damping
+        let mut b2 = a.clone();
+        let ptr = a.as_ref().col_ptr().to_vec();
+        let rows = a.as_ref().row_idx().to_vec();
+        for (j, w) in ptr.windows(2).enumerate() {
+            for (e, &i) in (w[0]..w[1]).zip(&rows[w[0]..w[1]]) {
+                let v = &mut b2.val_mut()[e];
+                *v *= 1.5;
+                if i == j {
+                    *v += 0.3;
+                }
+            }
+        }
+        assert!(mg.update_finest(b2.clone()).is_ok());
+        let b = rhs(n);
+        let mut x = vec![0.0; n];
+        let out = mg.solve(&b, &mut x);
+        assert!(out.converged, "{out:?}");
+        let mut ax = vec![0.0; n];
+        cycle::gather(&b2, &x, &mut ax, 1);
+        let res = ax
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(res <= 1.01e-6 * norm, "{res} against {norm}");
+        // another size is refused and handed back
+        let (small, _) = grid(10);
+        assert!(mg.update_finest(small).is_err());
+    }
+}

@@ -1,18 +1,21 @@
 //! Large pose graphs: a synthetic city (a seeded random walk on a street grid, a loop closure at
 //! nearly every pose), solved by Levenberg-Marquardt from `solve`'s default start
-//! ([`Init::Best`], here the chordal estimate) under each elimination ordering: factor non-zeros,
-//! iterations, time (the start's and the factorisation's shares) and final error.
+//! ([`Init::Best`], here the chordal estimate, whose linear systems follow
+//! [`LinearSolver::Auto`]) by sparse Cholesky under each elimination ordering and by
+//! multigrid-preconditioned conjugate gradients, one after the other in one run: factor (or
+//! hierarchy) non-zeros, iterations, conjugate-gradient iterations, time (the start's and the
+//! factorisation's or hierarchies' shares) and final error.
 //!
-//! `cargo bench --bench scale [-- N ...] [amd|nd|auto ...]` (default 10000 100000, all three
-//! orderings). `SCALE_WRITE=DIR` also writes each graph as `DIR/city-N.g2o` for `benches/gtsam`
-//! to run the same files.
+//! `cargo bench --bench scale [-- N ...] [amd|nd|auto|multigrid ...]` (default 10000 100000,
+//! the three orderings and multigrid). `SCALE_WRITE=DIR` also writes each graph as
+//! `DIR/city-N.g2o` for `benches/gtsam` to run the same files.
 
 use flatsam::io::{write_g2o, Edge, EdgeKind, GraphFile};
 use flatsam::prelude::*;
 use flatsam::solve::{solve_problem, Method};
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::testing::Rng;
-use flatsam_solvers::{Layout, NonlinearParams, Ordering};
+use flatsam_solvers::{Layout, LinearSolver, MultigridParams, NonlinearParams, Ordering};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -93,28 +96,40 @@ fn city(n: usize, rng: &mut Rng) -> GraphFile {
     doc
 }
 
-/// One solve as `flatsam solve` runs it, under `ordering`: the row of the table after the size.
-fn solve(doc: &GraphFile, ordering: Ordering) -> String {
+/// One solve as `flatsam solve` runs it, by Cholesky under `ordering` or by multigrid (`None`):
+/// the row of the table after the size.
+fn solve(doc: &GraphFile, ordering: Option<Ordering>) -> String {
     let t = Instant::now();
     let mut opts = ProblemOptions::default();
     opts.init = Init::Best;
     let problem = build_problem(doc, &opts).expect("the city builds");
     let start = t.elapsed().as_secs_f64();
-    let layout = Layout::new(&problem.graph, &problem.values, &problem.fixed).expect("laid out");
-    let t_order = Instant::now();
-    ordering
-        .block_order(&layout, &problem.graph)
-        .expect("ordered");
-    let order_secs = t_order.elapsed().as_secs_f64();
+    let mut params = NonlinearParams::default();
+    let mut order_secs = 0.0;
+    match &ordering {
+        Some(o) => {
+            let layout =
+                Layout::new(&problem.graph, &problem.values, &problem.fixed).expect("laid out");
+            let t_order = Instant::now();
+            o.block_order(&layout, &problem.graph).expect("ordered");
+            order_secs = t_order.elapsed().as_secs_f64();
+            params.ordering = o.clone();
+            params.linear_solver = LinearSolver::Cholesky;
+        }
+        None => params.linear_solver = LinearSolver::Multigrid(MultigridParams::default()),
+    }
     let t_solve = Instant::now();
     // as `flatsam solve` runs it: the start's order reused under `Auto`
-    let mut params = NonlinearParams::default();
-    params.ordering = ordering.clone();
     let r = solve_problem(&problem, Method::LevenbergMarquardt, params, |_| {})
         .expect("the solve runs")
         .report;
+    let name = ordering.map_or("multigrid".to_string(), |o| format!("cholesky, {o:?}"));
+    let cg = r
+        .iterative
+        .as_ref()
+        .map_or("–".to_string(), |it| it.iterations.to_string());
     format!(
-        "{ordering:?} | {} | {} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.6e} |",
+        "{name} | {} | {} | {cg} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.10e} |",
         r.factor_nnz,
         r.iterations,
         start + t_solve.elapsed().as_secs_f64(),
@@ -129,20 +144,26 @@ fn main() {
     if sizes.is_empty() {
         sizes = vec![10_000, 100_000];
     }
-    let mut orderings: Vec<Ordering> = args
+    let mut solvers: Vec<Option<Ordering>> = args
         .iter()
         .filter_map(|a| match a.as_str() {
-            "amd" => Some(Ordering::Amd),
-            "nd" => Some(Ordering::NestedDissection),
-            "auto" => Some(Ordering::Auto),
+            "amd" => Some(Some(Ordering::Amd)),
+            "nd" => Some(Some(Ordering::NestedDissection)),
+            "auto" => Some(Some(Ordering::Auto)),
+            "multigrid" => Some(None),
             _ => None,
         })
         .collect();
-    if orderings.is_empty() {
-        orderings = vec![Ordering::Amd, Ordering::NestedDissection, Ordering::Auto];
+    if solvers.is_empty() {
+        solvers = vec![
+            Some(Ordering::Amd),
+            Some(Ordering::NestedDissection),
+            Some(Ordering::Auto),
+            None,
+        ];
     }
-    println!("| poses | edges | ordering | factor non-zeros | iterations | total (s) | start (s) | ordering (s) | factorize (s) | final error |");
-    println!("|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| poses | edges | linear solver | factor / hierarchy non-zeros | iterations | CG iterations | total (s) | start (s) | ordering (s) | factorize / hierarchies (s) | final error |");
+    println!("|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for n in sizes {
         let doc = city(n, &mut Rng::new(n as u64));
         if let Ok(dir) = std::env::var("SCALE_WRITE") {
@@ -151,11 +172,11 @@ fn main() {
             let mut f = std::io::BufWriter::new(std::fs::File::create(&path).expect("writable"));
             write_g2o(&mut f, &doc, &problem.values).expect("written");
         }
-        for ordering in &orderings {
+        for solver in &solvers {
             println!(
                 "| {n} | {} | {}",
                 doc.edges.len(),
-                solve(&doc, ordering.clone())
+                solve(&doc, solver.clone())
             );
         }
     }

@@ -19,6 +19,10 @@ fn solve_json_reports_both_conventions() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let e = v["final_error"].as_f64().unwrap();
     let iterations = v["iterations"].as_u64().unwrap();
+    assert!(
+        v["iterative"].is_null(),
+        "a graph of this size is factorised"
+    );
     assert!(((e - gtsam_error("ring", "lm-qr")) / e).abs() < 1e-6);
     assert!((v["final_chi2"].as_f64().unwrap() - 2.0 * e).abs() < 1e-12);
     assert_eq!(v["fixed"][0], "x0");
@@ -60,6 +64,28 @@ fn solve_json_reports_both_conventions() {
         let ei = v["final_error"].as_f64().unwrap();
         assert!(((ei - e) / e).abs() < 1e-9, "{ordering}: {ei} against {e}");
     }
+    // multigrid-preconditioned conjugate gradients reach it too, and say so
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "--json",
+        "--linear-solver",
+        "multigrid",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ei = v["final_error"].as_f64().unwrap();
+    assert!(((ei - e) / e).abs() < 1e-8, "multigrid: {ei} against {e}");
+    assert!(v["iterative"]["solves"].as_u64().unwrap() >= 1);
+    assert_eq!(v["iterative"]["unconverged"], 0);
+    let o = flatsam(&[
+        "solve",
+        input.to_str().unwrap(),
+        "-q",
+        "--linear-solver",
+        "multigrid",
+    ]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("multigrid-preconditioned CG"));
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -8,10 +8,12 @@ use flatsam_factors::Values;
 
 /// Systems of at least this many unknowns are solved by multigrid under [`LinearSolver::Auto`].
 ///
-/// Measured on the synthetic city (`benches/scale`, both solvers in one run): the direct
-/// factorisation's cost grows as `n^1.5`, multigrid's as `n`, and they cross between 100k and
-/// 1M poses. See the README's scale table.
-pub const AUTO_MULTIGRID_DIM: usize = 600_000;
+/// Measured on the synthetic city (`cargo bench --bench scale`, both solvers in one run, whole
+/// Levenberg-Marquardt solve from the chordal start): multigrid takes 0.93 of the direct
+/// solver's time at 10k poses, 1.05 at 30k, 0.82 at 100k and about 0.5 at 1M, where the
+/// factorisation's `n^1.5` takes over. Graphs of a few thousand poses, the usual ones, keep the
+/// exact direct solve.
+pub const AUTO_MULTIGRID_DIM: usize = 250_000;
 
 /// A hierarchy reused for later systems ([`Multigrid::update_finest`]) is rebuilt once a solve
 /// takes more than this many times the iterations of its first. Building one costs about as
@@ -90,7 +92,7 @@ pub(crate) struct Iterative {
     threads: usize,
     full: SymbolicSparseColMat<usize>,
     /// Per full entry, its index in the lower-triangle values.
-    source: Vec<usize>,
+    source: Vec<u32>,
     offsets: Vec<usize>,
     near_null: Vec<f64>,
     k: usize,
@@ -132,8 +134,15 @@ impl Iterative {
         layout: &Layout,
         params: MultigridParams,
         threads: usize,
-    ) -> Self {
+    ) -> Result<Self, SolverError> {
         let n = col_ptr.len() - 1;
+        if col_ptr[n] > u32::MAX as usize {
+            return Err(SolverError::Factorization(format!(
+                "a Hessian of {} lower-triangle non-zeros is beyond the iterative solver's 2³² \
+                 (solve with LinearSolver::Cholesky)",
+                col_ptr[n]
+            )));
+        }
         // column j of the full matrix: row j of the lower triangle (entries of the columns
         // before j, in column order, so sorted), then column j of the lower triangle
         let mut count = vec![0usize; n + 1];
@@ -152,27 +161,27 @@ impl Iterative {
         let mut fill = count;
         let nnz = full_ptr[n];
         let mut rows = vec![0usize; nnz];
-        let mut source = vec![0usize; nnz];
+        let mut source = vec![0u32; nnz];
         for j in 0..n {
             let column = col_ptr[j]..col_ptr[j + 1];
             for (e, &i) in column.clone().zip(&row_idx[column.clone()]) {
                 if i != j {
                     rows[fill[i]] = j;
-                    source[fill[i]] = e;
+                    source[fill[i]] = e as u32;
                     fill[i] += 1;
                 }
             }
             // every upper entry of column j, (r, j) with r < j, came from an earlier column
             for (e, &i) in column.clone().zip(&row_idx[column]) {
                 rows[fill[j]] = i;
-                source[fill[j]] = e;
+                source[fill[j]] = e as u32;
                 fill[j] += 1;
             }
         }
         let full = SymbolicSparseColMat::new_checked(n, n, full_ptr, None, rows);
         let mut offsets = layout.offsets().to_vec();
         offsets.push(layout.dim());
-        Iterative {
+        Ok(Iterative {
             params,
             threads,
             full,
@@ -187,7 +196,7 @@ impl Iterative {
             stale: true,
             last: PcgOutcome::default(),
             report: IterativeReport::default(),
-        }
+        })
     }
     /// Record the near-null space at the linearisation point (unless one was given).
     ///
@@ -212,7 +221,7 @@ impl Iterative {
     /// with `h` as its finest operator (see [`Multigrid::update_finest`]) unless conjugate
     /// gradients took more than twice as many iterations on it as on its first solve.
     pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
-        let vals: Vec<f64> = self.source.iter().map(|&e| h[e]).collect();
+        let vals: Vec<f64> = self.source.iter().map(|&e| h[e as usize]).collect();
         let mut a = SparseColMat::new(self.full.clone(), vals);
         if let (false, Some(mg)) = (self.stale, self.mg.as_mut()) {
             match mg.update_finest(a) {

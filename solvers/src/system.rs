@@ -249,7 +249,7 @@ impl LinearSystem {
                 &layout,
                 params,
                 threads.max(1),
-            ))),
+            )?)),
             (None, None) => Backend::Direct(Box::new(SparseCholesky::analyze(
                 pattern.col_ptr(),
                 pattern.row_idx(),

@@ -133,6 +133,32 @@ impl Operator {
             blocks::BlockCols::from_csc(&m, rb, cb).map_or(Operator::Scalar(m), Operator::Blocks)
         }
     }
+    /// The cycle's operator of `m` (in single precision if `single`) and, if `exact`, its
+    /// double-precision copy, both from `m` without copying it.
+    fn pair(
+        m: SparseColMat<usize, f64>,
+        d: Option<usize>,
+        exact: bool,
+        single: bool,
+    ) -> (Operator, Option<Operator>) {
+        let Some(d) = d else {
+            return (Operator::Scalar(m), None);
+        };
+        let double = (exact || !single)
+            .then(|| blocks::BlockCols::<f64>::from_csc(&m, d, d))
+            .flatten();
+        let low = single
+            .then(|| blocks::BlockCols::<f32>::from_csc(&m, d, d))
+            .flatten();
+        match (low, double) {
+            (Some(low), Some(double)) if exact => {
+                (Operator::Single(low), Some(Operator::Blocks(double)))
+            }
+            (Some(low), _) if !exact => (Operator::Single(low), None),
+            (_, Some(double)) => (Operator::Blocks(double), None),
+            _ => (Operator::Scalar(m), None),
+        }
+    }
     /// `y = Mᵀ x`.
     fn gather(&self, x: &[f64], y: &mut [f64], threads: usize) {
         match self {
@@ -252,14 +278,8 @@ impl Multigrid {
             return Err(a);
         }
         (l0.jacobi.inv, l0.jacobi.inv_start) = setup::block_inverses(&a, &l0.jacobi.offsets);
-        let d = uniform(&l0.jacobi.offsets);
-        if self.params.single_precision {
-            l0.a = Operator::new(a.clone(), d, d, true);
-            l0.exact = Some(Operator::new(a, d, d, false));
-        } else {
-            l0.a = Operator::new(a, d, d, false);
-            l0.exact = None;
-        }
+        let single = self.params.single_precision;
+        (l0.a, l0.exact) = Operator::pair(a, uniform(&l0.jacobi.offsets), single, single);
         Ok(())
     }
     /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0`; `x` is overwritten.

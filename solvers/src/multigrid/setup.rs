@@ -49,17 +49,19 @@ pub(super) fn build(
         };
         let r = transpose(&p)?;
         let ap = product(&a, &p, par)?;
-        let coarse = product(&r, &ap, par)?;
-        drop(ap);
+        // each scalar matrix is turned into blocks, and freed, once no product needs it
         let n = a.nrows();
         let (d, dc) = (uniform(&jacobi.offsets), uniform(&coarse_offsets));
         let single = params.single_precision;
-        let exact = (levels.is_empty() && single).then(|| Operator::new(a.clone(), d, d, false));
+        let (cycle_a, exact) = Operator::pair(a, d, single && levels.is_empty(), single);
+        let p = Operator::new(p, d, dc, single);
+        let coarse = product(&r, &ap, par)?;
+        drop(ap);
         levels.push(Level {
-            a: Operator::new(a, d, d, single),
+            a: cycle_a,
             exact,
             jacobi,
-            p: Operator::new(p, d, dc, single),
+            p,
             r: Operator::new(r, dc, d, single),
             b: vec![0.0; n],
             x: vec![0.0; n],

@@ -18,6 +18,20 @@ use std::collections::HashMap;
 /// the last visit of each intersection (σ 2 cm, 2 cm, 0.5°), vertices at the odometry chain;
 /// with `landmarks`, a point beside every intersection seen from the poses there.
 fn city(n: usize, landmarks: bool, seed: u64) -> (FactorGraph, Values) {
+    let (mut g, v) = free_city(n, landmarks, seed);
+    g.add(
+        PriorFactor::new(
+            Key::pose(0),
+            Pose2::identity(),
+            NoiseModel::isotropic(3, 1e-3).unwrap(),
+        )
+        .unwrap(),
+    );
+    (g, v)
+}
+
+/// [`city`] without its prior: free to move as a whole.
+fn free_city(n: usize, landmarks: bool, seed: u64) -> (FactorGraph, Values) {
     let mut rng = Rng::new(seed);
     let side = ((n as f64 / 8.0).sqrt().ceil() as i64).max(4);
     let sig = [0.02, 0.02, 0.5f64.to_radians()];
@@ -223,4 +237,29 @@ fn auto_chooses_by_size() {
     let (g, v) = city(500, false, 1);
     let (r, _) = lm(&g, &v, LinearSolver::Auto);
     assert!(r.iterative.is_none(), "a small graph is factorised");
+}
+
+#[test]
+fn a_free_gauge_does_not_abort_gauss_newton() {
+    // the city without its prior: H is singular along the rigid motions
+    let (g, v) = free_city(1500, false, 9);
+    let (direct, _) = {
+        let mut p = GaussNewtonParams::default();
+        p.common = common(LinearSolver::Cholesky);
+        let mut opt = GaussNewton::new(&g, v.clone(), p).unwrap();
+        (opt.optimize().unwrap(), ())
+    };
+    let mut p = GaussNewtonParams::default();
+    p.common = common(multigrid());
+    let r = GaussNewton::new(&g, v.clone(), p)
+        .unwrap()
+        .optimize()
+        .unwrap();
+    let rel = (r.final_error - direct.final_error).abs() / direct.final_error;
+    assert!(
+        rel < 1e-6,
+        "{} against {}",
+        r.final_error,
+        direct.final_error
+    );
 }

@@ -41,13 +41,19 @@ pub(super) struct CoarseSolver {
 }
 
 impl CoarseSolver {
+    /// The factorisation of `a`; a singular `a` (a graph with a free gauge, solved undamped) is
+    /// factorised with its diagonal raised by [`crate::cholesky::PIVOT_EPSILON`] of its largest
+    /// entry, which leaves the cycle a positive definite preconditioner.
     pub(super) fn new(a: SparseColMat<usize, f64>) -> Result<Self, SolverError> {
         let llt = if a.nrows() == 0 {
             None
         } else {
-            Some(a.as_ref().sp_cholesky(Side::Lower).map_err(|e| {
-                SolverError::Factorization(format!("multigrid coarse level: {e:?}"))
-            })?)
+            match a.as_ref().sp_cholesky(Side::Lower) {
+                Ok(llt) => Some(llt),
+                Err(_) => Some(shifted(&a).as_ref().sp_cholesky(Side::Lower).map_err(|e| {
+                    SolverError::Factorization(format!("multigrid coarse level: {e:?}"))
+                })?),
+            }
         };
         Ok(CoarseSolver {
             a,
@@ -67,6 +73,27 @@ impl CoarseSolver {
             llt.solve_in_place(MatMut::from_column_major_slice_mut(x, n, 1));
         }
     }
+}
+
+/// `a` with its diagonal raised by `ε · max |a_ii|` (`ε` = [`crate::cholesky::PIVOT_EPSILON`],
+/// at least the smallest normal number).
+fn shifted(a: &SparseColMat<usize, f64>) -> SparseColMat<usize, f64> {
+    let mut m = a.clone();
+    let ar = a.as_ref();
+    let diag = |j: usize| {
+        let rows = ar.row_idx_of_col_raw(j);
+        rows.binary_search(&j).ok().map(|p| ar.col_ptr()[j] + p)
+    };
+    let top = (0..a.ncols())
+        .filter_map(|j| diag(j).map(|e| ar.val()[e].abs()))
+        .fold(0.0, f64::max);
+    let shift = (crate::cholesky::PIVOT_EPSILON * top).max(f64::MIN_POSITIVE);
+    for j in 0..a.ncols() {
+        if let Some(e) = diag(j) {
+            m.val_mut()[e] += shift;
+        }
+    }
+    m
 }
 
 /// `x ← x + ω D⁻¹ (b − A x)`, `sweeps` times (`x = 0` on entry when `zero`).

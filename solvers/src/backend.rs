@@ -85,6 +85,60 @@ pub(crate) enum Backend {
     Iterative(Box<Iterative>),
 }
 
+impl Backend {
+    /// The solver of a system of lower-triangle pattern `pattern` on `layout`: the previous
+    /// system's symbolic factorisation `chol` when it could be reused, else multigrid when
+    /// `multigrid` has parameters, else a new symbolic factorisation.
+    pub(crate) fn new(
+        chol: Option<Box<SparseCholesky>>,
+        multigrid: Option<MultigridParams>,
+        pattern: &crate::HessianPattern,
+        layout: &Layout,
+        threads: usize,
+    ) -> Result<Self, SolverError> {
+        Ok(match (chol, multigrid) {
+            (Some(mut c), _) => {
+                debug_assert!(c.has_pattern(pattern.col_ptr(), pattern.row_idx()));
+                c.invalidate();
+                Backend::Direct(c)
+            }
+            (None, Some(params)) => Backend::Iterative(Box::new(Iterative::new(
+                pattern.col_ptr(),
+                pattern.row_idx(),
+                layout,
+                params,
+                threads,
+            )?)),
+            (None, None) => Backend::Direct(Box::new(SparseCholesky::analyze(
+                pattern.col_ptr(),
+                pattern.row_idx(),
+                faer::Par::Seq,
+            )?)),
+        })
+    }
+    /// Factorise (or build the hierarchy of) the lower-triangle values `h`.
+    pub(crate) fn factorize(&mut self, h: &[f64], max_diag: f64) -> Result<(), SolverError> {
+        match self {
+            Backend::Direct(c) => c.factorize(h, max_diag),
+            Backend::Iterative(it) => it.factorize(h),
+        }
+    }
+    /// Solve with the last factorisation, `rhs` overwritten.
+    pub(crate) fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        match self {
+            Backend::Direct(c) => c.solve_in_place(rhs),
+            Backend::Iterative(it) => it.solve_in_place(rhs),
+        }
+    }
+    /// Non-zeros of the factor or of the hierarchy.
+    pub(crate) fn nnz(&self) -> usize {
+        match self {
+            Backend::Direct(c) => c.factor_nnz(),
+            Backend::Iterative(it) => it.nnz(),
+        }
+    }
+}
+
 /// Multigrid's state: the full symmetric pattern of `H` and where each entry comes from in the
 /// lower triangle, the near-null space and the hierarchy of the last factorisation.
 pub(crate) struct Iterative {

@@ -44,6 +44,7 @@ pub mod optimizer;
 pub mod ordering;
 pub mod projection;
 pub mod system;
+mod timings;
 pub mod tree;
 pub mod window;
 

@@ -1,54 +1,12 @@
 //! The linear core every optimizer shares: layout, pattern, assembly, factorisation, solve.
 
-use crate::backend::{Backend, Iterative};
+use crate::backend::Backend;
 use crate::hessian::{linearize_all, lower_block_pairs, renumbered_pairs};
 use crate::{HessianPattern, Layout, LinearSolver, Ordering, SolverError, SparseCholesky};
-use faer::Par;
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
 use std::collections::BTreeSet;
-use std::time::{Duration, Instant};
-
-/// Wall time spent in each stage, summed over a solve.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize))]
-pub struct Timings {
-    /// Layout, pattern, ordering and symbolic factorisation (once).
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub setup: Duration,
-    /// Evaluating residuals and Jacobians.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub linearize: Duration,
-    /// Filling `H` and `g`.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub assemble: Duration,
-    /// Numeric factorisations.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub factorize: Duration,
-    /// Triangular solves.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub solve: Duration,
-    /// Evaluating the error of candidate steps.
-    #[cfg_attr(feature = "serde", serde(serialize_with = "crate::serialize_seconds"))]
-    pub evaluate: Duration,
-}
-
-impl std::ops::AddAssign for Timings {
-    fn add_assign(&mut self, t: Timings) {
-        self.setup += t.setup;
-        self.linearize += t.linearize;
-        self.assemble += t.assemble;
-        self.factorize += t.factorize;
-        self.solve += t.solve;
-        self.evaluate += t.evaluate;
-    }
-}
-
-impl Timings {
-    /// Time spent in all stages together.
-    pub fn total(&self) -> Duration {
-        self.setup + self.linearize + self.assemble + self.factorize + self.solve + self.evaluate
-    }
-}
+pub use crate::timings::Timings;
+use std::time::Instant;
 
 /// Lower bound of the Levenberg-Marquardt scaling `D = diag(H)`.
 const MIN_DIAGONAL: f64 = 1e-6;
@@ -102,6 +60,53 @@ struct Buffers {
     h: Vec<f64>,
     g: Vec<f64>,
     diag: Vec<f64>,
+}
+
+impl Buffers {
+    /// `previous`'s buffers, and its order and symbolic factorisation when the new system has
+    /// the same `shape` and `ordering` and is factorised too.
+    #[allow(clippy::type_complexity)]
+    fn take(
+        previous: Option<LinearSystem>,
+        shape: &Shape,
+        ordering: &Ordering,
+        iterative: bool,
+    ) -> (Option<(Vec<usize>, Box<SparseCholesky>)>, Buffers) {
+        let Some(p) = previous else {
+            return (None, Buffers::default());
+        };
+        let buffers = Buffers {
+            lins: p.lins,
+            errors: p.errors,
+            h: p.h,
+            g: p.g,
+            diag: p.diag,
+        };
+        let reusable = p.shape == *shape
+            && p.ordering == *ordering
+            && !iterative
+            && !matches!(ordering, Ordering::Custom(_) | Ordering::EliminateFirst(_));
+        match p.backend {
+            Backend::Direct(c) if reusable => (Some((p.order, c)), buffers),
+            _ => (None, buffers),
+        }
+    }
+}
+
+/// The block order of a new analysis: `ordering`'s, or for conjugate gradients, which need no
+/// fill-reducing order but neighbours close in memory, Cuthill-McKee's.
+fn block_order(
+    ordering: &Ordering,
+    iterative: bool,
+    natural: &Layout,
+    shape: &Shape,
+) -> Result<Vec<usize>, SolverError> {
+    if iterative {
+        let (ptr, idx) = crate::hessian::adjacency_from_lower_pairs(natural.len(), &shape.pairs);
+        Ok(crate::ordering::locality::cuthill_mckee(&ptr, &idx))
+    } else {
+        ordering.block_order_from_pairs(natural, || &shape.pairs)
+    }
 }
 
 impl std::fmt::Debug for LinearSystem {
@@ -190,39 +195,13 @@ impl LinearSystem {
         let natural = Layout::new(graph, values, fixed)?;
         let shape = Shape::new(graph, &natural);
         let multigrid = solver.multigrid(natural.dim());
-        // buffers to refill, and the analysis when the shape is the same under other names
-        let (previous, mut buffers) = match previous {
-            Some(p) => {
-                let buffers = Buffers {
-                    lins: p.lins,
-                    errors: p.errors,
-                    h: p.h,
-                    g: p.g,
-                    diag: p.diag,
-                };
-                let reusable = p.shape == shape
-                    && p.ordering == *ordering
-                    && multigrid.is_none()
-                    && !matches!(ordering, Ordering::Custom(_) | Ordering::EliminateFirst(_));
-                let chol = match p.backend {
-                    Backend::Direct(c) if reusable => Some(c),
-                    _ => None,
-                };
-                (chol.map(|c| (p.order, c)), buffers)
-            }
-            None => (None, Buffers::default()),
-        };
+        let (previous, mut buffers) =
+            Buffers::take(previous, &shape, ordering, multigrid.is_some());
         let reused = previous.is_some();
         let (order, chol) = match previous {
             Some((order, chol)) => (order, Some(chol)),
-            // conjugate gradients need no fill-reducing order, but neighbours close in memory
-            None if multigrid.is_some() => {
-                let (ptr, idx) =
-                    crate::hessian::adjacency_from_lower_pairs(natural.len(), &shape.pairs);
-                (crate::ordering::locality::cuthill_mckee(&ptr, &idx), None)
-            }
             None => (
-                ordering.block_order_from_pairs(&natural, || &shape.pairs)?,
+                block_order(ordering, multigrid.is_some(), &natural, &shape)?,
                 None,
             ),
         };
@@ -237,25 +216,7 @@ impl LinearSystem {
             &layout,
             &renumbered_pairs(&shape.pairs, &position),
         );
-        let backend = match (chol, multigrid) {
-            (Some(mut c), _) => {
-                debug_assert!(c.has_pattern(pattern.col_ptr(), pattern.row_idx()));
-                c.invalidate();
-                Backend::Direct(c)
-            }
-            (None, Some(params)) => Backend::Iterative(Box::new(Iterative::new(
-                pattern.col_ptr(),
-                pattern.row_idx(),
-                &layout,
-                params,
-                threads.max(1),
-            )?)),
-            (None, None) => Backend::Direct(Box::new(SparseCholesky::analyze(
-                pattern.col_ptr(),
-                pattern.row_idx(),
-                Par::Seq,
-            )?)),
-        };
+        let backend = Backend::new(chol, multigrid, &pattern, &layout, threads.max(1))?;
         let n = layout.dim();
         let diag_pos = pattern.diagonal_positions();
         let nnz = pattern.nnz();
@@ -300,10 +261,7 @@ impl LinearSystem {
     /// Non-zeros of the Cholesky factor, or of the multigrid hierarchy (every level's operator
     /// and prolongators) when the system is solved iteratively.
     pub fn factor_nnz(&self) -> usize {
-        match &self.backend {
-            Backend::Direct(c) => c.factor_nnz(),
-            Backend::Iterative(it) => it.nnz(),
-        }
+        self.backend.nnz()
     }
     /// Whether the system is solved by multigrid-preconditioned conjugate gradients.
     pub fn is_iterative(&self) -> bool {
@@ -383,10 +341,7 @@ impl LinearSystem {
             self.h[p] = damped;
             max_diag = max_diag.max(damped.abs());
         }
-        let r = match &mut self.backend {
-            Backend::Direct(c) => c.factorize(&self.h, max_diag),
-            Backend::Iterative(it) => it.factorize(&self.h),
-        };
+        let r = self.backend.factorize(&self.h, max_diag);
         // keep `h` undamped for products and diagnostics
         for (&p, &d) in self.diag_pos.iter().zip(&self.diag) {
             self.h[p] = d;
@@ -448,10 +403,7 @@ impl LinearSystem {
     }
 
     fn backend_solve(&mut self, rhs: &mut [f64]) {
-        match &mut self.backend {
-            Backend::Direct(c) => c.solve_in_place(rhs),
-            Backend::Iterative(it) => it.solve_in_place(rhs),
-        }
+        self.backend.solve_in_place(rhs);
     }
 
     /// `H x` (undamped).

@@ -2,10 +2,10 @@
 
 use crate::backend::Backend;
 use crate::hessian::{linearize_all, lower_block_pairs, renumbered_pairs};
+pub use crate::timings::Timings;
 use crate::{HessianPattern, Layout, LinearSolver, Ordering, SolverError, SparseCholesky};
 use flatsam_factors::{FactorGraph, Key, LinearizedFactor, Values};
 use std::collections::BTreeSet;
-pub use crate::timings::Timings;
 use std::time::Instant;
 
 /// Lower bound of the Levenberg-Marquardt scaling `D = diag(H)`.

@@ -105,14 +105,6 @@ fn free_city(n: usize, landmarks: bool, seed: u64) -> (FactorGraph, Values) {
         let (dx, dy) = [(1, 0), (0, 1), (-1, 0), (0, -1)][dir as usize];
         (x, y) = (x + dx, y + dy);
     }
-    g.add(
-        PriorFactor::new(
-            Key::pose(0),
-            Pose2::identity(),
-            NoiseModel::isotropic(3, 1e-3).unwrap(),
-        )
-        .unwrap(),
-    );
     (g, v)
 }
 
@@ -237,29 +229,4 @@ fn auto_chooses_by_size() {
     let (g, v) = city(500, false, 1);
     let (r, _) = lm(&g, &v, LinearSolver::Auto);
     assert!(r.iterative.is_none(), "a small graph is factorised");
-}
-
-#[test]
-fn a_free_gauge_does_not_abort_gauss_newton() {
-    // the city without its prior: H is singular along the rigid motions
-    let (g, v) = free_city(1500, false, 9);
-    let (direct, _) = {
-        let mut p = GaussNewtonParams::default();
-        p.common = common(LinearSolver::Cholesky);
-        let mut opt = GaussNewton::new(&g, v.clone(), p).unwrap();
-        (opt.optimize().unwrap(), ())
-    };
-    let mut p = GaussNewtonParams::default();
-    p.common = common(multigrid());
-    let r = GaussNewton::new(&g, v.clone(), p)
-        .unwrap()
-        .optimize()
-        .unwrap();
-    let rel = (r.final_error - direct.final_error).abs() / direct.final_error;
-    assert!(
-        rel < 1e-6,
-        "{} against {}",
-        r.final_error,
-        direct.final_error
-    );
 }

@@ -41,19 +41,14 @@ pub(super) struct CoarseSolver {
 }
 
 impl CoarseSolver {
-    /// The factorisation of `a`; a singular `a` (a graph with a free gauge, solved undamped) is
-    /// factorised with its diagonal raised by [`crate::cholesky::PIVOT_EPSILON`] of its largest
-    /// entry, which leaves the cycle a positive definite preconditioner.
+    /// The factorisation of `a` (positive definite).
     pub(super) fn new(a: SparseColMat<usize, f64>) -> Result<Self, SolverError> {
         let llt = if a.nrows() == 0 {
             None
         } else {
-            match a.as_ref().sp_cholesky(Side::Lower) {
-                Ok(llt) => Some(llt),
-                Err(_) => Some(shifted(&a).as_ref().sp_cholesky(Side::Lower).map_err(|e| {
-                    SolverError::Factorization(format!("multigrid coarse level: {e:?}"))
-                })?),
-            }
+            Some(a.as_ref().sp_cholesky(Side::Lower).map_err(|e| {
+                SolverError::Factorization(format!("multigrid coarse level: {e:?}"))
+            })?)
         };
         Ok(CoarseSolver {
             a,
@@ -75,27 +70,6 @@ impl CoarseSolver {
     }
 }
 
-/// `a` with its diagonal raised by `ε · max |a_ii|` (`ε` = [`crate::cholesky::PIVOT_EPSILON`],
-/// at least the smallest normal number).
-fn shifted(a: &SparseColMat<usize, f64>) -> SparseColMat<usize, f64> {
-    let mut m = a.clone();
-    let ar = a.as_ref();
-    let diag = |j: usize| {
-        let rows = ar.row_idx_of_col_raw(j);
-        rows.binary_search(&j).ok().map(|p| ar.col_ptr()[j] + p)
-    };
-    let top = (0..a.ncols())
-        .filter_map(|j| diag(j).map(|e| ar.val()[e].abs()))
-        .fold(0.0, f64::max);
-    let shift = (crate::cholesky::PIVOT_EPSILON * top).max(f64::MIN_POSITIVE);
-    for j in 0..a.ncols() {
-        if let Some(e) = diag(j) {
-            m.val_mut()[e] += shift;
-        }
-    }
-    m
-}
-
 /// `x ← x + ω D⁻¹ (b − A x)`, `sweeps` times (`x = 0` on entry when `zero`).
 fn relax(level: &mut Level, sweeps: usize, zero: bool, threads: usize, tmp: &mut Vec<f64>) {
     let n = level.x.len();
@@ -104,12 +78,7 @@ fn relax(level: &mut Level, sweeps: usize, zero: bool, threads: usize, tmp: &mut
         if s == 0 && zero {
             level.res.copy_from_slice(&level.b);
         } else {
-            level.a.gather(&level.x, &mut level.res, threads);
-            level
-                .res
-                .iter_mut()
-                .zip(&level.b)
-                .for_each(|(r, b)| *r = b - *r);
+            residual(level, threads);
         }
         apply_block_inverse(&level.jacobi, &level.res, tmp, threads);
         let w = level.jacobi.omega;
@@ -119,6 +88,16 @@ fn relax(level: &mut Level, sweeps: usize, zero: bool, threads: usize, tmp: &mut
             .zip(tmp.iter())
             .for_each(|(x, d)| *x += w * d);
     }
+}
+
+/// `res ← b − A x` on `level`.
+fn residual(level: &mut Level, threads: usize) {
+    level.a.gather(&level.x, &mut level.res, threads);
+    level
+        .res
+        .iter_mut()
+        .zip(&level.b)
+        .for_each(|(r, b)| *r = b - *r);
 }
 
 /// One V-cycle on `levels[0]` with its `b`; the result in its `x`.
@@ -135,12 +114,7 @@ fn vcycle(
     level.x.iter_mut().for_each(|v| *v = 0.0);
     relax(level, sweeps, true, threads, tmp);
     // residual, restricted
-    level.a.gather(&level.x, &mut level.res, threads);
-    level
-        .res
-        .iter_mut()
-        .zip(&level.b)
-        .for_each(|(r, b)| *r = b - *r);
+    residual(level, threads);
     let (p, r) = (&level.p, &level.r);
     match rest.first_mut() {
         Some(next) => {

@@ -57,7 +57,7 @@ pub struct SolveArgs {
     /// natural (key order).
     #[arg(long, value_enum, default_value = "auto")]
     pub ordering: OrderingChoice,
-    /// Linear solver: auto (sparse Cholesky, or on graphs of 250,000 unknowns or more conjugate
+    /// Linear solver: auto (sparse Cholesky, or on graphs of 600,000 unknowns or more conjugate
     /// gradients preconditioned by smoothed-aggregation multigrid), cholesky or multigrid.
     #[arg(long, value_enum, default_value = "auto")]
     pub linear_solver: LinearSolverChoice,

@@ -237,14 +237,16 @@ impl Iterative {
         let full = SymbolicSparseColMat::new_checked(n, n, full_ptr, None, rows);
         let mut offsets = layout.offsets().to_vec();
         offsets.push(layout.dim());
+        // until a linearisation gives the values: each unknown its own constant
+        let (near_null, k) = near_null_space(layout, &Values::new());
         Ok(Iterative {
             params,
             threads,
             full,
             source,
             offsets,
-            near_null: Vec::new(),
-            k: layout.dims().iter().copied().fold(3, usize::max),
+            near_null,
+            k,
             given: false,
             built_null: Vec::new(),
             mg: None,
@@ -273,9 +275,10 @@ impl Iterative {
         (self.near_null, self.k, self.given) = (b, k, true);
         self.stale = true;
     }
-    /// Prepare to solve with the lower-triangle values `h`: a new hierarchy, or the last one
-    /// with `h` as its finest operator (see [`Multigrid::update_finest`]) unless conjugate
-    /// gradients took more than twice as many iterations on it as on its first solve.
+    /// Prepare to solve with the lower-triangle values `h`: the last hierarchy with `h` as its
+    /// finest operator (see [`Multigrid::update_finest`]), or a new one once it is stale (the
+    /// variables turned, [`Iterative::linearized`], or conjugate gradients slowed by
+    /// [`REBUILD_RATIO`]).
     pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
         let vals: Vec<f64> = self.source.iter().map(|&e| h[e as usize]).collect();
         let mut a = SparseColMat::new(self.full.clone(), vals);
@@ -286,21 +289,11 @@ impl Iterative {
             }
         }
         self.mg = None;
-        if self.near_null.is_empty() {
-            // no linearisation recorded one: each unknown its own constant
-            let k = self.k;
-            self.near_null = vec![0.0; a.nrows() * k];
-            for w in self.offsets.windows(2) {
-                for r in 0..(w[1] - w[0]).min(k) {
-                    self.near_null[(w[0] + r) * k + r] = 1.0;
-                }
-            }
-        }
         self.built_null.clone_from(&self.near_null);
         self.mg = Some(Multigrid::new(
             a,
             self.offsets.clone(),
-            self.near_null.clone(),
+            &self.near_null,
             self.k,
             self.params.clone(),
             self.threads,

@@ -247,10 +247,14 @@ impl<'g> Engine<'g> {
     ) -> Result<Self, SolverError> {
         let (fixed, ordering, threads) = (&params.fixed, &params.ordering, params.threads);
         let mut system = match previous {
-            Some(mut p) => {
-                p.set_linear_solver(&params.linear_solver);
-                p.reanalyze(graph, &values, fixed, ordering, threads)?
-            }
+            Some(p) => p.reanalyze_with(
+                graph,
+                &values,
+                fixed,
+                ordering,
+                &params.linear_solver,
+                threads,
+            )?,
             None => LinearSystem::with_solver(
                 graph,
                 &values,

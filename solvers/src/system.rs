@@ -169,12 +169,20 @@ impl LinearSystem {
         threads: usize,
     ) -> Result<Self, SolverError> {
         let solver = self.solver.clone();
-        Self::build(graph, values, fixed, ordering, &solver, threads, Some(self))
+        self.reanalyze_with(graph, values, fixed, ordering, &solver, threads)
     }
 
-    /// The solver the next [`LinearSystem::reanalyze`] uses.
-    pub(crate) fn set_linear_solver(&mut self, solver: &LinearSolver) {
-        self.solver = solver.clone();
+    /// [`LinearSystem::reanalyze`], solved by `solver`.
+    pub(crate) fn reanalyze_with(
+        self,
+        graph: &FactorGraph,
+        values: &Values,
+        fixed: &BTreeSet<Key>,
+        ordering: &Ordering,
+        solver: &LinearSolver,
+        threads: usize,
+    ) -> Result<Self, SolverError> {
+        Self::build(graph, values, fixed, ordering, solver, threads, Some(self))
     }
 
     /// Whether the last [`LinearSystem::reanalyze`] (or `new`) found the previous analysis reusable.

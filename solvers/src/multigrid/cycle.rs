@@ -2,6 +2,7 @@
 
 use super::setup::apply_block_inverse;
 use super::{Level, Multigrid, PcgOutcome};
+use crate::optimizer::dot;
 use crate::SolverError;
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::Llt;
@@ -144,7 +145,7 @@ fn vcycle(
 
 /// `z = M r`: one V-cycle, or the direct solve when the hierarchy is one level.
 fn precondition(mg: &mut Multigrid, r: &[f64], z: &mut [f64]) {
-    let mut tmp = std::mem::take(&mut mg.work[3]);
+    let mut tmp = std::mem::take(&mut mg.scratch);
     match mg.levels.first_mut() {
         Some(l0) => {
             l0.b.copy_from_slice(r);
@@ -162,11 +163,7 @@ fn precondition(mg: &mut Multigrid, r: &[f64], z: &mut [f64]) {
             mg.coarse.solve(z);
         }
     }
-    mg.work[3] = tmp;
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    mg.scratch = tmp;
 }
 
 /// Conjugate gradients on the finest operator, preconditioned by [`precondition`]; flexible

@@ -73,8 +73,6 @@ pub struct MultigridParams {
     pub sweeps: usize,
     /// Smooth the tentative prolongator (smoothed aggregation); `false` gives plain aggregation.
     pub smooth: bool,
-    /// This many of the finest levels aggregate twice (aggressive coarsening).
-    pub aggressive_levels: usize,
     /// Store the cycle's operators and transfers in single precision: half the memory the
     /// cycle streams. Conjugate gradients keep the operator in double precision and, since the
     /// rounded cycle is not exactly symmetric, use the flexible (Polak-Ribière) update
@@ -90,7 +88,6 @@ impl Default for MultigridParams {
             coarse_nodes: 1000,
             sweeps: 1,
             smooth: true,
-            aggressive_levels: 0,
             single_precision: true,
         }
     }
@@ -117,6 +114,14 @@ enum Operator {
 }
 
 impl Operator {
+    /// `m` as blocks of `rb × cb`, in single precision if `single`, if its pattern allows.
+    fn blocks(m: &SparseColMat<usize, f64>, rb: usize, cb: usize, single: bool) -> Option<Self> {
+        if single {
+            blocks::BlockCols::from_csc(m, rb, cb).map(Operator::Single)
+        } else {
+            blocks::BlockCols::from_csc(m, rb, cb).map(Operator::Blocks)
+        }
+    }
     /// `m` as blocks of `rb × cb` if it can be, in single precision if `single`.
     fn new(
         m: SparseColMat<usize, f64>,
@@ -124,40 +129,23 @@ impl Operator {
         cb: Option<usize>,
         single: bool,
     ) -> Self {
-        let (Some(rb), Some(cb)) = (rb, cb) else {
-            return Operator::Scalar(m);
-        };
-        if single {
-            blocks::BlockCols::from_csc(&m, rb, cb).map_or(Operator::Scalar(m), Operator::Single)
-        } else {
-            blocks::BlockCols::from_csc(&m, rb, cb).map_or(Operator::Scalar(m), Operator::Blocks)
+        match (rb, cb) {
+            (Some(rb), Some(cb)) => Self::blocks(&m, rb, cb, single).unwrap_or(Operator::Scalar(m)),
+            _ => Operator::Scalar(m),
         }
     }
-    /// The cycle's operator of `m` (in single precision if `single`) and, if `exact`, its
-    /// double-precision copy, both from `m` without copying it.
+    /// The cycle's operator of `m` (in single precision if `single`) and, if `exact` and the
+    /// cycle's is rounded, its double-precision copy, both from `m` without copying it.
     fn pair(
         m: SparseColMat<usize, f64>,
         d: Option<usize>,
         exact: bool,
         single: bool,
     ) -> (Operator, Option<Operator>) {
-        let Some(d) = d else {
-            return (Operator::Scalar(m), None);
-        };
-        let double = (exact || !single)
-            .then(|| blocks::BlockCols::<f64>::from_csc(&m, d, d))
-            .flatten();
-        let low = single
-            .then(|| blocks::BlockCols::<f32>::from_csc(&m, d, d))
-            .flatten();
-        match (low, double) {
-            (Some(low), Some(double)) if exact => {
-                (Operator::Single(low), Some(Operator::Blocks(double)))
-            }
-            (Some(low), _) if !exact => (Operator::Single(low), None),
-            (_, Some(double)) => (Operator::Blocks(double), None),
-            _ => (Operator::Scalar(m), None),
-        }
+        let double = d
+            .filter(|_| exact && single)
+            .and_then(|d| Self::blocks(&m, d, d, false));
+        (Self::new(m, d, d, single), double)
     }
     /// `y = Mᵀ x`.
     fn gather(&self, x: &[f64], y: &mut [f64], threads: usize) {
@@ -219,6 +207,8 @@ pub struct Multigrid {
     threads: usize,
     /// PCG buffers.
     work: [Vec<f64>; 5],
+    /// The cycle's scratch vector.
+    scratch: Vec<f64>,
 }
 
 impl std::fmt::Debug for Multigrid {
@@ -234,7 +224,7 @@ impl Multigrid {
     pub fn new(
         a: SparseColMat<usize, f64>,
         offsets: Vec<usize>,
-        near_null: Vec<f64>,
+        near_null: &[f64],
         k: usize,
         params: MultigridParams,
         threads: usize,
@@ -368,7 +358,7 @@ mod tests {
             let mut mg = Multigrid::new(
                 a.clone(),
                 offsets.clone(),
-                identity_null_space(n),
+                &identity_null_space(n),
                 3,
                 params,
                 1,
@@ -396,7 +386,7 @@ mod tests {
             let mut mg = Multigrid::new(
                 a.clone(),
                 offsets.clone(),
-                identity_null_space(n),
+                &identity_null_space(n),
                 3,
                 MultigridParams::default(),
                 threads,
@@ -419,7 +409,7 @@ mod tests {
         let mut mg = Multigrid::new(
             a.clone(),
             offsets,
-            identity_null_space(n),
+            &identity_null_space(n),
             3,
             MultigridParams::default(),
             1,

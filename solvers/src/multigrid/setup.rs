@@ -15,21 +15,21 @@ const POWER_STEPS: usize = 8;
 pub(super) fn build(
     a: SparseColMat<usize, f64>,
     offsets: Vec<usize>,
-    near_null: Vec<f64>,
+    near_null: &[f64],
     k: usize,
     params: MultigridParams,
     threads: usize,
 ) -> Result<Multigrid, SolverError> {
     let mut levels = Vec::new();
-    let (mut a, mut offsets, mut b) = (a, offsets, near_null);
-    let par = threads;
+    let (mut a, mut offsets) = (a, offsets);
+    // the finest level's near-null space is borrowed, the coarser ones are built here
+    let mut b = std::borrow::Cow::Borrowed(near_null);
     loop {
         let nodes = offsets.len() - 1;
         if nodes <= params.coarse_nodes {
             break;
         }
-        let twice = levels.len() < params.aggressive_levels;
-        let (aggregates, count) = aggregate(&a, &offsets, twice);
+        let (aggregates, count) = aggregate(&a, &offsets);
         if count == 0 || count * 10 > nodes * 8 {
             break; // stopped shrinking
         }
@@ -43,19 +43,19 @@ pub(super) fn build(
         };
         jacobi.omega = 4.0 / (3.0 * spectral_radius(&a, &jacobi, threads));
         let p = if params.smooth {
-            smooth(&a, &jacobi, &p0, par)?
+            smooth(&a, &jacobi, &p0, threads)?
         } else {
             p0
         };
         let r = transpose(&p)?;
-        let ap = product(&a, &p, par)?;
+        let ap = product(&a, &p, threads)?;
         // each scalar matrix is turned into blocks, and freed, once no product needs it
         let n = a.nrows();
         let (d, dc) = (uniform(&jacobi.offsets), uniform(&coarse_offsets));
         let single = params.single_precision;
         let (cycle_a, exact) = Operator::pair(a, d, single && levels.is_empty(), single);
         let p = Operator::new(p, d, dc, single);
-        let coarse = product(&r, &ap, par)?;
+        let coarse = product(&r, &ap, threads)?;
         drop(ap);
         levels.push(Level {
             a: cycle_a,
@@ -69,7 +69,7 @@ pub(super) fn build(
         });
         a = coarse;
         offsets = coarse_offsets;
-        b = coarse_b;
+        b = std::borrow::Cow::Owned(coarse_b);
     }
     let coarse = CoarseSolver::new(a)?;
     Ok(Multigrid {
@@ -78,6 +78,7 @@ pub(super) fn build(
         params,
         threads,
         work: Default::default(),
+        scratch: Vec::new(),
     })
 }
 
@@ -172,30 +173,9 @@ fn neighbours(a: &SparseColMat<usize, f64>, offsets: &[usize], node: &[usize]) -
 }
 
 /// Greedy aggregation (see the module docs): the aggregate of every node, and their count.
-/// `twice` aggregates the aggregates again (aggressive coarsening: about five times fewer
-/// coarse nodes again, sparser coarse operators).
-fn aggregate(a: &SparseColMat<usize, f64>, offsets: &[usize], twice: bool) -> (Vec<usize>, usize) {
+fn aggregate(a: &SparseColMat<usize, f64>, offsets: &[usize]) -> (Vec<usize>, usize) {
     let node = node_of(offsets);
-    let nbrs = neighbours(a, offsets, &node);
-    let (agg, count) = greedy(&nbrs);
-    if !twice {
-        return (agg, count);
-    }
-    // the graph of the aggregates
-    let mut coarse: Vec<Vec<usize>> = vec![Vec::new(); count];
-    for (u, list) in nbrs.iter().enumerate() {
-        for &v in list {
-            if agg[u] != agg[v] {
-                coarse[agg[u]].push(agg[v]);
-            }
-        }
-    }
-    for list in &mut coarse {
-        list.sort_unstable();
-        list.dedup();
-    }
-    let (agg2, count2) = greedy(&coarse);
-    (agg.iter().map(|&g| agg2[g]).collect(), count2)
+    greedy(&neighbours(a, offsets, &node))
 }
 
 /// Greedy aggregation of a graph given by its adjacency lists.
@@ -313,17 +293,7 @@ pub(super) fn block_inverses(
     for w in offsets.windows(2) {
         let (lo, d) = (w[0], w[1] - w[0]);
         let mut m = flatsam_factors::nalgebra::DMatrix::<f64>::zeros(d, d);
-        for c in 0..d {
-            let rows = ar.row_idx_of_col_raw(lo + c);
-            let vals = ar.val_of_col(lo + c);
-            let s = rows.partition_point(|&i| i < lo);
-            for (&i, &v) in rows[s..].iter().zip(&vals[s..]) {
-                if i >= lo + d {
-                    break;
-                }
-                m[(i - lo, c)] = v;
-            }
-        }
+        diagonal_block(ar, lo, w[1], |i, c, v| m[(i - lo, c - lo)] = v);
         let block = match m.clone().cholesky() {
             Some(ch) => ch.inverse(),
             // not positive definite: the diagonal alone, what is positive of it
@@ -387,12 +357,12 @@ fn spectral_radius(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, threads: usize
     for _ in 0..POWER_STEPS {
         gather(a, &x, &mut ax, threads);
         apply_block_inverse(jacobi, &ax, &mut y, threads);
-        let xax: f64 = x.iter().zip(&ax).map(|(a, b)| a * b).sum();
+        let xax = crate::optimizer::dot(&x, &ax);
         let xdx = d_inner(a, jacobi, &x);
         if xdx > 0.0 {
             rho = xax / xdx;
         }
-        let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let norm = crate::optimizer::dot(&y, &y).sqrt();
         if norm == 0.0 || !norm.is_finite() {
             break;
         }
@@ -403,23 +373,31 @@ fn spectral_radius(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, threads: usize
 
 /// `xᵀ D x` with `D` the block diagonal of the level's operator.
 fn d_inner(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, x: &[f64]) -> f64 {
-    let ar = a.as_ref();
     let mut s = 0.0;
     for w in jacobi.offsets.windows(2) {
-        let (lo, hi) = (w[0], w[1]);
-        for c in lo..hi {
-            let rows = ar.row_idx_of_col_raw(c);
-            let vals = ar.val_of_col(c);
-            let st = rows.partition_point(|&i| i < lo);
-            for (&i, &v) in rows[st..].iter().zip(&vals[st..]) {
-                if i >= hi {
-                    break;
-                }
-                s += x[i] * v * x[c];
-            }
-        }
+        diagonal_block(a.as_ref(), w[0], w[1], |i, c, v| s += x[i] * v * x[c]);
     }
     s
+}
+
+/// Each entry `(i, c, a_ic)` of the diagonal block of the unknowns `lo..hi`.
+fn diagonal_block(
+    a: faer::sparse::SparseColMatRef<'_, usize, f64>,
+    lo: usize,
+    hi: usize,
+    mut f: impl FnMut(usize, usize, f64),
+) {
+    for c in lo..hi {
+        let rows = a.row_idx_of_col_raw(c);
+        let vals = a.val_of_col(c);
+        let s = rows.partition_point(|&i| i < lo);
+        for (&i, &v) in rows[s..].iter().zip(&vals[s..]) {
+            if i >= hi {
+                break;
+            }
+            f(i, c, v);
+        }
+    }
 }
 
 /// `P = P̂ − ω D⁻¹ (A P̂)`.
@@ -458,7 +436,7 @@ fn smooth(
                 seg[i - lo] = x;
             }
             let m = &jacobi.inv[jacobi.inv_start[u]..jacobi.inv_start[u + 1]];
-            for (&i, _) in rows[s..e].iter().zip(&v[s..e]) {
+            for &i in &rows[s..e] {
                 let r = i - lo;
                 let dx: f64 = (0..d).map(|j| m[r * d + j] * seg[j]).sum();
                 let mut val = -jacobi.omega * dx;

@@ -26,6 +26,8 @@ impl Value for f32 {
 
 /// A sparse matrix of `rb × cb` dense blocks, stored by block columns; each block column-major.
 pub(super) struct BlockCols<T> {
+    /// Block rows (the matrix has `nrb · rb` rows).
+    nrb: usize,
     rb: usize,
     cb: usize,
     col_ptr: Vec<usize>,
@@ -77,12 +79,155 @@ impl<T: Value> BlockCols<T> {
             col_ptr.push(rows.len());
         }
         Some(BlockCols {
+            nrb: m.nrows() / rb,
             rb,
             cb,
             col_ptr,
             rows,
             vals,
         })
+    }
+
+    /// A matrix from its parts: `col_ptr` (one more entry than block columns, ending at
+    /// `rows.len()`), each column's block rows ascending and below `nrb`, `rb · cb` values per
+    /// block.
+    pub(super) fn from_parts(
+        nrb: usize,
+        (rb, cb): (usize, usize),
+        col_ptr: Vec<usize>,
+        rows: Vec<u32>,
+        vals: Vec<T>,
+    ) -> Self {
+        debug_assert_eq!(col_ptr.last(), Some(&rows.len()));
+        debug_assert_eq!(vals.len(), rows.len() * rb * cb);
+        BlockCols {
+            nrb,
+            rb,
+            cb,
+            col_ptr,
+            rows,
+            vals,
+        }
+    }
+
+    /// Block rows and block columns.
+    pub(super) fn block_dims(&self) -> (usize, usize) {
+        (self.nrb, self.col_ptr.len() - 1)
+    }
+
+    /// Rows and columns of a block.
+    pub(super) fn block_size(&self) -> (usize, usize) {
+        (self.rb, self.cb)
+    }
+
+    /// Block rows of block column `jb`, ascending, and the index of its first block.
+    pub(super) fn col(&self, jb: usize) -> (&[u32], usize) {
+        let (s, e) = (self.col_ptr[jb], self.col_ptr[jb + 1]);
+        (&self.rows[s..e], s)
+    }
+
+    /// The values of block `k` (column-major).
+    pub(super) fn block(&self, k: usize) -> &[T] {
+        let bs = self.rb * self.cb;
+        &self.vals[k * bs..(k + 1) * bs]
+    }
+
+    /// The block at block row `ib` of block column `jb`, if stored.
+    pub(super) fn find(&self, ib: usize, jb: usize) -> Option<&[T]> {
+        let (rows, s) = self.col(jb);
+        let k = rows.binary_search(&(ib as u32)).ok()?;
+        Some(self.block(s + k))
+    }
+
+    /// Call `f(ib, jb, block)` on every stored block, block column by block column.
+    pub(super) fn for_each_block_mut(&mut self, mut f: impl FnMut(usize, usize, &mut [T])) {
+        let bs = self.rb * self.cb;
+        for jb in 0..self.col_ptr.len() - 1 {
+            for k in self.col_ptr[jb]..self.col_ptr[jb + 1] {
+                f(self.rows[k] as usize, jb, &mut self.vals[k * bs..(k + 1) * bs]);
+            }
+        }
+    }
+
+    /// The same matrix in another precision.
+    pub(super) fn convert<U: Value>(&self) -> BlockCols<U> {
+        BlockCols {
+            nrb: self.nrb,
+            rb: self.rb,
+            cb: self.cb,
+            col_ptr: self.col_ptr.clone(),
+            rows: self.rows.clone(),
+            vals: self.vals.iter().map(|&v| U::of(v.into())).collect(),
+        }
+    }
+
+    /// The transpose, stored by block columns (each block transposed).
+    pub(super) fn transpose(&self) -> BlockCols<T> {
+        let (rb, cb) = (self.rb, self.cb);
+        let nbc = self.col_ptr.len() - 1;
+        let mut col_ptr = vec![0usize; self.nrb + 1];
+        self.rows.iter().for_each(|&i| col_ptr[i as usize + 1] += 1);
+        for i in 0..self.nrb {
+            col_ptr[i + 1] += col_ptr[i];
+        }
+        let mut fill = col_ptr.clone();
+        let mut rows = vec![0u32; self.rows.len()];
+        let mut vals = vec![T::default(); self.vals.len()];
+        for jb in 0..nbc {
+            let (ri, s) = self.col(jb);
+            for (k, &ib) in ri.iter().enumerate() {
+                let at = fill[ib as usize];
+                fill[ib as usize] += 1;
+                rows[at] = jb as u32;
+                let (src, dst) = (self.block(s + k), &mut vals[at * rb * cb..(at + 1) * rb * cb]);
+                for c in 0..cb {
+                    for r in 0..rb {
+                        dst[r * cb + c] = src[c * rb + r];
+                    }
+                }
+            }
+        }
+        BlockCols {
+            nrb: nbc,
+            rb: cb,
+            cb: rb,
+            col_ptr,
+            rows,
+            vals,
+        }
+    }
+
+    /// The scalar compressed-column matrix of the same entries (rows sorted).
+    pub(super) fn to_csc(&self) -> SparseColMat<usize, f64> {
+        let (rb, cb) = (self.rb, self.cb);
+        let nbc = self.col_ptr.len() - 1;
+        let mut col_ptr = Vec::with_capacity(nbc * cb + 1);
+        col_ptr.push(0);
+        let mut rows = Vec::with_capacity(self.vals.len());
+        let mut vals = Vec::with_capacity(self.vals.len());
+        for jb in 0..nbc {
+            let (ri, s) = self.col(jb);
+            for c in 0..cb {
+                for (k, &ib) in ri.iter().enumerate() {
+                    let blk = self.block(s + k);
+                    for r in 0..rb {
+                        rows.push(ib as usize * rb + r);
+                        vals.push(blk[c * rb + r].into());
+                    }
+                }
+                col_ptr.push(rows.len());
+            }
+        }
+        SparseColMat::new(
+            faer::sparse::SymbolicSparseColMat::new_checked(
+                self.nrb * rb,
+                nbc * cb,
+                col_ptr,
+                None,
+                rows,
+            ),
+            vals,
+        )
     }
 
     /// Stored values.

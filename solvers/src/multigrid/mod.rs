@@ -52,6 +52,7 @@
 
 mod blocks;
 mod cycle;
+mod galerkin;
 mod nullspace;
 mod setup;
 
@@ -135,17 +136,39 @@ impl Operator {
         }
     }
     /// The cycle's operator of `m` (in single precision if `single`) and, if `exact` and the
-    /// cycle's is rounded, its double-precision copy, both from `m` without copying it.
+    /// cycle's is rounded, its double-precision copy; scalar if `m` is not made of `d × d`
+    /// blocks.
     fn pair(
         m: SparseColMat<usize, f64>,
         d: Option<usize>,
         exact: bool,
         single: bool,
     ) -> (Operator, Option<Operator>) {
-        let double = d
-            .filter(|_| exact && single)
-            .and_then(|d| Self::blocks(&m, d, d, false));
-        (Self::new(m, d, d, single), double)
+        match d.and_then(|d| blocks::BlockCols::from_csc(&m, d, d)) {
+            Some(b) => Self::pair_blocks(b, exact, single),
+            None => (Operator::Scalar(m), None),
+        }
+    }
+    /// [`Operator::pair`] of a matrix already in blocks.
+    fn pair_blocks(
+        b: blocks::BlockCols<f64>,
+        exact: bool,
+        single: bool,
+    ) -> (Operator, Option<Operator>) {
+        if single {
+            let cycle = Operator::Single(b.convert());
+            (cycle, exact.then_some(Operator::Blocks(b)))
+        } else {
+            (Operator::Blocks(b), None)
+        }
+    }
+    /// A transfer in blocks, in single precision if `single`.
+    fn from_blocks(b: blocks::BlockCols<f64>, single: bool) -> Self {
+        if single {
+            Operator::Single(b.convert())
+        } else {
+            Operator::Blocks(b)
+        }
     }
     /// `y = Mᵀ x`.
     fn gather(&self, x: &[f64], y: &mut [f64], threads: usize) {
@@ -267,9 +290,21 @@ impl Multigrid {
         if a.nrows() != l0.x.len() || a.compute_nnz() != l0.a.nnz() {
             return Err(a);
         }
-        (l0.jacobi.inv, l0.jacobi.inv_start) = setup::block_inverses(&a, &l0.jacobi.offsets);
         let single = self.params.single_precision;
-        (l0.a, l0.exact) = Operator::pair(a, uniform(&l0.jacobi.offsets), single, single);
+        let offsets = std::mem::take(&mut l0.jacobi.offsets);
+        let omega = l0.jacobi.omega;
+        match uniform(&offsets).and_then(|d| blocks::BlockCols::from_csc(&a, d, d)) {
+            Some(b) => {
+                l0.jacobi = galerkin::block_jacobi(&b, offsets);
+                (l0.a, l0.exact) = Operator::pair_blocks(b, single, single);
+            }
+            None => {
+                (l0.jacobi.inv, l0.jacobi.inv_start) = setup::block_inverses(&a, &offsets);
+                l0.jacobi.offsets = offsets;
+                (l0.a, l0.exact) = Operator::pair(a, None, single, single);
+            }
+        }
+        l0.jacobi.omega = omega;
         Ok(())
     }
     /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0`; `x` is overwritten.

@@ -1,11 +1,14 @@
 //! Building the hierarchy: aggregates, tentative and smoothed prolongators, Galerkin products.
 
+use super::blocks::BlockCols;
 use super::cycle::{gather, CoarseSolver};
-use super::{uniform, Jacobi, Level, Multigrid, MultigridParams, Operator};
+use super::{galerkin, uniform, Jacobi, Level, Multigrid, MultigridParams, Operator};
+use std::borrow::Cow;
 use crate::SolverError;
 use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::sparse::SparseColMat;
 use faer::Par;
+use flatsam_factors::nalgebra::DMatrix;
 
 const NONE: usize = usize::MAX;
 
@@ -21,17 +24,49 @@ pub(super) fn build(
     threads: usize,
 ) -> Result<Multigrid, SolverError> {
     let mut levels = Vec::new();
-    let (mut a, mut offsets) = (a, offsets);
     // the finest level's near-null space is borrowed, the coarser ones are built here
-    let mut b = std::borrow::Cow::Borrowed(near_null);
+    let b = Cow::Borrowed(near_null);
+    // uniform nodes: the levels on blocks for as long as they stay uniform, then scalar ones
+    let (a, offsets, b) = match uniform(&offsets).and_then(|d| BlockCols::from_csc(&a, d, d)) {
+        Some(blocks) => {
+            drop(a);
+            let (rest, offsets, b) =
+                galerkin::coarsen(blocks, offsets, b, k, &params, &mut levels, threads);
+            (rest.to_csc(), offsets, b)
+        }
+        None => (a, offsets, b),
+    };
+    let a = coarsen_scalar(a, offsets, b, k, &params, &mut levels, threads)?;
+    let coarse = CoarseSolver::new(a)?;
+    Ok(Multigrid {
+        levels,
+        coarse,
+        params,
+        threads,
+        work: Default::default(),
+        scratch: Vec::new(),
+    })
+}
+
+/// Coarsen `a` on scalar columns, pushing each level built onto `levels`; returns the coarsest
+/// operator.
+fn coarsen_scalar(
+    mut a: SparseColMat<usize, f64>,
+    mut offsets: Vec<usize>,
+    mut b: Cow<'_, [f64]>,
+    k: usize,
+    params: &MultigridParams,
+    levels: &mut Vec<Level>,
+    threads: usize,
+) -> Result<SparseColMat<usize, f64>, SolverError> {
     loop {
         let nodes = offsets.len() - 1;
         if nodes <= params.coarse_nodes {
-            break;
+            return Ok(a);
         }
         let (aggregates, count) = aggregate(&a, &offsets);
         if count == 0 || count * 10 > nodes * 8 {
-            break; // stopped shrinking
+            return Ok(a); // stopped shrinking
         }
         let (p0, coarse_offsets, coarse_b) = tentative(&offsets, &aggregates, count, &b, k);
         let (inv, inv_start) = block_inverses(&a, &offsets);
@@ -41,7 +76,15 @@ pub(super) fn build(
             inv_start,
             omega: 0.0,
         };
-        jacobi.omega = 4.0 / (3.0 * spectral_radius(&a, &jacobi, threads));
+        let n = a.nrows();
+        let rho = spectral_radius(
+            n,
+            &jacobi,
+            threads,
+            |x, y| gather(&a, x, y, threads),
+            |x| d_inner(&a, &jacobi.offsets, x),
+        );
+        jacobi.omega = 4.0 / (3.0 * rho);
         let p = if params.smooth {
             smooth(&a, &jacobi, &p0, threads)?
         } else {
@@ -50,7 +93,6 @@ pub(super) fn build(
         let r = transpose(&p)?;
         let ap = product(&a, &p, threads)?;
         // each scalar matrix is turned into blocks, and freed, once no product needs it
-        let n = a.nrows();
         let (d, dc) = (uniform(&jacobi.offsets), uniform(&coarse_offsets));
         let single = params.single_precision;
         let (cycle_a, exact) = Operator::pair(a, d, single && levels.is_empty(), single);
@@ -69,17 +111,8 @@ pub(super) fn build(
         });
         a = coarse;
         offsets = coarse_offsets;
-        b = std::borrow::Cow::Owned(coarse_b);
+        b = Cow::Owned(coarse_b);
     }
-    let coarse = CoarseSolver::new(a)?;
-    Ok(Multigrid {
-        levels,
-        coarse,
-        params,
-        threads,
-        work: Default::default(),
-        scratch: Vec::new(),
-    })
 }
 
 /// `l · r`, the columns of `r` split into `threads` ranges of about equal non-zeros, each
@@ -179,7 +212,7 @@ fn aggregate(a: &SparseColMat<usize, f64>, offsets: &[usize]) -> (Vec<usize>, us
 }
 
 /// Greedy aggregation of a graph given by its adjacency lists.
-fn greedy(nbrs: &[Vec<usize>]) -> (Vec<usize>, usize) {
+pub(super) fn greedy(nbrs: &[Vec<usize>]) -> (Vec<usize>, usize) {
     let n = nbrs.len();
     let mut agg = vec![NONE; n];
     let mut count = 0;
@@ -207,7 +240,7 @@ fn greedy(nbrs: &[Vec<usize>]) -> (Vec<usize>, usize) {
 /// The tentative prolongator: each aggregate's near-null rows orthonormalised (modified
 /// Gram-Schmidt, dependent columns dropped). Returns it, the coarse offsets and the coarse
 /// near-null space (each aggregate's `R`, `r_a × k`, row-major).
-fn tentative(
+pub(super) fn tentative(
     offsets: &[usize],
     agg: &[usize],
     count: usize,
@@ -282,22 +315,33 @@ fn tentative(
     (p0, coarse_offsets, coarse_b)
 }
 
-/// The inverse of each node's diagonal block (row-major), with the start of each.
+/// The inverse of each node's diagonal block of `a` (row-major), with the start of each.
 pub(super) fn block_inverses(
     a: &SparseColMat<usize, f64>,
     offsets: &[usize],
 ) -> (Vec<f64>, Vec<usize>) {
-    let ar = a.as_ref();
+    inverses(offsets, |u, m| {
+        let lo = offsets[u];
+        diagonal_block(a.as_ref(), lo, offsets[u + 1], |i, c, v| m[(i - lo, c - lo)] = v);
+    })
+}
+
+/// The inverse of each node's diagonal block (row-major), with the start of each; `fill(u, m)`
+/// writes node `u`'s block into the zero matrix `m`. A block that is not positive definite is
+/// replaced by the inverse of what is positive of its diagonal.
+pub(super) fn inverses(
+    offsets: &[usize],
+    mut fill: impl FnMut(usize, &mut DMatrix<f64>),
+) -> (Vec<f64>, Vec<usize>) {
     let mut inv = Vec::new();
     let mut start = Vec::with_capacity(offsets.len());
-    for w in offsets.windows(2) {
-        let (lo, d) = (w[0], w[1] - w[0]);
-        let mut m = flatsam_factors::nalgebra::DMatrix::<f64>::zeros(d, d);
-        diagonal_block(ar, lo, w[1], |i, c, v| m[(i - lo, c - lo)] = v);
+    for (u, w) in offsets.windows(2).enumerate() {
+        let d = w[1] - w[0];
+        let mut m = DMatrix::<f64>::zeros(d, d);
+        fill(u, &mut m);
         let block = match m.clone().cholesky() {
             Some(ch) => ch.inverse(),
-            // not positive definite: the diagonal alone, what is positive of it
-            None => flatsam_factors::nalgebra::DMatrix::from_fn(d, d, |i, j| {
+            None => DMatrix::from_fn(d, d, |i, j| {
                 if i == j && m[(i, i)] > 0.0 {
                     1.0 / m[(i, i)]
                 } else {
@@ -346,19 +390,25 @@ pub(super) fn apply_block_inverse(jacobi: &Jacobi, x: &[f64], y: &mut [f64], thr
 }
 
 /// `ρ(D⁻¹ A)` by [`POWER_STEPS`] steps of the power method from a fixed vector, as the Rayleigh
-/// quotient `xᵀAx / xᵀDx` (a lower bound, raised by 10%).
-fn spectral_radius(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, threads: usize) -> f64 {
-    let n = a.nrows();
+/// quotient `xᵀAx / xᵀDx` (a lower bound, raised by 10%); `ax(x, y)` sets `y = A x` and
+/// `dxd(x)` gives `xᵀDx`, for an operator of dimension `n`.
+pub(super) fn spectral_radius(
+    n: usize,
+    jacobi: &Jacobi,
+    threads: usize,
+    mut ax: impl FnMut(&[f64], &mut [f64]),
+    dxd: impl Fn(&[f64]) -> f64,
+) -> f64 {
     let mut x: Vec<f64> = (0..n)
         .map(|i| ((i as f64 + 1.0) * 0.618_033_988_749_895).fract() - 0.5)
         .collect();
-    let (mut ax, mut y) = (vec![0.0; n], vec![0.0; n]);
+    let (mut a_x, mut y) = (vec![0.0; n], vec![0.0; n]);
     let mut rho = 1.0;
     for _ in 0..POWER_STEPS {
-        gather(a, &x, &mut ax, threads);
-        apply_block_inverse(jacobi, &ax, &mut y, threads);
-        let xax = crate::optimizer::dot(&x, &ax);
-        let xdx = d_inner(a, jacobi, &x);
+        ax(&x, &mut a_x);
+        apply_block_inverse(jacobi, &a_x, &mut y, threads);
+        let xax = crate::optimizer::dot(&x, &a_x);
+        let xdx = dxd(&x);
         if xdx > 0.0 {
             rho = xax / xdx;
         }
@@ -371,10 +421,10 @@ fn spectral_radius(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, threads: usize
     (rho * 1.1).max(f64::MIN_POSITIVE)
 }
 
-/// `xᵀ D x` with `D` the block diagonal of the level's operator.
-fn d_inner(a: &SparseColMat<usize, f64>, jacobi: &Jacobi, x: &[f64]) -> f64 {
+/// `xᵀ D x` with `D` the block diagonal of `a` on the nodes at `offsets`.
+fn d_inner(a: &SparseColMat<usize, f64>, offsets: &[usize], x: &[f64]) -> f64 {
     let mut s = 0.0;
-    for w in jacobi.offsets.windows(2) {
+    for w in offsets.windows(2) {
         diagonal_block(a.as_ref(), w[0], w[1], |i, c, v| s += x[i] * v * x[c]);
     }
     s

@@ -1,0 +1,347 @@
+//! The hierarchy built on dense blocks: when every node of a level has the same dimension (a
+//! pose graph's), its operator, prolongator and Galerkin product are stored and multiplied as
+//! blocks, with one index per block instead of one per value. Against scalar products this
+//! streams about half the memory and keeps no scalar copy of any of them.
+//!
+//! A block product `C = L R` runs Gustavson's algorithm on block columns: block column `j` of
+//! `C` accumulates `L_{·k} R_{kj}` over the stored blocks `R_{kj}`, in a dense scatter of block
+//! rows, and is written with its block rows sorted. Columns are split into ranges over threads,
+//! each column computed alone in a fixed order, so the result does not depend on the threads.
+
+use super::blocks::BlockCols;
+use super::setup::{greedy, inverses, spectral_radius, tentative};
+use super::{Jacobi, Level, MultigridParams, Operator};
+use std::borrow::Cow;
+
+const UNSET: u32 = u32::MAX;
+
+/// Where the block hierarchy stopped: the last level's operator (to be coarsened further, or
+/// factorised), its node offsets and near-null space.
+pub(super) type Rest<'a> = (BlockCols<f64>, Vec<usize>, Cow<'a, [f64]>);
+
+/// Coarsen `a` (uniform blocks of the nodes' dimension) while the coarse levels stay uniform,
+/// pushing each level built onto `levels`.
+pub(super) fn coarsen<'a>(
+    mut a: BlockCols<f64>,
+    mut offsets: Vec<usize>,
+    mut b: Cow<'a, [f64]>,
+    k: usize,
+    params: &MultigridParams,
+    levels: &mut Vec<Level>,
+    threads: usize,
+) -> Rest<'a> {
+    loop {
+        let nodes = offsets.len() - 1;
+        if nodes <= params.coarse_nodes {
+            return (a, offsets, b);
+        }
+        let (d, _) = a.block_size();
+        let (agg, count) = greedy(&neighbours(&a));
+        if count == 0 || count * 10 > nodes * 8 {
+            return (a, offsets, b); // stopped shrinking
+        }
+        let (p0, coarse_offsets, coarse_b) = tentative(&offsets, &agg, count, &b, k);
+        let Some(dc) = super::uniform(&coarse_offsets) else {
+            return (a, offsets, b);
+        };
+        let Some(p0) = BlockCols::from_csc(&p0, d, dc) else {
+            return (a, offsets, b);
+        };
+        let mut jacobi = block_jacobi(&a, offsets);
+        jacobi.omega = 4.0
+            / (3.0
+                * spectral_radius(
+                    a.block_dims().1 * d,
+                    &jacobi,
+                    threads,
+                    |x, y| a.gather(x, y, threads),
+                    |x| d_inner(&a, x),
+                ));
+        let p = if params.smooth {
+            smooth(product(&a, &p0, threads), &p0, &agg, &jacobi)
+        } else {
+            p0
+        };
+        drop(agg);
+        let r = p.transpose();
+        let coarse = product(&r, &product(&a, &p, threads), threads);
+        let n = a.block_dims().1 * d;
+        let single = params.single_precision;
+        let (cycle_a, exact) = Operator::pair_blocks(a, levels.is_empty(), single);
+        levels.push(Level {
+            a: cycle_a,
+            exact,
+            jacobi,
+            p: Operator::from_blocks(p, single),
+            r: Operator::from_blocks(r, single),
+            b: vec![0.0; n],
+            x: vec![0.0; n],
+            res: vec![0.0; n],
+        });
+        a = coarse;
+        offsets = coarse_offsets;
+        b = Cow::Owned(coarse_b);
+    }
+}
+
+/// The nodes coupled to each node (the other block rows of its block column).
+fn neighbours(a: &BlockCols<f64>) -> Vec<Vec<usize>> {
+    (0..a.block_dims().1)
+        .map(|u| {
+            a.col(u)
+                .0
+                .iter()
+                .map(|&v| v as usize)
+                .filter(|&v| v != u)
+                .collect()
+        })
+        .collect()
+}
+
+/// Block Jacobi of `a` (its `omega` unset).
+pub(super) fn block_jacobi(a: &BlockCols<f64>, offsets: Vec<usize>) -> Jacobi {
+    let (d, _) = a.block_size();
+    let (inv, inv_start) = inverses(&offsets, |u, m| {
+        if let Some(blk) = a.find(u, u) {
+            for c in 0..d {
+                for r in 0..d {
+                    m[(r, c)] = blk[c * d + r];
+                }
+            }
+        }
+    });
+    Jacobi {
+        offsets,
+        inv,
+        inv_start,
+        omega: 0.0,
+    }
+}
+
+/// `xᵀ D x` with `D` the block diagonal of `a`.
+fn d_inner(a: &BlockCols<f64>, x: &[f64]) -> f64 {
+    let (d, _) = a.block_size();
+    let mut s = 0.0;
+    for u in 0..a.block_dims().1 {
+        if let Some(blk) = a.find(u, u) {
+            let xu = &x[u * d..(u + 1) * d];
+            for c in 0..d {
+                for r in 0..d {
+                    s += xu[r] * blk[c * d + r] * xu[c];
+                }
+            }
+        }
+    }
+    s
+}
+
+/// `P = P̂ − ω D⁻¹ (A P̂)`, from `ap = A P̂` (whose pattern holds `P̂`'s, since `A` stores its
+/// diagonal blocks); `agg` gives the one block column of each of `P̂`'s block rows.
+fn smooth(
+    mut ap: BlockCols<f64>,
+    p0: &BlockCols<f64>,
+    agg: &[usize],
+    jacobi: &Jacobi,
+) -> BlockCols<f64> {
+    let (d, dc) = ap.block_size();
+    let mut t = vec![0.0; d * dc];
+    ap.for_each_block_mut(|ib, jb, blk| {
+        let m = &jacobi.inv[jacobi.inv_start[ib]..jacobi.inv_start[ib + 1]];
+        for c in 0..dc {
+            for r in 0..d {
+                t[c * d + r] = (0..d).map(|j| m[r * d + j] * blk[c * d + j]).sum();
+            }
+        }
+        let own = (agg[ib] == jb).then(|| p0.find(ib, jb)).flatten();
+        for (i, v) in blk.iter_mut().enumerate() {
+            *v = own.map_or(0.0, |p| p[i]) - jacobi.omega * t[i];
+        }
+    });
+    ap
+}
+
+/// `l · r`, blocks `p × q` times `q × s` (see the module docs).
+pub(super) fn product(l: &BlockCols<f64>, r: &BlockCols<f64>, threads: usize) -> BlockCols<f64> {
+    let ((p, q), (q2, s)) = (l.block_size(), r.block_size());
+    debug_assert_eq!(q, q2, "inner block sizes");
+    // literal sizes let the inlined kernel unroll its block products
+    match (p, q, s) {
+        (3, 3, 3) => product_with(l, r, threads, 3, 3, 3),
+        (2, 2, 2) => product_with(l, r, threads, 2, 2, 2),
+        (1, 1, 1) => product_with(l, r, threads, 1, 1, 1),
+        _ => product_with(l, r, threads, p, q, s),
+    }
+}
+
+#[inline(always)]
+fn product_with(
+    l: &BlockCols<f64>,
+    r: &BlockCols<f64>,
+    threads: usize,
+    p: usize,
+    q: usize,
+    s: usize,
+) -> BlockCols<f64> {
+    use rayon::prelude::*;
+    let nrb = l.block_dims().0;
+    let nbc = r.block_dims().1;
+    let bs = p * s;
+    let ranges = column_ranges(r, threads);
+    let column_range = |&(lo, hi): &(usize, usize)| {
+        let mut pos = vec![UNSET; nrb];
+        let (mut touched, mut acc) = (Vec::<u32>::new(), Vec::<f64>::new());
+        let mut ends = Vec::with_capacity(hi - lo);
+        let (mut rows, mut vals) = (Vec::new(), Vec::new());
+        for jb in lo..hi {
+            let (rk, sk) = r.col(jb);
+            for (t, &kb) in rk.iter().enumerate() {
+                let rblk = r.block(sk + t);
+                let (li, sl) = l.col(kb as usize);
+                for (u, &ib) in li.iter().enumerate() {
+                    let lblk = l.block(sl + u);
+                    let slot = match pos[ib as usize] {
+                        UNSET => {
+                            pos[ib as usize] = touched.len() as u32;
+                            touched.push(ib);
+                            acc.resize(acc.len() + bs, 0.0);
+                            touched.len() - 1
+                        }
+                        v => v as usize,
+                    };
+                    let cblk = &mut acc[slot * bs..(slot + 1) * bs];
+                    for c in 0..s {
+                        for i in 0..q {
+                            let x = rblk[c * q + i];
+                            for row in 0..p {
+                                cblk[c * p + row] += lblk[i * p + row] * x;
+                            }
+                        }
+                    }
+                }
+            }
+            touched.sort_unstable();
+            for &ib in &touched {
+                let slot = pos[ib as usize] as usize;
+                pos[ib as usize] = UNSET;
+                rows.push(ib);
+                vals.extend_from_slice(&acc[slot * bs..(slot + 1) * bs]);
+            }
+            touched.clear();
+            acc.clear();
+            ends.push(rows.len());
+        }
+        (ends, rows, vals)
+    };
+    let parts: Vec<_> = if ranges.len() == 1 {
+        ranges.iter().map(column_range).collect()
+    } else {
+        ranges.par_iter().map(column_range).collect()
+    };
+    // the ranges' columns one after the other
+    let mut col_ptr = Vec::with_capacity(nbc + 1);
+    col_ptr.push(0);
+    let (mut rows, mut vals) = (Vec::new(), Vec::new());
+    for (ends, rw, vl) in parts {
+        let base = rows.len();
+        col_ptr.extend(ends.iter().map(|e| e + base));
+        if rows.is_empty() {
+            (rows, vals) = (rw, vl);
+        } else {
+            rows.extend_from_slice(&rw);
+            vals.extend_from_slice(&vl);
+        }
+    }
+    BlockCols::from_parts(nrb, (p, s), col_ptr, rows, vals)
+}
+
+/// `threads` ranges of `r`'s block columns with about equal stored blocks each.
+fn column_ranges(r: &BlockCols<f64>, threads: usize) -> Vec<(usize, usize)> {
+    let nbc = r.block_dims().1;
+    if threads <= 1 || nbc < 1024 {
+        return vec![(0, nbc)];
+    }
+    let total = r.col(nbc - 1).1 + r.col(nbc - 1).0.len();
+    let mut bounds = vec![0];
+    let mut jb = 0;
+    for t in 1..threads {
+        let target = total * t / threads;
+        while jb < nbc && r.col(jb).1 < target {
+            jb += 1;
+        }
+        bounds.push(jb);
+    }
+    bounds.push(nbc);
+    bounds.windows(2).map(|w| (w[0], w[1])).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::sparse::{SparseColMat, Triplet};
+
+    /// A random matrix of full `rb × cb` blocks, `nr × nc` blocks, a quarter of them stored.
+    fn random(nr: usize, nc: usize, (rb, cb): (usize, usize), seed: u64) -> SparseColMat<usize, f64> {
+        let mut rng = flatsam_factors::testing::Rng::new(seed);
+        let mut t = Vec::new();
+        for jb in 0..nc {
+            for ib in 0..nr {
+                if rng.below(4) == 0 {
+                    for c in 0..cb {
+                        for r in 0..rb {
+                            t.push(Triplet::new(rb * ib + r, cb * jb + c, rng.symmetric(1.0)));
+                        }
+                    }
+                }
+            }
+        }
+        SparseColMat::try_new_from_triplets(nr * rb, nc * cb, &t).unwrap()
+    }
+
+    fn dense(m: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
+        let mut d = vec![vec![0.0; m.ncols()]; m.nrows()];
+        let mr = m.as_ref();
+        for j in 0..m.ncols() {
+            for (&i, &v) in mr.row_idx_of_col_raw(j).iter().zip(mr.val_of_col(j)) {
+                d[i][j] = v;
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn block_products_equal_dense_ones_for_any_thread_count() {
+        for (p, q, s) in [(3, 3, 3), (3, 2, 1), (1, 2, 3)] {
+            // enough columns for the product to split over two threads
+            let (lm, rm) = (random(60, 30, (p, q), 1), random(30, 1100, (q, s), 2));
+            let (l, r) = (
+                BlockCols::from_csc(&lm, p, q).unwrap(),
+                BlockCols::from_csc(&rm, q, s).unwrap(),
+            );
+            let c1 = product(&l, &r, 1).to_csc();
+            let c2 = product(&l, &r, 2).to_csc();
+            assert_eq!(c1.as_ref().row_idx(), c2.as_ref().row_idx());
+            assert_eq!(c1.as_ref().val(), c2.as_ref().val(), "bit-identical");
+            let (dl, dr, dc) = (dense(&lm), dense(&rm), dense(&c1));
+            for (i, row) in dc.iter().enumerate() {
+                for (j, &v) in row.iter().enumerate() {
+                    let want: f64 = (0..30 * q).map(|k| dl[i][k] * dr[k][j]).sum();
+                    assert!((v - want).abs() < 1e-12, "({i}, {j}): {v} against {want}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn transpose_and_scalar_form_keep_every_entry() {
+        let m = random(30, 20, (3, 2), 5);
+        let b = BlockCols::<f64>::from_csc(&m, 3, 2).unwrap();
+        assert_eq!(dense(&b.to_csc()), dense(&m));
+        let t = dense(&b.transpose().to_csc());
+        let d = dense(&m);
+        for (i, row) in d.iter().enumerate() {
+            for (j, &v) in row.iter().enumerate() {
+                assert_eq!(t[j][i], v);
+            }
+        }
+    }
+}

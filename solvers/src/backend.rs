@@ -17,11 +17,14 @@ use flatsam_factors::Values;
 /// the usual ones, keep the exact direct solve.
 pub const AUTO_MULTIGRID_DIM: usize = 600_000;
 
-/// A hierarchy reused for later systems ([`Multigrid::update_finest`]) is rebuilt once a solve
-/// takes more than this many times the iterations of its first. Building one costs about as
-/// much as 70 iterations on the synthetic city, 100k to 1M poses; a stale hierarchy took 1.8
-/// to 2.5 times the iterations of a fresh one on the next Levenberg-Marquardt systems there.
-const REBUILD_RATIO: usize = 3;
+/// A hierarchy reused for later systems ([`Multigrid::update_finest`]) is rebuilt once the
+/// iterations its solves took beyond its first solve's rate (iterations per decade of the
+/// residual), summed, exceed this: what building one costs, in iterations. On the synthetic
+/// city, 100k to 1M poses, a build took as long as 35 to 40 iterations; a stale hierarchy
+/// took 1.8 to 2.5 times the iterations of a fresh one on the next Levenberg-Marquardt
+/// systems. Rebuilding once the time lost has paid for a rebuild loses at most twice the best
+/// choice made knowing the solves to come.
+const REBUILD_ITERATIONS: f64 = 40.0;
 
 /// The relative change of the near-null space past which a hierarchy is rebuilt (see
 /// [`Iterative::linearized`]): about 3° of rotation.
@@ -157,9 +160,13 @@ pub(crate) struct Iterative {
     /// The near-null space the hierarchy was built on.
     built_null: Vec<f64>,
     mg: Option<Multigrid>,
-    /// Iterations of the first solve on the current hierarchy, and whether to rebuild it.
-    base_iterations: usize,
+    /// Iterations per decade of the residual in the first solve on the current hierarchy, the
+    /// iterations taken beyond that rate since, and whether to rebuild it.
+    base_rate: f64,
+    excess: f64,
     stale: bool,
+    /// The norm of the first right-hand side (the gradient at the start).
+    g0: f64,
     pub(crate) last: PcgOutcome,
     pub(crate) report: IterativeReport,
 }
@@ -250,8 +257,10 @@ impl Iterative {
             given: false,
             built_null: Vec::new(),
             mg: None,
-            base_iterations: 0,
+            base_rate: 0.0,
+            excess: 0.0,
             stale: true,
+            g0: 0.0,
             last: PcgOutcome::default(),
             report: IterativeReport::default(),
         })
@@ -278,7 +287,7 @@ impl Iterative {
     /// Prepare to solve with the lower-triangle values `h`: the last hierarchy with `h` as its
     /// finest operator (see [`Multigrid::update_finest`]), or a new one once it is stale (the
     /// variables turned, [`Iterative::linearized`], or conjugate gradients slowed by
-    /// [`REBUILD_RATIO`]).
+    /// [`REBUILD_ITERATIONS`]).
     pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
         let vals: Vec<f64> = self.source.iter().map(|&e| h[e as usize]).collect();
         let mut a = SparseColMat::new(self.full.clone(), vals);
@@ -299,7 +308,7 @@ impl Iterative {
             self.threads,
         )?);
         self.stale = false;
-        self.base_iterations = 0;
+        (self.base_rate, self.excess) = (0.0, 0.0);
         self.report.hierarchies += 1;
         self.report.levels = self
             .mg
@@ -307,23 +316,36 @@ impl Iterative {
             .map_or_else(Vec::new, Multigrid::level_sizes);
         Ok(())
     }
-    /// Solve with the last hierarchy, `rhs` overwritten by the solution.
+    /// Solve with the last hierarchy, `rhs` overwritten by the solution: to the forcing bound
+    /// of [`MultigridParams::forcing`], the gradient being `rhs` (`H δ = −g`) and `g₀` the first
+    /// solve's.
     pub(crate) fn solve_in_place(&mut self, rhs: &mut [f64]) {
         let Some(mg) = self.mg.as_mut() else {
             return;
         };
         let b = rhs.to_vec();
-        self.last = mg.solve(&b, rhs);
+        let g = crate::optimizer::dot(&b, &b).sqrt();
+        if self.g0 == 0.0 {
+            self.g0 = g;
+        }
+        let p = &self.params;
+        let ratio = if self.g0 > 0.0 { g / self.g0 } else { 0.0 };
+        let tolerance = p.tolerance.max(p.forcing.min(ratio));
+        self.last = mg.solve_to(&b, rhs, tolerance);
         let r = &mut self.report;
         r.solves += 1;
         r.iterations += self.last.iterations;
         r.max_iterations = r.max_iterations.max(self.last.iterations);
         r.unconverged += usize::from(!self.last.converged);
-        if self.base_iterations == 0 {
-            self.base_iterations = self.last.iterations;
-        } else if self.last.iterations > REBUILD_RATIO * self.base_iterations
-            || !self.last.converged
-        {
+        // iterations per decade of the residual: solves to different tolerances compare
+        let decades = (-self.last.relative_residual.log10()).max(1.0);
+        let rate = self.last.iterations as f64 / decades;
+        if self.base_rate == 0.0 {
+            self.base_rate = rate;
+        } else {
+            self.excess += (self.last.iterations as f64 - self.base_rate * decades).max(0.0);
+        }
+        if self.excess > REBUILD_ITERATIONS || !self.last.converged {
             self.stale = true;
         }
     }

@@ -342,10 +342,12 @@ impl<'g> Engine<'g> {
         self.stop = stop;
         stop
     }
-    /// On the first iteration, after an undamped factorisation, check whether `H` is singular.
+    /// On the first iteration, after an undamped factorisation, check whether `H` is singular
+    /// (an iterative solve's step is exact only to its tolerance: there its convergence tells).
     pub fn note_step(&mut self, delta: &[f64]) {
+        let exact = !self.system.is_iterative();
         if self.iterations == 0
-            && (self.system.step_residual(delta) > 1e-6 || self.system.is_singular())
+            && ((exact && self.system.step_residual(delta) > 1e-6) || self.system.is_singular())
         {
             self.rank_deficient = true;
         }

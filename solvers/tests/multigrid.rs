@@ -162,6 +162,24 @@ fn levenberg_marquardt_reaches_the_direct_solution() {
 }
 
 #[test]
+fn inexact_steps_reach_the_exact_steps_error_in_fewer_iterations() {
+    let (g, v) = city(3000, false, 13);
+    let mut exact = MultigridParams::default();
+    exact.forcing = exact.tolerance; // every system solved to the tolerance
+    let (e, ve) = lm(&g, &v, LinearSolver::Multigrid(exact));
+    let (f, vf) = lm(&g, &v, multigrid());
+    let (ie, iff) = (e.iterative.unwrap(), f.iterative.unwrap());
+    assert_eq!(iff.unconverged, 0, "{iff:?}");
+    assert!(
+        iff.iterations < ie.iterations,
+        "forcing: {iff:?}, exact: {ie:?}"
+    );
+    let rel = (f.final_error - e.final_error).abs() / e.final_error;
+    assert!(rel < 1e-8, "{} against {}", f.final_error, e.final_error);
+    assert!(largest_difference(&g, &vf, &ve) < 1e-5);
+}
+
+#[test]
 fn gauss_newton_and_dogleg_reach_it_too() {
     let (g, v) = city(2000, false, 11);
     let (direct, _) = lm(&g, &v, LinearSolver::Cholesky);

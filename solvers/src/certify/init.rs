@@ -72,6 +72,7 @@ fn start_solver(dim: usize) -> LinearSolver {
     if LinearSolver::Auto.is_iterative(dim) {
         LinearSolver::Multigrid(crate::MultigridParams {
             tolerance: START_TOLERANCE,
+            forcing: START_TOLERANCE,
             ..Default::default()
         })
     } else {

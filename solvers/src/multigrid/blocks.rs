@@ -144,7 +144,11 @@ impl<T: Value> BlockCols<T> {
         let bs = self.rb * self.cb;
         for jb in 0..self.col_ptr.len() - 1 {
             for k in self.col_ptr[jb]..self.col_ptr[jb + 1] {
-                f(self.rows[k] as usize, jb, &mut self.vals[k * bs..(k + 1) * bs]);
+                f(
+                    self.rows[k] as usize,
+                    jb,
+                    &mut self.vals[k * bs..(k + 1) * bs],
+                );
             }
         }
     }
@@ -179,7 +183,10 @@ impl<T: Value> BlockCols<T> {
                 let at = fill[ib as usize];
                 fill[ib as usize] += 1;
                 rows[at] = jb as u32;
-                let (src, dst) = (self.block(s + k), &mut vals[at * rb * cb..(at + 1) * rb * cb]);
+                let (src, dst) = (
+                    self.block(s + k),
+                    &mut vals[at * rb * cb..(at + 1) * rb * cb],
+                );
                 for c in 0..cb {
                     for r in 0..rb {
                         dst[r * cb + c] = src[c * rb + r];

@@ -168,7 +168,7 @@ fn precondition(mg: &mut Multigrid, r: &[f64], z: &mut [f64]) {
 
 /// Conjugate gradients on the finest operator, preconditioned by [`precondition`]; flexible
 /// (Polak-Ribière `β`) when the cycle is rounded to single precision.
-pub(super) fn pcg(mg: &mut Multigrid, b: &[f64], x: &mut [f64]) -> PcgOutcome {
+pub(super) fn pcg(mg: &mut Multigrid, b: &[f64], x: &mut [f64], tolerance: f64) -> PcgOutcome {
     let n = b.len();
     let [mut r, mut z, mut p, mut q, mut z_old] = std::mem::take(&mut mg.work);
     for v in [&mut r, &mut z, &mut p, &mut q, &mut z_old] {
@@ -207,7 +207,7 @@ pub(super) fn pcg(mg: &mut Multigrid, b: &[f64], x: &mut [f64]) -> PcgOutcome {
             x.iter_mut().zip(&p).for_each(|(x, p)| *x += alpha * p);
             r.iter_mut().zip(&q).for_each(|(r, q)| *r -= alpha * q);
             out.relative_residual = dot(&r, &r).sqrt() / b_norm;
-            if out.relative_residual <= mg.params.tolerance {
+            if out.relative_residual <= tolerance {
                 out.converged = true;
                 break;
             }

@@ -110,12 +110,7 @@ pub(super) fn block_jacobi(a: &BlockCols<f64>, offsets: Vec<usize>) -> Jacobi {
             }
         }
     });
-    Jacobi {
-        offsets,
-        inv,
-        inv_start,
-        omega: 0.0,
-    }
+    Jacobi::new(offsets, inv, inv_start)
 }
 
 /// `xᵀ D x` with `D` the block diagonal of `a`.
@@ -164,30 +159,30 @@ fn smooth(
 pub(super) fn product(l: &BlockCols<f64>, r: &BlockCols<f64>, threads: usize) -> BlockCols<f64> {
     let ((p, q), (q2, s)) = (l.block_size(), r.block_size());
     debug_assert_eq!(q, q2, "inner block sizes");
-    // literal sizes let the inlined kernel unroll its block products
+    // sizes known at compile time unroll the block products; 0 is "read at run time"
     match (p, q, s) {
-        (3, 3, 3) => product_with(l, r, threads, 3, 3, 3),
-        (2, 2, 2) => product_with(l, r, threads, 2, 2, 2),
-        (1, 1, 1) => product_with(l, r, threads, 1, 1, 1),
-        _ => product_with(l, r, threads, p, q, s),
+        (3, 3, 3) => product_with::<3, 3, 3>(l, r, threads),
+        (2, 2, 2) => product_with::<2, 2, 2>(l, r, threads),
+        (1, 1, 1) => product_with::<1, 1, 1>(l, r, threads),
+        _ => product_with::<0, 0, 0>(l, r, threads),
     }
 }
 
-#[inline(always)]
-fn product_with(
+fn product_with<const P: usize, const Q: usize, const S: usize>(
     l: &BlockCols<f64>,
     r: &BlockCols<f64>,
     threads: usize,
-    p: usize,
-    q: usize,
-    s: usize,
 ) -> BlockCols<f64> {
+    let (p, q) = (known(P, l.block_size().0), known(Q, l.block_size().1));
+    let s = known(S, r.block_size().1);
     use rayon::prelude::*;
     let nrb = l.block_dims().0;
     let nbc = r.block_dims().1;
-    let bs = p * s;
     let ranges = column_ranges(r, threads);
     let column_range = |&(lo, hi): &(usize, usize)| {
+        // the sizes again, as constants inside the closure
+        let (p, q, s) = (known(P, p), known(Q, q), known(S, s));
+        let bs = p * s;
         let mut pos = vec![UNSET; nrb];
         let (mut touched, mut acc) = (Vec::<u32>::new(), Vec::<f64>::new());
         let mut ends = Vec::with_capacity(hi - lo);
@@ -254,6 +249,16 @@ fn product_with(
     BlockCols::from_parts(nrb, (p, s), col_ptr, rows, vals)
 }
 
+/// `c`, or `run` when `c` is 0 (a size not known at compile time).
+#[inline(always)]
+fn known(c: usize, run: usize) -> usize {
+    if c == 0 {
+        run
+    } else {
+        c
+    }
+}
+
 /// `threads` ranges of `r`'s block columns with about equal stored blocks each.
 fn column_ranges(r: &BlockCols<f64>, threads: usize) -> Vec<(usize, usize)> {
     let nbc = r.block_dims().1;
@@ -280,7 +285,12 @@ mod tests {
     use faer::sparse::{SparseColMat, Triplet};
 
     /// A random matrix of full `rb × cb` blocks, `nr × nc` blocks, a quarter of them stored.
-    fn random(nr: usize, nc: usize, (rb, cb): (usize, usize), seed: u64) -> SparseColMat<usize, f64> {
+    fn random(
+        nr: usize,
+        nc: usize,
+        (rb, cb): (usize, usize),
+        seed: u64,
+    ) -> SparseColMat<usize, f64> {
         let mut rng = flatsam_factors::testing::Rng::new(seed);
         let mut t = Vec::new();
         for jb in 0..nc {

@@ -79,6 +79,13 @@ pub struct MultigridParams {
     /// rounded cycle is not exactly symmetric, use the flexible (Polak-Ribière) update
     /// `β = r_newᵀ (z_new − z) / rᵀz`.
     pub single_precision: bool,
+    /// The largest relative residual of a step of a nonlinear solver (the forcing term of an
+    /// inexact Newton method, Dembo, Eisenstat and Steihaug 1982): the system at a point of
+    /// gradient `g` is solved to `max(tolerance, min(forcing, ‖g‖ / ‖g₀‖))`, `g₀` the first
+    /// gradient. Far from the minimum a step need not be exact to make progress; near it the
+    /// bound falls with the gradient and the steps become exact. `forcing ≤ tolerance` makes
+    /// every solve exact to `tolerance`.
+    pub forcing: f64,
 }
 
 impl Default for MultigridParams {
@@ -90,6 +97,7 @@ impl Default for MultigridParams {
             sweeps: 1,
             smooth: true,
             single_precision: true,
+            forcing: 1e-2,
         }
     }
 }
@@ -194,8 +202,23 @@ struct Jacobi {
     /// Inverse of each node's diagonal block, row-major, at `inv_start[u]`.
     inv: Vec<f64>,
     inv_start: Vec<usize>,
+    /// The nodes' common dimension, if they have one.
+    dim: Option<usize>,
     /// Damping `4 / (3 ρ(D⁻¹A))`.
     omega: f64,
+}
+
+impl Jacobi {
+    /// The smoother of the inverses `inv` (starting at `inv_start`), its damping unset.
+    fn new(offsets: Vec<usize>, inv: Vec<f64>, inv_start: Vec<usize>) -> Self {
+        Jacobi {
+            dim: uniform(&offsets),
+            offsets,
+            inv,
+            inv_start,
+            omega: 0.0,
+        }
+    }
 }
 
 /// One level of the hierarchy: its operator, smoother and prolongator from the next coarser
@@ -293,23 +316,32 @@ impl Multigrid {
         let single = self.params.single_precision;
         let offsets = std::mem::take(&mut l0.jacobi.offsets);
         let omega = l0.jacobi.omega;
-        match uniform(&offsets).and_then(|d| blocks::BlockCols::from_csc(&a, d, d)) {
+        match l0
+            .jacobi
+            .dim
+            .and_then(|d| blocks::BlockCols::from_csc(&a, d, d))
+        {
             Some(b) => {
                 l0.jacobi = galerkin::block_jacobi(&b, offsets);
                 (l0.a, l0.exact) = Operator::pair_blocks(b, single, single);
             }
             None => {
-                (l0.jacobi.inv, l0.jacobi.inv_start) = setup::block_inverses(&a, &offsets);
-                l0.jacobi.offsets = offsets;
+                let (inv, start) = setup::block_inverses(&a, &offsets);
+                l0.jacobi = Jacobi::new(offsets, inv, start);
                 (l0.a, l0.exact) = Operator::pair(a, None, single, single);
             }
         }
         l0.jacobi.omega = omega;
         Ok(())
     }
-    /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0`; `x` is overwritten.
+    /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0` to the parameters'
+    /// tolerance; `x` is overwritten.
     pub fn solve(&mut self, b: &[f64], x: &mut [f64]) -> PcgOutcome {
-        cycle::pcg(self, b, x)
+        cycle::pcg(self, b, x, self.params.tolerance)
+    }
+    /// [`Multigrid::solve`] to the relative residual `tolerance`.
+    pub fn solve_to(&mut self, b: &[f64], x: &mut [f64], tolerance: f64) -> PcgOutcome {
+        cycle::pcg(self, b, x, tolerance)
     }
 }
 

@@ -3,12 +3,12 @@
 use super::blocks::BlockCols;
 use super::cycle::{gather, CoarseSolver};
 use super::{galerkin, uniform, Jacobi, Level, Multigrid, MultigridParams, Operator};
-use std::borrow::Cow;
 use crate::SolverError;
 use faer::sparse::linalg::matmul::sparse_sparse_matmul;
 use faer::sparse::SparseColMat;
 use faer::Par;
 use flatsam_factors::nalgebra::DMatrix;
+use std::borrow::Cow;
 
 const NONE: usize = usize::MAX;
 
@@ -70,12 +70,7 @@ fn coarsen_scalar(
         }
         let (p0, coarse_offsets, coarse_b) = tentative(&offsets, &aggregates, count, &b, k);
         let (inv, inv_start) = block_inverses(&a, &offsets);
-        let mut jacobi = Jacobi {
-            offsets,
-            inv,
-            inv_start,
-            omega: 0.0,
-        };
+        let mut jacobi = Jacobi::new(offsets, inv, inv_start);
         let n = a.nrows();
         let rho = spectral_radius(
             n,
@@ -322,7 +317,9 @@ pub(super) fn block_inverses(
 ) -> (Vec<f64>, Vec<usize>) {
     inverses(offsets, |u, m| {
         let lo = offsets[u];
-        diagonal_block(a.as_ref(), lo, offsets[u + 1], |i, c, v| m[(i - lo, c - lo)] = v);
+        diagonal_block(a.as_ref(), lo, offsets[u + 1], |i, c, v| {
+            m[(i - lo, c - lo)] = v
+        });
     })
 }
 
@@ -362,30 +359,44 @@ pub(super) fn inverses(
 
 /// `y ← D⁻¹ x`, node by node (nodes of one dimension split over threads).
 pub(super) fn apply_block_inverse(jacobi: &Jacobi, x: &[f64], y: &mut [f64], threads: usize) {
-    use rayon::prelude::*;
-    let nodes = jacobi.offsets.len() - 1;
-    let node = |u: usize, out: &mut [f64]| {
-        let (lo, d) = (jacobi.offsets[u], out.len());
-        let m = &jacobi.inv[jacobi.inv_start[u]..jacobi.inv_start[u + 1]];
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = (0..d).map(|j| m[i * d + j] * x[lo + j]).sum();
-        }
-    };
-    match uniform(&jacobi.offsets) {
-        Some(d) if threads > 1 && nodes >= 8192 && d > 0 => {
-            let per = nodes.div_ceil(4 * threads);
-            y.par_chunks_mut(per * d).enumerate().for_each(|(t, part)| {
-                part.chunks_mut(d)
-                    .enumerate()
-                    .for_each(|(k, out)| node(t * per + k, out));
-            });
-        }
+    match jacobi.dim {
+        Some(3) => uniform_inverse::<3>(jacobi, x, y, threads),
+        Some(2) => uniform_inverse::<2>(jacobi, x, y, threads),
+        Some(1) => uniform_inverse::<1>(jacobi, x, y, threads),
         _ => {
-            for u in 0..nodes {
-                let (lo, hi) = (jacobi.offsets[u], jacobi.offsets[u + 1]);
-                node(u, &mut y[lo..hi]);
+            for (u, w) in jacobi.offsets.windows(2).enumerate() {
+                let (lo, d) = (w[0], w[1] - w[0]);
+                let m = &jacobi.inv[jacobi.inv_start[u]..jacobi.inv_start[u + 1]];
+                for (i, o) in y[lo..w[1]].iter_mut().enumerate() {
+                    *o = (0..d).map(|j| m[i * d + j] * x[lo + j]).sum();
+                }
             }
         }
+    }
+}
+
+/// [`apply_block_inverse`] for nodes all of dimension `D`.
+fn uniform_inverse<const D: usize>(jacobi: &Jacobi, x: &[f64], y: &mut [f64], threads: usize) {
+    use rayon::prelude::*;
+    let node = |u: usize, out: &mut [f64]| {
+        let m = &jacobi.inv[u * D * D..(u + 1) * D * D];
+        let xu = &x[u * D..(u + 1) * D];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = (0..D).map(|j| m[i * D + j] * xu[j]).sum();
+        }
+    };
+    let nodes = y.len() / D;
+    if threads > 1 && nodes >= 8192 {
+        let per = nodes.div_ceil(4 * threads);
+        y.par_chunks_mut(per * D).enumerate().for_each(|(t, part)| {
+            part.chunks_mut(D)
+                .enumerate()
+                .for_each(|(k, out)| node(t * per + k, out));
+        });
+    } else {
+        y.chunks_mut(D)
+            .enumerate()
+            .for_each(|(u, out)| node(u, out));
     }
 }
 

@@ -1,9 +1,8 @@
 //! How a [`crate::LinearSystem`] solves its normal equations: by sparse Cholesky, or by conjugate
 //! gradients preconditioned by multigrid ([`crate::multigrid`]).
 
-use crate::multigrid::{near_null_space, Multigrid, MultigridParams, PcgOutcome};
+use crate::multigrid::{near_null_space, Multigrid, MultigridParams, PcgOutcome, Symmetric};
 use crate::{Layout, SolverError, SparseCholesky};
-use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use flatsam_factors::Values;
 
 /// Systems of at least this many unknowns are solved by multigrid under [`LinearSolver::Auto`].
@@ -149,9 +148,8 @@ impl Backend {
 pub(crate) struct Iterative {
     params: MultigridParams,
     threads: usize,
-    full: SymbolicSparseColMat<usize>,
-    /// Per full entry, its index in the lower-triangle values.
-    source: Vec<u32>,
+    /// The full symmetric matrix's layout, and where its values are in the lower triangle.
+    full: Symmetric,
     offsets: Vec<usize>,
     near_null: Vec<f64>,
     k: usize,
@@ -206,42 +204,12 @@ impl Iterative {
                 col_ptr[n]
             )));
         }
-        // column j of the full matrix: row j of the lower triangle (entries of the columns
-        // before j, in column order, so sorted), then column j of the lower triangle
-        let mut count = vec![0usize; n + 1];
-        for j in 0..n {
-            for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
-                count[j + 1] += 1;
-                if i != j {
-                    count[i + 1] += 1;
-                }
-            }
-        }
-        for j in 0..n {
-            count[j + 1] += count[j];
-        }
-        let full_ptr = count.clone();
-        let mut fill = count;
-        let nnz = full_ptr[n];
-        let mut rows = vec![0usize; nnz];
-        let mut source = vec![0u32; nnz];
-        for j in 0..n {
-            let column = col_ptr[j]..col_ptr[j + 1];
-            for (e, &i) in column.clone().zip(&row_idx[column.clone()]) {
-                if i != j {
-                    rows[fill[i]] = j;
-                    source[fill[i]] = e as u32;
-                    fill[i] += 1;
-                }
-            }
-            // every upper entry of column j, (r, j) with r < j, came from an earlier column
-            for (e, &i) in column.clone().zip(&row_idx[column]) {
-                rows[fill[j]] = i;
-                source[fill[j]] = e as u32;
-                fill[j] += 1;
-            }
-        }
-        let full = SymbolicSparseColMat::new_checked(n, n, full_ptr, None, rows);
+        let dims = layout.dims();
+        let d = dims
+            .first()
+            .copied()
+            .filter(|&d| dims.iter().all(|&e| e == d));
+        let full = Symmetric::new(col_ptr, row_idx, d);
         let mut offsets = layout.offsets().to_vec();
         offsets.push(layout.dim());
         // until a linearisation gives the values: each unknown its own constant
@@ -250,7 +218,6 @@ impl Iterative {
             params,
             threads,
             full,
-            source,
             offsets,
             near_null,
             k,
@@ -289,17 +256,16 @@ impl Iterative {
     /// variables turned, [`Iterative::linearized`], or conjugate gradients slowed by
     /// [`REBUILD_ITERATIONS`]).
     pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
-        let vals: Vec<f64> = self.source.iter().map(|&e| h[e as usize]).collect();
-        let mut a = SparseColMat::new(self.full.clone(), vals);
+        let mut a = self.full.matrix(h);
         if let (false, Some(mg)) = (self.stale, self.mg.as_mut()) {
-            match mg.update_finest(a) {
+            match mg.update_finest_of(a) {
                 Ok(()) => return Ok(()),
                 Err(back) => a = back,
             }
         }
         self.mg = None;
         self.built_null.clone_from(&self.near_null);
-        self.mg = Some(Multigrid::new(
+        self.mg = Some(Multigrid::of(
             a,
             self.offsets.clone(),
             &self.near_null,

@@ -8,7 +8,7 @@ use faer::sparse::SparseColMat;
 
 /// A stored value: `f64`, or `f32` where a preconditioner's values need no more (half the
 /// memory to stream; every product still sums in `f64`).
-pub(super) trait Value: Copy + Default + Into<f64> + Send + Sync {
+pub(crate) trait Value: Copy + Default + Into<f64> + Send + Sync {
     fn of(v: f64) -> Self;
 }
 
@@ -25,7 +25,7 @@ impl Value for f32 {
 }
 
 /// A sparse matrix of `rb × cb` dense blocks, stored by block columns; each block column-major.
-pub(super) struct BlockCols<T> {
+pub(crate) struct BlockCols<T> {
     /// Block rows (the matrix has `nrb · rb` rows).
     nrb: usize,
     rb: usize,
@@ -306,6 +306,19 @@ impl<T: Value> BlockCols<T> {
             }
         }
     }
+}
+
+/// `m` as a dense matrix, by rows (for tests).
+#[cfg(test)]
+pub(super) fn dense(m: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
+    let mut d = vec![vec![0.0; m.ncols()]; m.nrows()];
+    let mr = m.as_ref();
+    for (j, col) in (0..m.ncols()).map(|j| (j, mr.row_idx_of_col_raw(j))) {
+        for (&i, &v) in col.iter().zip(mr.val_of_col(j)) {
+            d[i][j] = v;
+        }
+    }
+    d
 }
 
 #[cfg(test)]

@@ -282,6 +282,7 @@ fn column_ranges(r: &BlockCols<f64>, threads: usize) -> Vec<(usize, usize)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::multigrid::blocks::dense;
     use faer::sparse::{SparseColMat, Triplet};
 
     /// A random matrix of full `rb × cb` blocks, `nr × nc` blocks, a quarter of them stored.
@@ -305,17 +306,6 @@ mod tests {
             }
         }
         SparseColMat::try_new_from_triplets(nr * rb, nc * cb, &t).unwrap()
-    }
-
-    fn dense(m: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
-        let mut d = vec![vec![0.0; m.ncols()]; m.nrows()];
-        let mr = m.as_ref();
-        for j in 0..m.ncols() {
-            for (&i, &v) in mr.row_idx_of_col_raw(j).iter().zip(mr.val_of_col(j)) {
-                d[i][j] = v;
-            }
-        }
-        d
     }
 
     #[test]

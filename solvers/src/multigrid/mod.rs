@@ -55,6 +55,9 @@ mod cycle;
 mod galerkin;
 mod nullspace;
 mod setup;
+mod symmetric;
+
+pub(crate) use symmetric::{Full, Symmetric};
 
 pub use nullspace::near_null_space;
 
@@ -275,6 +278,17 @@ impl Multigrid {
         params: MultigridParams,
         threads: usize,
     ) -> Result<Self, crate::SolverError> {
+        Self::of(Full::Scalar(a), offsets, near_null, k, params, threads)
+    }
+    /// [`Multigrid::new`] of a full matrix in blocks or scalar columns.
+    pub(crate) fn of(
+        a: Full,
+        offsets: Vec<usize>,
+        near_null: &[f64],
+        k: usize,
+        params: MultigridParams,
+        threads: usize,
+    ) -> Result<Self, crate::SolverError> {
         setup::build(a, offsets, near_null, k, params, threads.max(1))
     }
     /// Dimension of each level, finest first, the directly factorised one last.
@@ -307,28 +321,47 @@ impl Multigrid {
         &mut self,
         a: SparseColMat<usize, f64>,
     ) -> Result<(), SparseColMat<usize, f64>> {
+        self.update_finest_of(Full::Scalar(a))
+            .map_err(|back| match back {
+                Full::Scalar(a) => a,
+                Full::Blocks(b) => b.to_csc(),
+            })
+    }
+    /// [`Multigrid::update_finest`] with a full matrix in blocks or scalar columns.
+    pub(crate) fn update_finest_of(&mut self, a: Full) -> Result<(), Full> {
         let Some(l0) = self.levels.first_mut() else {
             return Err(a);
         };
-        if a.nrows() != l0.x.len() || a.compute_nnz() != l0.a.nnz() {
+        let (rows, nnz) = match &a {
+            Full::Scalar(m) => (m.nrows(), m.compute_nnz()),
+            Full::Blocks(b) => (b.block_dims().0 * b.block_size().0, b.nnz()),
+        };
+        if rows != l0.x.len() || nnz != l0.a.nnz() {
             return Err(a);
         }
         let single = self.params.single_precision;
         let offsets = std::mem::take(&mut l0.jacobi.offsets);
         let omega = l0.jacobi.omega;
-        match l0
-            .jacobi
-            .dim
-            .and_then(|d| blocks::BlockCols::from_csc(&a, d, d))
-        {
-            Some(b) => {
+        let blocks = match a {
+            Full::Blocks(b) => Ok(b),
+            Full::Scalar(m) => match l0
+                .jacobi
+                .dim
+                .and_then(|d| blocks::BlockCols::from_csc(&m, d, d))
+            {
+                Some(b) => Ok(b),
+                None => Err(m),
+            },
+        };
+        match blocks {
+            Ok(b) => {
                 l0.jacobi = galerkin::block_jacobi(&b, offsets);
                 (l0.a, l0.exact) = Operator::pair_blocks(b, single, single);
             }
-            None => {
-                let (inv, start) = setup::block_inverses(&a, &offsets);
+            Err(m) => {
+                let (inv, start) = setup::block_inverses(&m, &offsets);
                 l0.jacobi = Jacobi::new(offsets, inv, start);
-                (l0.a, l0.exact) = Operator::pair(a, None, single, single);
+                (l0.a, l0.exact) = Operator::pair(m, None, single, single);
             }
         }
         l0.jacobi.omega = omega;

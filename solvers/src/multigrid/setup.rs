@@ -16,7 +16,7 @@ const NONE: usize = usize::MAX;
 const POWER_STEPS: usize = 8;
 
 pub(super) fn build(
-    a: SparseColMat<usize, f64>,
+    a: super::Full,
     offsets: Vec<usize>,
     near_null: &[f64],
     k: usize,
@@ -27,14 +27,22 @@ pub(super) fn build(
     // the finest level's near-null space is borrowed, the coarser ones are built here
     let b = Cow::Borrowed(near_null);
     // uniform nodes: the levels on blocks for as long as they stay uniform, then scalar ones
-    let (a, offsets, b) = match uniform(&offsets).and_then(|d| BlockCols::from_csc(&a, d, d)) {
-        Some(blocks) => {
-            drop(a);
+    let blocks = match a {
+        super::Full::Blocks(blocks) => Ok(blocks),
+        super::Full::Scalar(a) => {
+            match uniform(&offsets).and_then(|d| BlockCols::from_csc(&a, d, d)) {
+                Some(blocks) => Ok(blocks),
+                None => Err(a),
+            }
+        }
+    };
+    let (a, offsets, b) = match blocks {
+        Ok(blocks) => {
             let (rest, offsets, b) =
                 galerkin::coarsen(blocks, offsets, b, k, &params, &mut levels, threads);
             (rest.to_csc(), offsets, b)
         }
-        None => (a, offsets, b),
+        Err(a) => (a, offsets, b),
     };
     let a = coarsen_scalar(a, offsets, b, k, &params, &mut levels, threads)?;
     let coarse = CoarseSolver::new(a)?;

@@ -147,37 +147,42 @@ pub struct GraphFile {
     pub skipped: BTreeMap<String, usize>,
 }
 
+/// The set of `declared` and `implied` ids, built at once from their sorted list (inserting the
+/// implied ids one by one into the set took seconds on a graph of millions of edges).
+fn ids_of(
+    declared: impl Iterator<Item = u64>,
+    implied: impl Iterator<Item = u64>,
+) -> BTreeSet<u64> {
+    let mut ids: Vec<u64> = declared.chain(implied).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids.into_iter().collect()
+}
+
 impl GraphFile {
     /// Every pose id: declared, or implied by a pose edge (files without vertex lines).
     pub fn pose_ids(&self) -> BTreeSet<u64> {
-        let mut ids: BTreeSet<u64> = self.poses.keys().copied().collect();
-        for e in &self.edges {
-            ids.insert(e.from);
-            if matches!(e.kind, EdgeKind::Pose { .. }) {
-                ids.insert(e.to);
-            }
-        }
-        ids
+        let implied = self.edges.iter().flat_map(|e| {
+            let to = matches!(e.kind, EdgeKind::Pose { .. }).then_some(e.to);
+            std::iter::once(e.from).chain(to)
+        });
+        ids_of(self.poses.keys().copied(), implied)
     }
     /// Every point id: declared or implied by a point edge.
     pub fn point_ids(&self) -> BTreeSet<u64> {
-        let mut ids: BTreeSet<u64> = self.points.keys().copied().collect();
-        for e in &self.edges {
-            if matches!(e.kind, EdgeKind::Point { .. }) {
-                ids.insert(e.to);
-            }
-        }
-        ids
+        let implied = self
+            .edges
+            .iter()
+            .filter_map(|e| matches!(e.kind, EdgeKind::Point { .. }).then_some(e.to));
+        ids_of(self.points.keys().copied(), implied)
     }
     /// Every line id: declared or implied by a line edge.
     pub fn line_ids(&self) -> BTreeSet<u64> {
-        let mut ids: BTreeSet<u64> = self.lines.keys().copied().collect();
-        for e in &self.edges {
-            if matches!(e.kind, EdgeKind::Line { .. }) {
-                ids.insert(e.to);
-            }
-        }
-        ids
+        let implied = self
+            .edges
+            .iter()
+            .filter_map(|e| matches!(e.kind, EdgeKind::Line { .. }).then_some(e.to));
+        ids_of(self.lines.keys().copied(), implied)
     }
     /// Whether the file declares any vertex.
     pub fn has_vertices(&self) -> bool {

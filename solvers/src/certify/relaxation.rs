@@ -53,20 +53,16 @@ impl PlanarPoseGraph {
     /// From edges; the poses are the keys the edges touch. Errors if the graph is empty, not
     /// connected, or an information matrix has a non-positive rotational or translational part.
     pub fn new(edges: Vec<PlanarEdge>) -> Result<Self, SolverError> {
-        let mut index = BTreeMap::new();
-        for e in &edges {
-            index.insert(e.i, 0);
-            index.insert(e.j, 0);
-        }
         if edges.is_empty() {
             return Err(SolverError::Certification(
                 "the pose graph has no edges".into(),
             ));
         }
-        let keys: Vec<Key> = index.keys().copied().collect();
-        for (n, k) in keys.iter().enumerate() {
-            index.insert(*k, n);
-        }
+        // the keys sorted at once, the map built from them in bulk (not inserted one by one)
+        let mut keys: Vec<Key> = edges.iter().flat_map(|e| [e.i, e.j]).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let index: BTreeMap<Key, usize> = keys.iter().enumerate().map(|(n, &k)| (k, n)).collect();
         let mut weights = Vec::with_capacity(edges.len());
         for (n, e) in edges.iter().enumerate() {
             let kappa = e.information[(2, 2)] / 4.0;

@@ -100,7 +100,7 @@ impl Default for MultigridParams {
             sweeps: 1,
             smooth: true,
             single_precision: true,
-            forcing: 1e-2,
+            forcing: 1e-3,
         }
     }
 }

@@ -340,6 +340,10 @@ impl Multigrid {
             return Err(a);
         }
         let single = self.params.single_precision;
+        // the old operators freed before their replacements are converted
+        l0.exact = None;
+        let empty = faer::sparse::SymbolicSparseColMat::new_checked(0, 0, vec![0], None, vec![]);
+        l0.a = Operator::Scalar(SparseColMat::new(empty, Vec::new()));
         let offsets = std::mem::take(&mut l0.jacobi.offsets);
         let omega = l0.jacobi.omega;
         let blocks = match a {

@@ -8,12 +8,13 @@ use flatsam_factors::Values;
 /// Systems of at least this many unknowns are solved by multigrid under [`LinearSolver::Auto`].
 ///
 /// Measured on the synthetic city (`cargo bench --bench scale`, both solvers in one run, whole
-/// Levenberg-Marquardt solve). From the chordal start multigrid takes 0.93 of the direct
-/// solver's time at 10k poses, 1.05 at 30k, 0.82 at 100k and 0.46 at 1M. From the odometry
-/// chain (`--init vertices`), where the poses turn at every step and each step needs a new
-/// hierarchy, it takes 1.37 of it at 100k. The factorisation's `n^1.5` against multigrid's `n`
-/// puts that break-even near 200k poses, hence 600k unknowns; graphs of a few thousand poses,
-/// the usual ones, keep the exact direct solve.
+/// Levenberg-Marquardt solve from the chordal start): multigrid takes 0.67 of the direct
+/// solver's time at 10k poses, 0.77 at 30k, 0.64 at 100k and 0.37 at 1M. From the odometry
+/// chain (`--init vertices`) at 100k it takes 0.58 of it, but its inexact steps
+/// ([`MultigridParams::forcing`]) lead Levenberg-Marquardt to another stopping point: 0.18%
+/// above the exact steps' error there (on the 10k and 30k cities, the same error). Graphs of a
+/// few thousand poses, the usual ones, keep the exact direct solve; the threshold stays where
+/// the factorisation's time and memory (`n^1.5`, 8.4 GB at 1M poses) start to dominate.
 pub const AUTO_MULTIGRID_DIM: usize = 600_000;
 
 /// A hierarchy reused for later systems ([`Multigrid::update_finest`]) is rebuilt once the

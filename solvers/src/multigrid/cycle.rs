@@ -1,6 +1,6 @@
 //! The V-cycle, the coarsest level's direct solve and conjugate gradients.
 
-use super::setup::apply_block_inverse;
+use super::jacobi::apply_block_inverse;
 use super::{Level, Multigrid, PcgOutcome};
 use crate::optimizer::dot;
 use crate::SolverError;

@@ -9,7 +9,8 @@
 //! each column computed alone in a fixed order, so the result does not depend on the threads.
 
 use super::blocks::BlockCols;
-use super::setup::{greedy, inverses, spectral_radius, tentative};
+use super::jacobi::{inverses, spectral_radius};
+use super::setup::{greedy, tentative};
 use super::{Jacobi, Level, MultigridParams, Operator};
 use std::borrow::Cow;
 

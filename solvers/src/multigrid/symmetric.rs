@@ -96,9 +96,13 @@ impl Symmetric {
     }
 }
 
-/// The block layout, if every node has `d` unknowns and the lower pattern is made of full
-/// blocks (lower-complete on the diagonal).
-fn blocks(col_ptr: &[usize], row_idx: &[usize], d: usize) -> Option<Symmetric> {
+/// What [`lower_blocks`] finds.
+type LowerBlocks = (Vec<Vec<(u32, usize)>>, Vec<u32>, Vec<usize>);
+
+/// The lower triangle's blocks of each block column (block row, index of the block), the
+/// start of each block's columns in the values, and the count of full blocks per block column
+/// (shifted by one), if the pattern is made of full blocks.
+fn lower_blocks(col_ptr: &[usize], row_idx: &[usize], d: usize) -> Option<LowerBlocks> {
     let n = col_ptr.len() - 1;
     if !n.is_multiple_of(d) {
         return None;
@@ -151,6 +155,14 @@ fn blocks(col_ptr: &[usize], row_idx: &[usize], d: usize) -> Option<Symmetric> {
         }
         lower.push(col);
     }
+    Some((lower, lstarts, count))
+}
+
+/// The block layout, if every node has `d` unknowns and the lower pattern is made of full
+/// blocks (lower-complete on the diagonal).
+fn blocks(col_ptr: &[usize], row_idx: &[usize], d: usize) -> Option<Symmetric> {
+    let (lower, lstarts, mut count) = lower_blocks(col_ptr, row_idx, d)?;
+    let nb = lower.len();
     for jb in 0..nb {
         count[jb + 1] += count[jb];
     }

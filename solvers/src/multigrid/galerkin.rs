@@ -68,17 +68,12 @@ pub(super) fn coarsen<'a>(
         let coarse = product(&r, &product(&a, &p, threads), threads);
         let n = a.block_dims().1 * d;
         let single = params.single_precision;
-        let (cycle_a, exact) = Operator::pair_blocks(a, levels.is_empty(), single);
-        levels.push(Level {
-            a: cycle_a,
-            exact,
-            jacobi,
-            p: Operator::from_blocks(p, single),
-            r: Operator::from_blocks(r, single),
-            b: vec![0.0; n],
-            x: vec![0.0; n],
-            res: vec![0.0; n],
-        });
+        let ops = Operator::pair_blocks(a, levels.is_empty(), single);
+        let transfers = (
+            Operator::from_blocks(p, single),
+            Operator::from_blocks(r, single),
+        );
+        levels.push(Level::new(ops, jacobi, transfers, n));
         a = coarse;
         offsets = coarse_offsets;
         b = Cow::Owned(coarse_b);

@@ -234,6 +234,27 @@ struct Level {
     res: Vec<f64>,
 }
 
+impl Level {
+    /// A level of dimension `n` with zeroed cycle buffers.
+    fn new(
+        (a, exact): (Operator, Option<Operator>),
+        jacobi: Jacobi,
+        (p, r): (Operator, Operator),
+        n: usize,
+    ) -> Self {
+        Level {
+            a,
+            exact,
+            jacobi,
+            p,
+            r,
+            b: vec![0.0; n],
+            x: vec![0.0; n],
+            res: vec![0.0; n],
+        }
+    }
+}
+
 /// The common dimension of the nodes at `offsets`, if they have one.
 fn uniform(offsets: &[usize]) -> Option<usize> {
     let d = offsets.get(1)? - offsets[0];

@@ -95,20 +95,12 @@ fn coarsen_scalar(
         // each scalar matrix is turned into blocks, and freed, once no product needs it
         let (d, dc) = (uniform(&jacobi.offsets), uniform(&coarse_offsets));
         let single = params.single_precision;
-        let (cycle_a, exact) = Operator::pair(a, d, single && levels.is_empty(), single);
+        let ops = Operator::pair(a, d, single && levels.is_empty(), single);
         let p = Operator::new(p, d, dc, single);
         let coarse = product(&r, &ap, threads)?;
         drop(ap);
-        levels.push(Level {
-            a: cycle_a,
-            exact,
-            jacobi,
-            p,
-            r: Operator::new(r, dc, d, single),
-            b: vec![0.0; n],
-            x: vec![0.0; n],
-            res: vec![0.0; n],
-        });
+        let transfers = (p, Operator::new(r, dc, d, single));
+        levels.push(Level::new(ops, jacobi, transfers, n));
         a = coarse;
         offsets = coarse_offsets;
         b = Cow::Owned(coarse_b);

@@ -65,7 +65,7 @@ pub(super) fn coarsen<'a>(
         };
         drop(agg);
         let r = p.transpose();
-        let coarse = product(&r, &product(&a, &p, threads), threads);
+        let coarse = galerkin(&r, &a, &p, threads);
         let n = a.block_dims().1 * d;
         let single = params.single_precision;
         let ops = Operator::pair_blocks(a, levels.is_empty(), single);
@@ -169,80 +169,187 @@ fn product_with<const P: usize, const Q: usize, const S: usize>(
     r: &BlockCols<f64>,
     threads: usize,
 ) -> BlockCols<f64> {
-    let (p, q) = (known(P, l.block_size().0), known(Q, l.block_size().1));
-    let s = known(S, r.block_size().1);
-    use rayon::prelude::*;
+    let (p, q) = l.block_size();
+    let s = r.block_size().1;
     let nrb = l.block_dims().0;
-    let nbc = r.block_dims().1;
-    let ranges = column_ranges(r, threads);
-    let column_range = |&(lo, hi): &(usize, usize)| {
-        // the sizes again, as constants inside the closure
+    by_columns(r, threads, nrb, (p, s), |range, out| {
         let (p, q, s) = (known(P, p), known(Q, q), known(S, s));
-        let bs = p * s;
-        let mut pos = vec![UNSET; nrb];
-        let (mut touched, mut acc) = (Vec::<u32>::new(), Vec::<f64>::new());
-        let mut ends = Vec::with_capacity(hi - lo);
-        let (mut rows, mut vals) = (Vec::new(), Vec::new());
-        for jb in lo..hi {
+        let mut c = Scatter::new(nrb, p * s);
+        for jb in range {
             let (rk, sk) = r.col(jb);
             for (t, &kb) in rk.iter().enumerate() {
-                let rblk = r.block(sk + t);
                 let (li, sl) = l.col(kb as usize);
                 for (u, &ib) in li.iter().enumerate() {
-                    let lblk = l.block(sl + u);
-                    let slot = match pos[ib as usize] {
-                        UNSET => {
-                            pos[ib as usize] = touched.len() as u32;
-                            touched.push(ib);
-                            acc.resize(acc.len() + bs, 0.0);
-                            touched.len() - 1
-                        }
-                        v => v as usize,
-                    };
-                    let cblk = &mut acc[slot * bs..(slot + 1) * bs];
-                    for c in 0..s {
-                        for i in 0..q {
-                            let x = rblk[c * q + i];
-                            for row in 0..p {
-                                cblk[c * p + row] += lblk[i * p + row] * x;
-                            }
-                        }
-                    }
+                    madd(c.slot(ib), l.block(sl + u), r.block(sk + t), (p, q, s));
                 }
             }
-            touched.sort_unstable();
-            for &ib in &touched {
-                let slot = pos[ib as usize] as usize;
-                pos[ib as usize] = UNSET;
-                rows.push(ib);
-                vals.extend_from_slice(&acc[slot * bs..(slot + 1) * bs]);
-            }
-            touched.clear();
-            acc.clear();
-            ends.push(rows.len());
+            c.drain_sorted(|ib, blk| out.push(ib, blk));
+            out.end_column();
         }
-        (ends, rows, vals)
-    };
-    let parts: Vec<_> = if ranges.len() == 1 {
-        ranges.iter().map(column_range).collect()
-    } else {
-        ranges.par_iter().map(column_range).collect()
-    };
-    // the ranges' columns one after the other
-    let mut col_ptr = Vec::with_capacity(nbc + 1);
-    col_ptr.push(0);
-    let (mut rows, mut vals) = (Vec::new(), Vec::new());
-    for (ends, rw, vl) in parts {
-        let base = rows.len();
-        col_ptr.extend(ends.iter().map(|e| e + base));
-        if rows.is_empty() {
-            (rows, vals) = (rw, vl);
-        } else {
-            rows.extend_from_slice(&rw);
-            vals.extend_from_slice(&vl);
+    })
+}
+
+/// The Galerkin product `r · a · p` (`r = pᵀ`), column by column without storing `a · p`:
+/// column `J` of `a p` is gathered in a scatter over `a`'s block rows, then multiplied by `r`
+/// in its sorted row order, so the result is the same as `product(r, product(a, p))` bit for
+/// bit.
+pub(super) fn galerkin(
+    r: &BlockCols<f64>,
+    a: &BlockCols<f64>,
+    p: &BlockCols<f64>,
+    threads: usize,
+) -> BlockCols<f64> {
+    match (a.block_size().0, p.block_size().1) {
+        (3, 3) => galerkin_with::<3, 3>(r, a, p, threads),
+        (2, 2) => galerkin_with::<2, 2>(r, a, p, threads),
+        (1, 1) => galerkin_with::<1, 1>(r, a, p, threads),
+        _ => galerkin_with::<0, 0>(r, a, p, threads),
+    }
+}
+
+fn galerkin_with<const D: usize, const C: usize>(
+    r: &BlockCols<f64>,
+    a: &BlockCols<f64>,
+    p: &BlockCols<f64>,
+    threads: usize,
+) -> BlockCols<f64> {
+    let (d, dc) = p.block_size();
+    let (fine, coarse) = (a.block_dims().0, r.block_dims().0);
+    by_columns(p, threads, coarse, (dc, dc), |range, out| {
+        let (d, dc) = (known(D, d), known(C, dc));
+        let (mut w, mut c) = (Scatter::new(fine, d * dc), Scatter::new(coarse, dc * dc));
+        for jb in range {
+            let (pk, sk) = p.col(jb);
+            for (t, &kb) in pk.iter().enumerate() {
+                let (ai, sa) = a.col(kb as usize);
+                for (u, &ib) in ai.iter().enumerate() {
+                    madd(w.slot(ib), a.block(sa + u), p.block(sk + t), (d, d, dc));
+                }
+            }
+            w.drain_sorted(|kb, wblk| {
+                let (ri, sr) = r.col(kb as usize);
+                for (u, &ib) in ri.iter().enumerate() {
+                    madd(c.slot(ib), r.block(sr + u), wblk, (dc, d, dc));
+                }
+            });
+            c.drain_sorted(|ib, blk| out.push(ib, blk));
+            out.end_column();
+        }
+    })
+}
+
+/// `c += l · r` for column-major blocks `p × q` and `q × s`.
+#[inline(always)]
+fn madd(c: &mut [f64], l: &[f64], r: &[f64], (p, q, s): (usize, usize, usize)) {
+    for col in 0..s {
+        for i in 0..q {
+            let x = r[col * q + i];
+            for row in 0..p {
+                c[col * p + row] += l[i * p + row] * x;
+            }
         }
     }
-    BlockCols::from_parts(nrb, (p, s), col_ptr, rows, vals)
+}
+
+/// A column being accumulated: a dense map from block rows to slots of summed blocks.
+struct Scatter {
+    pos: Vec<u32>,
+    touched: Vec<u32>,
+    acc: Vec<f64>,
+    bs: usize,
+}
+
+impl Scatter {
+    fn new(rows: usize, bs: usize) -> Self {
+        Scatter {
+            pos: vec![UNSET; rows],
+            touched: Vec::new(),
+            acc: Vec::new(),
+            bs,
+        }
+    }
+    /// The block summed at block row `ib` (zero when new).
+    #[inline(always)]
+    fn slot(&mut self, ib: u32) -> &mut [f64] {
+        let bs = self.bs;
+        let k = match self.pos[ib as usize] {
+            UNSET => {
+                self.pos[ib as usize] = self.touched.len() as u32;
+                self.touched.push(ib);
+                self.acc.resize(self.acc.len() + bs, 0.0);
+                self.touched.len() - 1
+            }
+            v => v as usize,
+        };
+        &mut self.acc[k * bs..(k + 1) * bs]
+    }
+    /// Each summed block by ascending block row, then empty.
+    fn drain_sorted(&mut self, mut f: impl FnMut(u32, &[f64])) {
+        self.touched.sort_unstable();
+        for &ib in &self.touched {
+            let k = self.pos[ib as usize] as usize;
+            self.pos[ib as usize] = UNSET;
+            f(ib, &self.acc[k * self.bs..(k + 1) * self.bs]);
+        }
+        self.touched.clear();
+        self.acc.clear();
+    }
+}
+
+/// The columns of a product being written, for one range of columns.
+#[derive(Default)]
+struct Columns {
+    ends: Vec<usize>,
+    rows: Vec<u32>,
+    vals: Vec<f64>,
+}
+
+impl Columns {
+    fn push(&mut self, ib: u32, blk: &[f64]) {
+        self.rows.push(ib);
+        self.vals.extend_from_slice(blk);
+    }
+    fn end_column(&mut self) {
+        self.ends.push(self.rows.len());
+    }
+}
+
+/// The product whose block columns are those of `by`, of `nrb` block rows and blocks `size`:
+/// `fill(range, out)` writes the columns of each range (see [`column_ranges`]), one range per
+/// thread, and the ranges are joined in order.
+fn by_columns(
+    by: &BlockCols<f64>,
+    threads: usize,
+    nrb: usize,
+    size: (usize, usize),
+    fill: impl Fn(std::ops::Range<usize>, &mut Columns) + Sync,
+) -> BlockCols<f64> {
+    use rayon::prelude::*;
+    let ranges = column_ranges(by, threads);
+    let run = |&(lo, hi): &(usize, usize)| {
+        let mut out = Columns::default();
+        fill(lo..hi, &mut out);
+        out
+    };
+    let parts: Vec<Columns> = if ranges.len() == 1 {
+        ranges.iter().map(run).collect()
+    } else {
+        ranges.par_iter().map(run).collect()
+    };
+    let mut col_ptr = Vec::with_capacity(by.block_dims().1 + 1);
+    col_ptr.push(0);
+    let (mut rows, mut vals) = (Vec::new(), Vec::new());
+    for part in parts {
+        let base = rows.len();
+        col_ptr.extend(part.ends.iter().map(|e| e + base));
+        if rows.is_empty() {
+            (rows, vals) = (part.rows, part.vals);
+        } else {
+            rows.extend_from_slice(&part.rows);
+            vals.extend_from_slice(&part.vals);
+        }
+    }
+    BlockCols::from_parts(nrb, size, col_ptr, rows, vals)
 }
 
 /// `c`, or `run` when `c` is 0 (a size not known at compile time).
@@ -323,6 +430,23 @@ mod tests {
                     let want: f64 = (0..30 * q).map(|k| dl[i][k] * dr[k][j]).sum();
                     assert!((v - want).abs() < 1e-12, "({i}, {j}): {v} against {want}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_fused_galerkin_product_is_the_two_products() {
+        for (d, dc) in [(3, 3), (2, 1)] {
+            // enough coarse columns for the product to split over two threads
+            let a = BlockCols::from_csc(&random(40, 40, (d, d), 3), d, d).unwrap();
+            let p = BlockCols::from_csc(&random(40, 1100, (d, dc), 4), d, dc).unwrap();
+            let r = p.transpose();
+            let two = product(&r, &product(&a, &p, 1), 1).to_csc();
+            for threads in [1, 2] {
+                let fused = galerkin(&r, &a, &p, threads).to_csc();
+                assert_eq!(fused.as_ref().col_ptr(), two.as_ref().col_ptr());
+                assert_eq!(fused.as_ref().row_idx(), two.as_ref().row_idx());
+                assert_eq!(fused.as_ref().val(), two.as_ref().val(), "bit for bit");
             }
         }
     }

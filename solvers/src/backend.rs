@@ -22,8 +22,8 @@ pub const AUTO_MULTIGRID_DIM: usize = 600_000;
 /// residual), summed, exceed this: what building one costs, in iterations. On the synthetic
 /// city, 100k to 1M poses, a build took as long as 35 to 40 iterations; a stale hierarchy
 /// took 1.8 to 2.5 times the iterations of a fresh one on the next Levenberg-Marquardt
-/// systems. Rebuilding once the time lost has paid for a rebuild loses at most twice the best
-/// choice made knowing the solves to come.
+/// systems. Rebuilding once the time lost has paid for a rebuild (rent or buy) pays at most
+/// twice what the best choice in hindsight would, if a rebuild restores the first rate.
 const REBUILD_ITERATIONS: f64 = 40.0;
 
 /// The relative change of the near-null space past which a hierarchy is rebuilt (see
@@ -205,14 +205,9 @@ impl Iterative {
                 col_ptr[n]
             )));
         }
-        let dims = layout.dims();
-        let d = dims
-            .first()
-            .copied()
-            .filter(|&d| dims.iter().all(|&e| e == d));
-        let full = Symmetric::new(col_ptr, row_idx, d);
         let mut offsets = layout.offsets().to_vec();
         offsets.push(layout.dim());
+        let full = Symmetric::new(col_ptr, row_idx, &offsets);
         // until a linearisation gives the values: each unknown its own constant
         let (near_null, k) = near_null_space(layout, &Values::new());
         Ok(Iterative {

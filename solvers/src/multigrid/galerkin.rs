@@ -48,11 +48,12 @@ pub(super) fn coarsen<'a>(
         let Some(p0) = BlockCols::from_csc(&p0, d, dc) else {
             return (a, offsets, b);
         };
+        let n = a.block_dims().1 * d;
         let mut jacobi = block_jacobi(&a, offsets);
         jacobi.omega = 4.0
             / (3.0
                 * spectral_radius(
-                    a.block_dims().1 * d,
+                    n,
                     &jacobi,
                     threads,
                     |x, y| a.gather(x, y, threads),
@@ -66,7 +67,6 @@ pub(super) fn coarsen<'a>(
         drop(agg);
         let r = p.transpose();
         let coarse = galerkin(&r, &a, &p, threads);
-        let n = a.block_dims().1 * d;
         let single = params.single_precision;
         let ops = Operator::pair_blocks(a, levels.is_empty(), single);
         let transfers = (

@@ -256,7 +256,7 @@ impl Level {
 }
 
 /// The common dimension of the nodes at `offsets`, if they have one.
-fn uniform(offsets: &[usize]) -> Option<usize> {
+pub(crate) fn uniform(offsets: &[usize]) -> Option<usize> {
     let d = offsets.get(1)? - offsets[0];
     offsets.windows(2).all(|w| w[1] - w[0] == d).then_some(d)
 }
@@ -360,17 +360,7 @@ impl Multigrid {
         l0.a = Operator::Scalar(SparseColMat::new(empty, Vec::new()));
         let offsets = std::mem::take(&mut l0.jacobi.offsets);
         let omega = l0.jacobi.omega;
-        let blocks = match a {
-            Full::Blocks(b) => Ok(b),
-            Full::Scalar(m) => match l0
-                .jacobi
-                .dim
-                .and_then(|d| blocks::BlockCols::from_csc(&m, d, d))
-            {
-                Some(b) => Ok(b),
-                None => Err(m),
-            },
-        };
+        let blocks = a.into_blocks(l0.jacobi.dim);
         match blocks {
             Ok(b) => {
                 l0.jacobi = galerkin::block_jacobi(&b, offsets);

@@ -1,6 +1,5 @@
 //! Building the hierarchy: aggregates, tentative and smoothed prolongators, Galerkin products.
 
-use super::blocks::BlockCols;
 use super::cycle::{gather, CoarseSolver};
 use super::jacobi::{inverses, spectral_radius};
 use super::{galerkin, uniform, Jacobi, Level, Multigrid, MultigridParams, Operator};
@@ -24,15 +23,7 @@ pub(super) fn build(
     // the finest level's near-null space is borrowed, the coarser ones are built here
     let b = Cow::Borrowed(near_null);
     // uniform nodes: the levels on blocks for as long as they stay uniform, then scalar ones
-    let blocks = match a {
-        super::Full::Blocks(blocks) => Ok(blocks),
-        super::Full::Scalar(a) => {
-            match uniform(&offsets).and_then(|d| BlockCols::from_csc(&a, d, d)) {
-                Some(blocks) => Ok(blocks),
-                None => Err(a),
-            }
-        }
-    };
+    let blocks = a.into_blocks(uniform(&offsets));
     let (a, offsets, b) = match blocks {
         Ok(blocks) => {
             let (rest, offsets, b) =

@@ -44,11 +44,26 @@ pub(crate) enum Full {
     Scalar(SparseColMat<usize, f64>),
 }
 
+impl Full {
+    /// The matrix in blocks of `d × d` if it is (or can be turned into) them, else its scalar
+    /// columns back.
+    pub(crate) fn into_blocks(
+        self,
+        d: Option<usize>,
+    ) -> Result<BlockCols<f64>, SparseColMat<usize, f64>> {
+        match self {
+            Full::Blocks(b) => Ok(b),
+            Full::Scalar(m) => d.and_then(|d| BlockCols::from_csc(&m, d, d)).ok_or(m),
+        }
+    }
+}
+
 impl Symmetric {
     /// The layout of the full matrix of the lower-triangle pattern `(col_ptr, row_idx)` (rows
-    /// sorted, at most 2³² values), nodes of dimension `d` if they have one.
-    pub(crate) fn new(col_ptr: &[usize], row_idx: &[usize], d: Option<usize>) -> Self {
-        d.filter(|&d| d > 0)
+    /// sorted, at most 2³² values), whose nodes start at `offsets`.
+    pub(crate) fn new(col_ptr: &[usize], row_idx: &[usize], offsets: &[usize]) -> Self {
+        super::uniform(offsets)
+            .filter(|&d| d > 0)
             .and_then(|d| blocks(col_ptr, row_idx, d))
             .unwrap_or_else(|| scalar(col_ptr, row_idx))
     }
@@ -294,12 +309,17 @@ mod tests {
         (ptr, rows, vals, dense)
     }
 
+    /// The offsets of `n` nodes of dimension `d`.
+    fn nodes(n: usize, d: usize) -> Vec<usize> {
+        (0..=n).map(|u| u * d).collect()
+    }
+
     #[test]
     fn blocks_and_scalar_columns_rebuild_the_same_symmetric_matrix() {
         let (ptr, rows, vals, want) = lower(7);
-        let blocks = Symmetric::new(&ptr, &rows, Some(3));
+        let blocks = Symmetric::new(&ptr, &rows, &nodes(7, 3));
         assert!(matches!(blocks, Symmetric::Blocks { .. }));
-        let scalar = Symmetric::new(&ptr, &rows, None);
+        let scalar = Symmetric::new(&ptr, &rows, &[0, 1, 21]);
         for s in [blocks, scalar] {
             let m = match s.matrix(&vals) {
                 Full::Blocks(b) => b.to_csc(),
@@ -311,16 +331,17 @@ mod tests {
 
     #[test]
     fn a_pattern_not_made_of_blocks_falls_back_to_scalar_columns() {
-        let (mut ptr, mut rows, vals, _) = lower(5);
+        let (mut ptr, mut rows, mut vals, _) = lower(5);
         // the last entry of column 0 dropped: its last block is no longer full
         rows.remove(ptr[1] - 1);
+        vals.remove(ptr[1] - 1);
         ptr.iter_mut().skip(1).for_each(|p| *p -= 1);
-        let s = Symmetric::new(&ptr, &rows, Some(3));
+        let s = Symmetric::new(&ptr, &rows, &nodes(5, 3));
         assert!(matches!(s, Symmetric::Scalar { .. }));
-        assert!(matches!(s.matrix(&vals[1..]), Full::Scalar(_)));
+        assert!(matches!(s.matrix(&vals), Full::Scalar(_)));
         let (ptr, rows, _, _) = lower(5);
         assert!(matches!(
-            Symmetric::new(&ptr, &rows, Some(2)),
+            Symmetric::new(&ptr, &rows, &[0, 3, 5, 15]), // no common dimension
             Symmetric::Scalar { .. }
         ));
     }

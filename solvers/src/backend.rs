@@ -252,6 +252,12 @@ impl Iterative {
     /// variables turned, [`Iterative::linearized`], or conjugate gradients slowed by
     /// [`REBUILD_ITERATIONS`]).
     pub(crate) fn factorize(&mut self, h: &[f64]) -> Result<(), SolverError> {
+        if let (false, Some(mg)) = (self.stale, self.mg.as_mut()) {
+            let full = &self.full;
+            if mg.refresh_finest(|b| full.refill(h, b)) {
+                return Ok(());
+            }
+        }
         let mut a = self.full.matrix(h);
         if let (false, Some(mg)) = (self.stale, self.mg.as_mut()) {
             match mg.update_finest_of(a) {

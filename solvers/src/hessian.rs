@@ -321,30 +321,50 @@ pub(crate) fn adjacency_from_lower_pairs(nb: usize, pairs: &[u64]) -> (Vec<usize
     (ptr, idx)
 }
 
-/// Linearise every factor of `graph` at `values` into `lins` (buffers reused), in parallel over
-/// `threads` scoped threads when the graph is large. Returns the total error.
+/// Factors linearised per batch by [`linearize_all`]: enough for both threads to share each batch,
+/// few enough that the buffers stay a few megabytes whatever the graph's size.
+pub const LINEARIZE_BATCH: usize = 16_384;
+
+/// Linearise every factor of `graph` at `values` and hand each linearisation to `sink` (with its
+/// factor's index), in factor order. Factors are linearised in batches of [`LINEARIZE_BATCH`] into
+/// `lins` (buffers reused across batches and calls), each batch in parallel over `threads` scoped
+/// threads when it is large; `sink` then runs on the calling thread. So memory does not grow with
+/// the graph, and the results do not depend on the thread count.
+///
+/// Returns the total error, summed in factor order, and the time spent in `sink`.
 pub fn linearize_all(
     graph: &FactorGraph,
     values: &flatsam_factors::Values,
     lins: &mut Vec<LinearizedFactor>,
     threads: usize,
-) -> Result<f64, crate::SolverError> {
-    lins.resize_with(graph.len(), LinearizedFactor::default);
+    mut sink: impl FnMut(usize, &LinearizedFactor),
+) -> Result<(f64, std::time::Duration), crate::SolverError> {
     let factors = graph.factors();
-    let run = |start: usize, chunk: &mut [LinearizedFactor]| -> Result<(), crate::SolverError> {
-        for (i, lin) in chunk.iter_mut().enumerate() {
-            factors[start + i]
-                .linearize(values, lin)
-                .map_err(|source| crate::SolverError::Factor {
-                    index: start + i,
-                    source,
-                })?;
+    lins.resize_with(
+        factors.len().min(LINEARIZE_BATCH),
+        LinearizedFactor::default,
+    );
+    let (mut total, mut in_sink) = (0.0, std::time::Duration::ZERO);
+    for first in (0..factors.len()).step_by(LINEARIZE_BATCH) {
+        let batch = &mut lins[..(factors.len() - first).min(LINEARIZE_BATCH)];
+        let run = |start: usize, chunk: &mut [LinearizedFactor]| {
+            for (i, lin) in chunk.iter_mut().enumerate() {
+                let index = first + start + i;
+                factors[index]
+                    .linearize(values, lin)
+                    .map_err(|source| crate::SolverError::Factor { index, source })?;
+            }
+            Ok(())
+        };
+        parallel_chunks(batch, threads, run)?;
+        let t0 = std::time::Instant::now();
+        for (i, lin) in batch.iter().enumerate() {
+            total += lin.error;
+            sink(first + i, lin);
         }
-        Ok(())
-    };
-    parallel_chunks(lins, threads, run)?;
-    // summed in factor order: the same result whatever the thread count
-    Ok(lins.iter().map(|l| l.error).sum())
+        in_sink += t0.elapsed();
+    }
+    Ok((total, in_sink))
 }
 
 /// Run `f(start, chunk)` over `threads` contiguous chunks of `items` on rayon's pool (inline when

@@ -309,13 +309,14 @@ impl LinearSystem {
     /// Linearise every factor at `values` and assemble `H`, `g`. Returns the error at `values`.
     pub fn linearize(&mut self, graph: &FactorGraph, values: &Values) -> Result<f64, SolverError> {
         let t0 = Instant::now();
-        let err = linearize_all(graph, values, &mut self.lins, self.threads)?;
-        let t1 = Instant::now();
         self.h.iter_mut().for_each(|v| *v = 0.0);
         self.g.iter_mut().for_each(|v| *v = 0.0);
-        for (i, lin) in self.lins.iter().enumerate() {
-            self.pattern.scatter(i, lin, &mut self.h, &mut self.g);
-        }
+        let (pattern, h, g) = (&self.pattern, &mut self.h, &mut self.g);
+        let (err, scattering) =
+            linearize_all(graph, values, &mut self.lins, self.threads, |i, lin| {
+                pattern.scatter(i, lin, h, g)
+            })?;
+        let t1 = Instant::now() - scattering;
         for (d, &p) in self.diag.iter_mut().zip(&self.diag_pos) {
             *d = self.h[p];
         }

@@ -165,6 +165,28 @@ impl<T: Value> BlockCols<T> {
         }
     }
 
+    /// Overwrite the values with `src`'s, of the same pattern, converted (`false`, and nothing
+    /// changed, when the patterns differ).
+    pub(super) fn copy_values<U: Value>(&mut self, src: &BlockCols<U>) -> bool {
+        if (self.rb, self.cb) != (src.rb, src.cb) || !self.has_pattern(&src.col_ptr, &src.rows) {
+            return false;
+        }
+        for (v, &s) in self.vals.iter_mut().zip(&src.vals) {
+            *v = T::of(s.into());
+        }
+        true
+    }
+
+    /// Whether the block pattern is `col_ptr`, `rows`.
+    pub(super) fn has_pattern(&self, col_ptr: &[usize], rows: &[u32]) -> bool {
+        self.col_ptr == col_ptr && self.rows == rows
+    }
+
+    /// The values, block after block (each column-major), to overwrite in place.
+    pub(super) fn values_mut(&mut self) -> &mut [T] {
+        &mut self.vals
+    }
+
     /// The transpose, stored by block columns (each block transposed).
     pub(super) fn transpose(&self) -> BlockCols<T> {
         let (rb, cb) = (self.rb, self.cb);

@@ -68,11 +68,13 @@ pub(super) fn coarsen<'a>(
         let r = p.transpose();
         let coarse = galerkin(&r, &a, &p, threads);
         let single = params.single_precision;
-        let ops = Operator::pair_blocks(a, levels.is_empty(), single);
+        // the transfers in single precision before the operator's copy: fewer large matrices
+        // alive at once (the hierarchy's build is the solve's peak of memory)
         let transfers = (
             Operator::from_blocks(p, single),
             Operator::from_blocks(r, single),
         );
+        let ops = Operator::pair_blocks(a, levels.is_empty(), single);
         levels.push(Level::new(ops, jacobi, transfers, n));
         a = coarse;
         offsets = coarse_offsets;

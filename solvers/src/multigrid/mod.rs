@@ -375,6 +375,41 @@ impl Multigrid {
         l0.jacobi.omega = omega;
         Ok(())
     }
+    /// [`Multigrid::update_finest`] in place: `fill` writes the new finest operator into the
+    /// block matrix the hierarchy holds (same pattern) and says whether it could; the cycle's
+    /// single-precision copy and the smoother's inverses are then refreshed from it. No operator
+    /// is allocated, so the old and the new one never live together. `false`, and nothing
+    /// changed, when the finest level is not in blocks or `fill` refuses.
+    pub(crate) fn refresh_finest(
+        &mut self,
+        fill: impl FnOnce(&mut blocks::BlockCols<f64>) -> bool,
+    ) -> bool {
+        let Some(l0) = self.levels.first_mut() else {
+            return false;
+        };
+        let exact = match (&mut l0.exact, &mut l0.a) {
+            (Some(Operator::Blocks(b)), Operator::Single(_)) | (None, Operator::Blocks(b)) => b,
+            _ => return false,
+        };
+        if !fill(exact) {
+            return false;
+        }
+        if let (Some(Operator::Blocks(b)), Operator::Single(cycle)) = (&l0.exact, &mut l0.a) {
+            if !cycle.copy_values(b) {
+                // the caller replaces both operators (update_finest_of)
+                return false;
+            }
+        }
+        let b = match (&l0.exact, &l0.a) {
+            (Some(Operator::Blocks(b)), _) | (None, Operator::Blocks(b)) => b,
+            _ => return false,
+        };
+        let omega = l0.jacobi.omega;
+        let offsets = std::mem::take(&mut l0.jacobi.offsets);
+        l0.jacobi = galerkin::block_jacobi(b, offsets);
+        l0.jacobi.omega = omega;
+        true
+    }
     /// Solve `A x = b` by preconditioned conjugate gradients from `x = 0` to the parameters'
     /// tolerance; `x` is overwritten.
     pub fn solve(&mut self, b: &[f64], x: &mut [f64]) -> PcgOutcome {

@@ -76,36 +76,60 @@ impl Symmetric {
                 Full::Scalar(SparseColMat::new(full.clone(), vals))
             }
             Symmetric::Blocks {
-                d,
-                col_ptr,
-                rows,
-                kind,
-                starts,
+                d, col_ptr, rows, ..
             } => {
-                let d = *d;
                 let mut vals = vec![0.0; rows.len() * d * d];
-                for (k, blk) in vals.chunks_mut(d * d).enumerate() {
-                    let s = &starts[k * d..(k + 1) * d];
-                    for c in 0..d {
-                        for r in 0..d {
-                            let at = match kind[k] {
-                                Kind::Lower => s[c] as usize + r,
-                                Kind::Diagonal if r >= c => s[c] as usize + r - c,
-                                Kind::Diagonal => s[r] as usize + c - r,
-                                Kind::Upper => s[r] as usize + c,
-                            };
-                            blk[c * d + r] = h[at];
-                        }
-                    }
-                }
+                self.fill(h, &mut vals);
                 let nb = col_ptr.len() - 1;
                 Full::Blocks(BlockCols::from_parts(
                     nb,
-                    (d, d),
+                    (*d, *d),
                     col_ptr.clone(),
                     rows.clone(),
                     vals,
                 ))
+            }
+        }
+    }
+
+    /// Write the full matrix of `h` into `m`, a matrix of this layout's block pattern (as
+    /// [`Symmetric::matrix`] made it), without allocating: `false`, and `m` untouched, when the
+    /// layout is scalar or `m`'s pattern is another.
+    pub(crate) fn refill(&self, h: &[f64], m: &mut BlockCols<f64>) -> bool {
+        let Symmetric::Blocks {
+            d, col_ptr, rows, ..
+        } = self
+        else {
+            return false;
+        };
+        if m.block_size() != (*d, *d) || !m.has_pattern(col_ptr, rows) {
+            return false;
+        }
+        self.fill(h, m.values_mut());
+        true
+    }
+
+    /// The blocks' values read from `h` (blocks layout only).
+    fn fill(&self, h: &[f64], vals: &mut [f64]) {
+        let Symmetric::Blocks {
+            d, kind, starts, ..
+        } = self
+        else {
+            return;
+        };
+        let d = *d;
+        for (k, blk) in vals.chunks_mut(d * d).enumerate() {
+            let s = &starts[k * d..(k + 1) * d];
+            for c in 0..d {
+                for r in 0..d {
+                    let at = match kind[k] {
+                        Kind::Lower => s[c] as usize + r,
+                        Kind::Diagonal if r >= c => s[c] as usize + r - c,
+                        Kind::Diagonal => s[r] as usize + c - r,
+                        Kind::Upper => s[r] as usize + c,
+                    };
+                    blk[c * d + r] = h[at];
+                }
             }
         }
     }

@@ -167,3 +167,46 @@ fn a_reused_hierarchy_still_solves_exactly() {
     let (small, _) = grid(10);
     assert!(mg.update_finest(small).is_err());
 }
+
+#[test]
+fn refreshing_the_finest_operator_in_place_equals_replacing_it() {
+    // scalar nodes: the grid's couplings are not full 3 × 3 blocks
+    let (a, _) = grid(30);
+    let n = a.nrows();
+    let (offsets, null): (Vec<usize>, _) = ((0..=n).collect(), vec![1.0; n]);
+    let blocks = |m: &SparseColMat<usize, f64>| blocks::BlockCols::from_csc(m, 1, 1).unwrap();
+    let build = || {
+        let params = MultigridParams::default();
+        Multigrid::of(
+            Full::Blocks(blocks(&a)),
+            offsets.clone(),
+            &null,
+            1,
+            params,
+            1,
+        )
+        .unwrap()
+    };
+    // another damping: the same pattern, the values scaled and the diagonal raised
+    let mut a2 = a.clone();
+    let ptr = a.as_ref().col_ptr().to_vec();
+    let rows = a.as_ref().row_idx().to_vec();
+    for (j, w) in ptr.windows(2).enumerate() {
+        for (e, &i) in (w[0]..w[1]).zip(&rows[w[0]..w[1]]) {
+            a2.val_mut()[e] = a.val()[e] * 1.5 + if i == j { 0.3 } else { 0.0 };
+        }
+    }
+    let (mut replaced, mut refreshed) = (build(), build());
+    assert!(replaced.update_finest_of(Full::Blocks(blocks(&a2))).is_ok());
+    let b2 = blocks(&a2);
+    assert!(refreshed.refresh_finest(|m| m.copy_values(&b2)));
+    // a matrix of another pattern is refused, and nothing changes
+    let (small, _) = grid(10);
+    assert!(!refreshed.refresh_finest(|m| m.copy_values(&blocks(&small))));
+    let b = rhs(n);
+    let (mut x1, mut x2) = (vec![0.0; n], vec![0.0; n]);
+    let (o1, o2) = (replaced.solve(&b, &mut x1), refreshed.solve(&b, &mut x2));
+    assert!(o1.converged && o1.iterations > 0, "{o1:?}");
+    assert_eq!(o1, o2);
+    assert!(x1.iter().zip(&x2).all(|(p, q)| p.to_bits() == q.to_bits()));
+}

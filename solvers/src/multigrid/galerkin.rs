@@ -41,13 +41,14 @@ pub(super) fn coarsen<'a>(
         if count == 0 || count * 10 > nodes * 8 {
             return (a, offsets, b); // stopped shrinking
         }
-        let (p0, coarse_offsets, coarse_b) = tentative(&offsets, &agg, count, &b, k);
+        let (csc, coarse_offsets, coarse_b) = tentative(&offsets, &agg, count, &b, k);
         let Some(dc) = super::uniform(&coarse_offsets) else {
             return (a, offsets, b);
         };
-        let Some(p0) = BlockCols::from_csc(&p0, d, dc) else {
+        let Some(p0) = BlockCols::from_csc(&csc, d, dc) else {
             return (a, offsets, b);
         };
+        drop(csc); // not kept through the products: the build is the solve's peak of memory
         let n = a.block_dims().1 * d;
         let mut jacobi = block_jacobi(&a, offsets);
         jacobi.omega = 4.0
@@ -60,7 +61,9 @@ pub(super) fn coarsen<'a>(
                     |x| d_inner(&a, x),
                 ));
         let p = if params.smooth {
-            smooth(product(&a, &p0, threads), &p0, &agg, &jacobi)
+            let smoothed = smooth(product(&a, &p0, threads), &p0, &agg, &jacobi);
+            drop(p0);
+            smoothed
         } else {
             p0
         };

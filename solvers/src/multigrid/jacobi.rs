@@ -40,7 +40,8 @@ pub(super) fn inverses(
     offsets: &[usize],
     mut fill: impl FnMut(usize, &mut DMatrix<f64>),
 ) -> (Vec<f64>, Vec<usize>) {
-    let mut inv = Vec::new();
+    let squares = offsets.windows(2).map(|w| (w[1] - w[0]).pow(2)).sum();
+    let mut inv = Vec::with_capacity(squares);
     let mut start = Vec::with_capacity(offsets.len());
     for (u, w) in offsets.windows(2).enumerate() {
         let d = w[1] - w[0];

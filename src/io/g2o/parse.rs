@@ -225,6 +225,7 @@ impl GraphParser {
             fix_lines,
             ..
         } = self;
+        doc.edges.shrink_to_fit(); // kept through the solve: no spare capacity
         if doc.edges.is_empty() && !doc.has_vertices() {
             return Err(IoError::Invalid {
                 file: doc.name.clone(),

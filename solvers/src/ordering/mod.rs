@@ -106,26 +106,32 @@ impl Ordering {
                     Ordering::EliminateFirst(keys) => first::order(layout, keys, &ptr, &idx),
                     Ordering::Amd => amd_order(&ptr, &idx),
                     Ordering::NestedDissection => dissection::order(&ptr, &idx),
-                    _ if nb < AUTO_MIN_BLOCKS => amd_order(&ptr, &idx),
-                    _ => {
-                        let (amd, nd) =
-                            rayon::join(|| amd_order(&ptr, &idx), || dissection::order(&ptr, &idx));
-                        let amd = amd?;
-                        let Ok(nd) = nd else { return Ok(amd) };
-                        let (cost_amd, cost_nd) = rayon::join(
-                            || fill::block_cost(&ptr, &idx, &amd),
-                            || fill::block_cost(&ptr, &idx, &nd),
-                        );
-                        Ok(if cost_nd.flops < cost_amd.flops {
-                            nd
-                        } else {
-                            amd
-                        })
-                    }
+                    _ => auto_order(&ptr, &idx),
                 }
             }
         }
     }
+}
+
+/// [`Ordering::Auto`]'s order of the adjacency `(ptr, idx)` (both triangles, no diagonal): AMD
+/// below [`AUTO_MIN_BLOCKS`] nodes, else AMD or nested dissection, whichever factorises in
+/// fewer flops.
+pub(crate) fn auto_order(ptr: &[usize], idx: &[usize]) -> Result<Vec<usize>, SolverError> {
+    if ptr.len() - 1 < AUTO_MIN_BLOCKS {
+        return amd_order(ptr, idx);
+    }
+    let (amd, nd) = rayon::join(|| amd_order(ptr, idx), || dissection::order(ptr, idx));
+    let amd = amd?;
+    let Ok(nd) = nd else { return Ok(amd) };
+    let (cost_amd, cost_nd) = rayon::join(
+        || fill::block_cost(ptr, idx, &amd),
+        || fill::block_cost(ptr, idx, &nd),
+    );
+    Ok(if cost_nd.flops < cost_amd.flops {
+        nd
+    } else {
+        amd
+    })
 }
 
 /// Below this many variables [`Ordering::Auto`] takes AMD without computing nested dissection:

@@ -10,6 +10,9 @@
 //!   with the integers `k` fixed beforehand by walking a spanning tree from the anchor (the wrap of
 //!   each edge is resolved against the tree's unwrapped angles, so every cycle closes).
 
+mod direct;
+mod nodes;
+
 use super::ambient::{ambient_graph, c_key};
 use super::relaxation::PlanarPoseGraph;
 use crate::{LinearSolver, LinearSystem, Ordering, SolverError};
@@ -173,6 +176,9 @@ pub(crate) fn positions(
     anchor: &Pose2,
     order: Option<&[u64]>,
 ) -> Result<Values, SolverError> {
+    if direct_fits(g) {
+        return direct::positions(g, rot, anchor, &nodes::NodePattern::new(g, order)?);
+    }
     match isotropic_weights(g) {
         Some(weights) => isotropic_positions(g, rot, anchor, order, &weights),
         None => coupled_positions(g, rot, anchor, order),
@@ -227,7 +233,7 @@ fn coupled_positions(
 
 /// Each edge's translational weight `λ` when every edge's translation information is `λ I` (to
 /// rounding), else `None`.
-fn isotropic_weights(g: &PlanarPoseGraph) -> Option<Vec<f64>> {
+pub(super) fn isotropic_weights(g: &PlanarPoseGraph) -> Option<Vec<f64>> {
     g.edges()
         .iter()
         .map(|e| {
@@ -312,6 +318,19 @@ pub fn chordal_initialization_ordered(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
+    if direct_fits(g) {
+        let (values, order) = direct::chordal(g, anchor)?;
+        return Ok((values, pose_order(g, &order)));
+    }
+    factor_graph_chordal(g, anchor)
+}
+
+/// [`chordal_initialization_ordered`] through factor graphs and [`LinearSystem`]s, which take
+/// the multigrid solver on large graphs.
+fn factor_graph_chordal(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+) -> Result<(Values, Vec<Key>), SolverError> {
     let fg = ambient_graph(g, true);
     let mut v = Values::new();
     for n in 0..g.len() {
@@ -340,8 +359,17 @@ pub fn chordal_initialization_ordered(
         // a vanishing column (no information about the pose's heading) keeps the anchor's
         rot.push(Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r));
     }
-    let values = positions(g, &rot, anchor, order.as_deref())?;
+    let values = match isotropic_weights(g) {
+        Some(w) => isotropic_positions(g, &rot, anchor, order.as_deref(), &w)?,
+        None => coupled_positions(g, &rot, anchor, order.as_deref())?,
+    };
     Ok((values, order.map_or_else(Vec::new, |o| pose_order(g, &o))))
+}
+
+/// Whether the starts' coupled systems of `g` (two unknowns per pose but the anchor) take the
+/// direct solver, and so the assembly on the nodes ([`direct`]).
+fn direct_fits(g: &PlanarPoseGraph) -> bool {
+    g.len() >= 2 && !LinearSolver::Auto.is_iterative(2 * (g.len() - 1))
 }
 
 /// Each node's heading unwrapped along a breadth-first spanning tree from node 0 at `theta0`.
@@ -474,6 +502,59 @@ mod tests {
             moved > 2.0,
             "the poses were solved for, not left at the anchor"
         );
+    }
+
+    /// Both chordal paths on `g`: the same poses to `tol`, and the same elimination order.
+    fn both_paths_agree(g: &PlanarPoseGraph, tol: f64) {
+        let anchor = Pose2::new(2.0, -1.0, 0.3);
+        assert!(direct_fits(g));
+        let (direct, order) = chordal_initialization_ordered(g, &anchor).unwrap();
+        let (factors, generic_order) = factor_graph_chordal(g, &anchor).unwrap();
+        assert_eq!(order, generic_order);
+        let mut moved = 0.0f64;
+        for k in g.keys() {
+            let (a, b) = (
+                direct.get::<Pose2>(*k).unwrap(),
+                factors.get::<Pose2>(*k).unwrap(),
+            );
+            assert!((a.t - b.t).norm() < tol, "{k:?}: {a:?} against {b:?}");
+            assert!(
+                (a.theta() - b.theta()).abs() < tol,
+                "{k:?}: {a:?} against {b:?}"
+            );
+            moved = moved.max((a.t - anchor.t).norm());
+        }
+        assert_eq!(direct.get::<Pose2>(g.keys()[0]).unwrap(), &anchor);
+        assert!(moved > 2.0, "the poses were solved for");
+    }
+
+    #[test]
+    fn the_direct_chordal_start_equals_the_factor_graph_one() {
+        let isotropic = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
+        both_paths_agree(&graph(isotropic).0, 1e-10);
+        let mut coupled = Matrix3::from_diagonal(&Vector3::new(250.0, 40.0, 900.0));
+        coupled[(0, 1)] = 10.0;
+        coupled[(1, 0)] = 10.0;
+        both_paths_agree(&graph(coupled).0, 1e-10);
+    }
+
+    #[test]
+    fn a_given_order_is_kept_and_a_wrong_one_refused() {
+        let information = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
+        let (g, _) = graph(information);
+        let order: Vec<u64> = (1..g.len() as u64).rev().collect();
+        let pattern = nodes::NodePattern::new(&g, Some(&order)).unwrap();
+        assert!(pattern
+            .order()
+            .iter()
+            .map(|&n| n as u64)
+            .eq(order.iter().copied()));
+        for wrong in [vec![0, 1], vec![1, 1], (1..g.len() as u64 - 1).collect()] {
+            assert!(
+                nodes::NodePattern::new(&g, Some(&wrong)).is_err(),
+                "{wrong:?}"
+            );
+        }
     }
 
     #[test]

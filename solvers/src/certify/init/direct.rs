@@ -1,0 +1,163 @@
+//! The chordal start on systems a sparse Cholesky factorisation solves: both linear problems
+//! assembled straight on the pose graph's nodes ([`super::nodes`]), on one pattern and one
+//! elimination order.
+//!
+//! - Rotations: `Σ ‖w (c_j − R̃ c_i)‖²`, `w = 2√κ`, over `c_i ∈ ℝ²` with `c_0` the anchor's
+//!   column; `2 × 2` blocks.
+//! - Positions for the rotations `R_i`: `Σ ‖S (R_iᵀ (t_j − t_i) − t̃)‖²`, `SᵀS = Λ_tt`, with
+//!   `t_0` the anchor's. When every `Λ_tt = λ I` this is `λ ‖t_j − t_i − R_i t̃‖²`, the weighted
+//!   Laplacian for each coordinate alike: one scalar factorisation serves both.
+//!
+//! These are the terms the factor-graph path ([`super::chordal_initialization_ordered`] on
+//! larger graphs) linearises; the solutions agree to rounding.
+
+use super::isotropic_weights;
+use super::nodes::{NodePattern, NodeSystem, Term};
+use crate::certify::relaxation::PlanarPoseGraph;
+use crate::SolverError;
+use flatsam_factors::nalgebra::{Matrix1, Matrix2, Vector1, Vector2};
+use flatsam_factors::{Pose2, Rot2, Values};
+
+/// The chordal estimate, and the elimination order of its systems (node indices but 0).
+pub(super) fn chordal(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+) -> Result<(Values, Vec<u64>), SolverError> {
+    let pattern = NodePattern::new(g, None)?;
+    let c0 = Vector2::new(anchor.r.cos(), anchor.r.sin());
+    let fixed = |n: usize| if n == 0 { c0 } else { Vector2::zeros() };
+    let terms = g
+        .edges()
+        .iter()
+        .zip(g.weights())
+        .map(|(e, (kappa, _, r, _))| {
+            let (i, j) = (g.index(e.i), g.index(e.j));
+            let w = 2.0 * kappa.sqrt();
+            Term {
+                i,
+                j,
+                ai: -r * w,
+                aj: Matrix2::identity() * w,
+                r: (fixed(j) - r * fixed(i)) * w,
+            }
+        });
+    let (mut system, b) = NodeSystem::<2>::new(&pattern, terms)?;
+    let x = system.solve(&b);
+    let rot: Vec<Rot2> = (0..g.len())
+        .map(|n| {
+            let c = if n == 0 {
+                c0
+            } else {
+                Vector2::new(x[2 * n], x[2 * n + 1])
+            };
+            // a vanishing column (no information about the pose's heading) keeps the anchor's
+            Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r)
+        })
+        .collect();
+    let values = positions(g, &rot, anchor, &pattern)?;
+    Ok((values, pattern.order().iter().map(|&n| n as u64).collect()))
+}
+
+/// Positions for the rotations `rot`, pose 0 at `anchor`, on `pattern`.
+pub(super) fn positions(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+    pattern: &NodePattern,
+) -> Result<Values, SolverError> {
+    let t = match isotropic_weights(g) {
+        Some(weights) => isotropic(g, rot, anchor, pattern, &weights)?,
+        None => coupled(g, rot, anchor, pattern)?,
+    };
+    let mut out = Values::new();
+    for (n, k) in g.keys().iter().enumerate() {
+        out.set(*k, Pose2::from_parts(t[n], rot[n]));
+    }
+    Ok(out)
+}
+
+/// Each coordinate `u` of the positions: `Σ λ (u_j − u_i − d)²`, `d = R_i t̃`.
+fn isotropic(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+    pattern: &NodePattern,
+    weights: &[f64],
+) -> Result<Vec<Vector2<f64>>, SolverError> {
+    let d: Vec<Vector2<f64>> = g
+        .edges()
+        .iter()
+        .map(|e| rot[g.index(e.i)].matrix() * e.measured.t)
+        .collect();
+    let terms = |axis: usize| {
+        let at = move |n: usize| if n == 0 { anchor.t[axis] } else { 0.0 };
+        g.edges()
+            .iter()
+            .zip(weights)
+            .zip(&d)
+            .map(move |((e, &l), d)| {
+                let (i, j) = (g.index(e.i), g.index(e.j));
+                let s = l.sqrt();
+                Term {
+                    i,
+                    j,
+                    ai: Matrix1::new(-s),
+                    aj: Matrix1::new(s),
+                    r: Vector1::new(s * (at(j) - at(i) - d[axis])),
+                }
+            })
+    };
+    let (mut system, bx) = NodeSystem::<1>::new(pattern, terms(0))?;
+    let by = system.rhs(terms(1));
+    let (x, y) = (system.solve(&bx), system.solve(&by));
+    Ok((0..g.len())
+        .map(|n| {
+            if n == 0 {
+                anchor.t
+            } else {
+                Vector2::new(x[n], y[n])
+            }
+        })
+        .collect())
+}
+
+/// Both coordinates together, for any translation information.
+fn coupled(
+    g: &PlanarPoseGraph,
+    rot: &[Rot2],
+    anchor: &Pose2,
+    pattern: &NodePattern,
+) -> Result<Vec<Vector2<f64>>, SolverError> {
+    let at = |n: usize| if n == 0 { anchor.t } else { Vector2::zeros() };
+    let mut terms = Vec::with_capacity(g.edges().len());
+    for e in g.edges() {
+        let (i, j) = (g.index(e.i), g.index(e.j));
+        let info: Matrix2<f64> = e.information.fixed_view::<2, 2>(0, 0).into_owned();
+        let info = 0.5 * (info + info.transpose());
+        let Some(l) = info.cholesky() else {
+            return Err(SolverError::Factorization(format!(
+                "the translation information of edge {} → {} is not positive definite",
+                e.i, e.j
+            )));
+        };
+        let s = l.l().transpose() * rot[i].matrix().transpose();
+        terms.push(Term {
+            i,
+            j,
+            ai: -s,
+            aj: s,
+            r: s * (at(j) - at(i)) - l.l().transpose() * e.measured.t,
+        });
+    }
+    let (mut system, b) = NodeSystem::<2>::new(pattern, terms.into_iter())?;
+    let x = system.solve(&b);
+    Ok((0..g.len())
+        .map(|n| {
+            if n == 0 {
+                anchor.t
+            } else {
+                Vector2::new(x[2 * n], x[2 * n + 1])
+            }
+        })
+        .collect())
+}

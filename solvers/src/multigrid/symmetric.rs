@@ -45,6 +45,17 @@ pub(crate) enum Full {
 }
 
 impl Full {
+    /// A symmetric matrix of `d × d` blocks given whole (both triangles): `col_ptr` over the
+    /// block columns, each column's block rows ascending, each block's values column-major.
+    pub(crate) fn from_blocks(
+        d: usize,
+        col_ptr: Vec<usize>,
+        rows: Vec<u32>,
+        vals: Vec<f64>,
+    ) -> Full {
+        let nb = col_ptr.len() - 1;
+        Full::Blocks(BlockCols::from_parts(nb, (d, d), col_ptr, rows, vals))
+    }
     /// The matrix in blocks of `d × d` if it is (or can be turned into) them, else its scalar
     /// columns back.
     pub(crate) fn into_blocks(

@@ -23,7 +23,16 @@ pub(super) fn chordal(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<u64>), SolverError> {
-    let pattern = NodePattern::new(g, None)?;
+    chordal_on(g, anchor, &NodePattern::new(g, 2, None)?)
+}
+
+/// [`chordal`] on `pattern` (for the rotations, and the positions unless the scalar system
+/// takes the other solver).
+pub(super) fn chordal_on(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+    pattern: &NodePattern,
+) -> Result<(Values, Vec<u64>), SolverError> {
     let c0 = Vector2::new(anchor.r.cos(), anchor.r.sin());
     let fixed = |n: usize| if n == 0 { c0 } else { Vector2::zeros() };
     let terms = g
@@ -41,7 +50,19 @@ pub(super) fn chordal(
                 r: (fixed(j) - r * fixed(i)) * w,
             }
         });
-    let (mut system, b) = NodeSystem::<2>::new(&pattern, terms)?;
+    // the chordal cost is blind to one rotation of every column: near-null on a spanning tree
+    let near_null = || {
+        let tree = super::tree_angles(g, anchor.theta());
+        let b = tree
+            .iter()
+            .flat_map(|t| {
+                let (sn, cs) = t.sin_cos();
+                [cs, -sn, sn, cs]
+            })
+            .collect();
+        (b, 2)
+    };
+    let (mut system, b) = NodeSystem::<2>::new(pattern, terms, near_null)?;
     let x = system.solve(&b);
     let rot: Vec<Rot2> = (0..g.len())
         .map(|n| {
@@ -54,8 +75,13 @@ pub(super) fn chordal(
             Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r)
         })
         .collect();
-    let values = positions(g, &rot, anchor, &pattern)?;
-    Ok((values, pattern.order().iter().map(|&n| n as u64).collect()))
+    let values = positions(g, &rot, anchor, pattern)?;
+    let order = if pattern.is_iterative() {
+        Vec::new() // a locality order, not one to factorise the pose graph in
+    } else {
+        pattern.order().iter().map(|&n| n as u64).collect()
+    };
+    Ok((values, order))
 }
 
 /// Positions for the rotations `rot`, pose 0 at `anchor`, on `pattern`.
@@ -66,7 +92,18 @@ pub(super) fn positions(
     pattern: &NodePattern,
 ) -> Result<Values, SolverError> {
     let t = match isotropic_weights(g) {
-        Some(weights) => isotropic(g, rot, anchor, pattern, &weights)?,
+        Some(weights) => {
+            // one unknown per node: the scalar system may take the other solver
+            let own;
+            let scalar_iterative = crate::LinearSolver::Auto.is_iterative(g.len() - 1);
+            let pattern = if scalar_iterative == pattern.is_iterative() {
+                pattern
+            } else {
+                own = NodePattern::new(g, 1, None)?;
+                &own
+            };
+            isotropic(g, rot, anchor, pattern, &weights)?
+        }
         None => coupled(g, rot, anchor, pattern)?,
     };
     let mut out = Values::new();
@@ -77,7 +114,7 @@ pub(super) fn positions(
 }
 
 /// Each coordinate `u` of the positions: `Σ λ (u_j − u_i − d)²`, `d = R_i t̃`.
-fn isotropic(
+pub(super) fn isotropic(
     g: &PlanarPoseGraph,
     rot: &[Rot2],
     anchor: &Pose2,
@@ -107,7 +144,8 @@ fn isotropic(
                 }
             })
     };
-    let (mut system, bx) = NodeSystem::<1>::new(pattern, terms(0))?;
+    let ones = || (vec![1.0; g.len()], 1);
+    let (mut system, bx) = NodeSystem::<1>::new(pattern, terms(0), ones)?;
     let by = system.rhs(terms(1));
     let (x, y) = (system.solve(&bx), system.solve(&by));
     Ok((0..g.len())
@@ -122,7 +160,7 @@ fn isotropic(
 }
 
 /// Both coordinates together, for any translation information.
-fn coupled(
+pub(super) fn coupled(
     g: &PlanarPoseGraph,
     rot: &[Rot2],
     anchor: &Pose2,
@@ -149,7 +187,11 @@ fn coupled(
             r: s * (at(j) - at(i)) - l.l().transpose() * e.measured.t,
         });
     }
-    let (mut system, b) = NodeSystem::<2>::new(pattern, terms.into_iter())?;
+    let translations = || {
+        let b = (0..g.len()).flat_map(|_| [1.0, 0.0, 0.0, 1.0]).collect();
+        (b, 2)
+    };
+    let (mut system, b) = NodeSystem::<2>::new(pattern, terms.into_iter(), translations)?;
     let x = system.solve(&b);
     Ok((0..g.len())
         .map(|n| {

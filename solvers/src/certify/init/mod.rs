@@ -12,11 +12,12 @@
 
 mod direct;
 mod nodes;
+#[cfg(test)]
+mod reference;
 
-use super::ambient::{ambient_graph, c_key};
 use super::relaxation::PlanarPoseGraph;
 use crate::{LinearSolver, LinearSystem, Ordering, SolverError};
-use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Vector1, Vector2};
+use flatsam_factors::nalgebra::{DMatrix, DVector, Vector1};
 use flatsam_factors::{
     Factor2, FactorGraph, Key, NoiseModel, Pose2, Residual2, Rot2, Values, VectorVar,
 };
@@ -88,11 +89,6 @@ fn start_solver(dim: usize) -> LinearSolver {
 /// digits as at `10⁻⁸`, in half the iterations.
 pub const START_TOLERANCE: f64 = 1e-4;
 
-/// `order` (node indices) as an ordering of the keys `chr(n)`.
-fn ordering_of(chr: char, order: &[u64]) -> Ordering {
-    Ordering::Custom(order.iter().map(|&n| Key::symbol(chr, n)).collect())
-}
-
 /// The pose keys of `g` in the elimination order `order` of its nodes but the anchor (node 0),
 /// then the anchor: an order for the pose graph itself (see [`chordal_initialization_ordered`]).
 fn pose_order(g: &PlanarPoseGraph, order: &[u64]) -> Vec<Key> {
@@ -102,33 +98,6 @@ fn pose_order(g: &PlanarPoseGraph, order: &[u64]) -> Vec<Key> {
         .map(|&n| keys[n as usize])
         .chain(keys.first().copied())
         .collect()
-}
-
-/// `R_iᵀ (t_j − t_i) − t̃` for a known `R_i`.
-struct RelativeTranslation {
-    rt: Matrix2<f64>,
-    t: Vector2<f64>,
-}
-
-impl Residual2 for RelativeTranslation {
-    type A = VectorVar<2>;
-    type B = VectorVar<2>;
-    const DIM: usize = 2;
-    fn residual(
-        &self,
-        a: &VectorVar<2>,
-        b: &VectorVar<2>,
-        ja: Option<&mut DMatrix<f64>>,
-        jb: Option<&mut DMatrix<f64>>,
-    ) -> DVector<f64> {
-        if let Some(j) = ja {
-            j.copy_from(&(-self.rt));
-        }
-        if let Some(j) = jb {
-            j.copy_from(&self.rt);
-        }
-        DVector::from_column_slice((self.rt * (b.0 - a.0) - self.t).as_slice())
-    }
 }
 
 /// `b − a − c` for scalars: an angle difference `θ_j − θ_i − θ̃'` with the wrap already resolved
@@ -168,67 +137,28 @@ fn err(e: flatsam_factors::FactorError) -> SolverError {
 ///
 /// When every edge's translation information is isotropic (`Λ_tt = λ I`, as in most pose-graph
 /// files), `λ ‖R_iᵀ (t_j − t_i) − t̃‖² = λ ‖t_j − t_i − R_i t̃‖²`: the normal matrix is the graph's
-/// weighted Laplacian for each coordinate alike, so one scalar factorisation (a ninth of a pose
-/// graph's, a quarter of the coupled system's) serves both ([`isotropic_positions`]).
+/// weighted Laplacian for each coordinate alike, so one scalar system (a ninth of a pose
+/// graph's, a quarter of the coupled system's) serves both. Both are assembled on the nodes
+/// ([`direct`]).
 pub(crate) fn positions(
     g: &PlanarPoseGraph,
     rot: &[Rot2],
     anchor: &Pose2,
     order: Option<&[u64]>,
 ) -> Result<Values, SolverError> {
-    if direct_fits(g) {
-        return direct::positions(g, rot, anchor, &nodes::NodePattern::new(g, order)?);
+    if g.len() < 2 {
+        return Ok(alone(g, anchor));
     }
-    match isotropic_weights(g) {
-        Some(weights) => isotropic_positions(g, rot, anchor, order, &weights),
-        None => coupled_positions(g, rot, anchor, order),
-    }
+    direct::positions(g, rot, anchor, &nodes::NodePattern::new(g, 2, order)?)
 }
 
-/// [`positions`] for any translation information: both coordinates in one system.
-fn coupled_positions(
-    g: &PlanarPoseGraph,
-    rot: &[Rot2],
-    anchor: &Pose2,
-    order: Option<&[u64]>,
-) -> Result<Values, SolverError> {
-    let mut fg = FactorGraph::new();
-    for e in g.edges() {
-        let (i, j) = (g.index(e.i), g.index(e.j));
-        let info = e.information.fixed_view::<2, 2>(0, 0).into_owned();
-        let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, info.as_slice()))
-            .map_err(err)?;
-        let f = Factor2::new(
-            Key::symbol('T', i as u64),
-            Key::symbol('T', j as u64),
-            noise,
-            RelativeTranslation {
-                rt: rot[i].matrix().transpose(),
-                t: e.measured.t,
-            },
-        )
-        .map_err(err)?;
-        fg.add(f);
-    }
+/// A graph of one pose: that pose at the anchor.
+fn alone(g: &PlanarPoseGraph, anchor: &Pose2) -> Values {
     let mut v = Values::new();
-    for n in 0..g.len() {
-        v.set(
-            Key::symbol('T', n as u64),
-            VectorVar(if n == 0 { anchor.t } else { Vector2::zeros() }),
-        );
+    for k in g.keys() {
+        v.set(*k, *anchor);
     }
-    let fixed: BTreeSet<Key> = [Key::symbol('T', 0)].into_iter().collect();
-    let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
-    let (sol, _) = solve_linear(&fg, &v, &fixed, &ordering, None)?;
-    let mut out = Values::new();
-    for (n, k) in g.keys().iter().enumerate() {
-        let t = sol
-            .get::<VectorVar<2>>(Key::symbol('T', n as u64))
-            .map_err(err)?
-            .0;
-        out.set(*k, Pose2::from_parts(t, rot[n]));
-    }
-    Ok(out)
+    v
 }
 
 /// Each edge's translational weight `λ` when every edge's translation information is `λ I` (to
@@ -246,66 +176,6 @@ pub(super) fn isotropic_weights(g: &PlanarPoseGraph) -> Option<Vec<f64>> {
         .collect()
 }
 
-/// [`positions`] for isotropic translation weights `λ`: `Σ λ (u_j − u_i − d)²` per coordinate,
-/// `d = R_i t̃`, on one scalar system factorised once. The x coordinate's gradient comes from
-/// linearising its graph, the y coordinate's from the same sum by hand.
-fn isotropic_positions(
-    g: &PlanarPoseGraph,
-    rot: &[Rot2],
-    anchor: &Pose2,
-    order: Option<&[u64]>,
-    weights: &[f64],
-) -> Result<Values, SolverError> {
-    let key = |n: usize| Key::symbol('T', n as u64);
-    let mut fg = FactorGraph::new();
-    let mut d = Vec::with_capacity(g.edges().len());
-    for (e, &w) in g.edges().iter().zip(weights) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
-        let dij = rot[i].matrix() * e.measured.t;
-        let noise = NoiseModel::from_information(DMatrix::from_element(1, 1, w)).map_err(err)?;
-        fg.add(Factor2::new(key(i), key(j), noise, Difference(dij.x)).map_err(err)?);
-        d.push((i, j, dij.y, w));
-    }
-    let mut v = Values::new();
-    for n in 0..g.len() {
-        let u = if n == 0 { anchor.t.x } else { 0.0 };
-        v.set(key(n), VectorVar(Vector1::new(u)));
-    }
-    let fixed: BTreeSet<Key> = [key(0)].into_iter().collect();
-    let ordering = order.map_or(Ordering::Auto, |o| ordering_of('T', o));
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let solver = start_solver(g.len().saturating_sub(1));
-    let mut sys = LinearSystem::with_solver(&fg, &v, &fixed, &ordering, &solver, threads)?;
-    sys.linearize(&fg, &v)?;
-    sys.factorize(0.0)?;
-    let dx = sys.solve();
-    // the y coordinate: gradient λ Jᵀ r at u = 0 (the anchor at its y), J = (−1, 1)
-    let layout = sys.layout();
-    let offset = |n: usize| layout.block(key(n)).map(|b| layout.offsets()[b]);
-    let mut rhs = vec![0.0; layout.dim()];
-    for &(i, j, dy, w) in &d {
-        let at = |n: usize| if n == 0 { anchor.t.y } else { 0.0 };
-        let r = at(j) - at(i) - dy;
-        if let Some(o) = offset(i) {
-            rhs[o] += w * r;
-        }
-        if let Some(o) = offset(j) {
-            rhs[o] -= w * r;
-        }
-    }
-    let slots: Vec<Option<usize>> = (0..g.len()).map(offset).collect();
-    sys.solve_in_place(&mut rhs);
-    let mut out = Values::new();
-    for (n, k) in g.keys().iter().enumerate() {
-        let t = match slots[n] {
-            Some(o) => Vector2::new(dx[o], rhs[o]),
-            None => anchor.t,
-        };
-        out.set(*k, Pose2::from_parts(t, rot[n]));
-    }
-    Ok(out)
-}
-
 /// Chordal initialisation with the first pose at `anchor`.
 pub fn chordal_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Values, SolverError> {
     chordal_initialization_ordered(g, anchor).map(|(v, _)| v)
@@ -318,62 +188,15 @@ pub fn chordal_initialization_ordered(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
-    if direct_fits(g) {
-        let (values, order) = direct::chordal(g, anchor)?;
-        return Ok((values, pose_order(g, &order)));
+    if g.len() < 2 {
+        return Ok((alone(g, anchor), pose_order(g, &[])));
     }
-    factor_graph_chordal(g, anchor)
-}
-
-/// [`chordal_initialization_ordered`] through factor graphs and [`LinearSystem`]s, which take
-/// the multigrid solver on large graphs.
-fn factor_graph_chordal(
-    g: &PlanarPoseGraph,
-    anchor: &Pose2,
-) -> Result<(Values, Vec<Key>), SolverError> {
-    let fg = ambient_graph(g, true);
-    let mut v = Values::new();
-    for n in 0..g.len() {
-        let c = if n == 0 {
-            Vector2::new(anchor.r.cos(), anchor.r.sin())
-        } else {
-            Vector2::zeros()
-        };
-        v.set(c_key(n), VectorVar(c));
-    }
-    let fixed: BTreeSet<Key> = [c_key(0)].into_iter().collect();
-    // the chordal cost is blind to one rotation of every column: near-null on a spanning tree
-    let tree = tree_angles(g, anchor.theta());
-    let rotations = |layout: &crate::Layout| {
-        let mut b = vec![0.0; layout.dim() * 2];
-        for (key, off) in layout.key_offsets() {
-            let (sn, cs) = tree[key.index() as usize].sin_cos();
-            b[off * 2..off * 2 + 4].copy_from_slice(&[cs, -sn, sn, cs]);
-        }
-        (b, 2)
-    };
-    let (sol, order) = solve_linear(&fg, &v, &fixed, &Ordering::Auto, Some(&rotations))?;
-    let mut rot = Vec::with_capacity(g.len());
-    for n in 0..g.len() {
-        let c = sol.get::<VectorVar<2>>(c_key(n)).map_err(err)?.0;
-        // a vanishing column (no information about the pose's heading) keeps the anchor's
-        rot.push(Rot2::try_from_cos_sin(c.x, c.y).unwrap_or(anchor.r));
-    }
-    let values = match isotropic_weights(g) {
-        Some(w) => isotropic_positions(g, &rot, anchor, order.as_deref(), &w)?,
-        None => coupled_positions(g, &rot, anchor, order.as_deref())?,
-    };
-    Ok((values, order.map_or_else(Vec::new, |o| pose_order(g, &o))))
-}
-
-/// Whether the starts' coupled systems of `g` (two unknowns per pose but the anchor) take the
-/// direct solver, and so the assembly on the nodes ([`direct`]).
-fn direct_fits(g: &PlanarPoseGraph) -> bool {
-    g.len() >= 2 && !LinearSolver::Auto.is_iterative(2 * (g.len() - 1))
+    let (values, order) = direct::chordal(g, anchor)?;
+    Ok((values, pose_order(g, &order)))
 }
 
 /// Each node's heading unwrapped along a breadth-first spanning tree from node 0 at `theta0`.
-fn tree_angles(g: &PlanarPoseGraph, theta0: f64) -> Vec<f64> {
+pub(super) fn tree_angles(g: &PlanarPoseGraph, theta0: f64) -> Vec<f64> {
     let pairs: Vec<(usize, usize)> = g
         .edges()
         .iter()

@@ -1,5 +1,6 @@
 //! The starts against each other: the direct and factor-graph paths, scalar and coupled positions.
 
+use super::reference::*;
 use super::*;
 use crate::certify::PlanarEdge;
 use flatsam_factors::nalgebra::{Matrix3, Vector3};
@@ -70,7 +71,6 @@ fn the_scalar_position_solve_equals_the_coupled_one() {
 /// Both chordal paths on `g`: the same poses to `tol`, and the same elimination order.
 fn both_paths_agree(g: &PlanarPoseGraph, tol: f64) {
     let anchor = Pose2::new(2.0, -1.0, 0.3);
-    assert!(direct_fits(g));
     let (direct, order) = chordal_initialization_ordered(g, &anchor).unwrap();
     let (factors, generic_order) = factor_graph_chordal(g, &anchor).unwrap();
     assert_eq!(order, generic_order);
@@ -106,7 +106,7 @@ fn a_given_order_is_kept_and_a_wrong_one_refused() {
     let information = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
     let (g, _) = graph(information);
     let order: Vec<u64> = (1..g.len() as u64).rev().collect();
-    let pattern = nodes::NodePattern::new(&g, Some(&order)).unwrap();
+    let pattern = nodes::NodePattern::new(&g, 2, Some(&order)).unwrap();
     assert!(pattern
         .order()
         .iter()
@@ -114,7 +114,7 @@ fn a_given_order_is_kept_and_a_wrong_one_refused() {
         .eq(order.iter().copied()));
     for wrong in [vec![0, 1], vec![1, 1], (1..g.len() as u64 - 1).collect()] {
         assert!(
-            nodes::NodePattern::new(&g, Some(&wrong)).is_err(),
+            nodes::NodePattern::new(&g, 2, Some(&wrong)).is_err(),
             "{wrong:?}"
         );
     }
@@ -127,4 +127,50 @@ fn anisotropic_translation_information_takes_the_coupled_solve() {
     information[(1, 0)] = 10.0;
     let (g, _) = graph(information);
     assert!(isotropic_weights(&g).is_none());
+}
+
+/// The largest distance between the positions, and between the headings, of `a` and `b`.
+fn gaps(g: &PlanarPoseGraph, a: &Values, b: &Values) -> (f64, f64) {
+    g.keys().iter().fold((0.0f64, 0.0f64), |(dt, dr), k| {
+        let (p, q) = (a.get::<Pose2>(*k).unwrap(), b.get::<Pose2>(*k).unwrap());
+        let turn = (p.theta() - q.theta() + PI).rem_euclid(2.0 * PI) - PI;
+        (dt.max((p.t - q.t).norm()), dr.max(turn.abs()))
+    })
+}
+
+#[test]
+fn the_multigrid_systems_on_the_nodes_agree_with_the_factor_graph_start() {
+    // what graphs of 600,000 unknowns and more take, forced on a small one
+    let anchor = Pose2::new(2.0, -1.0, 0.3);
+    let isotropic = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
+    let mut anisotropic = Matrix3::from_diagonal(&Vector3::new(250.0, 40.0, 900.0));
+    anisotropic[(0, 1)] = 10.0;
+    anisotropic[(1, 0)] = 10.0;
+    for information in [isotropic, anisotropic] {
+        let (g, rot) = graph(information);
+        let pattern = nodes::NodePattern::with_solver(&g, None, true).unwrap();
+        assert!(pattern.is_iterative());
+        let (reference, _) = factor_graph_chordal(&g, &anchor).unwrap();
+        let (values, order) = direct::chordal_on(&g, &anchor, &pattern).unwrap();
+        assert!(order.is_empty(), "a locality order is not handed on");
+        // conjugate gradients stop at a relative residual of 1e-4
+        let (dt, dr) = gaps(&g, &values, &reference);
+        assert!(dt < 1e-3 && dr < 1e-4, "{dt} m, {dr} rad");
+        let direct_pattern = nodes::NodePattern::with_solver(&g, None, false).unwrap();
+        let exact = match isotropic_weights(&g) {
+            Some(w) => direct::isotropic(&g, &rot, &anchor, &direct_pattern, &w).unwrap(),
+            None => direct::coupled(&g, &rot, &anchor, &direct_pattern).unwrap(),
+        };
+        let iterated = match isotropic_weights(&g) {
+            Some(w) => direct::isotropic(&g, &rot, &anchor, &pattern, &w).unwrap(),
+            None => direct::coupled(&g, &rot, &anchor, &pattern).unwrap(),
+        };
+        let worst = exact
+            .iter()
+            .zip(&iterated)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-3, "{worst} m");
+        assert!(exact.iter().any(|t| (t - anchor.t).norm() > 2.0));
+    }
 }

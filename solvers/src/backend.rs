@@ -8,8 +8,8 @@ use flatsam_factors::Values;
 /// Systems of at least this many unknowns are solved by multigrid under [`LinearSolver::Auto`].
 ///
 /// Measured on the synthetic city (`cargo bench --bench scale`, both solvers in one run, whole
-/// Levenberg-Marquardt solve from the chordal start): multigrid takes 0.67 of the direct
-/// solver's time at 10k poses, 0.77 at 30k, 0.64 at 100k and 0.37 at 1M. From the odometry
+/// Levenberg-Marquardt solve from the chordal start): multigrid takes 0.68 of the direct
+/// solver's time at 10k poses, 0.73 at 30k, 0.62 at 100k and 0.33 at 1M. From the odometry
 /// chain (`--init vertices`) at 100k it takes 0.58 of it, but its inexact steps
 /// ([`MultigridParams::forcing`]) lead Levenberg-Marquardt to another stopping point: 0.18%
 /// above the exact steps' error there (on the 10k and 30k cities, the same error). Graphs of a

@@ -6,6 +6,10 @@
 //! factor, so it is computed once ([`HessianPattern::new`]): the lower triangle as a compressed
 //! sparse column (CSC) matrix, plus, for every factor and every pair of its variables, the block
 //! entry its product lands in. Each iteration then only overwrites the numeric values.
+//!
+//! Factors are linearised in batches ([`linearize_all`], in parallel within a batch) and each
+//! batch is added to `H` and `g` in factor order before the next: the buffers are a batch's, not
+//! the graph's, which on a million-pose graph is 0.8 GB of whitened Jacobians not kept.
 
 use crate::Layout;
 use flatsam_factors::{FactorGraph, LinearizedFactor};

@@ -5,7 +5,8 @@
 //! is fixed), each solved exactly by one sparse Gauss-Newton step.
 //!
 //! - **Chordal**: orientations as free vectors `c_i ∈ ℝ²` minimising `Σ κ ‖c_j − R̃ c_i‖²`, then
-//!   projected to the circle (`c_i / ‖c_i‖`).
+//!   projected to the circle (`c_i / ‖c_i‖`). Both of its problems are assembled straight on
+//!   the pose graph's nodes, on one pattern and one order (`direct.rs`, `nodes.rs`).
 //! - **LAGO** (Carlone et al.): orientations as angles minimising `Σ Λ_θθ (θ_j − θ_i − θ̃ − 2π k)²`,
 //!   with the integers `k` fixed beforehand by walking a spanning tree from the anchor (the wrap of
 //!   each edge is resolved against the tree's unwrapped angles, so every cycle closes).
@@ -183,16 +184,26 @@ pub fn chordal_initialization(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<Val
 
 /// [`chordal_initialization`], and the elimination order of the pose keys it computed (with
 /// [`Ordering::Auto`]) for its linear systems, which have the pose graph's block pattern: a
-/// [`Ordering::Custom`] order for solving the pose graph itself, the anchor last.
+/// [`Ordering::Custom`] order for solving the pose graph itself, the anchor last (empty when
+/// the systems were solved by multigrid).
+///
+/// Both systems are assembled straight on the graph's nodes (`init/direct.rs`), factorised below
+/// [`crate::backend::AUTO_MULTIGRID_DIM`] unknowns and solved by multigrid above.
 pub fn chordal_initialization_ordered(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
     if g.len() < 2 {
-        return Ok((alone(g, anchor), pose_order(g, &[])));
+        return Ok((alone(g, anchor), Vec::new()));
     }
     let (values, order) = direct::chordal(g, anchor)?;
-    Ok((values, pose_order(g, &order)))
+    // no order from systems solved by multigrid (theirs is for locality, not fill)
+    let order = if order.is_empty() {
+        Vec::new()
+    } else {
+        pose_order(g, &order)
+    };
+    Ok((values, order))
 }
 
 /// Each node's heading unwrapped along a breadth-first spanning tree from node 0 at `theta0`.

@@ -468,7 +468,11 @@ impl LinearSystem {
             .fold(0.0, f64::max)
             .max(f64::MIN_POSITIVE);
         (0..self.layout.len())
-            .filter(|&b| self.pattern.diagonal_block_min_eigenvalue(&self.h, b) <= 1e-12 * max_diag)
+            .filter(|&b| {
+                !self
+                    .pattern
+                    .diagonal_block_exceeds(&self.h, b, 1e-12 * max_diag)
+            })
             .map(|b| self.layout.keys()[b])
             .collect()
     }

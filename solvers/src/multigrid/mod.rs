@@ -55,7 +55,7 @@
 //! sparse products. Mixed nodes (poses and points) fall back to scalar columns. The cycle's
 //! copies are in single precision; conjugate gradients multiply by the finest operator in double.
 //! At the next factorisation the finest operator is rewritten in place on its pattern, and its
-//! single-precision copy and smoother from it ([`Multigrid::refresh_finest`]): no second
+//! single-precision copy and smoother from it (`Multigrid::refresh_finest`): no second
 //! operator is ever allocated. The build, the solve's peak of memory, frees each intermediate
 //! (the tentative prolongator's scalar and block forms, `A P̂`) as soon as the next is made.
 //!

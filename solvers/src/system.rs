@@ -311,10 +311,10 @@ impl LinearSystem {
         let t0 = Instant::now();
         self.h.iter_mut().for_each(|v| *v = 0.0);
         self.g.iter_mut().for_each(|v| *v = 0.0);
-        let (pattern, h, g) = (&self.pattern, &mut self.h, &mut self.g);
+        let (pattern, h, g, threads) = (&self.pattern, &mut self.h, &mut self.g, self.threads);
         let (err, scattering) =
-            linearize_all(graph, values, &mut self.lins, self.threads, |i, lin| {
-                pattern.scatter(i, lin, h, g)
+            linearize_all(graph, values, &mut self.lins, threads, |first, lins| {
+                pattern.scatter_batch(first, lins, h, g, threads)
             })?;
         let t1 = Instant::now() - scattering;
         for (d, &p) in self.diag.iter_mut().zip(&self.diag_pos) {

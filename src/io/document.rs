@@ -154,8 +154,25 @@ fn ids_of(
     implied: impl Iterator<Item = u64>,
 ) -> BTreeSet<u64> {
     let mut ids: Vec<u64> = declared.chain(implied).collect();
-    ids.sort_unstable();
-    ids.dedup();
+    let max = ids.iter().copied().max().unwrap_or(0);
+    if max / 8 <= ids.len() as u64 {
+        // ids dense enough for a bitmap of at most 8 bits per id: marked, then read in order
+        let mut bits = vec![0u64; (max / 64 + 1) as usize];
+        for &id in &ids {
+            bits[(id / 64) as usize] |= 1 << (id % 64);
+        }
+        ids.clear();
+        for (w, &word) in bits.iter().enumerate() {
+            let mut rest = word;
+            while rest != 0 {
+                ids.push(w as u64 * 64 + u64::from(rest.trailing_zeros()));
+                rest &= rest - 1;
+            }
+        }
+    } else {
+        ids.sort_unstable();
+        ids.dedup();
+    }
     ids.into_iter().collect()
 }
 
@@ -208,5 +225,28 @@ impl GraphFile {
             .iter()
             .filter(|e| matches!(e.kind, EdgeKind::Line { .. }))
             .count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ids_of;
+    use std::collections::BTreeSet;
+
+    #[test]
+    fn the_id_set_is_every_id_once_in_order_dense_or_sparse() {
+        let mut rng = flatsam_factors::testing::Rng::new(5);
+        for spread in [10.0, 1e3, 1e6, 1e15] {
+            let declared: Vec<u64> = (0..300).map(|_| (rng.uniform() * spread) as u64).collect();
+            let implied: Vec<u64> = (0..900).map(|_| (rng.uniform() * spread) as u64).collect();
+            let want: BTreeSet<u64> = declared.iter().chain(&implied).copied().collect();
+            let got = ids_of(declared.into_iter(), implied.into_iter());
+            assert_eq!(got, want, "spread {spread}");
+        }
+        assert!(ids_of(std::iter::empty(), std::iter::empty()).is_empty());
+        assert_eq!(
+            ids_of([u64::MAX >> 8].into_iter(), [0].into_iter()).len(),
+            2
+        );
     }
 }

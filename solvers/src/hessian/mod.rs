@@ -229,7 +229,7 @@ fn pack(col: usize, row: usize) -> u64 {
 }
 
 #[inline]
-fn unpack(p: u64) -> (usize, usize) {
+pub(crate) fn unpack(p: u64) -> (usize, usize) {
     ((p >> 32) as usize, (p & 0xffff_ffff) as usize)
 }
 
@@ -237,18 +237,24 @@ fn unpack(p: u64) -> (usize, usize) {
 /// of estimated blocks that share a factor, diagonal included, packed `col << 32 | row` with
 /// `col ≤ row`, sorted (column-major order).
 pub(crate) fn lower_block_pairs(graph: &FactorGraph, layout: &Layout) -> Vec<u64> {
-    let nb = layout.len();
-    let mut pairs: Vec<u64> = (0..nb).map(|b| pack(b, b)).collect();
+    let mut links = Vec::new();
     let mut blocks = Vec::new();
     for f in graph.iter() {
         blocks.clear();
         blocks.extend(f.keys().iter().filter_map(|k| layout.block(*k)));
         for (a, &ba) in blocks.iter().enumerate() {
-            for &bb in &blocks[a + 1..] {
-                pairs.push(pack(ba.min(bb), ba.max(bb)));
-            }
+            links.extend(blocks[a + 1..].iter().map(|&bb| (ba, bb)));
         }
     }
+    lower_pairs(layout.len(), links.into_iter())
+}
+
+/// The distinct lower pairs of `nb` blocks and the `links` between them (either way round),
+/// every diagonal included, packed `col << 32 | row` with `col ≤ row` and sorted (column-major
+/// order): the form [`adjacency_from_lower_pairs`] reads.
+pub(crate) fn lower_pairs(nb: usize, links: impl Iterator<Item = (usize, usize)>) -> Vec<u64> {
+    let mut pairs: Vec<u64> = (0..nb).map(|b| pack(b, b)).collect();
+    pairs.extend(links.map(|(a, b)| pack(a.min(b), a.max(b))));
     pairs.sort_unstable();
     pairs.dedup();
     pairs

@@ -398,14 +398,16 @@ impl Multigrid {
         if !fill(exact) {
             return false;
         }
-        if let (Some(Operator::Blocks(b)), Operator::Single(cycle)) = (&l0.exact, &mut l0.a) {
-            if !cycle.copy_values(b) {
-                // the caller replaces both operators (update_finest_of)
-                return false;
+        let b = match (&l0.exact, &mut l0.a) {
+            (Some(Operator::Blocks(b)), Operator::Single(cycle)) => {
+                if !cycle.copy_values(b) {
+                    // a pattern the copy does not share: the caller replaces both
+                    // (update_finest_of)
+                    return false;
+                }
+                b
             }
-        }
-        let b = match (&l0.exact, &l0.a) {
-            (Some(Operator::Blocks(b)), _) | (None, Operator::Blocks(b)) => b,
+            (None, Operator::Blocks(b)) => &*b,
             _ => return false,
         };
         let omega = l0.jacobi.omega;

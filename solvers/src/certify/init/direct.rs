@@ -148,15 +148,7 @@ pub(super) fn isotropic(
     let (mut system, bx) = NodeSystem::<1>::new(pattern, terms(0), ones)?;
     let by = system.rhs(terms(1));
     let (x, y) = (system.solve(&bx), system.solve(&by));
-    Ok((0..g.len())
-        .map(|n| {
-            if n == 0 {
-                anchor.t
-            } else {
-                Vector2::new(x[n], y[n])
-            }
-        })
-        .collect())
+    Ok(at_nodes(g, anchor, |n| Vector2::new(x[n], y[n])))
 }
 
 /// Both coordinates together, for any translation information.
@@ -193,13 +185,18 @@ pub(super) fn coupled(
     };
     let (mut system, b) = NodeSystem::<2>::new(pattern, terms.into_iter(), translations)?;
     let x = system.solve(&b);
-    Ok((0..g.len())
-        .map(|n| {
-            if n == 0 {
-                anchor.t
-            } else {
-                Vector2::new(x[2 * n], x[2 * n + 1])
-            }
-        })
-        .collect())
+    Ok(at_nodes(g, anchor, |n| {
+        Vector2::new(x[2 * n], x[2 * n + 1])
+    }))
+}
+
+/// Each node's position: the anchor's for node 0, `solved(n)` for the others.
+fn at_nodes(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+    solved: impl Fn(usize) -> Vector2<f64>,
+) -> Vec<Vector2<f64>> {
+    (0..g.len())
+        .map(|n| if n == 0 { anchor.t } else { solved(n) })
+        .collect()
 }

@@ -77,7 +77,7 @@ impl NodePattern {
         let order: Vec<usize> = match order {
             Some(o) if !iterative => o.iter().map(|&v| v as usize).collect(),
             _ => {
-                let pairs = lower_pairs(n - 1, links.iter().copied());
+                let pairs = crate::hessian::lower_pairs(n - 1, links.iter().copied());
                 let (ptr, idx) = crate::hessian::adjacency_from_lower_pairs(n - 1, &pairs);
                 let order = if iterative {
                     crate::ordering::locality::cuthill_mckee(&ptr, &idx)
@@ -89,16 +89,16 @@ impl NodePattern {
         };
         let slot = slots(n, &order)?;
         let positioned = links.iter().map(|&(i, j)| (slot[i + 1], slot[j + 1]));
-        let pairs = lower_pairs(n - 1, positioned);
+        let pairs = crate::hessian::lower_pairs(n - 1, positioned);
         // column-major, each column's diagonal pair first
         let mut block_ptr = vec![0; n];
         for &p in &pairs {
-            block_ptr[(p >> 32) as usize + 1] += 1;
+            block_ptr[crate::hessian::unpack(p).0 + 1] += 1;
         }
         for c in 1..n {
             block_ptr[c] += block_ptr[c - 1];
         }
-        let block_rows = pairs.iter().map(|&p| (p & 0xffff_ffff) as usize).collect();
+        let block_rows = pairs.iter().map(|&p| crate::hessian::unpack(p).1).collect();
         Ok(NodePattern {
             order,
             slot,
@@ -145,17 +145,6 @@ fn slots(n: usize, order: &[usize]) -> Result<Vec<usize>, SolverError> {
         )));
     }
     Ok(slot)
-}
-
-/// The distinct lower pairs `(col, row)` of `links` on `nb` nodes, diagonal included, packed and
-/// sorted column-major (as [`crate::hessian::adjacency_from_lower_pairs`] reads them).
-fn lower_pairs(nb: usize, links: impl Iterator<Item = (usize, usize)>) -> Vec<u64> {
-    let pack = |c: usize, r: usize| ((c as u64) << 32) | r as u64;
-    let mut pairs: Vec<u64> = (0..nb).map(|b| pack(b, b)).collect();
-    pairs.extend(links.map(|(a, b)| pack(a.min(b), a.max(b))));
-    pairs.sort_unstable();
-    pairs.dedup();
-    pairs
 }
 
 /// `b −= A_uᵀ r` for each free end `u` of `term`.

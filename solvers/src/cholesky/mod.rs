@@ -1,16 +1,28 @@
-//! Sparse Cholesky on faer, with the symbolic / numeric split.
+//! Sparse Cholesky, with the symbolic / numeric split.
 //!
 //! [`SparseCholesky::analyze`] runs once per problem: it takes the pattern of `H`, already laid out
-//! in a fill-reducing order, and computes the elimination tree, the supernodes and the size of the
+//! in a fill-reducing order, and computes the elimination tree and the pattern and size of the
 //! factor. [`SparseCholesky::factorize`] then refactorises new numeric values on that pattern into
 //! buffers allocated once.
 //!
-//! A rank-deficient `H` never aborts the factorisation: faer's dynamic regularisation replaces
+//! Two factorisations share the work, by the flops per non-zero of the factor:
+//! - sparse factors (pose graphs up to about 10,000 poses, chains, the chordal start's systems)
+//!   take the block simplicial factorisation of `blocked`, in the `D × D` blocks of the
+//!   variables when they are all of one size `D` (else in scalars);
+//! - denser ones take faer's supernodal factorisation, whose dense kernels pay once the
+//!   supernodes are large.
+//!
+//! A rank-deficient `H` never aborts the factorisation: dynamic regularisation replaces
 //! every pivot below `ε` (relative to the largest diagonal) by a large `δ`, which decouples the
 //! offending direction so the solve leaves it unchanged while every constrained direction is
 //! solved exactly. Callers detect that it happened from the residual of the solve.
 
+mod blocked;
+#[cfg(test)]
+mod tests;
+
 use crate::SolverError;
+use blocked::{uniform_blocks, BlockCholesky};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
@@ -27,6 +39,13 @@ use faer::{Conj, MatMut, Par, Side};
 /// lowered; small and chain-like graphs stay simplicial.
 const SUPERNODAL_THRESHOLD: SupernodalThreshold = SupernodalThreshold(0.25);
 
+/// The block simplicial factorisation (`blocked`) takes patterns up to this many flops per
+/// non-zero of `L` (faer's count); denser factors go to faer's supernodal factorisation, whose
+/// dense kernels pay once supernodes are large. Measured on the LM systems of pose graphs
+/// (block against supernodal factorisation time): M3500 at 18.8 flops per non-zero 0.53,
+/// manhattan 0.54, the 10,000-pose city at 41.9 1.0, the 30,000-pose city at 191 3.1.
+const BLOCKED_MAX_FLOP_RATIO: f64 = 30.0;
+
 /// Pivots below this fraction of the largest diagonal entry count as zero.
 pub const PIVOT_EPSILON: f64 = 1e-13;
 
@@ -34,11 +53,22 @@ pub const PIVOT_EPSILON: f64 = 1e-13;
 /// on it (see the module docs).
 pub struct SparseCholesky {
     pattern: SymbolicSparseColMat<usize>,
+    engine: Engine,
+    par: Par,
+    factorized: bool,
+}
+
+/// Who factorises: the block simplicial factorisation, or faer's (supernodal where it pays).
+enum Engine {
+    Blocked(Box<BlockCholesky>),
+    Faer(Box<FaerLlt>),
+}
+
+/// faer's symbolic analysis, its factor's values and its workspace.
+struct FaerLlt {
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     mem: MemBuffer,
-    par: Par,
-    factorized: bool,
 }
 
 impl std::fmt::Debug for SparseCholesky {
@@ -47,7 +77,7 @@ impl std::fmt::Debug for SparseCholesky {
             f,
             "SparseCholesky(n = {}, nnz(L) = {})",
             self.pattern.nrows(),
-            self.l_values.len()
+            self.factor_nnz()
         )
     }
 }
@@ -59,6 +89,94 @@ impl SparseCholesky {
         let n = col_ptr.len() - 1;
         let pattern =
             SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
+        let blocked = BlockCholesky::analyze(uniform_blocks(col_ptr, row_idx), col_ptr, row_idx);
+        let engine = if blocked.flop_ratio() <= BLOCKED_MAX_FLOP_RATIO {
+            Engine::Blocked(Box::new(blocked))
+        } else {
+            drop(blocked);
+            Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?))
+        };
+        Ok(SparseCholesky {
+            pattern,
+            engine,
+            par,
+            factorized: false,
+        })
+    }
+    /// Was this analysis made for the pattern `(col_ptr, row_idx)`?
+    pub fn has_pattern(&self, col_ptr: &[usize], row_idx: &[usize]) -> bool {
+        self.pattern.col_ptr() == col_ptr && self.pattern.row_idx() == row_idx
+    }
+    /// Forget the last numeric factorisation (the system it was for has changed).
+    pub fn invalidate(&mut self) {
+        self.factorized = false;
+    }
+    /// Non-zeros of the factor `L`.
+    pub fn factor_nnz(&self) -> usize {
+        match &self.engine {
+            Engine::Blocked(b) => b.factor_nnz(),
+            Engine::Faer(f) => f.l_values.len(),
+        }
+    }
+    /// Is the factorisation supernodal (rather than simplicial)?
+    pub fn is_supernodal(&self) -> bool {
+        match &self.engine {
+            Engine::Blocked(_) => false,
+            Engine::Faer(f) => matches!(
+                f.symbolic.raw(),
+                faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_)
+            ),
+        }
+    }
+    /// Numeric `L Lᵀ = H` for the lower-triangle values `h` (on the analysed pattern). Pivots
+    /// below `ε · max_diag` are regularised rather than failing.
+    pub fn factorize(&mut self, h: &[f64], max_diag: f64) -> Result<(), SolverError> {
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(SolverError::NonFinite);
+        }
+        let scale = if max_diag > 0.0 { max_diag } else { 1.0 };
+        if !self.numeric(h, scale * PIVOT_EPSILON, scale * 1e12) {
+            return Err(SolverError::Factorization(
+                "non-positive pivot despite regularisation".into(),
+            ));
+        }
+        Ok(())
+    }
+    /// Numeric factorisation with no regularisation: `Ok(false)` when `h` is not numerically
+    /// positive definite (a pivot was not positive), which is itself the answer a positive
+    /// semidefiniteness test needs.
+    pub fn try_factorize_strict(&mut self, h: &[f64]) -> Result<bool, SolverError> {
+        if h.iter().any(|v| !v.is_finite()) {
+            return Err(SolverError::NonFinite);
+        }
+        Ok(self.numeric(h, 0.0, 0.0))
+    }
+    /// The numeric step on the analysed pattern, pivots `≤ eps` becoming `delta` (none when
+    /// `delta` is 0); `false` on a non-positive pivot.
+    fn numeric(&mut self, h: &[f64], eps: f64, delta: f64) -> bool {
+        self.factorized = match &mut self.engine {
+            Engine::Blocked(b) => b.factorize(h, eps, delta),
+            Engine::Faer(f) => f.factorize(&self.pattern, h, eps, delta, self.par),
+        };
+        self.factorized
+    }
+    /// Solve `H x = rhs` in place with the last factorisation.
+    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
+        assert!(self.factorized, "solve before a successful factorize");
+        match &mut self.engine {
+            Engine::Blocked(b) => b.solve_in_place(rhs),
+            Engine::Faer(f) => f.solve_in_place(rhs, self.par),
+        }
+    }
+}
+
+impl FaerLlt {
+    fn analyze(
+        n: usize,
+        col_ptr: &[usize],
+        row_idx: &[usize],
+        par: Par,
+    ) -> Result<Self, SolverError> {
         // Without a permutation faer's symbolic analysis reads the upper triangle; the numeric
         // step then takes the lower triangle as it is, with no copy.
         let upper = transpose_pattern(n, col_ptr, row_idx);
@@ -76,90 +194,44 @@ impl SparseCholesky {
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
         ]);
-        Ok(SparseCholesky {
+        Ok(FaerLlt {
             l_values: vec![0.0; symbolic.len_val()],
-            pattern,
             symbolic,
             mem: MemBuffer::new(req),
-            par,
-            factorized: false,
         })
     }
-    /// Was this analysis made for the pattern `(col_ptr, row_idx)`?
-    pub fn has_pattern(&self, col_ptr: &[usize], row_idx: &[usize]) -> bool {
-        self.pattern.col_ptr() == col_ptr && self.pattern.row_idx() == row_idx
-    }
-    /// Forget the last numeric factorisation (the system it was for has changed).
-    pub fn invalidate(&mut self) {
-        self.factorized = false;
-    }
-    /// Non-zeros of the factor `L`.
-    pub fn factor_nnz(&self) -> usize {
-        self.l_values.len()
-    }
-    /// Is the factorisation supernodal (rather than simplicial)?
-    pub fn is_supernodal(&self) -> bool {
-        matches!(
-            self.symbolic.raw(),
-            faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_)
-        )
-    }
-    /// Numeric `L Lᵀ = H` for the lower-triangle values `h` (on the analysed pattern). Pivots
-    /// below `ε · max_diag` are regularised rather than failing.
-    pub fn factorize(&mut self, h: &[f64], max_diag: f64) -> Result<(), SolverError> {
-        if h.iter().any(|v| !v.is_finite()) {
-            return Err(SolverError::NonFinite);
-        }
-        let scale = if max_diag > 0.0 { max_diag } else { 1.0 };
+
+    fn factorize(
+        &mut self,
+        pattern: &SymbolicSparseColMat<usize>,
+        h: &[f64],
+        eps: f64,
+        delta: f64,
+        par: Par,
+    ) -> bool {
         let reg = LltRegularization {
-            dynamic_regularization_delta: scale * 1e12,
-            dynamic_regularization_epsilon: scale * PIVOT_EPSILON,
+            dynamic_regularization_delta: delta,
+            dynamic_regularization_epsilon: eps,
         };
-        if !self.numeric(h, reg) {
-            return Err(SolverError::Factorization(
-                "non-positive pivot despite regularisation".into(),
-            ));
-        }
-        Ok(())
-    }
-    /// Numeric factorisation with no regularisation: `Ok(false)` when `h` is not numerically
-    /// positive definite (a pivot was not positive), which is itself the answer a positive
-    /// semidefiniteness test needs.
-    pub fn try_factorize_strict(&mut self, h: &[f64]) -> Result<bool, SolverError> {
-        if h.iter().any(|v| !v.is_finite()) {
-            return Err(SolverError::NonFinite);
-        }
-        let reg = LltRegularization {
-            dynamic_regularization_delta: 0.0,
-            dynamic_regularization_epsilon: 0.0,
-        };
-        Ok(self.numeric(h, reg))
-    }
-    /// The numeric step on the analysed pattern; `false` on a non-positive pivot (the only
-    /// failure faer's numeric LLT has).
-    fn numeric(&mut self, h: &[f64], reg: LltRegularization<f64>) -> bool {
-        let a = SparseColMatRef::new(self.pattern.as_ref(), h);
-        self.factorized = self
-            .symbolic
+        let a = SparseColMatRef::new(pattern.as_ref(), h);
+        self.symbolic
             .factorize_numeric_llt(
                 &mut self.l_values,
                 a,
                 Side::Lower,
                 reg,
-                self.par,
+                par,
                 MemStack::new(&mut self.mem),
                 Default::default(),
             )
-            .is_ok();
-        self.factorized
+            .is_ok()
     }
-    /// Solve `H x = rhs` in place with the last factorisation.
-    pub fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        assert!(self.factorized, "solve before a successful factorize");
+
+    fn solve_in_place(&mut self, rhs: &mut [f64], par: Par) {
         let n = rhs.len();
         let llt = LltRef::new(&self.symbolic, &self.l_values);
         let mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
-        llt.solve_in_place_with_conj(Conj::No, mat, self.par, MemStack::new(&mut self.mem));
+        llt.solve_in_place_with_conj(Conj::No, mat, par, MemStack::new(&mut self.mem));
     }
 }
 

@@ -11,11 +11,12 @@
 //! scalars:
 //!
 //! ```text
-//! L_ki = (H_ki − Σ_{j<i} L_kj L_ijᵀ) L_ii⁻ᵀ      for i in the pattern of row k, ascending,
+//! L_ki = (H_ki − Σ_{j<i} L_kj L_ijᵀ) L_ii⁻ᵀ      for i in the pattern of row k,
 //! L_kk L_kkᵀ = H_kk − Σ_{i<k} L_ki L_kiᵀ          (a dense D × D Cholesky factorisation).
 //! ```
 //!
-//! The pattern of row `k` is the reach of `H`'s row `k` in the elimination tree. The analysis
+//! The pattern of row `k` is the reach of `H`'s row `k` in the elimination tree, taken in
+//! topological order (each column after its descendants, whose terms it needs). The analysis
 //! computes it for every row once, and with it where each block of `L` lives. So each
 //! refactorisation does arithmetic only: it places `H`'s values, then for each row updates a
 //! dense accumulator of blocks along the columns of its pattern. The diagonal blocks' inverses
@@ -33,8 +34,8 @@ pub(super) struct BlockCholesky {
     /// `L`'s block columns: the diagonal block first, then the block rows ascending.
     col_ptr: Vec<usize>,
     rows: Vec<usize>,
-    /// The strict pattern of each block row `k` of `L`: `(column i, slot of L_ki)`, `i`
-    /// ascending.
+    /// The strict pattern of each block row `k` of `L`: `(column i, slot of L_ki)`, in
+    /// topological order of the elimination tree (each column before its ancestors).
     row_ptr: Vec<usize>,
     row_entries: Vec<(usize, usize)>,
     /// Where each value of `H`'s scalar lower triangle lands in `values`.
@@ -63,23 +64,30 @@ impl BlockCholesky {
         }
         let (up_ptr, up_cols) = transpose(nb, &h_ptr, &h_rows);
         let parent = elimination_tree(nb, &up_ptr, &up_cols);
-        // each row's pattern: the reach of H's row in the tree, sorted
+        // each row's pattern: the reach of H's row in the tree, in topological order (each
+        // path from a non-zero up to a marked node is stacked above the paths found after it)
         let mut row_ptr = Vec::with_capacity(nb + 1);
         let mut row_cols = Vec::new();
         let mut mark = vec![usize::MAX; nb];
+        let (mut path, mut stack) = (Vec::new(), vec![0usize; nb]);
         row_ptr.push(0);
         for k in 0..nb {
-            let start = row_cols.len();
+            let mut top = nb;
             mark[k] = k;
             for &i in &up_cols[up_ptr[k]..up_ptr[k + 1]] {
                 let mut i = i;
+                path.clear();
                 while mark[i] != k {
                     mark[i] = k;
-                    row_cols.push(i);
+                    path.push(i);
                     i = parent[i];
                 }
+                for &v in path.iter().rev() {
+                    top -= 1;
+                    stack[top] = v;
+                }
             }
-            row_cols[start..].sort_unstable();
+            row_cols.extend_from_slice(&stack[top..]);
             row_ptr.push(row_cols.len());
         }
         // L's columns: the rows k of each column i, in the order the rows come (ascending)

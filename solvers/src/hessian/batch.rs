@@ -18,6 +18,11 @@ impl HessianPattern {
         let entries = &self.factor_entries[self.entry_start[fi]..self.entry_start[fi + 1]];
         let b = lin.residual.as_slice();
         let m = b.len();
+        if let ([ba, bb], 3) = (blocks, m) {
+            if *ba != FIXED && *bb != FIXED && self.dims[*ba] == 3 && self.dims[*bb] == 3 {
+                return self.scatter_pair3(lin, [*ba, *bb], entries, part);
+            }
+        }
         let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(p, q)| p * q).sum() };
         let mine = |blk: usize| blk != FIXED && part.blocks.contains(&blk);
         let mut e = 0;
@@ -63,6 +68,64 @@ impl HessianPattern {
                         for (r, hv) in h[start..start + dr].iter_mut().enumerate() {
                             *hv += dot(&jr[r * m..(r + 1) * m], ct);
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`HessianPattern::scatter_part`] of a factor of 3 residuals on two free 3-dimensional
+    /// variables (an SE(2) between factor): the same sums in the same order, in fixed sizes.
+    #[inline]
+    fn scatter_pair3(
+        &self,
+        lin: &LinearizedFactor,
+        pair: [usize; 2],
+        entries: &[usize],
+        part: &mut Part,
+    ) {
+        let columns = |j: &[f64]| [[j[0], j[1], j[2]], [j[3], j[4], j[5]], [j[6], j[7], j[8]]];
+        let j = [
+            columns(lin.jacobians[0].as_slice()),
+            columns(lin.jacobians[1].as_slice()),
+        ];
+        let b = lin.residual.as_slice();
+        let b = [b[0], b[1], b[2]];
+        let dot = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+        for (a, &blk) in pair.iter().enumerate() {
+            if part.blocks.contains(&blk) {
+                let o = self.offsets[blk] - part.g_base;
+                for r in 0..3 {
+                    part.g[o + r] += dot(&j[a][r], &b);
+                }
+            }
+        }
+        // the block pairs (a, a), (a, b), (b, b), in the order of the factor's entries
+        for (e, (x, y)) in [(0, 0), (0, 1), (1, 1)].into_iter().enumerate() {
+            let (ba, bb) = (pair[x], pair[y]);
+            let (rb, cb) = (ba.max(bb), ba.min(bb));
+            if !part.blocks.contains(&cb) {
+                continue;
+            }
+            let (jr, jc) = if ba >= bb {
+                (&j[x], &j[y])
+            } else {
+                (&j[y], &j[x])
+            };
+            let oc = self.offsets[cb];
+            if rb == cb {
+                for t in 0..3 {
+                    let start = self.col_ptr[oc + t] - t - part.h_base;
+                    for r in t..3 {
+                        part.h[start + r] += dot(&jr[r], &jc[t]);
+                    }
+                }
+            } else {
+                let below = self.block_below_off[entries[e]];
+                for t in 0..3 {
+                    let start = self.col_ptr[oc + t] + (3 - t) + below - part.h_base;
+                    for r in 0..3 {
+                        part.h[start + r] += dot(&jr[r], &jc[t]);
                     }
                 }
             }

@@ -23,6 +23,7 @@ use crate::certify::relaxation::PlanarPoseGraph;
 use crate::multigrid::{Full, Multigrid};
 use crate::{MultigridParams, SolverError, SparseCholesky};
 use flatsam_factors::nalgebra::{SMatrix, SVector};
+use std::cell::RefCell;
 
 /// One term `A_i x_i + A_j x_j + r` of a problem on nodes `i`, `j` (indices of the
 /// [`PlanarPoseGraph`]); the block of node 0 is ignored, its value being in `r`.
@@ -45,6 +46,9 @@ pub(crate) struct NodePattern {
     block_rows: Vec<usize>,
     /// Solved by multigrid (else factorised).
     iterative: bool,
+    /// The last direct system's symbolic analysis, for the next system of the same shape (the
+    /// rotations' serves the coupled positions).
+    analysis: RefCell<Option<Box<SparseCholesky>>>,
 }
 
 impl NodePattern {
@@ -105,6 +109,7 @@ impl NodePattern {
             block_ptr,
             block_rows,
             iterative,
+            analysis: RefCell::new(None),
         })
     }
 
@@ -161,7 +166,8 @@ fn gradient<const D: usize>(term: &Term<D>, b: &mut [f64]) {
 
 /// How a [`NodeSystem`] is solved.
 enum Solver {
-    Direct(Box<SparseCholesky>),
+    /// Handed back to the pattern when the system is dropped.
+    Direct(Option<Box<SparseCholesky>>),
     Iterative(Box<Multigrid>),
 }
 
@@ -212,10 +218,14 @@ impl<'a, const D: usize> NodeSystem<'a, D> {
             Solver::Iterative(Box::new(mg))
         } else {
             let (col_ptr, row_idx, h) = scalar_lower::<D>(pattern, &lower);
-            let mut cholesky = SparseCholesky::analyze(&col_ptr, &row_idx, faer::Par::Seq)?;
+            let cached = pattern.analysis.borrow_mut().take();
+            let mut cholesky = match cached.filter(|c| c.has_pattern(&col_ptr, &row_idx)) {
+                Some(c) => c,
+                None => Box::new(SparseCholesky::analyze(&col_ptr, &row_idx, faer::Par::Seq)?),
+            };
             let max_diag = (0..nb * D).map(|k| h[col_ptr[k]].abs()).fold(0.0, f64::max);
             cholesky.factorize(&h, max_diag)?;
-            Solver::Direct(Box::new(cholesky))
+            Solver::Direct(Some(cholesky))
         };
         Ok((NodeSystem { pattern, solver }, b))
     }
@@ -238,7 +248,10 @@ impl<'a, const D: usize> NodeSystem<'a, D> {
             rhs[p * D..(p + 1) * D].copy_from_slice(&b[u * D..(u + 1) * D]);
         }
         match &mut self.solver {
-            Solver::Direct(c) => c.solve_in_place(&mut rhs),
+            Solver::Direct(c) => c
+                .as_mut()
+                .expect("held until the system is dropped")
+                .solve_in_place(&mut rhs),
             Solver::Iterative(mg) => {
                 let mut x = vec![0.0; rhs.len()];
                 mg.solve(&rhs, &mut x);
@@ -250,6 +263,14 @@ impl<'a, const D: usize> NodeSystem<'a, D> {
             x[u * D..(u + 1) * D].copy_from_slice(&rhs[p * D..(p + 1) * D]);
         }
         x
+    }
+}
+
+impl<const D: usize> Drop for NodeSystem<'_, D> {
+    fn drop(&mut self) {
+        if let Solver::Direct(c) = &mut self.solver {
+            *self.pattern.analysis.borrow_mut() = c.take();
+        }
     }
 }
 

@@ -284,10 +284,10 @@ fn fixed_variables_do_not_move_and_zero_iterations_do_nothing() {
 
 #[test]
 fn thread_count_does_not_change_results() {
-    // large enough to take the parallel path
+    // large enough to take the parallel paths (linearisation and assembly)
     let mut g = FactorGraph::new();
     let mut v = Values::new();
-    let n = 5000u64;
+    let n = flatsam_solvers::hessian::PARALLEL_SCATTER_MIN as u64 + 1000;
     for i in 0..n {
         v.insert(
             Key::pose(i),

@@ -298,15 +298,18 @@ fn destinations(
     l_rows: &[usize],
 ) -> Vec<usize> {
     let mut dest = Vec::with_capacity(row_idx.len());
-    for j in 0..col_ptr.len() - 1 {
-        let (c, t) = (j / d, j % d);
-        let mut slot = l_ptr[c];
-        for &r in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
-            let b = r / d;
-            while l_rows[slot] != b {
-                slot += 1; // both ascending, and H's pattern lies within L's
+    for c in 0..l_ptr.len() - 1 {
+        for t in 0..d {
+            let j = c * d + t;
+            let mut slot = l_ptr[c];
+            for &r in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
+                // both ascending, and H's pattern lies within L's (no division: d is not known
+                // to the compiler, and this runs once per value)
+                while r >= (l_rows[slot] + 1) * d {
+                    slot += 1;
+                }
+                dest.push(slot * d * d + t * d + (r - l_rows[slot] * d));
             }
-            dest.push(slot * d * d + t * d + (r - b * d));
         }
     }
     dest

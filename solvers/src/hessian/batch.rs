@@ -133,8 +133,9 @@ impl HessianPattern {
     }
 
     /// Add the linearisations `lins` of factors `first..` to `h` and `g`, the block columns
-    /// split in two between two threads when `threads > 1` (each entry summed in factor order
-    /// either way: the same values bit for bit).
+    /// split in two between two threads when `threads > 1` and the batch holds at least
+    /// [`PARALLEL_SCATTER_MIN`] factors (each entry summed in factor order either way: the same
+    /// values bit for bit).
     pub fn scatter_batch(
         &self,
         first: usize,
@@ -149,7 +150,7 @@ impl HessianPattern {
                 self.scatter_part(first + i, lin, part);
             }
         };
-        if threads < 2 || lins.len() < 1024 || nb < 2 {
+        if threads < 2 || lins.len() < PARALLEL_SCATTER_MIN || nb < 2 {
             return run(&mut Part::whole(h, g, nb));
         }
         // the block column where half the values lie before
@@ -198,6 +199,12 @@ impl<'a> Part<'a> {
         }
     }
 }
+
+/// Batches of fewer factors are added to `H` on one thread: both threads read every factor, so
+/// splitting pays only when the writes dominate. Measured on the whole assembly of an LM solve:
+/// simulation-pose-pose (1,773 factors) 1.82 → 0.66 ms and intel (2,512) 1.40 → 0.71 ms on one
+/// thread; M3500 (5,453) 2.10 against 2.12 ms.
+pub const PARALLEL_SCATTER_MIN: usize = 8192;
 
 /// Factors linearised per batch by [`linearize_all`]: enough for both threads to share each batch,
 /// few enough that the buffers stay a few megabytes whatever the graph's size.

@@ -19,7 +19,7 @@ mod batch;
 mod tests;
 
 pub(crate) use batch::parallel_chunks;
-pub use batch::{linearize_all, LINEARIZE_BATCH};
+pub use batch::{linearize_all, LINEARIZE_BATCH, PARALLEL_SCATTER_MIN};
 
 /// The fixed sparsity structure of the lower triangle of `H`.
 #[derive(Clone, Debug)]

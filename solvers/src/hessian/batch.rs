@@ -23,7 +23,34 @@ impl HessianPattern {
                 return self.scatter_pair3(lin, [*ba, *bb], entries, part);
             }
         }
-        let dot = |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(p, q)| p * q).sum() };
+        // the residual's size known to the compiler for the usual factors (the same sums)
+        match m {
+            1 => self.scatter_rows::<1>(lin, blocks, entries, part),
+            2 => self.scatter_rows::<2>(lin, blocks, entries, part),
+            3 => self.scatter_rows::<3>(lin, blocks, entries, part),
+            _ => self.scatter_rows::<0>(lin, blocks, entries, part),
+        }
+    }
+
+    /// [`HessianPattern::scatter_part`] for residuals of `M` rows (`0`: of any size).
+    #[inline]
+    fn scatter_rows<const M: usize>(
+        &self,
+        lin: &LinearizedFactor,
+        blocks: &[usize],
+        entries: &[usize],
+        part: &mut Part,
+    ) {
+        let b = lin.residual.as_slice();
+        let m = b.len();
+        let dot = |x: &[f64], y: &[f64]| -> f64 {
+            if M > 0 {
+                let (x, y) = (&x[..M], &y[..M]);
+                (0..M).map(|k| x[k] * y[k]).sum()
+            } else {
+                x.iter().zip(y).map(|(p, q)| p * q).sum()
+            }
+        };
         let mine = |blk: usize| blk != FIXED && part.blocks.contains(&blk);
         let mut e = 0;
         for (a, &ba) in blocks.iter().enumerate() {

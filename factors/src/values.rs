@@ -29,6 +29,14 @@ impl Values {
     }
     #[inline]
     fn find(&self, key: Key) -> Result<usize, usize> {
+        // a run of consecutive keys (x0, x1, … as graph files number poses) is found at once:
+        // the key's distance from the first key is its position
+        if let Some(first) = self.keys.first() {
+            let guess = key.0.wrapping_sub(first.0);
+            if guess < self.keys.len() as u64 && self.keys[guess as usize] == key {
+                return Ok(guess as usize);
+            }
+        }
         match self.keys.last() {
             Some(last) if *last < key => Err(self.keys.len()),
             None => Err(0),

@@ -305,3 +305,31 @@ fn values_are_typed_and_ordered() {
         Err(FactorError::MissingVariable(_))
     ));
 }
+
+#[test]
+fn values_find_keys_in_runs_and_around_gaps() {
+    // a run x3..x9, a gap, x20..x24, then landmarks: positions guessed from the first key hold
+    // for the run and must not mislead past the gap
+    let mut v = Values::new();
+    let ids: Vec<u64> = (3..10).chain(20..25).collect();
+    for &i in &ids {
+        v.set(Key::pose(i), Pose2::new(i as f64, 0.0, 0.0));
+    }
+    for i in 0..4 {
+        v.set(Key::landmark(i), Point2::new(i as f64, 1.0));
+    }
+    for &i in &ids {
+        assert_eq!(v.get::<Pose2>(Key::pose(i)).unwrap().x(), i as f64);
+    }
+    for i in 0..4 {
+        assert_eq!(v.get::<Point2>(Key::landmark(i)).unwrap().x, i as f64);
+    }
+    for missing in [0, 2, 10, 12, 19, 25, 1000] {
+        assert!(!v.contains(Key::pose(missing)), "x{missing}");
+    }
+    // an insertion into the gap keeps every key found
+    v.set(Key::pose(15), Pose2::new(15.0, 0.0, 0.0));
+    for &i in ids.iter().chain(&[15]) {
+        assert_eq!(v.get::<Pose2>(Key::pose(i)).unwrap().x(), i as f64);
+    }
+}

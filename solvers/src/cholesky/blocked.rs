@@ -232,13 +232,13 @@ pub(super) fn uniform_blocks(col_ptr: &[usize], row_idx: &[usize]) -> usize {
     let n = col_ptr.len() - 1;
     let column = |j: usize| &row_idx[col_ptr[j]..col_ptr[j + 1]];
     let blocked = |d: usize| {
-        n % d == 0
+        n.is_multiple_of(d)
             && (0..n / d).all(|c| {
                 let base = c * d;
                 let first = column(base);
                 let whole = first.len() >= d
                     && first[..d].iter().copied().eq(base..base + d)
-                    && (first.len() - d) % d == 0
+                    && (first.len() - d).is_multiple_of(d)
                     && first[d..]
                         .chunks(d)
                         .all(|g| g[0] % d == 0 && g.iter().copied().eq(g[0]..g[0] + d));
@@ -298,10 +298,10 @@ fn destinations(
     l_rows: &[usize],
 ) -> Vec<usize> {
     let mut dest = Vec::with_capacity(row_idx.len());
-    for c in 0..l_ptr.len() - 1 {
+    for (c, &diagonal) in l_ptr[..l_ptr.len() - 1].iter().enumerate() {
         for t in 0..d {
             let j = c * d + t;
-            let mut slot = l_ptr[c];
+            let mut slot = diagonal;
             for &r in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
                 // both ascending, and H's pattern lies within L's (no division: d is not known
                 // to the compiler, and this runs once per value)
@@ -348,7 +348,7 @@ fn dense_cholesky<const D: usize>(
         if delta > 0.0 && p <= eps {
             p = delta;
         }
-        if !(p > 0.0) {
+        if p.is_nan() || p <= 0.0 {
             return None;
         }
         let ljj = p.sqrt();

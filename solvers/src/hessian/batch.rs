@@ -122,8 +122,8 @@ impl HessianPattern {
         for (a, &blk) in pair.iter().enumerate() {
             if part.blocks.contains(&blk) {
                 let o = self.offsets[blk] - part.g_base;
-                for r in 0..3 {
-                    part.g[o + r] += dot(&j[a][r], &b);
+                for (g, column) in part.g[o..o + 3].iter_mut().zip(&j[a]) {
+                    *g += dot(column, &b);
                 }
             }
         }
@@ -141,18 +141,18 @@ impl HessianPattern {
             };
             let oc = self.offsets[cb];
             if rb == cb {
-                for t in 0..3 {
-                    let start = self.col_ptr[oc + t] - t - part.h_base;
-                    for r in t..3 {
-                        part.h[start + r] += dot(&jr[r], &jc[t]);
+                for (t, ct) in jc.iter().enumerate() {
+                    let start = self.col_ptr[oc + t] - part.h_base;
+                    for (h, cr) in part.h[start..start + 3 - t].iter_mut().zip(&jr[t..]) {
+                        *h += dot(cr, ct);
                     }
                 }
             } else {
                 let below = self.block_below_off[entries[e]];
-                for t in 0..3 {
+                for (t, ct) in jc.iter().enumerate() {
                     let start = self.col_ptr[oc + t] + (3 - t) + below - part.h_base;
-                    for r in 0..3 {
-                        part.h[start + r] += dot(&jr[r], &jc[t]);
+                    for (h, cr) in part.h[start..start + 3].iter_mut().zip(jr) {
+                        *h += dot(cr, ct);
                     }
                 }
             }

@@ -48,10 +48,21 @@ pub(super) struct BlockCholesky {
     work: Vec<f64>,
 }
 
-impl BlockCholesky {
-    /// The analysis of the scalar lower triangle `(col_ptr, row_idx)` (sorted rows), whose
-    /// columns form `d × d` blocks ([`uniform_blocks`]).
-    pub(super) fn analyze(d: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
+/// The block pattern of `L`: each block row's strict pattern and each block column's size, enough
+/// to count the factorisation's cost before choosing who factorises.
+pub(super) struct BlockPattern {
+    d: usize,
+    /// `L`'s block columns' starts (the diagonal block counted).
+    col_ptr: Vec<usize>,
+    /// Each block row's strict pattern, in topological order of the elimination tree.
+    row_ptr: Vec<usize>,
+    row_cols: Vec<usize>,
+}
+
+impl BlockPattern {
+    /// The pattern of the factor of the scalar lower triangle `(col_ptr, row_idx)` (sorted rows),
+    /// whose columns form `d × d` blocks ([`uniform_blocks`]).
+    pub(super) fn new(d: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
         let nb = (col_ptr.len() - 1) / d;
         // H's strict lower blocks by block column (the rows of every d-th row index)
         let mut h_ptr = Vec::with_capacity(nb + 1);
@@ -90,7 +101,6 @@ impl BlockCholesky {
             row_cols.extend_from_slice(&stack[top..]);
             row_ptr.push(row_cols.len());
         }
-        // L's columns: the rows k of each column i, in the order the rows come (ascending)
         let mut col_ptr_l = vec![0usize; nb + 1];
         for &i in &row_cols {
             col_ptr_l[i + 1] += 1;
@@ -98,6 +108,53 @@ impl BlockCholesky {
         for c in 0..nb {
             col_ptr_l[c + 1] += col_ptr_l[c] + 1; // + the diagonal block
         }
+        BlockPattern {
+            d,
+            col_ptr: col_ptr_l,
+            row_ptr,
+            row_cols,
+        }
+    }
+
+    /// Scalar non-zeros of `L`.
+    pub(super) fn factor_nnz(&self) -> usize {
+        factor_nnz(self.d, &self.col_ptr)
+    }
+
+    /// The flops of the factorisation as faer counts them (per scalar column of `c` non-zeros,
+    /// `c + c (c + 1) / 2`), over the scalar non-zeros of `L`.
+    pub(super) fn flop_ratio(&self) -> f64 {
+        let d = self.d;
+        let mut flops = 0.0;
+        for c in 0..self.col_ptr.len() - 1 {
+            let below = (self.col_ptr[c + 1] - self.col_ptr[c] - 1) * d;
+            for t in 0..d {
+                let n = (below + d - t) as f64;
+                flops += n + n * (n + 1.0) / 2.0;
+            }
+        }
+        flops / self.factor_nnz().max(1) as f64
+    }
+}
+
+/// Scalar non-zeros of a block factor of block size `d` with block columns `col_ptr`.
+fn factor_nnz(d: usize, col_ptr: &[usize]) -> usize {
+    let nb = col_ptr.len() - 1;
+    (col_ptr[nb] - nb) * d * d + nb * d * (d + 1) / 2
+}
+
+impl BlockCholesky {
+    /// The factorisation on `pattern`, the pattern of the factor of the scalar lower triangle
+    /// `(col_ptr, row_idx)`: where each block of `L` lives and each value of `H` lands.
+    pub(super) fn new(pattern: BlockPattern, col_ptr: &[usize], row_idx: &[usize]) -> Self {
+        let BlockPattern {
+            d,
+            col_ptr: col_ptr_l,
+            row_ptr,
+            row_cols,
+        } = pattern;
+        let nb = col_ptr_l.len() - 1;
+        // L's columns: the rows k of each column i, in the order the rows come (ascending)
         let mut next: Vec<usize> = col_ptr_l[..nb].iter().map(|&p| p + 1).collect();
         let mut rows = vec![0usize; col_ptr_l[nb]];
         for c in 0..nb {
@@ -128,23 +185,7 @@ impl BlockCholesky {
 
     /// Scalar non-zeros of `L`.
     pub(super) fn factor_nnz(&self) -> usize {
-        let (d, nb) = (self.d, self.col_ptr.len() - 1);
-        (self.rows.len() - nb) * d * d + nb * d * (d + 1) / 2
-    }
-
-    /// The flops of the factorisation as faer counts them (per scalar column of `c` non-zeros,
-    /// `c + c (c + 1) / 2`), over the scalar non-zeros of `L`.
-    pub(super) fn flop_ratio(&self) -> f64 {
-        let d = self.d;
-        let mut flops = 0.0;
-        for c in 0..self.col_ptr.len() - 1 {
-            let below = (self.col_ptr[c + 1] - self.col_ptr[c] - 1) * d;
-            for t in 0..d {
-                let n = (below + d - t) as f64;
-                flops += n + n * (n + 1.0) / 2.0;
-            }
-        }
-        flops / self.factor_nnz().max(1) as f64
+        factor_nnz(self.d, &self.col_ptr)
     }
 
     /// Numeric `L Lᵀ = H` for the lower-triangle values `h`; a scalar pivot `≤ eps` becomes

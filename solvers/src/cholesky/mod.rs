@@ -22,7 +22,7 @@ mod blocked;
 mod tests;
 
 use crate::SolverError;
-use blocked::{uniform_blocks, BlockCholesky};
+use blocked::{uniform_blocks, BlockCholesky, BlockPattern};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
@@ -89,11 +89,11 @@ impl SparseCholesky {
         let n = col_ptr.len() - 1;
         let pattern =
             SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
-        let blocked = BlockCholesky::analyze(uniform_blocks(col_ptr, row_idx), col_ptr, row_idx);
-        let engine = if blocked.flop_ratio() <= BLOCKED_MAX_FLOP_RATIO {
-            Engine::Blocked(Box::new(blocked))
+        let blocks = BlockPattern::new(uniform_blocks(col_ptr, row_idx), col_ptr, row_idx);
+        let engine = if blocks.flop_ratio() <= BLOCKED_MAX_FLOP_RATIO {
+            Engine::Blocked(Box::new(BlockCholesky::new(blocks, col_ptr, row_idx)))
         } else {
-            drop(blocked);
+            drop(blocks);
             Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?))
         };
         Ok(SparseCholesky {

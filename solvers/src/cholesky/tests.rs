@@ -1,6 +1,6 @@
 //! The block simplicial factorisation against faer's on the same matrices.
 
-use super::blocked::{uniform_blocks, BlockCholesky};
+use super::blocked::{uniform_blocks, BlockCholesky, BlockPattern};
 use super::{FaerLlt, SparseCholesky};
 use faer::sparse::SymbolicSparseColMat;
 use faer::Par;
@@ -100,7 +100,8 @@ fn blocked(
     delta: f64,
     b: &[f64],
 ) -> Option<Vec<f64>> {
-    let mut c = BlockCholesky::analyze(uniform_blocks(col_ptr, rows), col_ptr, rows);
+    let d = uniform_blocks(col_ptr, rows);
+    let mut c = BlockCholesky::new(BlockPattern::new(d, col_ptr, rows), col_ptr, rows);
     if !c.factorize(h, eps, delta) {
         return None;
     }

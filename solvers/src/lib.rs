@@ -13,8 +13,9 @@
 //!    ([`HessianPattern`]); every iteration refills the values in place;
 //! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, METIS nested dissection, the
 //!    cheaper of those two by their exact flop count, or custom), analyses the
-//!    factorisation symbolically once, and refactorises numerically each iteration with faer's
-//!    sparse Cholesky, supernodal where it pays ([`SparseCholesky`]);
+//!    factorisation symbolically once, and refactorises numerically each iteration
+//!    ([`SparseCholesky`]: in the variables' dense blocks when the factor is sparse, by faer's
+//!    supernodal factorisation when it is not);
 //! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ I` or `λ diag(H)`),
 //!    [`Dogleg`] (trust region), all behind [`Optimizer`] with `iterate()` / `optimize()` and a
 //!    [`SolveReport`].

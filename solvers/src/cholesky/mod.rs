@@ -6,11 +6,12 @@
 //! buffers allocated once.
 //!
 //! Two factorisations share the work, by the flops per non-zero of the factor:
-//! - sparse factors (pose graphs up to about 10,000 poses, chains, the chordal start's systems)
-//!   take the block simplicial factorisation of `blocked`, in the `D × D` blocks of the
-//!   variables when they are all of one size `D` (else in scalars);
+//! - sparse factors (pose graphs up to about 10,000 poses, chains, the chordal start's rotation
+//!   systems) whose variables are all of one size `D` of 2 or 3 take the block simplicial
+//!   factorisation of `blocked`, in `D × D` blocks;
 //! - denser ones take faer's supernodal factorisation, whose dense kernels pay once the
-//!   supernodes are large.
+//!   supernodes are large, and matrices of scalar columns (mixed variable sizes) faer's
+//!   simplicial or supernodal one, as faer chooses.
 //!
 //! A rank-deficient `H` never aborts the factorisation: dynamic regularisation replaces
 //! every pivot below `ε` (relative to the largest diagonal) by a large `δ`, which decouples the
@@ -89,12 +90,16 @@ impl SparseCholesky {
         let n = col_ptr.len() - 1;
         let pattern =
             SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
-        let blocks = BlockPattern::new(uniform_blocks(col_ptr, row_idx), col_ptr, row_idx);
-        let engine = if blocks.flop_ratio() <= BLOCKED_MAX_FLOP_RATIO {
-            Engine::Blocked(Box::new(BlockCholesky::new(blocks, col_ptr, row_idx)))
-        } else {
-            drop(blocks);
-            Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?))
+        // scalar columns (mixed variable sizes, or scalar unknowns) stay with faer: there the
+        // blocks bring nothing, and faer's simplicial factorisation measured faster (dlr)
+        let blocks = match uniform_blocks(col_ptr, row_idx) {
+            1 => None,
+            d => Some(BlockPattern::new(d, col_ptr, row_idx))
+                .filter(|b| b.flop_ratio() <= BLOCKED_MAX_FLOP_RATIO),
+        };
+        let engine = match blocks {
+            Some(b) => Engine::Blocked(Box::new(BlockCholesky::new(b, col_ptr, row_idx))),
+            None => Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?)),
         };
         Ok(SparseCholesky {
             pattern,

@@ -189,6 +189,10 @@ fn rank_deficiency_is_regularised_as_faer_regularises_it() {
 #[test]
 fn sparse_cholesky_takes_the_blocked_path_and_refactorises() {
     let mut rng = Rng(3);
+    // scalar columns stay with faer
+    let (_, col_ptr1, rows1, _) = block_matrix(40, 1, 4, 2.0, &mut rng);
+    let c1 = SparseCholesky::analyze(&col_ptr1, &rows1, Par::Seq).unwrap();
+    assert!(matches!(c1.engine, super::Engine::Faer(_)));
     let (dense, col_ptr, rows, h) = block_matrix(40, 3, 4, 2.0, &mut rng);
     let mut c = SparseCholesky::analyze(&col_ptr, &rows, Par::Seq).unwrap();
     assert!(matches!(c.engine, super::Engine::Blocked(_)));

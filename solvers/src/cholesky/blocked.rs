@@ -289,8 +289,9 @@ pub(super) fn uniform_blocks(col_ptr: &[usize], row_idx: &[usize]) -> usize {
     [3, 2].into_iter().find(|&d| blocked(d)).unwrap_or(1)
 }
 
-/// The strict upper pattern by column (each row's strict lower columns, ascending).
-fn transpose(nb: usize, ptr: &[usize], rows: &[usize]) -> (Vec<usize>, Vec<usize>) {
+/// The transpose of the pattern `(ptr, rows)` of `n` columns (sorted rows): each row's columns,
+/// ascending; of a strict lower pattern, the strict upper one by column.
+pub(super) fn transpose(nb: usize, ptr: &[usize], rows: &[usize]) -> (Vec<usize>, Vec<usize>) {
     let mut up_ptr = vec![0usize; nb + 1];
     for &r in rows {
         up_ptr[r + 1] += 1;

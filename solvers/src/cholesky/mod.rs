@@ -246,20 +246,6 @@ fn transpose_pattern(
     col_ptr: &[usize],
     row_idx: &[usize],
 ) -> SymbolicSparseColMat<usize> {
-    let mut count = vec![0usize; n + 1];
-    for &r in row_idx {
-        count[r + 1] += 1;
-    }
-    for i in 0..n {
-        count[i + 1] += count[i];
-    }
-    let mut fill = count[..n].to_vec();
-    let mut idx = vec![0usize; row_idx.len()];
-    for c in 0..n {
-        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
-            idx[fill[r]] = c;
-            fill[r] += 1;
-        }
-    }
-    SymbolicSparseColMat::new_checked(n, n, count, None, idx)
+    let (ptr, idx) = blocked::transpose(n, col_ptr, row_idx);
+    SymbolicSparseColMat::new_checked(n, n, ptr, None, idx)
 }

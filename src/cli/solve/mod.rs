@@ -1,19 +1,22 @@
 //! `flatsam solve`: a graph file optimised in batch, optionally from the certified global solve.
 
 pub use super::choices::{LinearSolverChoice, OrderingChoice};
-use super::{ms, print_json, read, stage_graph, CliError, CliResult};
+mod report;
+
+use super::{print_json, read, stage_graph, CliError, CliResult};
 use flatsam::io::{GraphFile, Outputs};
 use flatsam::problem::{build_problem, pose_graph_only, Init, Problem, ProblemOptions};
-use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness, Verdict};
+use flatsam::robust::{verdicts, RobustMethod, RobustOn, Robustness};
 use flatsam::solve::{
     solve_global_then_refine, solve_problem, DcsScale, GlobalStart, GncSummary, Method,
 };
 use flatsam_factors::Chart;
 use flatsam_solvers::certify::{GlobalParams, GlobalSolution};
 use flatsam_solvers::{IterationRecord, NonlinearParams, SolveReport};
-use std::io::Write;
+pub(in crate::cli) use report::outlier_line;
+use report::{print_global, print_iteration, print_report, robust_report, Report};
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Arguments of `flatsam solve`.
 #[derive(clap::Args)]
@@ -115,57 +118,6 @@ impl RobustArgs {
                 ))
             })
     }
-}
-
-/// What `solve --json` prints.
-#[derive(serde::Serialize)]
-struct Report<'a> {
-    input: String,
-    poses: usize,
-    points: usize,
-    edges: usize,
-    lines: usize,
-    pose_edges: usize,
-    point_edges: usize,
-    line_edges: usize,
-    skipped: &'a std::collections::BTreeMap<String, usize>,
-    components: usize,
-    init: &'static str,
-    fixed: Vec<String>,
-    notes: &'a [String],
-    optimizer: &'static str,
-    chart: &'static str,
-    initial_chi2: f64,
-    final_chi2: f64,
-    converged: bool,
-    #[serde(flatten)]
-    solve: &'a SolveReport,
-    #[serde(serialize_with = "super::seconds")]
-    load_seconds: Duration,
-    #[serde(serialize_with = "super::seconds")]
-    solve_seconds: Duration,
-    #[serde(serialize_with = "super::seconds")]
-    write_seconds: Duration,
-    output: Option<String>,
-    global: Option<&'a GlobalSolution>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    robust: Option<RobustReport<'a>>,
-}
-
-/// The robust part of `solve --json`.
-#[derive(serde::Serialize)]
-struct RobustReport<'a> {
-    method: &'static str,
-    on: &'static str,
-    width: f64,
-    doubted: usize,
-    outliers: usize,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    gnc: Option<GncSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    dcs_scale: Option<DcsScale>,
-    /// Every doubted edge with its verdict.
-    edges: &'a [Verdict],
 }
 
 fn chart_name(c: Chart) -> &'static str {
@@ -335,185 +287,4 @@ fn optimize(
         gnc: None,
         dcs_scale: None,
     })
-}
-
-/// The robust method's part of the report, with every doubted edge's verdict.
-fn robust_report<'a>(
-    problem: &Problem,
-    verdicts: Option<&'a [Verdict]>,
-    gnc: Option<GncSummary>,
-    dcs_scale: Option<DcsScale>,
-) -> Option<RobustReport<'a>> {
-    problem
-        .robust
-        .as_ref()
-        .zip(verdicts)
-        .map(|(r, v)| RobustReport {
-            method: r.method.as_str(),
-            on: match r.on {
-                RobustOn::Loops => "loops",
-                RobustOn::All => "all",
-            },
-            width: r.width(),
-            doubted: v.len(),
-            outliers: v.iter().filter(|v| v.outlier).count(),
-            gnc,
-            dcs_scale,
-            edges: v,
-        })
-}
-
-fn print_iteration(method: Method, r: &IterationRecord) {
-    eprintln!(
-        "iteration {:3}  error {:.10e}  {} {:.3e}  steps {}",
-        r.iteration,
-        r.error,
-        match method {
-            Method::LevenbergMarquardt => "lambda",
-            Method::Dogleg => "radius",
-            Method::GaussNewton => "-",
-        },
-        r.parameter,
-        r.inner_steps
-    );
-}
-
-fn print_global(sol: &GlobalSolution) {
-    eprintln!(
-        "global: rank {}, relaxed cost {:.10e}, {} (gap {:.3e}), {:.1} ms (verification {:.1} ms)",
-        sol.rank,
-        sol.certificate.relaxed_cost,
-        if sol.certificate.certified {
-            "certified"
-        } else {
-            "not certified"
-        },
-        sol.certificate.duality_gap,
-        ms(sol.time),
-        ms(sol.verify_time)
-    );
-}
-
-fn print_report(
-    w: &mut dyn Write,
-    r: &Report,
-    doc: &GraphFile,
-    problem: &Problem,
-) -> std::io::Result<()> {
-    writeln!(w, "input       {}", r.input)?;
-    writeln!(
-        w,
-        "graph       {} poses, {} points, {} lines, {} edges ({} pose-pose, {} pose-point, {} pose-line), {} component(s)",
-        r.poses, r.points, r.lines, r.edges, r.pose_edges, r.point_edges, r.line_edges, r.components
-    )?;
-    for (tag, n) in &doc.skipped {
-        writeln!(w, "skipped     {n} line(s) tagged {tag}")?;
-    }
-    writeln!(w, "init        {}", problem.init.as_str())?;
-    writeln!(w, "fixed       {}", super::abbreviated(&r.fixed, 12))?;
-    writeln!(w, "optimizer   {} (chart {})", r.optimizer, r.chart)?;
-    let s = r.solve;
-    writeln!(
-        w,
-        "initial     error {:.10e}   chi2 {:.10e}",
-        s.initial_error, r.initial_chi2
-    )?;
-    writeln!(
-        w,
-        "final       error {:.10e}   chi2 {:.10e}",
-        s.final_error, r.final_chi2
-    )?;
-    writeln!(w, "iterations  {} (stop: {})", s.iterations, s.stop_reason)?;
-    if s.rank_deficient || !s.unconstrained.is_empty() {
-        let u: Vec<String> = s.unconstrained.iter().map(|k| k.to_string()).collect();
-        writeln!(
-            w,
-            "warning     the system is rank deficient; unconstrained variables: {}",
-            if u.is_empty() {
-                "(a direction spanning several variables)".to_string()
-            } else {
-                u.join(" ")
-            }
-        )?;
-    }
-    if let Some(it) = &s.iterative {
-        writeln!(
-            w,
-            "linear      multigrid-preconditioned CG: {} solves, {} iterations (at most {}), {} hierarchies of levels {:?}{}",
-            it.solves,
-            it.iterations,
-            it.max_iterations,
-            it.hierarchies,
-            it.levels,
-            if it.unconverged > 0 {
-                format!(", {} unconverged", it.unconverged)
-            } else {
-                String::new()
-            }
-        )?;
-    }
-    let t = &s.timings;
-    writeln!(
-        w,
-        "time        load {:.1} ms, solve {:.1} ms (setup {:.1}, linearize {:.1}, assemble {:.1}, factorize {:.1}, solve {:.1}, evaluate {:.1}), write {:.1} ms",
-        ms(r.load_seconds),
-        ms(r.solve_seconds),
-        ms(t.setup),
-        ms(t.linearize),
-        ms(t.assemble),
-        ms(t.factorize),
-        ms(t.solve),
-        ms(t.evaluate),
-        ms(r.write_seconds)
-    )?;
-    if let Some(rr) = &r.robust {
-        print_robust(w, rr)?;
-    }
-    if let Some(o) = &r.output {
-        writeln!(w, "wrote       {o}")?;
-    }
-    Ok(())
-}
-
-fn print_robust(w: &mut dyn Write, r: &RobustReport) -> std::io::Result<()> {
-    write!(
-        w,
-        "robust      {} on {} (width {}): {} doubted edges, {} judged outliers",
-        r.method, r.on, r.width, r.doubted, r.outliers
-    )?;
-    match &r.gnc {
-        Some(g) => writeln!(
-            w,
-            "; {} GNC steps, {} iterations ({})",
-            g.steps,
-            g.inner_iterations,
-            g.stop.as_str()
-        )?,
-        None => match &r.dcs_scale {
-            Some(d) => writeln!(
-                w,
-                "; chi2/dof {:.3} at Phi = 1: Phi = {:.3}, from the {} start",
-                d.chi2_per_dof,
-                d.phi,
-                d.start.as_str()
-            )?,
-            None => writeln!(w)?,
-        },
-    }
-    for v in r.edges.iter().filter(|v| v.outlier) {
-        write!(w, "{}", outlier_line(v))?;
-        match v.switch {
-            Some(s) => writeln!(w, "  switch {s:.4}")?,
-            None => writeln!(w)?,
-        }
-    }
-    Ok(())
-}
-
-/// The report line of an edge judged an outlier (without its switch), shared with `online`.
-pub(super) fn outlier_line(v: &Verdict) -> String {
-    format!(
-        "outlier     line {}: {} -> {}  chi2 {:.4e}  weight {:.3e}",
-        v.line, v.from, v.to, v.chi2, v.weight
-    )
 }

@@ -25,6 +25,9 @@
 //! Pivots follow the scalar rule exactly: a scalar pivot at or below `ε` becomes `δ` (dynamic
 //! regularisation, when `δ > 0`), and a pivot that is then not positive fails.
 
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::simplicial;
+use faer::sparse::SymbolicSparseColMatRef;
 use flatsam_factors::nalgebra::{SMatrix, SVector};
 
 /// The analysis and the numeric factor of a matrix of uniform `d × d` blocks.
@@ -48,20 +51,23 @@ pub(super) struct BlockCholesky {
     work: Vec<f64>,
 }
 
-/// The block pattern of `L`: each block row's strict pattern and each block column's size, enough
-/// to count the factorisation's cost before choosing who factorises.
+/// The block structure of `L`: the elimination tree and each block column's size, enough to
+/// count the factorisation's cost before choosing who factorises.
 pub(super) struct BlockPattern {
     d: usize,
+    /// `H`'s strict upper blocks by column (each block row's strict lower columns, ascending).
+    up_ptr: Vec<usize>,
+    up_cols: Vec<usize>,
+    /// Each block column's parent in the elimination tree (`usize::MAX` for a root).
+    parent: Vec<usize>,
     /// `L`'s block columns' starts (the diagonal block counted).
     col_ptr: Vec<usize>,
-    /// Each block row's strict pattern, in topological order of the elimination tree.
-    row_ptr: Vec<usize>,
-    row_cols: Vec<usize>,
 }
 
 impl BlockPattern {
-    /// The pattern of the factor of the scalar lower triangle `(col_ptr, row_idx)` (sorted rows),
-    /// whose columns form `d × d` blocks ([`uniform_blocks`]).
+    /// The structure of the factor of the scalar lower triangle `(col_ptr, row_idx)` (sorted
+    /// rows), whose columns form `d × d` blocks ([`uniform_blocks`]). The tree and the column
+    /// counts are faer's (`prefactorize_symbolic_cholesky`, `O(nnz(L))` without forming `L`).
     pub(super) fn new(d: usize, col_ptr: &[usize], row_idx: &[usize]) -> Self {
         let nb = (col_ptr.len() - 1) / d;
         // H's strict lower blocks by block column (the rows of every d-th row index)
@@ -74,24 +80,56 @@ impl BlockPattern {
             h_ptr.push(h_rows.len());
         }
         let (up_ptr, up_cols) = transpose(nb, &h_ptr, &h_rows);
-        let parent = elimination_tree(nb, &up_ptr, &up_cols);
-        // each row's pattern: the reach of H's row in the tree, in topological order (each
-        // path from a non-zero up to a marked node is stacked above the paths found after it)
+        let upper = SymbolicSparseColMatRef::new_checked(nb, nb, &up_ptr, None, &up_cols);
+        let mut etree = vec![0isize; nb];
+        let mut counts = vec![0usize; nb];
+        let mut mem = MemBuffer::new(simplicial::prefactorize_symbolic_cholesky_scratch::<usize>(
+            nb,
+            up_cols.len(),
+        ));
+        simplicial::prefactorize_symbolic_cholesky(
+            &mut etree,
+            &mut counts,
+            upper,
+            MemStack::new(&mut mem),
+        );
+        let parent = etree
+            .iter()
+            .map(|&p| usize::try_from(p).unwrap_or(usize::MAX))
+            .collect();
+        let mut col_ptr_l = vec![0usize; nb + 1];
+        for c in 0..nb {
+            col_ptr_l[c + 1] = col_ptr_l[c] + counts[c]; // the diagonal block counted
+        }
+        BlockPattern {
+            d,
+            up_ptr,
+            up_cols,
+            parent,
+            col_ptr: col_ptr_l,
+        }
+    }
+
+    /// Each block row's strict pattern: the reach of `H`'s row in the elimination tree, in
+    /// topological order (each path from a non-zero up to a marked node is stacked above the
+    /// paths found after it), by row.
+    fn row_patterns(&self) -> (Vec<usize>, Vec<usize>) {
+        let nb = self.parent.len();
         let mut row_ptr = Vec::with_capacity(nb + 1);
-        let mut row_cols = Vec::new();
+        let mut row_cols = Vec::with_capacity(self.col_ptr[nb] - nb);
         let mut mark = vec![usize::MAX; nb];
         let (mut path, mut stack) = (Vec::new(), vec![0usize; nb]);
         row_ptr.push(0);
         for k in 0..nb {
             let mut top = nb;
             mark[k] = k;
-            for &i in &up_cols[up_ptr[k]..up_ptr[k + 1]] {
+            for &i in &self.up_cols[self.up_ptr[k]..self.up_ptr[k + 1]] {
                 let mut i = i;
                 path.clear();
                 while mark[i] != k {
                     mark[i] = k;
                     path.push(i);
-                    i = parent[i];
+                    i = self.parent[i];
                 }
                 for &v in path.iter().rev() {
                     top -= 1;
@@ -101,19 +139,7 @@ impl BlockPattern {
             row_cols.extend_from_slice(&stack[top..]);
             row_ptr.push(row_cols.len());
         }
-        let mut col_ptr_l = vec![0usize; nb + 1];
-        for &i in &row_cols {
-            col_ptr_l[i + 1] += 1;
-        }
-        for c in 0..nb {
-            col_ptr_l[c + 1] += col_ptr_l[c] + 1; // + the diagonal block
-        }
-        BlockPattern {
-            d,
-            col_ptr: col_ptr_l,
-            row_ptr,
-            row_cols,
-        }
+        (row_ptr, row_cols)
     }
 
     /// Scalar non-zeros of `L`.
@@ -147,11 +173,11 @@ impl BlockCholesky {
     /// The factorisation on `pattern`, the pattern of the factor of the scalar lower triangle
     /// `(col_ptr, row_idx)`: where each block of `L` lives and each value of `H` lands.
     pub(super) fn new(pattern: BlockPattern, col_ptr: &[usize], row_idx: &[usize]) -> Self {
+        let (row_ptr, row_cols) = pattern.row_patterns();
         let BlockPattern {
             d,
             col_ptr: col_ptr_l,
-            row_ptr,
-            row_cols,
+            ..
         } = pattern;
         let nb = col_ptr_l.len() - 1;
         // L's columns: the rows k of each column i, in the order the rows come (ascending)
@@ -308,27 +334,6 @@ pub(super) fn transpose(nb: usize, ptr: &[usize], rows: &[usize]) -> (Vec<usize>
         }
     }
     (up_ptr, cols)
-}
-
-/// The elimination tree (Liu's algorithm with path compression): each node's parent, or
-/// `usize::MAX` for a root.
-fn elimination_tree(nb: usize, up_ptr: &[usize], up_cols: &[usize]) -> Vec<usize> {
-    let mut parent = vec![usize::MAX; nb];
-    let mut ancestor = vec![usize::MAX; nb];
-    for k in 0..nb {
-        for &i in &up_cols[up_ptr[k]..up_ptr[k + 1]] {
-            let mut i = i;
-            while i != usize::MAX && i < k {
-                let up = ancestor[i];
-                ancestor[i] = k;
-                if up == usize::MAX {
-                    parent[i] = k;
-                }
-                i = up;
-            }
-        }
-    }
-    parent
 }
 
 /// For each scalar value of `H`'s lower triangle, its place in the block values of `L`.

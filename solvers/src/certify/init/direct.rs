@@ -17,6 +17,7 @@ use crate::certify::relaxation::PlanarPoseGraph;
 use crate::SolverError;
 use flatsam_factors::nalgebra::{Matrix1, Matrix2, Vector1, Vector2};
 use flatsam_factors::{Pose2, Rot2, Values};
+use std::f64::consts::PI;
 
 /// The chordal estimate, and the elimination order of its systems (node indices but 0).
 pub(super) fn chordal(
@@ -76,12 +77,57 @@ pub(super) fn chordal_on(
         })
         .collect();
     let values = positions(g, &rot, anchor, pattern)?;
-    let order = if pattern.is_iterative() {
-        Vec::new() // a locality order, not one to factorise the pose graph in
+    Ok((values, elimination_order(pattern)))
+}
+
+/// The LAGO estimate (Carlone et al.): angles minimising `Σ Λ_θθ (θ_j − θ_i − θ̃ − 2π k)²`, the
+/// integers `k` fixed by the tree's unwrapped angles, then the positions for those headings;
+/// both on one pattern. Also the elimination order (as [`chordal`] gives it).
+pub(super) fn lago(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<(Values, Vec<u64>), SolverError> {
+    let pattern = NodePattern::new(g, 2, None)?;
+    let tree = super::tree_angles(g, anchor.theta());
+    let at = |n: usize| if n == 0 { anchor.theta() } else { 0.0 };
+    let mut terms = Vec::with_capacity(g.edges().len());
+    for e in g.edges() {
+        let (i, j) = (g.index(e.i), g.index(e.j));
+        let weight = e.information[(2, 2)];
+        if weight.is_nan() || weight <= 0.0 {
+            return Err(SolverError::Factorization(format!(
+                "the rotation information of edge {} → {} is not positive",
+                e.i, e.j
+            )));
+        }
+        let th = e.measured.theta();
+        let wrapped = th + 2.0 * PI * ((tree[j] - tree[i] - th) / (2.0 * PI)).round();
+        let s = weight.sqrt();
+        terms.push(Term {
+            i,
+            j,
+            ai: Matrix1::new(-s),
+            aj: Matrix1::new(s),
+            r: Vector1::new(s * (at(j) - at(i) - wrapped)),
+        });
+    }
+    let ones = || (vec![1.0; g.len()], 1);
+    let theta = {
+        let (mut system, b) = NodeSystem::<1>::new(&pattern, terms.into_iter(), ones)?;
+        system.solve(&b)
+    };
+    let rot: Vec<Rot2> = (0..g.len())
+        .map(|n| Rot2::from_angle(if n == 0 { anchor.theta() } else { theta[n] }))
+        .collect();
+    let values = positions(g, &rot, anchor, &pattern)?;
+    Ok((values, elimination_order(&pattern)))
+}
+
+/// The order to hand on: the pattern's, unless its systems were solved by multigrid (a
+/// locality order, not one to factorise the pose graph in).
+fn elimination_order(pattern: &NodePattern) -> Vec<u64> {
+    if pattern.is_iterative() {
+        Vec::new()
     } else {
         pattern.order().iter().map(|&n| n as u64).collect()
-    };
-    Ok((values, order))
+    }
 }
 
 /// Positions for the rotations `rot`, pose 0 at `anchor`, on `pattern`.

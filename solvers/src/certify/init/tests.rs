@@ -4,6 +4,8 @@ use super::reference::*;
 use super::*;
 use crate::certify::PlanarEdge;
 use flatsam_factors::nalgebra::{Matrix3, Vector3};
+use flatsam_factors::Rot2;
+use std::f64::consts::PI;
 
 /// A square loop walked twice with a closure at each corner, measurements bent by a
 /// deterministic pattern, and the orientations of the truth turned a little.
@@ -49,7 +51,7 @@ fn the_scalar_position_solve_equals_the_coupled_one() {
     let (g, rot) = graph(information);
     let anchor = Pose2::new(2.0, -1.0, 0.3);
     assert!(isotropic_weights(&g).is_some());
-    let scalar = positions(&g, &rot, &anchor, None).unwrap();
+    let scalar = direct_positions(&g, &rot, &anchor, None).unwrap();
     let coupled = coupled_positions(&g, &rot, &anchor, None).unwrap();
     let mut moved = 0.0f64;
     for k in g.keys() {
@@ -69,10 +71,17 @@ fn the_scalar_position_solve_equals_the_coupled_one() {
 }
 
 /// Both chordal paths on `g`: the same poses to `tol`, and the same elimination order.
+/// A start, from the anchor, with its elimination order.
+type Start = fn(&PlanarPoseGraph, &Pose2) -> Result<(Values, Vec<Key>), SolverError>;
+
 fn both_paths_agree(g: &PlanarPoseGraph, tol: f64) {
+    starts_agree(g, tol, chordal_initialization_ordered, factor_graph_chordal);
+}
+
+fn starts_agree(g: &PlanarPoseGraph, tol: f64, start: Start, reference: Start) {
     let anchor = Pose2::new(2.0, -1.0, 0.3);
-    let (direct, order) = chordal_initialization_ordered(g, &anchor).unwrap();
-    let (factors, generic_order) = factor_graph_chordal(g, &anchor).unwrap();
+    let (direct, order) = start(g, &anchor).unwrap();
+    let (factors, generic_order) = reference(g, &anchor).unwrap();
     assert_eq!(order, generic_order);
     let mut moved = 0.0f64;
     for k in g.keys() {
@@ -89,6 +98,22 @@ fn both_paths_agree(g: &PlanarPoseGraph, tol: f64) {
     }
     assert_eq!(direct.get::<Pose2>(g.keys()[0]).unwrap(), &anchor);
     assert!(moved > 2.0, "the poses were solved for");
+}
+
+#[test]
+fn the_direct_lago_start_equals_the_factor_graph_one() {
+    let isotropic = Matrix3::from_diagonal(&Vector3::new(250.0, 250.0, 900.0));
+    let mut coupled = Matrix3::from_diagonal(&Vector3::new(250.0, 40.0, 900.0));
+    coupled[(0, 1)] = 10.0;
+    coupled[(1, 0)] = 10.0;
+    for information in [isotropic, coupled] {
+        starts_agree(
+            &graph(information).0,
+            1e-10,
+            lago_initialization_ordered,
+            factor_graph_lago,
+        );
+    }
 }
 
 #[test]

@@ -79,11 +79,25 @@ pub fn chordal_initialization_ordered(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
+    on_nodes(g, anchor, direct::chordal)
+}
+
+/// A start on the nodes: the poses, and the elimination order of the nodes but 0 (empty when
+/// solved by multigrid).
+type NodeStart = fn(&PlanarPoseGraph, &Pose2) -> Result<(Values, Vec<u64>), SolverError>;
+
+/// A start solved on the nodes by `solve` (for graphs of two poses or more), with its order of
+/// the nodes but 0 made an order of the pose keys (none from systems solved by multigrid, whose
+/// order is for locality, not fill).
+fn on_nodes(
+    g: &PlanarPoseGraph,
+    anchor: &Pose2,
+    solve: NodeStart,
+) -> Result<(Values, Vec<Key>), SolverError> {
     if g.len() < 2 {
         return Ok((alone(g, anchor), Vec::new()));
     }
-    let (values, order) = direct::chordal(g, anchor)?;
-    // no order from systems solved by multigrid (theirs is for locality, not fill)
+    let (values, order) = solve(g, anchor)?;
     let order = if order.is_empty() {
         Vec::new()
     } else {
@@ -120,16 +134,7 @@ pub fn lago_initialization_ordered(
     g: &PlanarPoseGraph,
     anchor: &Pose2,
 ) -> Result<(Values, Vec<Key>), SolverError> {
-    if g.len() < 2 {
-        return Ok((alone(g, anchor), Vec::new()));
-    }
-    let (values, order) = direct::lago(g, anchor)?;
-    let order = if order.is_empty() {
-        Vec::new()
-    } else {
-        pose_order(g, &order)
-    };
-    Ok((values, order))
+    on_nodes(g, anchor, direct::lago)
 }
 
 #[cfg(test)]

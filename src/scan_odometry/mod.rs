@@ -29,8 +29,7 @@ use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::odometry::{
-    DiffDriveParams, KeyframeSelector, OdometryIncrement, OdometryPreintegrator, PoseOdometryModel,
-    PoseOdometryParams,
+    DiffDriveParams, KeyframeSelector, OdometryIncrement, PoseOdometryModel, PoseOdometryParams,
 };
 use flatsam_factors::scan_match::{
     MatchResult, PointToLineIcp, PreparedScan, RangeBearingNoise, ScanMatchError, ScanMatcher,
@@ -43,6 +42,7 @@ use std::time::Instant;
 mod calibration;
 mod counted;
 mod dense;
+mod keyframes;
 mod links;
 mod matching;
 mod search;
@@ -379,7 +379,8 @@ pub fn scan_odometry_with(
     let usable = timing::stream_usable(log);
     let trajectory = timing::stream_trajectory(stream);
     let mut odom = timing::odometry_at_scans(log, &trajectory, usable, 0.0)?;
-    let (chosen, mut increments, sparse_scans) = select_keyframes(log, params, &model, &odom)?;
+    let (chosen, mut increments, sparse_scans) =
+        keyframes::select_keyframes(log, params, &model, &odom)?;
 
     // Prepare the keyframes' scans, then match consecutive ones, in parallel (rayon keeps the
     // order, so the result does not depend on the thread count).
@@ -445,62 +446,4 @@ pub fn scan_odometry_with(
         odometry_calibration: calibration,
         odometry_time_offset: time_offset,
     })
-}
-
-/// The keyframes (indices of scans dense enough to match) and the odometry increments between
-/// consecutive ones, and how many scans were too sparse.
-fn select_keyframes(
-    log: &LaserLog,
-    params: &ScanOdometryParams,
-    model: &PoseOdometryModel,
-    odom: &[Pose2],
-) -> Result<(Vec<usize>, Vec<OdometryIncrement>, usize), ScanOdometryError> {
-    let mut forced = params.forced_stamps.clone();
-    forced.sort_by(f64::total_cmp);
-    let is_forced = |t: f64| {
-        let i = forced.partition_point(|&f| f < t - 1e-6);
-        i < forced.len() && (forced[i] - t).abs() <= 1e-6
-    };
-    let dense = |i: usize| log.scans[i].scan.valid_count() >= params.min_points;
-
-    let mut sparse_scans = 0;
-    let mut chosen: Vec<usize> = Vec::new();
-    let mut increments: Vec<OdometryIncrement> = Vec::new();
-    let mut pre = OdometryPreintegrator::new();
-    let mut last_scan = None;
-    for i in 0..log.scans.len() {
-        if !dense(i) {
-            sparse_scans += 1;
-            continue;
-        }
-        let Some(prev) = last_scan else {
-            chosen.push(i);
-            last_scan = Some(i);
-            continue;
-        };
-        pre.integrate_timed(
-            &model.increment(&odom[prev], &odom[i])?,
-            (log.scans[i].stamp - log.scans[prev].stamp).max(0.0),
-        )?;
-        last_scan = Some(i);
-        if params.keyframes.is_due_for(&pre) || is_forced(log.scans[i].stamp) {
-            chosen.push(i);
-            increments.push(pre.take());
-        }
-    }
-
-    if chosen.is_empty() {
-        return Err(ScanOdometryError::TooSparse {
-            log: log.source.clone(),
-            required: params.min_points,
-            most: log
-                .scans
-                .iter()
-                .map(|s| s.scan.valid_count())
-                .max()
-                .unwrap_or(0),
-        });
-    }
-
-    Ok((chosen, increments, sparse_scans))
 }

@@ -7,8 +7,8 @@ use flatsam_factors::loop_closure::consistency::cycle_distance2;
 use flatsam_factors::loop_closure::keypoints::{keypoints, Keypoint};
 use flatsam_factors::loop_closure::word_order::{word_order, RunWeight};
 use flatsam_factors::loop_closure::{
-    alignment, gate, Candidate, CandidateSource, ConsistencySet, Database, LikelihoodGrid,
-    LoopClosure, LoopClosureError, Rejection, Uncertain, Verification, Verifier, Vocabulary,
+    alignment, gate, Candidate, CandidateSource, ConsistencySet, Database, LoopClosure,
+    LoopClosureError, Rejection, Uncertain, Verification, Verifier, Vocabulary,
 };
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::scan_match::{PreparedScan, ScanMatcher};
@@ -19,7 +19,9 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
 use super::records::rejection_name;
+use neighbourhood::Neighbourhood;
 
+mod neighbourhood;
 mod params;
 pub use super::records::{ClosureRecord, LoopCounts, RejectionRecord, SourceCounts};
 pub use params::{AppearanceParams, LoopParams};
@@ -34,15 +36,6 @@ fn prior(xk: &Pose2, xi: &Pose2, c: &Matrix3<f64>) -> Uncertain {
         pose: tki.inverse(),
         covariance: ad * c * ad.transpose(),
     }
-}
-
-/// A candidate's surroundings, in its sensor frame: the likelihood field the search scores, its
-/// scan and the local map the refining match uses.
-#[derive(Clone)]
-struct Neighbourhood {
-    grid: Arc<LikelihoodGrid>,
-    scan: Arc<PreparedScan>,
-    map: Option<Arc<PreparedScan>>,
 }
 
 /// Finds loop closures keyframe by keyframe.
@@ -123,69 +116,6 @@ impl LoopDetector {
                     .collect()
             })
             .collect();
-    }
-
-    /// The likelihood field of keyframe `i`'s neighbourhood, and the local map the refining
-    /// match uses (its scan joined with `refine_local_map` keyframes' on either side), both in
-    /// its sensor frame and placed by `estimate`.
-    fn build_neighbourhood(&self, i: usize, estimate: Estimate) -> Option<Neighbourhood> {
-        let si = estimate(i).compose(&self.offset);
-        let to_i = |j: usize| si.between(&estimate(j).compose(&self.offset));
-        let around =
-            |n: usize| i.saturating_sub(n)..=(i + n).min(self.scans.len().saturating_sub(1));
-        let mut lines: Vec<Vec<Point2>> = Vec::new();
-        for j in around(self.params.neighbourhood) {
-            let Some(scan) = &self.scans[j] else { continue };
-            lines.extend(Verifier::polylines(scan, &to_i(j)));
-        }
-        let grid = Arc::new(self.verifier.grid(&lines)?);
-        let own = self.scans[i].clone()?;
-        let map = (self.params.refine_local_map > 0).then(|| {
-            // `i` first: the local map takes its surface variance and angular step
-            let mut parts = vec![(own.as_ref(), Pose2::identity())];
-            for j in around(self.params.refine_local_map).filter(|&j| j != i) {
-                if let Some(scan) = &self.scans[j] {
-                    parts.push((scan.as_ref(), to_i(j)));
-                }
-            }
-            PreparedScan::merged(&parts).map(Arc::new)
-        });
-        Some(Neighbourhood {
-            grid,
-            scan: own,
-            map: map.flatten(),
-        })
-    }
-
-    /// The neighbourhoods of keyframes `refs`, in order: those in the cache from it, the others
-    /// built (in parallel: each depends on the estimate alone) and cached in `refs`' order.
-    fn neighbourhoods(&mut self, refs: &[usize], estimate: Estimate) -> Vec<Option<Neighbourhood>> {
-        // `None`: cached
-        let built: Vec<Option<Option<Neighbourhood>>> = refs
-            .par_iter()
-            .map(|i| match self.grids.contains_key(i) {
-                true => None,
-                false => Some(self.build_neighbourhood(*i, estimate)),
-            })
-            .collect();
-        refs.iter()
-            .zip(built)
-            .map(|(&i, b)| {
-                if let Some(g) = self.grids.get(&i) {
-                    return Some(g.clone());
-                }
-                // (cached when the others were built, and pushed out by them since)
-                let n = b.unwrap_or_else(|| self.build_neighbourhood(i, estimate))?;
-                self.grids.insert(i, n.clone());
-                self.grid_order.push_back(i);
-                while self.grid_order.len() > self.params.cache {
-                    if let Some(old) = self.grid_order.pop_front() {
-                        self.grids.remove(&old);
-                    }
-                }
-                Some(n)
-            })
-            .collect()
     }
 
     /// Candidates for keyframe `k` from geometry.

@@ -1,7 +1,7 @@
 //! `flatsam info` and `flatsam convert`.
 
 use super::{print_json, read, stage_graph, CliResult};
-use flatsam::io::{EdgeKind, Outputs};
+use flatsam::io::{EdgeKind, GraphFile, Outputs};
 use flatsam::problem::{build_problem, Component, ProblemOptions};
 use flatsam_factors::nalgebra::Matrix3;
 use std::collections::BTreeMap;
@@ -65,6 +65,48 @@ struct Worst {
 pub fn run(a: InfoArgs) -> CliResult {
     let doc = read(&a.input, a.skip_unknown)?;
     let problem = build_problem(&doc, &ProblemOptions::default())?;
+    let checks = edge_checks(&doc);
+    let EdgeChecks {
+        backward,
+        duplicates,
+        ill,
+        worst,
+    } = &checks;
+    if a.json {
+        return print_json(&Report {
+            input: a.input.display().to_string(),
+            pose_vertices: doc.poses.len(),
+            point_vertices: doc.points.len(),
+            poses: doc.pose_ids().len(),
+            points: doc.point_ids().len(),
+            line_vertices: doc.lines.len(),
+            lines: doc.line_ids().len(),
+            pose_edges: doc.pose_edge_count(),
+            point_edges: doc.point_edge_count(),
+            line_edges: doc.line_edge_count(),
+            fixed: &doc.fixed,
+            skipped: &doc.skipped,
+            components: &problem.components,
+            backward_edges: *backward,
+            duplicate_edges: *duplicates,
+            ill_conditioned: ill.len(),
+            worst_condition: worst.map(|(line, condition)| Worst { line, condition }),
+        });
+    }
+    print_text(&a, &doc, &problem.components, &checks);
+    Ok(())
+}
+
+/// The edges' checks: how many run backward, repeat a pair, or carry an ill-conditioned
+/// information matrix (and the worst of those).
+struct EdgeChecks {
+    backward: usize,
+    duplicates: usize,
+    ill: Vec<(usize, f64)>,
+    worst: Option<(usize, f64)>,
+}
+
+fn edge_checks(doc: &GraphFile) -> EdgeChecks {
     let mut backward = 0;
     let mut pairs: BTreeMap<(u64, u64, bool), usize> = BTreeMap::new();
     let mut ill = Vec::new();
@@ -95,27 +137,22 @@ pub fn run(a: InfoArgs) -> CliResult {
             Some(a) if a.1 >= x.1 => Some(a),
             _ => Some(x),
         });
-    if a.json {
-        return print_json(&Report {
-            input: a.input.display().to_string(),
-            pose_vertices: doc.poses.len(),
-            point_vertices: doc.points.len(),
-            poses: doc.pose_ids().len(),
-            points: doc.point_ids().len(),
-            line_vertices: doc.lines.len(),
-            lines: doc.line_ids().len(),
-            pose_edges: doc.pose_edge_count(),
-            point_edges: doc.point_edge_count(),
-            line_edges: doc.line_edge_count(),
-            fixed: &doc.fixed,
-            skipped: &doc.skipped,
-            components: &problem.components,
-            backward_edges: backward,
-            duplicate_edges: duplicates,
-            ill_conditioned: ill.len(),
-            worst_condition: worst.map(|(line, condition)| Worst { line, condition }),
-        });
+    EdgeChecks {
+        backward,
+        duplicates,
+        ill,
+        worst,
     }
+}
+
+/// The text report.
+fn print_text(a: &InfoArgs, doc: &GraphFile, components: &[Component], checks: &EdgeChecks) {
+    let EdgeChecks {
+        backward,
+        duplicates,
+        ill,
+        worst,
+    } = checks;
     println!("input            {}", a.input.display());
     println!(
         "vertices         {} VERTEX_SE2, {} VERTEX_XY, {} VERTEX_LINE2D",
@@ -142,8 +179,8 @@ pub fn run(a: InfoArgs) -> CliResult {
     for (tag, n) in &doc.skipped {
         println!("skipped          {n} line(s) tagged {tag}");
     }
-    println!("components       {}", problem.components.len());
-    for (i, c) in problem.components.iter().enumerate().take(10) {
+    println!("components       {}", components.len());
+    for (i, c) in components.iter().enumerate().take(10) {
         println!(
             "  {}: {} poses, {} points, {} lines",
             i + 1,
@@ -162,7 +199,6 @@ pub fn run(a: InfoArgs) -> CliResult {
         ),
         None => println!("ill-conditioned  0 information matrices with condition > 1e6"),
     }
-    Ok(())
 }
 
 fn condition(m: &Matrix3<f64>) -> f64 {

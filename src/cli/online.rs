@@ -10,7 +10,7 @@ use flatsam::robust::{RobustMethod, Robustness, Verdict};
 use flatsam::solve::GncSummary;
 use flatsam_factors::Chart;
 use flatsam_solvers::WindowOptimizer;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `flatsam online`.
 #[derive(clap::Args)]
@@ -124,6 +124,31 @@ impl<'a> WholeGraph<'a> {
     }
 }
 
+/// The replay's options from the command line.
+fn online_options(a: &OnlineArgs) -> OnlineOptions {
+    let mut opts = OnlineOptions::default();
+    opts.window = a.window;
+    opts.global_every = a.global_every;
+    opts.global_thread = a.global_thread;
+    opts.iterations = a.window_iterations;
+    opts.optimizer = a.optimizer;
+    opts.chart = a.chart;
+    opts
+}
+
+/// Stage the per-pose update latencies at `path` as a tab-separated table.
+fn stage_latencies(outputs: &mut Outputs, path: &Path, r: &OnlineReport) -> CliResult {
+    outputs.stage(path, |w| {
+        writeln!(w, "# pose\twall_seconds\tcpu_seconds\titerations")?;
+        for u in &r.updates {
+            let (wall, cpu) = (u.wall.as_secs_f64(), u.cpu.as_secs_f64());
+            writeln!(w, "{}\t{wall:.9}\t{cpu:.9}\t{}", u.pose, u.iterations)?;
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
 /// Run `flatsam online`.
 pub fn run(a: OnlineArgs) -> CliResult {
     let mut outputs = Outputs::new();
@@ -143,13 +168,7 @@ pub fn run(a: OnlineArgs) -> CliResult {
         None => chosen,
     };
     let problem = build_problem(&doc, &popts)?;
-    let mut opts = OnlineOptions::default();
-    opts.window = a.window;
-    opts.global_every = a.global_every;
-    opts.global_thread = a.global_thread;
-    opts.iterations = a.window_iterations;
-    opts.optimizer = a.optimizer;
-    opts.chart = a.chart;
+    let opts = online_options(&a);
     let bar = super::progress_bar(
         a.quiet,
         "replay [{bar:40}] {pos}/{len} poses, {elapsed} (eta {eta})",
@@ -185,14 +204,7 @@ pub fn run(a: OnlineArgs) -> CliResult {
         r.finish(&mut outputs)?;
     }
     if let Some(path) = &a.latencies {
-        outputs.stage(path, |w| {
-            writeln!(w, "# pose\twall_seconds\tcpu_seconds\titerations")?;
-            for u in &r.updates {
-                let (wall, cpu) = (u.wall.as_secs_f64(), u.cpu.as_secs_f64());
-                writeln!(w, "{}\t{wall:.9}\t{cpu:.9}\t{}", u.pose, u.iterations)?;
-            }
-            Ok(())
-        })?;
+        stage_latencies(&mut outputs, path, r)?;
     }
     outputs.commit()?;
     if a.json {

@@ -36,18 +36,20 @@
 pub mod crisp;
 mod keyframes;
 pub mod pairs;
+mod report;
 mod round;
 
 use round::{build_round, range_key, Stage};
 
 pub use keyframes::{crispness, refine_slam, Crispness, RefinementReport};
 pub use pairs::{overlapping, pairs, Overlap, Pairs};
+pub use report::RefineReport;
 
 use crate::keyframes::{EdgeSource, PoseEdge};
 use crate::keys::pose_key;
 use flatsam_factors::nalgebra::Matrix3;
 use flatsam_factors::readings::BeamRange;
-use flatsam_factors::readings::{ReadingsError, ReadingsParams, ScanSurfaces, SurfaceBias};
+use flatsam_factors::readings::{ReadingsError, ReadingsParams, ScanSurfaces};
 use flatsam_factors::{Dcs, FactorError, FactorGraph, Key, LaserScan, Pose2, RobustKernel, Values};
 use flatsam_solvers::{
     LevenbergMarquardt, LevenbergMarquardtParams, Optimizer, Ordering, SolverError,
@@ -90,45 +92,6 @@ impl Default for RefineParams {
             covariances: false,
         }
     }
-}
-
-/// What [`refine`] did.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
-pub struct RefineReport {
-    /// Keyframes aligned jointly.
-    pub multi_scan: usize,
-    /// Rounds run.
-    pub rounds: usize,
-    /// Readings refined (with at least one surface factor) in the last round.
-    pub readings: usize,
-    /// Surface factors in the last round.
-    pub surface_factors: usize,
-    /// Pose edges kept beside them (odometry, closures, long matches).
-    pub pose_edges: usize,
-    /// Pairwise scan-match edges the surface factors replaced.
-    pub replaced_matches: usize,
-    /// Revisit pairs aligned (each both ways).
-    pub revisit_pairs: usize,
-    /// Loop closures between revisit pairs the surface factors replaced.
-    pub replaced_closures: usize,
-    /// RMS change of the refined ranges from the measured ones (metres).
-    pub rms_range_change: f64,
-    /// Largest such change (metres).
-    pub max_range_change: f64,
-    /// Mean `χ²` per surface factor after the last round (its dimension is 1).
-    pub chi2_surface: f64,
-    /// Mean `χ²` per range prior after the last round (dimension 1).
-    pub chi2_prior: f64,
-    /// Surface biases (one per surface run of a scan with a refined reading) in the last round.
-    pub biases: usize,
-    /// Mean `χ²` of the biases under their prior `N(0, σ_s²)` after the last round.
-    pub chi2_bias: f64,
-    /// Mean `χ²` per kept pose edge after the last round (dimension 3).
-    pub chi2_pose_edge: f64,
-    /// Levenberg-Marquardt iterations over all rounds.
-    pub iterations: usize,
-    /// Wall time (seconds).
-    pub seconds: f64,
 }
 
 /// Refined keyframes.
@@ -188,7 +151,7 @@ pub fn refine(
     let mut ranges = measured.clone();
     let mut covariances = None;
     for _ in 0..params.rounds {
-        let round = build_round(
+        let mut round = build_round(
             &surfaces,
             &pairs,
             &ranges,
@@ -202,7 +165,7 @@ pub fn refine(
         lm.common.max_iterations = params.iterations;
         lm.common.fixed.insert(pose_key(0));
         lm.common.ordering = Ordering::EliminateFirst(round.range_keys.clone());
-        let mut opt = LevenbergMarquardt::new(&round.graph, round.values, lm)?;
+        let mut opt = LevenbergMarquardt::new(&round.graph, std::mem::take(&mut round.values), lm)?;
         let solve = opt.optimize()?;
         report.iterations += solve.iterations;
         report.rounds += 1;
@@ -227,62 +190,13 @@ pub fn refine(
             };
             covariances = Some(pose_covariances(&at, &kept, &kernel, params)?);
         }
-        report.readings = round.range_keys.len();
-        report.surface_factors = round.surfaces.len();
-        let mean = |s: f64, n: usize| s / n.max(1) as f64;
-        let mut s = 0.0;
-        for e in &kept {
-            s += e.chi2(solved)?;
-        }
-        report.chi2_pose_edge = mean(s, kept.len());
-        // the priors are plain: their error is ½ χ²
-        let chi2_of = |range: std::ops::Range<usize>| -> Result<f64, FactorError> {
-            let mut s = 0.0;
-            for f in range.clone() {
-                s += 2.0 * round.graph.get(f).expect("a prior").error(solved)?;
-            }
-            Ok(mean(s, range.len()))
-        };
-        let nr = round.range_keys.len();
-        report.chi2_prior = chi2_of(kept.len()..kept.len() + nr)?;
-        let ss = params.readings.noise.sigma_surface;
-        let mut s = 0.0;
-        for &b in &round.biases {
-            s += (solved.get::<SurfaceBias>(b)?.0 / ss).powi(2);
-        }
-        report.chi2_bias = mean(s, round.biases.len());
-        report.biases = round.biases.len();
-        let mut s = 0.0;
-        for (f, sigma) in &round.surfaces {
-            s += (f.distance_at(solved)? / sigma).powi(2);
-        }
-        report.chi2_surface = mean(s, round.surfaces.len());
+        report.after_round(&round, solved, &kept, params)?;
     }
-    let (mut sq, mut count) = (0.0, 0usize);
-    for (r, z) in ranges.iter().zip(&measured) {
-        for (a, b) in r.iter().zip(z) {
-            let d = (a - b).abs();
-            sq += d * d;
-            count += (d > 0.0) as usize;
-            report.max_range_change = report.max_range_change.max(d);
-        }
-    }
-    report.rms_range_change = (sq / count.max(1) as f64).sqrt();
+    report.range_changes(&ranges, &measured);
     let poses = (0..n)
         .map(|k| values.get::<Pose2>(pose_key(k as u64)).copied())
         .collect::<Result<Vec<_>, _>>()?;
-    let ranges = scans
-        .iter()
-        .zip(&surfaces)
-        .zip(&ranges)
-        .map(|((s, f), r)| {
-            let mut all = s.ranges().to_vec();
-            for (rd, v) in f.readings.iter().zip(r) {
-                all[rd.beam] = *v;
-            }
-            all
-        })
-        .collect();
+    let ranges = all_ranges(scans, &surfaces, &ranges);
     report.seconds = t.elapsed().as_secs_f64();
     Ok(Refined {
         poses,
@@ -290,6 +204,26 @@ pub fn refine(
         covariances,
         report,
     })
+}
+
+/// Each keyframe's ranges, one per beam: `ranges` where a reading took part, as measured elsewhere.
+fn all_ranges(
+    scans: &[&LaserScan],
+    surfaces: &[ScanSurfaces],
+    ranges: &[Vec<f64>],
+) -> Vec<Vec<f64>> {
+    scans
+        .iter()
+        .zip(surfaces)
+        .zip(ranges)
+        .map(|((s, f), r)| {
+            let mut all = s.ranges().to_vec();
+            for (rd, v) in f.readings.iter().zip(r) {
+                all[rd.beam] = *v;
+            }
+            all
+        })
+        .collect()
 }
 
 /// Where the refinement stands.

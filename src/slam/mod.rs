@@ -45,7 +45,7 @@ use crate::scan_odometry::{
 };
 use backend::Backend;
 use flatsam_factors::loop_closure::{LoopClosureError, Vocabulary};
-use flatsam_factors::{Dcs, FactorError, Pose2, RobustKernel};
+use flatsam_factors::{Dcs, FactorError, LaserScan, Pose2, RobustKernel};
 use flatsam_solvers::{SolveReport, SolverError, WindowError};
 use loops::{LoopDetector, LoopParams};
 pub use prune::Pruned;
@@ -304,26 +304,13 @@ pub fn run(
     )?;
     seconds.final_solve = t.elapsed().as_secs_f64();
 
-    let (values, refined_scans, refine_report) = match &params.refine {
-        Some(p) => {
-            let t = Instant::now();
-            let r = crate::refine::refine_slam(log, &front, &mut graph, values, &params.map, p)?;
-            seconds.refine = t.elapsed().as_secs_f64();
-            (r.0, Some(r.1), Some(r.2))
-        }
-        None => (values, None, None),
-    };
+    let (values, refined_scans, refine_report) =
+        refine_step(log, &front, &mut graph, values, params, &mut seconds)?;
     let t = Instant::now();
     let map = draw_map(log, &front, &values, refined_scans.as_deref(), &params.map);
     seconds.map = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let trajectory = front.dense_trajectory(log, &params.front, matcher.as_ref(), |k| {
-        graph
-            .values()
-            .get::<Pose2>(pose_key(k as u64))
-            .copied()
-            .unwrap_or(front.keyframes[k].pose)
-    });
+    let trajectory = scan_trajectory(log, &front, &graph, params, matcher.as_ref());
     seconds.trajectory = t.elapsed().as_secs_f64();
     seconds.total = t_start.elapsed().as_secs_f64();
 
@@ -355,6 +342,50 @@ pub fn run(
         online,
         report,
     })
+}
+
+/// Every scan's pose: the keyframes' from `graph` (the front end's where it has none), the scans
+/// between them matched to their keyframe.
+fn scan_trajectory(
+    log: &LaserLog,
+    front: &ScanOdometry,
+    graph: &KeyframeGraph,
+    params: &SlamParams,
+    matcher: &dyn flatsam_factors::scan_match::ScanMatcher,
+) -> Vec<(f64, Pose2)> {
+    front.dense_trajectory(log, &params.front, matcher, |k| {
+        graph
+            .values()
+            .get::<Pose2>(pose_key(k as u64))
+            .copied()
+            .unwrap_or(front.keyframes[k].pose)
+    })
+}
+
+/// What [`refine_step`] gives: the values, the refined scans and the refinement's account.
+type RefineStep = (
+    flatsam_factors::Values,
+    Option<Vec<LaserScan>>,
+    Option<crate::refine::RefinementReport>,
+);
+
+/// The refined readings' stage when it is asked for: the refined keyframe poses, the keyframes'
+/// refined scans and the account; else the final solve's values alone.
+fn refine_step(
+    log: &LaserLog,
+    front: &ScanOdometry,
+    graph: &mut KeyframeGraph,
+    values: flatsam_factors::Values,
+    params: &SlamParams,
+    seconds: &mut StageSeconds,
+) -> Result<RefineStep, SlamError> {
+    let Some(p) = &params.refine else {
+        return Ok((values, None, None));
+    };
+    let t = Instant::now();
+    let r = crate::refine::refine_slam(log, front, graph, values, &params.map, p)?;
+    seconds.refine = t.elapsed().as_secs_f64();
+    Ok((r.0, Some(r.1), Some(r.2)))
 }
 
 /// The loop detector with every keyframe described, and the line mapper.

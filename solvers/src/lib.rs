@@ -14,8 +14,9 @@
 //! 3. orders the variables to limit fill-in ([`Ordering`]: natural, AMD, METIS nested dissection, the
 //!    cheaper of those two by their exact flop count, or custom), analyses the
 //!    factorisation symbolically once, and refactorises numerically each iteration
-//!    ([`SparseCholesky`]: in the variables' dense blocks when the factor is sparse, by faer's
-//!    supernodal factorisation when it is not);
+//!    ([`SparseCholesky`]: in the variables' dense blocks when the factor is sparse, by the
+//!    Schur complement when many small independent variables come first, by faer's supernodal
+//!    factorisation when it is dense);
 //! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ I` or `λ diag(H)`),
 //!    [`Dogleg`] (trust region), all behind [`Optimizer`] with `iterate()` / `optimize()` and a
 //!    [`SolveReport`].

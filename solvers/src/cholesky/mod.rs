@@ -5,12 +5,16 @@
 //! factor. [`SparseCholesky::factorize`] then refactorises new numeric values on that pattern into
 //! buffers allocated once.
 //!
-//! Two factorisations share the work, by the flops per non-zero of the factor:
+//! Three factorisations share the work, by the pattern and the flops per non-zero of the factor:
 //! - sparse factors (pose graphs up to about 10,000 poses, chains, the chordal start's rotation
 //!   systems) whose variables are all of one size `D` of 2 or 3 take the block simplicial
 //!   factorisation of `blocked`, in `D × D` blocks;
-//! - denser ones take faer's supernodal factorisation, whose dense kernels pay once the
-//!   supernodes are large, and matrices of scalar columns (mixed variable sizes) faer's
+//! - patterns that begin with many small independent variables (at least half the unknowns and
+//!   a thousand of them: the refined readings' ranges, landmarks ordered first) before a rest of
+//!   `D × D` blocks take the Schur path of `schur`: each small variable is eliminated by dense
+//!   products of a few blocks, and what that leaves on the rest is factorised as above;
+//! - denser factors take faer's supernodal factorisation, whose dense kernels pay once the
+//!   supernodes are large, and other matrices of scalar columns (mixed variable sizes) faer's
 //!   simplicial or supernodal one, as faer chooses.
 //!
 //! A rank-deficient `H` never aborts the factorisation: dynamic regularisation replaces
@@ -19,6 +23,7 @@
 //! solved exactly. Callers detect that it happened from the residual of the solve.
 
 mod blocked;
+mod schur;
 #[cfg(test)]
 mod tests;
 
@@ -33,6 +38,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
+use schur::SchurCholesky;
 
 /// faer picks the supernodal factorisation when its flop-per-non-zero ratio exceeds this times its
 /// built-in factor. Pose graphs of a few thousand poses sit just under faer's default (1.0) and
@@ -62,6 +68,7 @@ pub struct SparseCholesky {
 /// Who factorises: the block simplicial factorisation, or faer's (supernodal where it pays).
 enum Engine {
     Blocked(Box<BlockCholesky>),
+    Schur(Box<SchurCholesky>),
     Faer(Box<FaerLlt>),
 }
 
@@ -99,7 +106,10 @@ impl SparseCholesky {
         };
         let engine = match blocks {
             Some(b) => Engine::Blocked(Box::new(BlockCholesky::new(b, col_ptr, row_idx))),
-            None => Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?)),
+            None => match SchurCholesky::analyze(col_ptr, row_idx, par, schur::MIN_ELIMINATED)? {
+                Some(s) => Engine::Schur(Box::new(s)),
+                None => Engine::Faer(Box::new(FaerLlt::analyze(n, col_ptr, row_idx, par)?)),
+            },
         };
         Ok(SparseCholesky {
             pattern,
@@ -120,6 +130,7 @@ impl SparseCholesky {
     pub fn factor_nnz(&self) -> usize {
         match &self.engine {
             Engine::Blocked(b) => b.factor_nnz(),
+            Engine::Schur(s) => s.factor_nnz(),
             Engine::Faer(f) => f.l_values.len(),
         }
     }
@@ -127,6 +138,7 @@ impl SparseCholesky {
     pub fn is_supernodal(&self) -> bool {
         match &self.engine {
             Engine::Blocked(_) => false,
+            Engine::Schur(s) => s.is_supernodal(),
             Engine::Faer(f) => matches!(
                 f.symbolic.raw(),
                 faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_)
@@ -161,6 +173,7 @@ impl SparseCholesky {
     fn numeric(&mut self, h: &[f64], eps: f64, delta: f64) -> bool {
         self.factorized = match &mut self.engine {
             Engine::Blocked(b) => b.factorize(h, eps, delta),
+            Engine::Schur(s) => s.factorize(h, eps, delta),
             Engine::Faer(f) => f.factorize(&self.pattern, h, eps, delta, self.par),
         };
         self.factorized
@@ -170,6 +183,7 @@ impl SparseCholesky {
         assert!(self.factorized, "solve before a successful factorize");
         match &mut self.engine {
             Engine::Blocked(b) => b.solve_in_place(rhs),
+            Engine::Schur(s) => s.solve_in_place(rhs),
             Engine::Faer(f) => f.solve_in_place(rhs, self.par),
         }
     }

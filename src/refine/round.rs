@@ -178,9 +178,10 @@ fn add_surfaces(
 ) -> Result<Vec<(SurfaceFactor, f64)>, RefineError> {
     // how many scans lean on each measured reading's line: a line fitted to measured readings is
     // held fixed in each factor that uses it, so the scans that use it share what it tells
+    // (counted only for the covariance, which alone weighs by it)
     let mut users: BTreeMap<(usize, usize), BTreeSet<usize>> = Default::default();
     for (&(a, sb), m) in pairs.iter().zip(matches) {
-        for s in m {
+        for s in m.iter().filter(|_| stage == Stage::Covariance) {
             users.entry((sb, s.nearest)).or_default().insert(a);
         }
     }

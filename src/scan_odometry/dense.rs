@@ -70,7 +70,7 @@ impl ScanOdometry {
                                 let guess = l.inverse().compose(&odo).compose(&l);
                                 let r = matcher.match_scans(reference, &current, &guess).ok()?;
                                 let mut inc = model.as_ref()?.increment_from_delta(&odo).ok()?;
-                                inc.covariance = self.odometry_calibration.apply(&inc.covariance);
+                                inc.covariance = self.odometry_calibration.apply(&inc);
                                 let (z, cov, _) =
                                     robot_frame(&r, &l, &inc, params.max_disagreement).ok()?;
                                 Some(fuse(&(z, cov), &(odo, inc.covariance)))

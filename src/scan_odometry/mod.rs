@@ -412,10 +412,18 @@ pub fn scan_odometry_with(
     } else {
         OdometryCalibration::default()
     };
+    // the matches are tested against the odometry under its scales alone (see
+    // `OdometryCalibration::scales_only`); the links then carry the whole covariance
+    let measured = increments.clone();
+    let gate = calibration.scales_only();
     for inc in &mut increments {
-        inc.covariance = calibration.apply(&inc.covariance);
+        inc.covariance = gate.apply(inc);
     }
-    let links = links::links_of(log, params, &chosen, &increments, matched, &evidence);
+    let mut links = links::links_of(log, params, &chosen, &increments, matched, &evidence);
+    for ((link, inc), raw) in links.iter_mut().zip(&mut increments).zip(&measured) {
+        inc.covariance = calibration.apply(raw);
+        link.odometry.covariance = inc.covariance;
+    }
 
     // Matches to earlier keyframes, starting from the chain of consecutive estimates.
     let extra_results = extra_matches(

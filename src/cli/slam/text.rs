@@ -19,8 +19,8 @@ fn print_front(r: &SlamReport) {
         r.scans, r.duration_seconds, r.keyframes
     );
     println!(
-        "matching    {} sequential matches used, {} dropped, {} kept against a slipping odometry, {} found where it lost the step; odometry covariance scaled by {:.2} (translation), {:.2} (rotation); odometry read {:+.3} s from the scans' stamps",
-        r.matches_used, r.matches_dropped, r.odometry_slips, r.lost_steps_recovered, r.odometry_calibration.translation, r.odometry_calibration.rotation, r.odometry_time_offset
+        "matching    {} sequential matches used, {} dropped, {} kept against a slipping odometry, {} found where it lost the step; odometry covariance scaled by {:.2} (translation), {:.2} (rotation), plus {:.3} m and {:.2}° per radian turned; odometry read {:+.3} s from the scans' stamps",
+        r.matches_used, r.matches_dropped, r.odometry_slips, r.lost_steps_recovered, r.odometry_calibration.translation, r.odometry_calibration.rotation, r.odometry_calibration.translation_per_turn, r.odometry_calibration.rotation_per_turn.to_degrees(), r.odometry_time_offset
     );
 }
 

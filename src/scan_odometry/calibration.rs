@@ -249,8 +249,14 @@ mod tests {
         assert!(c.translation > 2.0 && c.translation < 8.0, "{c:?}");
         assert!(c.rotation > 2.0 && c.rotation < 8.0, "{c:?}");
         // and the turning half adds most of its 0.05 per radian (the scales took the rest)
-        assert!(c.translation_per_turn > 0.025 && c.translation_per_turn < 0.06, "{c:?}");
-        assert!(c.rotation_per_turn > 0.025 && c.rotation_per_turn < 0.06, "{c:?}");
+        assert!(
+            c.translation_per_turn > 0.025 && c.translation_per_turn < 0.06,
+            "{c:?}"
+        );
+        assert!(
+            c.rotation_per_turn > 0.025 && c.rotation_per_turn < 0.06,
+            "{c:?}"
+        );
         // and the calibrated χ² of the sharpest turns is about its median
         let inc = OdometryIncrement::new(Pose2::new(1.0, 0.0, 0.9), model).unwrap();
         let v = c.apply(&inc)[(2, 2)];

@@ -367,7 +367,7 @@ fn setup<'e>(
 pub struct RefinementProblem {
     /// Kept pose edges, then the range priors, the bias priors, the surface factors.
     pub graph: FactorGraph,
-    /// Poses, ranges ([`BeamRange`]) and biases ([`SurfaceBias`]).
+    /// Poses, ranges ([`BeamRange`]) and biases ([`SurfaceBias`](flatsam_factors::readings::SurfaceBias)).
     pub values: Values,
     /// The ranges' keys, in the order [`Ordering::EliminateFirst`] takes them.
     pub ranges: Vec<Key>,

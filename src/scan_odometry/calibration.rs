@@ -161,37 +161,30 @@ impl OdometryCalibration {
     }
 }
 
-/// The scale `s ∈ [1/16, 10⁴]` at which the decreasing `f(s)` meets `target` (bisection on
-/// `log s`).
+/// The scale `s ∈ [1/16, 10⁴]` at which the decreasing `f(s)` meets `target`.
 fn solve_scale(target: f64, f: impl Fn(f64) -> f64) -> f64 {
-    let (mut lo, mut hi) = ((1.0f64 / 16.0).ln(), 1e4f64.ln());
-    if f(lo.exp()) <= target {
-        return lo.exp();
-    }
-    if f(hi.exp()) >= target {
-        return hi.exp();
-    }
-    for _ in 0..50 {
-        let mid = 0.5 * (lo + hi);
-        if f(mid.exp()) > target {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    (0.5 * (lo + hi)).exp()
+    bisect_log(target, &f, 1.0 / 16.0, 1e4)
 }
 
 /// The deviation `k ∈ [0, 1]` at which the decreasing `f(k)` meets `target`: 0 when `f(0)` is
-/// already at most `target` (bisection on `log k` from `10⁻⁶`).
+/// already at most `target`, else searched from `10⁻⁶`.
 fn solve_deviation(target: f64, f: impl Fn(f64) -> f64) -> f64 {
     if f(0.0) <= target {
         return 0.0;
     }
-    let (mut lo, mut hi) = (1e-6f64.ln(), 0.0f64);
-    if f(1.0) >= target {
-        return 1.0;
+    bisect_log(target, &f, 1e-6, 1.0)
+}
+
+/// Where the decreasing `f` meets `target` in `[lo, hi]` (an end when it does not), by
+/// bisection on the logarithm.
+fn bisect_log(target: f64, f: &dyn Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
+    if f(lo) <= target {
+        return lo;
     }
+    if f(hi) >= target {
+        return hi;
+    }
+    let (mut lo, mut hi) = (lo.ln(), hi.ln());
     for _ in 0..50 {
         let mid = 0.5 * (lo + hi);
         if f(mid.exp()) > target {

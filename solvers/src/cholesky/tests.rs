@@ -55,23 +55,28 @@ fn block_matrix(
         dense[k * n + k] += anchor;
     }
     // the scalar lower triangle of every block the terms touched (zeros included)
+    let touched = |r: usize, c: usize| {
+        (0..d).any(|s| (0..d).any(|t| dense[(r / d * d + s) * n + c / d * d + t] != 0.0))
+    };
+    let (col_ptr, rows, vals) = lower_triangle(&dense, n, touched);
+    (dense, col_ptr, rows, vals)
+}
+
+/// The scalar lower triangle of the dense `n × n` matrix on the entries `keep(r, c)` chooses.
+fn lower_triangle(
+    dense: &[f64],
+    n: usize,
+    keep: impl Fn(usize, usize) -> bool,
+) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
     let (mut col_ptr, mut rows, mut vals) = (vec![0], Vec::new(), Vec::new());
     for c in 0..n {
-        for r in c..n {
-            let touched = (0..d).any(|s| {
-                (0..d).any(|t| {
-                    let (rr, cc) = (r / d * d + s, c / d * d + t);
-                    dense[rr * n + cc] != 0.0
-                })
-            });
-            if touched {
-                rows.push(r);
-                vals.push(dense[r * n + c]);
-            }
+        for r in (c..n).filter(|&r| keep(r, c)) {
+            rows.push(r);
+            vals.push(dense[r * n + c]);
         }
         col_ptr.push(rows.len());
     }
-    (dense, col_ptr, rows, vals)
+    (col_ptr, rows, vals)
 }
 
 fn faer(
@@ -305,16 +310,9 @@ fn eliminated_first(
         .enumerate()
         .flat_map(|(v, &(_, s))| std::iter::repeat_n(v, s))
         .collect();
-    let (mut col_ptr, mut rows, mut vals) = (vec![0], Vec::new(), Vec::new());
-    for c in 0..n {
-        for r in c..n {
-            if touched[var_of[r] * vars.len() + var_of[c]] {
-                rows.push(r);
-                vals.push(dense[r * n + c]);
-            }
-        }
-        col_ptr.push(rows.len());
-    }
+    let nv = vars.len();
+    let (col_ptr, rows, vals) =
+        lower_triangle(&dense, n, |r, c| touched[var_of[r] * nv + var_of[c]]);
     (dense, col_ptr, rows, vals)
 }
 

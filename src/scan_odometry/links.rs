@@ -10,7 +10,7 @@ use flatsam_factors::scan_match::{MatchResult, ScanMatchError, ScanMatchFactor};
 use flatsam_factors::Pose2;
 
 /// The odometry's calibration against the consecutive matches ([`OdometryCalibration`]).
-pub(super) fn calibrate(
+fn calibrate(
     log: &LaserLog,
     chosen: &[usize],
     matched: &[Result<MatchResult, ScanMatchError>],
@@ -28,10 +28,40 @@ pub(super) fn calibrate(
     OdometryCalibration::estimate(&pairs)
 }
 
+/// The odometry's calibration ([`OdometryCalibration`], when `params` asks for it) and the links
+/// between consecutive keyframes. The matches are tested against the odometry under its scales
+/// alone ([`OdometryCalibration::scales_only`]); the links and `increments` then carry the whole
+/// covariance.
+pub(super) fn calibrated_links(
+    log: &LaserLog,
+    params: &ScanOdometryParams,
+    chosen: &[usize],
+    increments: &mut [OdometryIncrement],
+    matched: Vec<Result<MatchResult, ScanMatchError>>,
+    evidence: &[(Option<f64>, bool)],
+) -> (OdometryCalibration, Vec<Link>) {
+    let calibration = if params.calibrate_odometry {
+        calibrate(log, chosen, &matched, increments)
+    } else {
+        OdometryCalibration::default()
+    };
+    let measured = increments.to_vec();
+    let gate = calibration.scales_only();
+    for inc in increments.iter_mut() {
+        inc.covariance = gate.apply(inc);
+    }
+    let mut links = links_of(log, params, chosen, increments, matched, evidence);
+    for ((link, inc), raw) in links.iter_mut().zip(increments.iter_mut()).zip(&measured) {
+        inc.covariance = calibration.apply(raw);
+        link.odometry.covariance = inc.covariance;
+    }
+    (calibration, links)
+}
+
 /// The links between consecutive keyframes: each match in the robot frame, dropped when it
 /// disagrees with the odometry unless the scans' evidence says the odometry slipped (or the
 /// step was lost and the wide search found it).
-pub(super) fn links_of(
+fn links_of(
     log: &LaserLog,
     params: &ScanOdometryParams,
     chosen: &[usize],

@@ -406,24 +406,8 @@ pub fn scan_odometry_with(
             increments = timing::increments_between(log, params, &model, &odom, &chosen)?;
         }
     }
-    // How far the odometry is from the matches, to set its covariance's scale
-    let calibration = if params.calibrate_odometry {
-        links::calibrate(log, &chosen, &matched, &increments)
-    } else {
-        OdometryCalibration::default()
-    };
-    // the matches are tested against the odometry under its scales alone (see
-    // `OdometryCalibration::scales_only`); the links then carry the whole covariance
-    let measured = increments.clone();
-    let gate = calibration.scales_only();
-    for inc in &mut increments {
-        inc.covariance = gate.apply(inc);
-    }
-    let mut links = links::links_of(log, params, &chosen, &increments, matched, &evidence);
-    for ((link, inc), raw) in links.iter_mut().zip(&mut increments).zip(&measured) {
-        inc.covariance = calibration.apply(raw);
-        link.odometry.covariance = inc.covariance;
-    }
+    let (calibration, links) =
+        links::calibrated_links(log, params, &chosen, &mut increments, matched, &evidence);
 
     // Matches to earlier keyframes, starting from the chain of consecutive estimates.
     let extra_results = extra_matches(

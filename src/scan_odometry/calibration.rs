@@ -15,8 +15,9 @@ use flatsam_factors::Pose2;
 ///   that the same medians hold there too (0 when they already do). Wheel odometry errs most
 ///   where the robot turns: an offset between the wheels' centre of rotation and the robot's
 ///   origin moves it by a share of each turn, a wheel base slightly off turns it by a share of
-///   each turn, and the wheels skid. On the bundled logs the turning half's χ² had medians 5–12
-///   times the straighter half's under the scales alone.
+///   each turn, and the wheels skid. On ACES, MIT-CSAIL and the rebuilt Freiburg campus log the
+///   most-turning fifth of the odometry edges had χ² medians 4 to 10 times the straightest fifth's
+///   under the scales alone.
 ///
 /// Medians, so that the matches that failed do not set the scale. The scales lie in `[1/16, 10⁴]`,
 /// the per-turn deviations in `[0, 1]` (m/rad, rad/rad). [`OdometryCalibration::apply`] gives the

@@ -21,8 +21,9 @@ use flatsam_factors::Pose2;
 ///
 /// Medians, so that the matches that failed do not set the scale. The scales lie in `[1/16, 10⁴]`,
 /// the per-turn deviations in `[0, 1]` (m/rad, rad/rad). [`OdometryCalibration::apply`] gives the
-/// whole covariance, which the graph's odometry factors take; the front end's test of a match
-/// against the odometry takes the scales alone ([`OdometryCalibration::scales_only`]).
+/// whole covariance, which the graph's odometry factors take; the front end's test of a
+/// consecutive keyframe match against the odometry takes the scales alone
+/// ([`OdometryCalibration::scales_only`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct OdometryCalibration {
     /// Scale of the translational variances.
@@ -146,10 +147,10 @@ impl OdometryCalibration {
         ));
         d * inc.covariance * d + per_turn * turn
     }
-}
 
-impl OdometryCalibration {
-    /// The scales without the per-turn deviations: what the front end tests a match against.
+    /// The scales without the per-turn deviations: what the front end tests a consecutive
+    /// keyframe match against (the dense trajectory's matches between keyframes take the whole
+    /// covariance).
     /// With the deviations a wrong match in a turn passes the test more easily; on MIT-CSAIL
     /// that took the revisits from 0.045 to 0.16 m, where the factors' covariance alone takes
     /// them from 0.046 to 0.045 m.

@@ -45,14 +45,17 @@ pub(super) fn calibrated_links(
     } else {
         OdometryCalibration::default()
     };
-    let measured = increments.to_vec();
     let gate = calibration.scales_only();
-    for inc in increments.iter_mut() {
-        inc.covariance = gate.apply(inc);
-    }
-    let mut links = links_of(log, params, chosen, increments, matched, evidence);
-    for ((link, inc), raw) in links.iter_mut().zip(increments.iter_mut()).zip(&measured) {
-        inc.covariance = calibration.apply(raw);
+    let tested: Vec<OdometryIncrement> = increments
+        .iter()
+        .map(|inc| OdometryIncrement {
+            covariance: gate.apply(inc),
+            ..*inc
+        })
+        .collect();
+    let mut links = links_of(log, params, chosen, &tested, matched, evidence);
+    for (link, inc) in links.iter_mut().zip(increments.iter_mut()) {
+        inc.covariance = calibration.apply(inc);
         link.odometry.covariance = inc.covariance;
     }
     (calibration, links)

@@ -381,7 +381,7 @@ fn sub<const D: usize>(v: &mut [f64], slot: usize, m: &SMatrix<f64, D, D>) {
 
 /// The lower Cholesky factor of the symmetric `a` (its lower triangle read), each scalar pivot
 /// `≤ eps` replaced by `delta` when `delta > 0`; `None` when a pivot is not positive.
-fn dense_cholesky<const D: usize>(
+pub(super) fn dense_cholesky<const D: usize>(
     a: &SMatrix<f64, D, D>,
     eps: f64,
     delta: f64,

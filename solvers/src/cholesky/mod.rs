@@ -173,7 +173,7 @@ impl SparseCholesky {
     fn numeric(&mut self, h: &[f64], eps: f64, delta: f64) -> bool {
         self.factorized = match &mut self.engine {
             Engine::Blocked(b) => b.factorize(h, eps, delta),
-            Engine::Schur(s) => s.factorize(h, eps, delta),
+            Engine::Schur(s) => s.factorize(self.pattern.col_ptr(), h, eps, delta),
             Engine::Faer(f) => f.factorize(&self.pattern, h, eps, delta, self.par),
         };
         self.factorized

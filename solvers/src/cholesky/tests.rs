@@ -328,7 +328,7 @@ fn through_schur(
     min_eliminated: usize,
 ) -> Option<Option<Vec<f64>>> {
     let mut c = SchurCholesky::analyze(col_ptr, rows, Par::Seq, min_eliminated).unwrap()?;
-    if !c.factorize(h, eps, delta) {
+    if !c.factorize(col_ptr, h, eps, delta) {
         return Some(None);
     }
     let mut x = b.to_vec();

@@ -28,12 +28,14 @@
 //! regularisation rule is the same; what it saves is the scalar analysis and index work over the
 //! eliminated columns, each of which is a dense product of a few small blocks here.
 
+use super::blocked::dense_cholesky;
 use super::SparseCholesky;
+use crate::SolverError;
+use faer::Par;
+use flatsam_factors::nalgebra::SMatrix;
 use pattern::{group_blocks, s_columns, BlockLayout, Split};
 
 mod pattern;
-use crate::SolverError;
-use faer::Par;
 #[cfg(test)]
 pub(in crate::cholesky) use pattern::independent_prefix_for_tests;
 
@@ -71,13 +73,12 @@ pub(super) struct SchurCholesky {
     blocks: Vec<u32>,
     /// The `S` block of each pair `(a ≥ b)` of a group's blocks.
     pair_block: Vec<u32>,
-    /// Where each column's lower-triangle values start in `h`.
-    h_ptr: Vec<usize>,
     /// For each `S` block, the position in `s_values` of its first entry in each of its columns.
     s_base: Vec<usize>,
     /// Whether each `S` block is on the diagonal (only its lower triangle stored).
     s_diag: Vec<bool>,
-    /// For each value of `H_RR` (`h[h_ptr[m]..]`, in order), its position in `s_values`.
+    /// For each value of `H_RR` (the values of `h` from column `m` on, in order), its position in
+    /// `s_values`.
     rr_dest: Vec<usize>,
     s_values: Vec<f64>,
     /// The factorisation of `S`.
@@ -90,9 +91,9 @@ pub(super) struct SchurCholesky {
 
 impl SchurCholesky {
     /// The Schur path for the lower pattern `(col_ptr, row_idx)`, when its independent prefix
-    /// holds at least [`MIN_ELIMINATED_SHARE`] of the unknowns (and `min_eliminated`, [`MIN_ELIMINATED`] in use) and the
-    /// rest is made of whole
-    /// `2 × 2` or `3 × 3` blocks; `None` otherwise.
+    /// holds at least [`MIN_ELIMINATED_SHARE`] of the unknowns and `min_eliminated` of them
+    /// ([`MIN_ELIMINATED`] in use) and the rest is made of whole `2 × 2` or `3 × 3` blocks;
+    /// `None` otherwise.
     pub(super) fn analyze(
         col_ptr: &[usize],
         row_idx: &[usize],
@@ -113,21 +114,23 @@ impl SchurCholesky {
         let Some((groups, blocks, y, pairs)) = group_blocks(&spans, col_ptr, row_idx, m, d) else {
             return Ok(None);
         };
-        let columns = s_columns(&groups, &blocks, &rr_ptr, &rr_rows, (n - m) / d, d);
-        let pattern = BlockLayout::new(&columns, d);
+        let pattern = BlockLayout::new(
+            s_columns(&groups, &blocks, &rr_ptr, &rr_rows, (n - m) / d, d),
+            d,
+        );
         let mut pair_block = Vec::with_capacity(pairs);
         for g in &groups {
             let own = &blocks[g.first..g.first + g.count];
             for (a, &ba) in own.iter().enumerate() {
                 for &bb in &own[..=a] {
-                    pair_block.push(pattern.block(&columns, ba, bb) as u32);
+                    pair_block.push(pattern.block(ba, bb) as u32);
                 }
             }
         }
         let mut rr_dest = Vec::with_capacity(rr_rows.len());
         for jr in 0..n - m {
             for &rr in &rr_rows[rr_ptr[jr]..rr_ptr[jr + 1]] {
-                let id = pattern.block(&columns, (rr / d) as u32, (jr / d) as u32);
+                let id = pattern.block((rr / d) as u32, (jr / d) as u32);
                 rr_dest.push(pattern.position(id, rr % d, jr % d));
             }
         }
@@ -143,7 +146,6 @@ impl SchurCholesky {
             groups,
             blocks,
             pair_block,
-            h_ptr: col_ptr.to_vec(),
             s_values: vec![0.0; pattern.row_idx.len()],
             s_base: pattern.base,
             s_diag: pattern.diag,
@@ -166,39 +168,51 @@ impl SchurCholesky {
 
     /// Numeric factorisation of the lower-triangle values `h`, pivots `≤ eps` becoming `delta`
     /// when `delta > 0`; `false` on a pivot that is not positive.
-    pub(super) fn factorize(&mut self, h: &[f64], eps: f64, delta: f64) -> bool {
+    /// `col_ptr`: the analysed pattern's column pointers, where each column's values start in `h`.
+    pub(super) fn factorize(&mut self, col_ptr: &[usize], h: &[f64], eps: f64, delta: f64) -> bool {
         self.s_values.iter_mut().for_each(|v| *v = 0.0);
-        let rr = &h[self.h_ptr[self.m]..];
+        let rr = &h[col_ptr[self.m]..];
         for (&dest, &v) in self.rr_dest.iter().zip(rr) {
             self.s_values[dest] = v;
         }
         let ok = match self.d {
-            2 => self.eliminate::<2>(h, eps, delta),
-            _ => self.eliminate::<3>(h, eps, delta),
+            2 => self.eliminate::<2>(col_ptr, h, eps, delta),
+            _ => self.eliminate::<3>(col_ptr, h, eps, delta),
         };
         ok && self.inner.numeric(&self.s_values, eps, delta)
     }
 
     /// Each group's `L_e` and `Y_e`, and `S −= Y_eᵀ Y_e`.
-    fn eliminate<const D: usize>(&mut self, h: &[f64], eps: f64, delta: f64) -> bool {
+    fn eliminate<const D: usize>(
+        &mut self,
+        col_ptr: &[usize],
+        h: &[f64],
+        eps: f64,
+        delta: f64,
+    ) -> bool {
         for (gi, g) in self.groups.iter().enumerate() {
             let (s, k) = (g.size, g.count * D);
             // the dense H_ee, then its factor
             let mut a = [0.0; 9];
             for t in 0..s {
-                let p = self.h_ptr[g.start + t];
+                let p = col_ptr[g.start + t];
                 for r in t..s {
                     a[t * 3 + r] = h[p + r - t];
                 }
             }
-            let Some(l) = small_cholesky(&a, s, eps, delta) else {
+            let l = match s {
+                1 => small_cholesky::<1>(&a, eps, delta),
+                2 => small_cholesky::<2>(&a, eps, delta),
+                _ => small_cholesky::<3>(&a, eps, delta),
+            };
+            let Some(l) = l else {
                 return false;
             };
             self.l[gi] = l;
             // Y_e = L_e⁻¹ C_e, row after row
             let y = &mut self.y[g.y..g.y + s * k];
             for t in 0..s {
-                let c = self.h_ptr[g.start + t] + s - t;
+                let c = col_ptr[g.start + t] + s - t;
                 for i in 0..k {
                     let mut v = h[c + i];
                     for u in 0..t {
@@ -304,31 +318,17 @@ fn downdate<const D: usize, const R: usize>(
     }
 }
 
-/// The lower Cholesky factor of the symmetric `s × s` `a` (lower triangle, column-major in a
-/// 3 × 3 array), each pivot `≤ eps` replaced by `delta` when `delta > 0` (the rule of the other
-/// factorisations); `None` when a pivot is not positive.
-fn small_cholesky(a: &[f64; 9], s: usize, eps: f64, delta: f64) -> Option<[f64; 9]> {
-    let mut l = [0.0; 9];
-    for j in 0..s {
-        let mut p = a[j * 3 + j];
-        for u in 0..j {
-            p -= l[u * 3 + j] * l[u * 3 + j];
-        }
-        if delta > 0.0 && p <= eps {
-            p = delta;
-        }
-        if p.is_nan() || p <= 0.0 {
-            return None;
-        }
-        let ljj = p.sqrt();
-        l[j * 3 + j] = ljj;
-        for i in j + 1..s {
-            let mut v = a[j * 3 + i];
-            for u in 0..j {
-                v -= l[u * 3 + i] * l[u * 3 + j];
-            }
-            l[j * 3 + i] = v / ljj;
+/// The lower Cholesky factor of the symmetric `S × S` leading block of `a` (lower triangle,
+/// column-major in a 3 × 3 array) by the blocked factorisation's dense kernel (its pivot rule),
+/// in the same layout; `None` when a pivot is not positive.
+fn small_cholesky<const S: usize>(a: &[f64; 9], eps: f64, delta: f64) -> Option<[f64; 9]> {
+    let m = SMatrix::<f64, S, S>::from_fn(|r, c| a[c * 3 + r]);
+    let l = dense_cholesky(&m, eps, delta)?;
+    let mut out = [0.0; 9];
+    for c in 0..S {
+        for r in c..S {
+            out[c * 3 + r] = l[(r, c)];
         }
     }
-    Some(l)
+    Some(out)
 }

@@ -69,7 +69,8 @@ impl Split {
     ) -> Option<Split> {
         let n = col_ptr.len() - 1;
         let mut limit = n;
-        loop {
+        // a group is at most 3 columns: two shorter searches give back what it can have taken
+        for _ in 0..3 {
             let (spans, m) = independent_prefix(col_ptr, row_idx, limit);
             if m == n || m < min_eliminated || (m as f64) < MIN_ELIMINATED_SHARE * n as f64 {
                 return None;
@@ -86,11 +87,9 @@ impl Split {
                     d,
                 });
             }
-            if limit + 3 <= n {
-                return None;
-            }
             limit = m - 1;
         }
+        None
     }
 }
 
@@ -168,6 +167,8 @@ pub(super) fn s_columns(
 /// The scalar lower pattern of `S` from its block columns, and where each block lies in it.
 pub(super) struct BlockLayout {
     pub(super) d: usize,
+    /// The block rows of each block column, ascending.
+    columns: Vec<Vec<u32>>,
     /// First block id of each block column.
     pub(super) first: Vec<usize>,
     pub(super) col_ptr: Vec<usize>,
@@ -178,7 +179,7 @@ pub(super) struct BlockLayout {
 
 impl BlockLayout {
     /// `columns[bj]`: the block rows `bi ≥ bj` of block column `bj`, ascending, `bj` first.
-    pub(super) fn new(columns: &[Vec<u32>], d: usize) -> Self {
+    pub(super) fn new(columns: Vec<Vec<u32>>, d: usize) -> Self {
         let nb = columns.len();
         let mut first = Vec::with_capacity(nb + 1);
         let blocks: usize = columns.iter().map(Vec::len).sum();
@@ -204,6 +205,7 @@ impl BlockLayout {
         first.push(id);
         BlockLayout {
             d,
+            columns,
             first,
             col_ptr,
             row_idx,
@@ -213,8 +215,8 @@ impl BlockLayout {
     }
 
     /// The id of block `(bi, bj)`, `bi ≥ bj`, which the pattern holds.
-    pub(super) fn block(&self, columns: &[Vec<u32>], bi: u32, bj: u32) -> usize {
-        let rows = &columns[bj as usize];
+    pub(super) fn block(&self, bi: u32, bj: u32) -> usize {
+        let rows = &self.columns[bj as usize];
         let t = rows.binary_search(&bi).expect("a block of the pattern");
         self.first[bj as usize] + t
     }

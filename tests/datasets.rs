@@ -304,3 +304,30 @@ fn the_best_start_is_chordal_for_a_chain_and_the_vertices_for_a_solution() {
     );
     assert_ne!(build_problem(&doc, &robust).unwrap().init, Init::Chordal);
 }
+
+/// Intel (2,512 edges) takes the chordal start that `Init::Best` computes on a second thread
+/// while the factors are built: the same values, bit for bit, and the same elimination order
+/// as `Init::Chordal` computing it alone.
+#[test]
+fn the_best_start_computed_alongside_the_factors_is_the_chordal_start() {
+    let doc = read_graph(&data("intel.g2o"), &ReadOptions::default()).unwrap();
+    assert!(doc.edges.len() >= flatsam::problem::PARALLEL_START_MIN_EDGES);
+    let opts = |init| {
+        let mut o = ProblemOptions::default();
+        o.init = init;
+        o
+    };
+    let best = build_problem(&doc, &opts(Init::Best)).unwrap();
+    let chordal = build_problem(&doc, &opts(Init::Chordal)).unwrap();
+    assert_eq!(best.init, Init::Chordal);
+    assert_eq!(best.ordering, chordal.ordering);
+    assert_eq!(best.values.len(), chordal.values.len());
+    for (k, p) in chordal.values.iter_typed::<Pose2>() {
+        let q = best.values.get::<Pose2>(k).unwrap();
+        assert_eq!(
+            (q.x().to_bits(), q.y().to_bits(), q.theta().to_bits()),
+            (p.x().to_bits(), p.y().to_bits(), p.theta().to_bits()),
+            "{k}"
+        );
+    }
+}

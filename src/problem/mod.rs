@@ -222,6 +222,12 @@ pub enum ProblemError {
     },
 }
 
+/// Edges from which [`build_problem`] computes the chordal start on a second thread while it
+/// builds the factors: measured side by side, the overlap saved 1–7% of the whole solve on
+/// graphs of 2,500 edges and more, and cost up to 5% on graphs of 1,800 (a thread's start and
+/// the other core's cold caches against a shorter overlap).
+pub const PARALLEL_START_MIN_EDGES: usize = 2048;
+
 /// Build the factor graph, initial values and gauge for `doc`.
 pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, ProblemError> {
     let pose_ids = doc.pose_ids();
@@ -240,20 +246,41 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
             verts.push((kind, id));
         }
     }
-    let mut uf = gauge::UnionFind((0..verts.len()).collect());
-    let mut has_edge = vec![false; verts.len()];
-    let mut graph = FactorGraph::new();
-    for e in &doc.edges {
-        let a = index[&(VertexKind::Pose, e.from)];
-        let b = index[&(e.target(), e.to)];
-        uf.union(a, b);
-        has_edge[a] = true;
-        has_edge[b] = true;
-    }
-    let (doubted, robust) = add_edge_factors(doc, opts, &mut graph)?;
+    // the chordal estimate that `Init::Best` weighs, on a second thread while this one builds
+    // the factors (it needs the edges alone; the factors, which the solve reads next, stay in
+    // this core's cache)
+    let compares = start::compares_starts(doc, opts);
+    let parallel = compares && doc.edges.len() >= PARALLEL_START_MIN_EDGES;
+    let build = || {
+        let mut uf = gauge::UnionFind((0..verts.len()).collect());
+        let mut has_edge = vec![false; verts.len()];
+        for e in &doc.edges {
+            let a = index[&(VertexKind::Pose, e.from)];
+            let b = index[&(e.target(), e.to)];
+            uf.union(a, b);
+            has_edge[a] = true;
+            has_edge[b] = true;
+        }
+        let mut graph = FactorGraph::new();
+        add_edge_factors(doc, opts, &mut graph).map(|d| (uf, has_edge, graph, d))
+    };
+    let (built, speculative) = if parallel {
+        std::thread::scope(|s| {
+            let chordal = s.spawn(|| start::global_start(doc, Init::Chordal));
+            let built = build();
+            let chordal = chordal
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p));
+            (built, Some(chordal))
+        })
+    } else {
+        (build(), None)
+    };
+    let (uf, has_edge, graph, (doubted, robust)) = built?;
 
     let mut notes = Vec::new();
-    let (init, values, ordering) = start::initial_values(doc, opts, &graph, &doubted, &mut notes)?;
+    let (init, values, ordering) =
+        start::initial_values(doc, opts, &graph, &doubted, speculative, &mut notes)?;
 
     let (fixed, components) = gauge::components_and_gauge(doc, &verts, uf, &has_edge, &mut notes);
     let alternative_start = start::chordal_alternative(doc, robust.as_ref(), init, &values, &fixed);

@@ -12,23 +12,23 @@ use std::collections::{BTreeMap, BTreeSet};
 
 /// The start [`ProblemOptions::init`] asks for (resolved: `Auto` and `Best` become what they
 /// chose), its values, and the elimination order its linear systems used when it was computed.
+/// `speculative` is the chordal estimate when [`compares_starts`], computed while the factors
+/// were built.
 pub(super) fn initial_values(
     doc: &GraphFile,
     opts: &ProblemOptions,
     graph: &FactorGraph,
     doubted: &[Doubted],
+    speculative: Option<ChordalStart>,
     notes: &mut Vec<String>,
 ) -> Result<(Init, Values, Option<Vec<Key>>), ProblemError> {
     let has_vertices = doc.has_vertices();
     let mut chordal = None;
     let mut ordering = None;
     let init = match opts.init {
-        Init::Best
-            if has_vertices
-                && opts.robust.is_none()
-                && doc.pose_edge_count() == doc.edges.len() =>
-        {
-            let (init, v, order) = best_start(doc, graph, notes);
+        Init::Best if compares_starts(doc, opts) => {
+            let computed = speculative.unwrap_or_else(|| global_start(doc, Init::Chordal));
+            let (init, v, order) = best_start(doc, graph, computed, notes);
             chordal = v;
             ordering = order;
             init
@@ -183,9 +183,22 @@ pub(super) fn estimated_order(
     (order.len() == estimated && order.iter().all(|k| values.contains(*k))).then_some(order)
 }
 
+/// Whether [`Init::Best`] compares the file's vertices with the chordal estimate on `doc`: a
+/// pose graph with vertices, solved without robust costs.
+pub(super) fn compares_starts(doc: &GraphFile, opts: &ProblemOptions) -> bool {
+    opts.init == Init::Best
+        && doc.has_vertices()
+        && opts.robust.is_none()
+        && doc.pose_edge_count() == doc.edges.len()
+}
+
+/// A chordal or LAGO estimate of the poses and the elimination order of the pose keys its
+/// linear systems used.
+pub(super) type ChordalStart = Result<(Values, Vec<Key>), ProblemError>;
+
 /// The chordal or LAGO estimate of the poses of `doc`, and the elimination order of the pose
 /// keys its linear systems used.
-fn global_start(doc: &GraphFile, init: Init) -> Result<(Values, Vec<Key>), ProblemError> {
+pub(super) fn global_start(doc: &GraphFile, init: Init) -> ChordalStart {
     let g = planar_pose_graph(doc)?;
     let anchor = first_pose(doc, &g);
     if init == Init::Lago {
@@ -204,6 +217,7 @@ fn global_start(doc: &GraphFile, init: Init) -> Result<(Values, Vec<Key>), Probl
 fn best_start(
     doc: &GraphFile,
     graph: &FactorGraph,
+    computed: ChordalStart,
     notes: &mut Vec<String>,
 ) -> (Init, Option<Values>, Option<Vec<Key>>) {
     let mut vertices = Values::new();
@@ -212,7 +226,7 @@ fn best_start(
     }
     let residuals = graph.iter().map(|f| f.dim()).sum::<usize>().max(1) as f64;
     let at_vertices = graph.error(&vertices).ok();
-    let Ok((chordal, order)) = global_start(doc, Init::Chordal) else {
+    let Ok((chordal, order)) = computed else {
         notes.push("init best: the chordal estimate failed; the file's vertices".into());
         return (Init::Vertices, None, None);
     };

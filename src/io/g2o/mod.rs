@@ -28,6 +28,7 @@ use std::io::Write;
 use std::path::Path;
 
 mod parse;
+mod pieces;
 pub use parse::parse_graph;
 
 /// Ids must fit a [`flatsam_factors::Key`] index.

@@ -115,45 +115,52 @@ fn check_information2(m: &Matrix2<f64>, tag: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// Parse g2o / TORO text; `name` is used in messages.
+/// Parse g2o / TORO text; `name` is used in messages. Large texts are read in pieces of whole
+/// lines on several threads and joined in file order ([`super::pieces`]): the graph, and the first
+/// error in file order, are those of reading it line by line.
 pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFile, IoError> {
-    let err = |line: usize, message: String| IoError::Parse {
-        file: name.to_string(),
-        line,
-        message,
-    };
-    let mut p = GraphParser {
-        doc: GraphFile {
-            name: name.to_string(),
-            ..Default::default()
-        },
-        declared: BTreeMap::new(),
-        fix_lines: Vec::new(),
-        skip_unknown: opts.skip_unknown,
-    };
-    for (i, raw) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let content = match raw.find('#') {
-            Some(p) => &raw[..p],
-            None => raw,
-        };
-        let mut it = content.split_ascii_whitespace();
-        let Some(tag) = it.next() else { continue };
-        let mut f = Fields { it, tag, n: 0 };
-        p.record(&mut f, line_no).map_err(|m| err(line_no, m))?;
-    }
-    p.finish(&err)
+    super::pieces::parse_in_pieces(text, name, opts, super::pieces::pieces_for(text.len()))
 }
 
 /// The graph read so far, with where each vertex was declared and each FIX line.
-struct GraphParser {
-    doc: GraphFile,
-    declared: BTreeMap<u64, usize>,
-    fix_lines: Vec<(u64, usize)>,
+pub(super) struct GraphParser {
+    pub(super) doc: GraphFile,
+    pub(super) declared: BTreeMap<u64, usize>,
+    pub(super) fix_lines: Vec<(u64, usize)>,
     skip_unknown: bool,
 }
 
 impl GraphParser {
+    /// Nothing read yet, of the file `name`.
+    pub(super) fn new(name: &str, opts: &ReadOptions) -> Self {
+        GraphParser {
+            doc: GraphFile {
+                name: name.to_string(),
+                ..Default::default()
+            },
+            declared: BTreeMap::new(),
+            fix_lines: Vec::new(),
+            skip_unknown: opts.skip_unknown,
+        }
+    }
+
+    /// Read the lines of `text`, the first being line `first_line` of the file; stops at the
+    /// first bad line, with its number and what is wrong.
+    pub(super) fn read(&mut self, text: &str, first_line: usize) -> Result<(), (usize, String)> {
+        for (i, raw) in text.lines().enumerate() {
+            let line_no = first_line + i;
+            let content = match raw.find('#') {
+                Some(p) => &raw[..p],
+                None => raw,
+            };
+            let mut it = content.split_ascii_whitespace();
+            let Some(tag) = it.next() else { continue };
+            let mut f = Fields { it, tag, n: 0 };
+            self.record(&mut f, line_no).map_err(|m| (line_no, m))?;
+        }
+        Ok(())
+    }
+
     /// One line's record, by its tag.
     fn record(&mut self, f: &mut Fields, line_no: usize) -> Result<(), String> {
         match f.tag {
@@ -218,7 +225,10 @@ impl GraphParser {
 
     /// The checks that need the whole file: something in it, every edge's ends, every line's
     /// end points, every FIX.
-    fn finish(self, err: &dyn Fn(usize, String) -> IoError) -> Result<GraphFile, IoError> {
+    pub(super) fn finish(
+        self,
+        err: &dyn Fn(usize, String) -> IoError,
+    ) -> Result<GraphFile, IoError> {
         let GraphParser {
             mut doc,
             declared,

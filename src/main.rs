@@ -9,13 +9,6 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
-
-/// Many small allocations (factors, values, scans) and large short-lived buffers (systems,
-/// factorisations) from several threads: mimalloc's thread-local heaps serve both with fewer
-/// page faults than the system allocator, whose arenas are per thread and trimmed eagerly.
-#[cfg(feature = "mimalloc")]
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::process::ExitCode;
 
 #[derive(Parser)]

@@ -85,9 +85,18 @@ pub(super) fn parse_in_pieces(
         return Err(err(line, m));
     }
     for ((part, failed), &(piece, first)) in parts {
+        // ids usually grow through a file: then the pieces' ids cannot meet
+        let apart = match (
+            whole.declared.last_key_value(),
+            part.declared.first_key_value(),
+        ) {
+            (Some((last, _)), Some((first, _))) => first > last,
+            _ => true,
+        };
         let duplicate = part
             .declared
             .iter()
+            .take(if apart { 0 } else { usize::MAX })
             .filter_map(|(id, &line)| whole.declared.get(id).map(|&prev| (line, *id, prev)))
             .min()
             .map(|(line, id, prev)| {

@@ -47,12 +47,11 @@ impl BetweenFactor {
                 got: noise.dim(),
             });
         }
-        let r = noise.sqrt_information();
         Ok(BetweenFactor {
             keys: [i, j],
             measured,
             measured_inv: measured.inverse(),
-            sqrt_info: Matrix3::from_fn(|a, b| r[(a, b)]),
+            sqrt_info: Matrix3::from_fn(|a, b| noise.sqrt_information_entry(a, b)),
             noise,
             chart: Chart::Log,
         })

@@ -101,8 +101,10 @@ impl NoiseModel {
         check_finite(info.as_slice(), "information matrix")?;
         let chol =
             nalgebra::Cholesky::new(symmetrize(info)).ok_or(FactorError::NotPositiveDefinite)?;
-        // Λ = L Lᵀ, so R = Lᵀ is upper triangular with Rᵀ R = Λ.
-        let r = chol.l().transpose();
+        // Λ = L Lᵀ, so R = Lᵀ is upper triangular with Rᵀ R = Λ (in place: one of these is
+        // built per edge of a graph file)
+        let mut r = chol.unpack();
+        r.transpose_mut();
         if r.diagonal().iter().any(|d| d.is_nan() || *d <= 0.0) {
             return Err(FactorError::NotPositiveDefinite);
         }
@@ -151,6 +153,27 @@ impl NoiseModel {
             Whitener::Isotropic(s) => DMatrix::identity(self.dim, self.dim) * *s,
             Whitener::Diagonal(d) => DMatrix::from_diagonal(d),
             Whitener::Full(r) => r.clone(),
+        }
+    }
+    /// Entry `(a, b)` of [`NoiseModel::sqrt_information`], without building the matrix.
+    pub(crate) fn sqrt_information_entry(&self, a: usize, b: usize) -> f64 {
+        match &self.whitener {
+            Whitener::Unit => f64::from(u8::from(a == b)),
+            Whitener::Isotropic(s) => {
+                if a == b {
+                    *s
+                } else {
+                    0.0
+                }
+            }
+            Whitener::Diagonal(d) => {
+                if a == b {
+                    d[a]
+                } else {
+                    0.0
+                }
+            }
+            Whitener::Full(r) => r[(a, b)],
         }
     }
     /// `Λ = Rᵀ R`.
@@ -226,6 +249,47 @@ impl NoiseModel {
     }
 }
 
-fn symmetrize(m: DMatrix<f64>) -> DMatrix<f64> {
-    (&m + m.transpose()) * 0.5
+/// `(M + Mᵀ) / 2`, in place.
+fn symmetrize(mut m: DMatrix<f64>) -> DMatrix<f64> {
+    for j in 0..m.ncols() {
+        for i in 0..j {
+            let v = (m[(i, j)] + m[(j, i)]) * 0.5;
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every whitener's entries, read one by one, are its square-root information, bit for bit;
+    /// and the information's square root is upper triangular with `Rᵀ R = (Λ + Λᵀ) / 2`.
+    #[test]
+    fn entries_are_the_square_root_information() {
+        let info = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.2, 3.0, 0.2, 0.4, 0.3, 2.0]);
+        let models = [
+            NoiseModel::unit(3),
+            NoiseModel::isotropic(3, 0.3).unwrap(),
+            NoiseModel::from_sigmas(&[0.1, 0.2, 0.05]).unwrap(),
+            NoiseModel::from_information(info.clone()).unwrap(),
+        ];
+        for m in &models {
+            let r = m.sqrt_information();
+            for a in 0..3 {
+                for b in 0..3 {
+                    assert_eq!(
+                        m.sqrt_information_entry(a, b).to_bits(),
+                        r[(a, b)].to_bits()
+                    );
+                }
+            }
+        }
+        let r = models[3].sqrt_information();
+        assert!((0..3).all(|j| (j + 1..3).all(|i| r[(i, j)] == 0.0)));
+        let sym = (&info + info.transpose()) * 0.5;
+        assert!((r.transpose() * &r - sym).abs().max() < 1e-12);
+    }
 }

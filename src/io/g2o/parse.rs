@@ -116,8 +116,8 @@ fn check_information2(m: &Matrix2<f64>, tag: &str) -> Result<(), String> {
 }
 
 /// Parse g2o / TORO text; `name` is used in messages. Large texts are read in pieces of whole
-/// lines on several threads and joined in file order ([`super::pieces`]): the graph, and the first
-/// error in file order, are those of reading it line by line.
+/// lines (one per core, at least 64 KiB each) on as many threads and joined in file order: the
+/// graph, and the first error in file order, are those of reading it line by line.
 pub fn parse_graph(text: &str, name: &str, opts: &ReadOptions) -> Result<GraphFile, IoError> {
     super::pieces::parse_in_pieces(text, name, opts, super::pieces::pieces_for(text.len()))
 }

@@ -305,12 +305,14 @@ fn the_best_start_is_chordal_for_a_chain_and_the_vertices_for_a_solution() {
     assert_ne!(build_problem(&doc, &robust).unwrap().init, Init::Chordal);
 }
 
-/// Intel (2,512 edges) takes the chordal start that `Init::Best` computes on a second thread
-/// while the factors are built: the same values, bit for bit, and the same elimination order
-/// as `Init::Chordal` computing it alone.
+/// Intel with every edge twice (5,024 edges) takes the chordal start that `Init::Best`
+/// computes on a second thread while the factors are built: the same values, bit for bit, and
+/// the same elimination order as `Init::Chordal` computing it alone.
 #[test]
 fn the_best_start_computed_alongside_the_factors_is_the_chordal_start() {
-    let doc = read_graph(&data("intel.g2o"), &ReadOptions::default()).unwrap();
+    let mut doc = read_graph(&data("intel.g2o"), &ReadOptions::default()).unwrap();
+    let again = doc.edges.clone();
+    doc.edges.extend(again);
     assert!(doc.edges.len() >= flatsam::problem::PARALLEL_START_MIN_EDGES);
     let opts = |init| {
         let mut o = ProblemOptions::default();

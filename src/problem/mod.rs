@@ -223,10 +223,12 @@ pub enum ProblemError {
 }
 
 /// Edges from which [`build_problem`] computes the chordal start on a second thread while it
-/// builds the factors: measured side by side, the overlap saved 1–7% of the whole solve on
-/// graphs of 2,500 edges and more, and cost up to 5% on graphs of 1,800 (a thread's start and
-/// the other core's cold caches against a shorter overlap).
-pub const PARALLEL_START_MIN_EDGES: usize = 2048;
+/// builds the factors. Measured side by side against the serial load: the overlap saves 2–4 ms
+/// of load on intel and intel_slamcourse (2,512 and 4,830 edges) but the solve's setup then
+/// takes 0.6–0.8 ms longer (measured; its cause not isolated), a net loss of up to 6%
+/// on intel and a 1–4% gain on intel_slamcourse; from 5,000 edges the whole solve takes
+/// 0.91–0.94 of the time.
+pub const PARALLEL_START_MIN_EDGES: usize = 4096;
 
 /// Build the factor graph, initial values and gauge for `doc`.
 pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, ProblemError> {

@@ -82,11 +82,14 @@ fn declare(
     tag: &str,
 ) -> Result<(), String> {
     match declared.insert(id, line) {
-        Some(prev) => Err(format!(
-            "{tag}: duplicate vertex id {id} (first declared at line {prev})"
-        )),
+        Some(prev) => Err(duplicate_vertex(tag, id, prev)),
         None => Ok(()),
     }
+}
+
+/// The message for vertex `id` declared again on a `tag` line, first declared at line `prev`.
+pub(super) fn duplicate_vertex(tag: &str, id: u64, prev: usize) -> String {
+    format!("{tag}: duplicate vertex id {id} (first declared at line {prev})")
 }
 
 /// An edge must join two vertices.

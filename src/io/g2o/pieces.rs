@@ -8,7 +8,7 @@
 //!   declared and this piece declares again is a duplicate at the later line; of the two, the
 //!   earlier line is the error, unless an earlier piece already failed.
 
-use super::parse::GraphParser;
+use super::parse::{duplicate_vertex, GraphParser};
 use super::ReadOptions;
 use crate::io::{GraphFile, IoError};
 
@@ -85,40 +85,45 @@ pub(super) fn parse_in_pieces(
         return Err(err(line, m));
     }
     for ((part, failed), &(piece, first)) in parts {
-        // ids usually grow through a file: then the pieces' ids cannot meet
-        let apart = match (
-            whole.declared.last_key_value(),
-            part.declared.first_key_value(),
-        ) {
-            (Some((last, _)), Some((first, _))) => first > last,
-            _ => true,
-        };
-        let duplicate = part
-            .declared
-            .iter()
-            .take(if apart { 0 } else { usize::MAX })
-            .filter_map(|(id, &line)| whole.declared.get(id).map(|&prev| (line, *id, prev)))
-            .min()
-            .map(|(line, id, prev)| {
-                let tag = piece
-                    .lines()
-                    .nth(line - first)
-                    .and_then(|l| l.split_ascii_whitespace().next())
-                    .unwrap_or("VERTEX");
-                let message =
-                    format!("{tag}: duplicate vertex id {id} (first declared at line {prev})");
-                (line, message)
-            });
-        let first_error = match (duplicate, failed) {
-            (Some(d), Some(f)) => Some(if d.0 < f.0 { d } else { f }),
-            (d, f) => d.or(f),
-        };
-        if let Some((line, m)) = first_error {
+        let duplicate = first_duplicate(&whole, &part, piece, first);
+        // a line either fails to read or declares a duplicate, never both: the earlier is first
+        if let Some((line, m)) = [duplicate, failed]
+            .into_iter()
+            .flatten()
+            .min_by_key(|e| e.0)
+        {
             return Err(err(line, m));
         }
         absorb(&mut whole, part);
     }
     whole.finish(&err)
+}
+
+/// The first line of `part` (read from `piece`, which starts at file line `first`) declaring a
+/// vertex `whole` declared already, with the message reading line by line gives there.
+fn first_duplicate(
+    whole: &GraphParser,
+    part: &GraphParser,
+    piece: &str,
+    first: usize,
+) -> Option<(usize, String)> {
+    // ids usually grow through a file: then the pieces' ids cannot meet
+    let (last, _) = whole.declared.last_key_value()?;
+    let (lowest, _) = part.declared.first_key_value()?;
+    if lowest > last {
+        return None;
+    }
+    let (line, id, prev) = part
+        .declared
+        .iter()
+        .filter_map(|(id, &line)| whole.declared.get(id).map(|&prev| (line, *id, prev)))
+        .min()?;
+    let tag = piece
+        .lines()
+        .nth(line - first)
+        .and_then(|l| l.split_ascii_whitespace().next())
+        .unwrap_or("VERTEX");
+    Some((line, duplicate_vertex(tag, id, prev)))
 }
 
 /// `part`, read after `whole` and declaring none of its vertices, joined onto it.

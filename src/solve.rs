@@ -8,9 +8,9 @@ use flatsam_solvers::certify::{
 };
 use flatsam_solvers::{graduated_non_convexity, GncGroup, GncParams, GncStop};
 use flatsam_solvers::{
-    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, IterationRecord, LevenbergMarquardt,
-    LevenbergMarquardtParams, NonlinearParams, Optimizer, Ordering, SolveReport, SolverError,
-    Timings,
+    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, Hybrid, HybridParams, IterationRecord,
+    LevenbergMarquardt, LevenbergMarquardtParams, NonlinearParams, Optimizer, Ordering,
+    SolveReport, SolverError, Timings,
 };
 use std::collections::BTreeSet;
 
@@ -22,6 +22,9 @@ pub enum Method {
     #[default]
     #[cfg_attr(feature = "cli", value(name = "lm"))]
     LevenbergMarquardt,
+    /// Gauss-Newton's full steps on a nonmonotone rule, then Levenberg-Marquardt from the best
+    /// estimate if they fail ([`flatsam_solvers::Hybrid`]): what `solve` runs by default.
+    Auto,
     /// Gauss-Newton.
     #[cfg_attr(feature = "cli", value(name = "gn"))]
     GaussNewton,
@@ -30,10 +33,11 @@ pub enum Method {
 }
 
 impl Method {
-    /// The method's name on the command line (`lm`, `gn`, `dogleg`).
+    /// The method's name on the command line (`lm`, `auto`, `gn`, `dogleg`).
     pub fn as_str(&self) -> &'static str {
         match self {
             Method::LevenbergMarquardt => "lm",
+            Method::Auto => "auto",
             Method::GaussNewton => "gn",
             Method::Dogleg => "dogleg",
         }
@@ -335,6 +339,11 @@ pub fn optimize_graph(
             let mut p = LevenbergMarquardtParams::default();
             p.common = params;
             Box::new(LevenbergMarquardt::new(graph, init, p)?)
+        }
+        Method::Auto => {
+            let mut p = HybridParams::default();
+            p.common = params;
+            Box::new(Hybrid::new(graph, init, p)?)
         }
         Method::GaussNewton => {
             let mut p = GaussNewtonParams::default();

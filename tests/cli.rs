@@ -39,7 +39,8 @@ fn solve_json_reports_both_conventions() {
     ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!((v["initial_error"].as_f64().unwrap() - e).abs() < 1e-9 * e);
-    // the model's test saves the confirming iteration, not the optimum
+    // the model's test saves the confirming iteration, not the optimum: what it leaves is
+    // within the stopping rule's relative tolerance (1e-5)
     let o = flatsam(&[
         "solve",
         input.to_str().unwrap(),
@@ -48,7 +49,7 @@ fn solve_json_reports_both_conventions() {
     ]);
     let m: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let em = m["final_error"].as_f64().unwrap();
-    assert!(((em - e) / e).abs() < 1e-6, "{em} against {e}");
+    assert!(((em - e) / e).abs() < 1e-5, "{em} against {e}");
     assert!(m["iterations"].as_u64().unwrap() < iterations);
     // every ordering reaches GTSAM's optimum; nested dissection's factor is another size
     for ordering in ["amd", "nd", "natural"] {

@@ -104,6 +104,62 @@ fn mit_no_worse_than_gtsam_lm() {
 }
 
 #[test]
+fn default_method_takes_gauss_newton_steps_and_recovers_by_levenberg_marquardt() {
+    // from the chordal start MIT's first full step goes uphill (43.4 to 272.9) and the next
+    // reaches the minimum: Levenberg-Marquardt refuses that step, and its damping then takes
+    // it three times the iterations to the same minimum
+    let doc = read_graph(&data("MIT.g2o"), &ReadOptions::default()).unwrap();
+    let mut opts = ProblemOptions::default();
+    opts.init = Init::Best;
+    let problem = build_problem(&doc, &opts).unwrap();
+    assert_eq!(problem.init, Init::Chordal);
+    let run = |m| {
+        optimize(&problem, m, NonlinearParams::default(), |_| {})
+            .unwrap()
+            .1
+    };
+    let (lm, auto) = (run(Method::LevenbergMarquardt), run(Method::Auto));
+    assert!(auto.stop_reason.converged(), "{}", auto.stop_reason);
+    assert!(
+        auto.errors[1] > auto.errors[0],
+        "the first step goes uphill"
+    );
+    assert_rel(
+        auto.final_error,
+        lm.final_error,
+        1e-6,
+        "MIT: auto against lm",
+    );
+    assert!(
+        2 * auto.iterations <= lm.iterations,
+        "auto {} iterations, lm {}",
+        auto.iterations,
+        lm.iterations
+    );
+    // with no step up allowed, that first step fails the walk at once: Levenberg-Marquardt
+    // takes over from the start and goes as it goes alone
+    let mut p = flatsam_solvers::HybridParams::default();
+    p.max_uphill = 0;
+    p.common.fixed = problem.fixed.clone();
+    let mut o = flatsam_solvers::Hybrid::new(&problem.graph, problem.values.clone(), p).unwrap();
+    let first = o.iterate().unwrap();
+    assert!(o.is_damped() && first.stop.is_none());
+    assert_eq!(first.error, auto.errors[0], "the start restored");
+    let h = o.optimize().unwrap();
+    assert!(h.stop_reason.converged(), "{}", h.stop_reason);
+    assert!(
+        h.errors[1..].windows(2).all(|w| w[1] <= w[0]),
+        "monotone once damped"
+    );
+    assert_rel(
+        h.final_error,
+        lm.final_error,
+        1e-6,
+        "MIT: damped from the start",
+    );
+}
+
+#[test]
 fn pose_landmark_graph() {
     let (doc, _, values, r) = solve("simulation-pose-landmark.g2o", Method::LevenbergMarquardt);
     assert!(doc.point_edge_count() > 0);

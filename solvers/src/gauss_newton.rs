@@ -38,52 +38,34 @@ impl Default for GaussNewtonParams {
 /// The Gauss-Newton optimizer over a factor graph (see the module docs).
 pub struct GaussNewton<'g> {
     engine: Engine<'g>,
+    walk: Walk,
+}
+
+/// Gauss-Newton's iteration and its walk uphill (the module docs), apart from the engine it
+/// moves: [`crate::Hybrid`] runs it before Levenberg-Marquardt.
+pub(crate) struct Walk {
     max_uphill: usize,
     /// The best estimate and its error while the iteration walks uphill, and the steps taken.
     best: Option<(Values, f64)>,
     uphill: usize,
 }
 
-impl<'g> GaussNewton<'g> {
-    /// An optimizer of `graph` starting at `initial`.
-    pub fn new(
-        graph: &'g FactorGraph,
-        initial: Values,
-        params: GaussNewtonParams,
-    ) -> Result<Self, SolverError> {
-        Self::with_system(graph, initial, params, None)
-    }
-    /// As [`GaussNewton::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
-    /// analysis ([`LinearSystem::reanalyze`]); see [`GaussNewton::into_parts`].
-    pub fn with_system(
-        graph: &'g FactorGraph,
-        initial: Values,
-        params: GaussNewtonParams,
-        previous: Option<LinearSystem>,
-    ) -> Result<Self, SolverError> {
-        Ok(GaussNewton {
-            engine: Engine::new(graph, initial, params.common, previous)?,
-            max_uphill: params.max_uphill,
+impl Walk {
+    /// A walk that may take `max_uphill` steps in a row up.
+    pub(crate) fn new(max_uphill: usize) -> Self {
+        Walk {
+            max_uphill,
             best: None,
             uphill: 0,
-        })
-    }
-    /// The current estimate, consuming the optimizer.
-    pub fn into_values(self) -> Values {
-        self.engine.values
-    }
-    /// The estimate and the linear system, to hand to the next solve of a similar graph.
-    pub fn into_parts(self) -> (Values, LinearSystem) {
-        (self.engine.values, self.engine.system)
-    }
-}
-
-impl Optimizer for GaussNewton<'_> {
-    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
-        if let Some(r) = stopped_record(&self.engine, 0.0) {
-            return Ok(r);
         }
-        let e = &mut self.engine;
+    }
+
+    /// One Gauss-Newton iteration on `e`; returns the stop, if any. On
+    /// [`StopReason::ErrorIncreased`] the engine holds the best estimate seen, at its error.
+    pub(crate) fn iterate(
+        &mut self,
+        e: &mut Engine<'_>,
+    ) -> Result<Option<StopReason>, SolverError> {
         let old = e.linearize()?;
         e.system.factorize(0.0)?;
         let delta = e.system.solve();
@@ -133,9 +115,51 @@ impl Optimizer for GaussNewton<'_> {
                 *last = error;
             }
         }
+        Ok(stop)
+    }
+}
+
+impl<'g> GaussNewton<'g> {
+    /// An optimizer of `graph` starting at `initial`.
+    pub fn new(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: GaussNewtonParams,
+    ) -> Result<Self, SolverError> {
+        Self::with_system(graph, initial, params, None)
+    }
+    /// As [`GaussNewton::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
+    /// analysis ([`LinearSystem::reanalyze`]); see [`GaussNewton::into_parts`].
+    pub fn with_system(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: GaussNewtonParams,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
+        Ok(GaussNewton {
+            engine: Engine::new(graph, initial, params.common, previous)?,
+            walk: Walk::new(params.max_uphill),
+        })
+    }
+    /// The current estimate, consuming the optimizer.
+    pub fn into_values(self) -> Values {
+        self.engine.values
+    }
+    /// The estimate and the linear system, to hand to the next solve of a similar graph.
+    pub fn into_parts(self) -> (Values, LinearSystem) {
+        (self.engine.values, self.engine.system)
+    }
+}
+
+impl Optimizer for GaussNewton<'_> {
+    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
+        if let Some(r) = stopped_record(&self.engine, 0.0) {
+            return Ok(r);
+        }
+        let stop = self.walk.iterate(&mut self.engine)?;
         Ok(IterationRecord {
-            iteration: e.iterations,
-            error: e.error,
+            iteration: self.engine.iterations,
+            error: self.engine.error,
             parameter: 0.0,
             inner_steps: 1,
             stop,

@@ -52,6 +52,12 @@ impl Default for LevenbergMarquardtParams {
 /// The Levenberg-Marquardt optimizer over a factor graph (see the module docs).
 pub struct LevenbergMarquardt<'g> {
     engine: Engine<'g>,
+    damper: Damper,
+}
+
+/// The damping of Levenberg-Marquardt and its rule (the module docs), apart from the engine it
+/// steers: [`crate::Hybrid`] takes it over from Gauss-Newton.
+pub(crate) struct Damper {
     lambda: f64,
     nu: f64,
     lambda_initial: f64,
@@ -60,53 +66,30 @@ pub struct LevenbergMarquardt<'g> {
     damping: Damping,
 }
 
-impl<'g> LevenbergMarquardt<'g> {
-    /// An optimizer of `graph` starting at `initial`.
-    pub fn new(
-        graph: &'g FactorGraph,
-        initial: Values,
-        params: LevenbergMarquardtParams,
-    ) -> Result<Self, SolverError> {
-        Self::with_system(graph, initial, params, None)
-    }
-    /// As [`LevenbergMarquardt::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
-    /// analysis ([`LinearSystem::reanalyze`]); see [`LevenbergMarquardt::into_parts`].
-    pub fn with_system(
-        graph: &'g FactorGraph,
-        initial: Values,
-        params: LevenbergMarquardtParams,
-        previous: Option<LinearSystem>,
-    ) -> Result<Self, SolverError> {
-        Ok(LevenbergMarquardt {
-            engine: Engine::new(graph, initial, params.common, previous)?,
+impl Damper {
+    /// The damping at `params.lambda_initial`.
+    pub(crate) fn new(params: &LevenbergMarquardtParams) -> Self {
+        Damper {
             lambda: params.lambda_initial,
             lambda_initial: params.lambda_initial,
             nu: 2.0,
             lambda_max: params.lambda_max,
             lambda_min: params.lambda_min,
             damping: params.damping,
-        })
+        }
     }
+
     /// Current damping `λ`.
-    pub fn lambda(&self) -> f64 {
+    pub(crate) fn lambda(&self) -> f64 {
         self.lambda
     }
-    /// The current estimate, consuming the optimizer.
-    pub fn into_values(self) -> Values {
-        self.engine.values
-    }
-    /// The estimate and the linear system, to hand to the next solve of a similar graph.
-    pub fn into_parts(self) -> (Values, LinearSystem) {
-        (self.engine.values, self.engine.system)
-    }
-}
 
-impl Optimizer for LevenbergMarquardt<'_> {
-    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
-        if let Some(r) = stopped_record(&self.engine, self.lambda) {
-            return Ok(r);
-        }
-        let e = &mut self.engine;
+    /// One iteration on `e`: linearise, then damped steps until one lowers the error (or `λ`
+    /// passes its limit). Returns the stop, if any, and the steps tried.
+    pub(crate) fn iterate(
+        &mut self,
+        e: &mut Engine<'_>,
+    ) -> Result<(Option<StopReason>, usize), SolverError> {
         let old = e.linearize()?;
         let mut inner = 0;
         let mut model = None;
@@ -153,11 +136,56 @@ impl Optimizer for LevenbergMarquardt<'_> {
                 break Some(StopReason::DampingLimit);
             }
         };
-        let stop = e.finish_iteration(old, stop, model);
+        Ok((e.finish_iteration(old, stop, model), inner))
+    }
+}
+
+impl<'g> LevenbergMarquardt<'g> {
+    /// An optimizer of `graph` starting at `initial`.
+    pub fn new(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: LevenbergMarquardtParams,
+    ) -> Result<Self, SolverError> {
+        Self::with_system(graph, initial, params, None)
+    }
+    /// As [`LevenbergMarquardt::new`], reusing `previous`'s buffers and, when `graph` has the same shape, its
+    /// analysis ([`LinearSystem::reanalyze`]); see [`LevenbergMarquardt::into_parts`].
+    pub fn with_system(
+        graph: &'g FactorGraph,
+        initial: Values,
+        params: LevenbergMarquardtParams,
+        previous: Option<LinearSystem>,
+    ) -> Result<Self, SolverError> {
+        Ok(LevenbergMarquardt {
+            damper: Damper::new(&params),
+            engine: Engine::new(graph, initial, params.common, previous)?,
+        })
+    }
+    /// Current damping `λ`.
+    pub fn lambda(&self) -> f64 {
+        self.damper.lambda()
+    }
+    /// The current estimate, consuming the optimizer.
+    pub fn into_values(self) -> Values {
+        self.engine.values
+    }
+    /// The estimate and the linear system, to hand to the next solve of a similar graph.
+    pub fn into_parts(self) -> (Values, LinearSystem) {
+        (self.engine.values, self.engine.system)
+    }
+}
+
+impl Optimizer for LevenbergMarquardt<'_> {
+    fn iterate(&mut self) -> Result<IterationRecord, SolverError> {
+        if let Some(r) = stopped_record(&self.engine, self.damper.lambda()) {
+            return Ok(r);
+        }
+        let (stop, inner) = self.damper.iterate(&mut self.engine)?;
         Ok(IterationRecord {
-            iteration: e.iterations,
-            error: e.error,
-            parameter: self.lambda,
+            iteration: self.engine.iterations,
+            error: self.engine.error,
+            parameter: self.damper.lambda(),
             inner_steps: inner,
             stop,
         })

@@ -18,8 +18,9 @@
 //!    Schur complement when many small independent variables come first, by faer's supernodal
 //!    factorisation when it is dense);
 //! 4. steers the steps: [`GaussNewton`], [`LevenbergMarquardt`] (damping `λ I` or `λ diag(H)`),
-//!    [`Dogleg`] (trust region), all behind [`Optimizer`] with `iterate()` / `optimize()` and a
-//!    [`SolveReport`].
+//!    [`Dogleg`] (trust region), [`Hybrid`] (Gauss-Newton's steps on a nonmonotone rule,
+//!    Levenberg-Marquardt from the best estimate if they fail), all behind [`Optimizer`] with
+//!    `iterate()` / `optimize()` and a [`SolveReport`].
 //!
 //! A singular `H` (a variable or direction nothing constrains) does not abort: tiny pivots are
 //! regularised so the step leaves those directions unchanged, and the report names the variables.
@@ -38,6 +39,7 @@ pub mod error;
 pub mod gauss_newton;
 pub mod gnc;
 pub mod hessian;
+pub mod hybrid;
 pub mod layout;
 pub mod levenberg_marquardt;
 pub mod marginals;
@@ -68,6 +70,7 @@ pub use gnc::{
     chi2_quantile, graduated_non_convexity, GncGroup, GncParams, GncResult, GncStart, GncStop,
 };
 pub use hessian::HessianPattern;
+pub use hybrid::{Hybrid, HybridParams};
 pub use layout::Layout;
 pub use levenberg_marquardt::{Damping, LevenbergMarquardt, LevenbergMarquardtParams};
 pub use marginals::Marginals;

@@ -27,7 +27,9 @@ pub struct SolveArgs {
     /// atomically.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "lm")]
+    /// The optimizer: auto (Gauss-Newton's full steps on a nonmonotone rule, then
+    /// Levenberg-Marquardt from the best estimate if they fail), lm, gn or dogleg.
+    #[arg(long, value_enum, default_value = "auto")]
     pub optimizer: Method,
     #[command(flatten)]
     pub robust: RobustArgs,

@@ -94,7 +94,7 @@ pub(super) fn print_iteration(method: Method, r: &IterationRecord) {
         r.iteration,
         r.error,
         match method {
-            Method::LevenbergMarquardt => "lambda",
+            Method::LevenbergMarquardt | Method::Auto => "lambda",
             Method::Dogleg => "radius",
             Method::GaussNewton => "-",
         },

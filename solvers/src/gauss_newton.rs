@@ -45,16 +45,21 @@ pub struct GaussNewton<'g> {
 /// moves: [`crate::Hybrid`] runs it before Levenberg-Marquardt.
 pub(crate) struct Walk {
     max_uphill: usize,
+    /// Check the first step for a singular `H` ([`crate::SolveReport::rank_deficient`]): one
+    /// product with `H`, which the hybrid, reporting as Levenberg-Marquardt does, leaves out.
+    probe: bool,
     /// The best estimate and its error while the iteration walks uphill, and the steps taken.
     best: Option<(Values, f64)>,
     uphill: usize,
 }
 
 impl Walk {
-    /// A walk that may take `max_uphill` steps in a row up.
-    pub(crate) fn new(max_uphill: usize) -> Self {
+    /// A walk that may take `max_uphill` steps in a row up, probing the first step for a
+    /// singular `H` if `probe`.
+    pub(crate) fn new(max_uphill: usize, probe: bool) -> Self {
         Walk {
             max_uphill,
+            probe,
             best: None,
             uphill: 0,
         }
@@ -69,7 +74,9 @@ impl Walk {
         let old = e.linearize()?;
         e.system.factorize(0.0)?;
         let delta = e.system.solve();
-        e.note_step(&delta);
+        if self.probe {
+            e.note_step(&delta);
+        }
         let new = e.evaluate_step(&delta)?;
         // the model's decrease for the Gauss-Newton step: −gᵀδ − ½ δᵀHδ = −½ gᵀδ
         let predicted = -0.5 * dot(e.system.gradient(), &delta);
@@ -138,7 +145,7 @@ impl<'g> GaussNewton<'g> {
     ) -> Result<Self, SolverError> {
         Ok(GaussNewton {
             engine: Engine::new(graph, initial, params.common, previous)?,
-            walk: Walk::new(params.max_uphill),
+            walk: Walk::new(params.max_uphill, true),
         })
     }
     /// The current estimate, consuming the optimizer.

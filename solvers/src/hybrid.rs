@@ -95,7 +95,7 @@ impl<'g> Hybrid<'g> {
         lm.lambda_min = params.lambda_min;
         Ok(Hybrid {
             engine: Engine::new(graph, initial, params.common, previous)?,
-            walk: Walk::new(params.max_uphill),
+            walk: Walk::new(params.max_uphill, false),
             damper: Damper::new(&lm),
             damped: false,
         })

@@ -97,8 +97,7 @@ impl Factor for AmbientTranslation {
 /// The ambient graph; with `rotations_only`, just the rotation terms (chordal initialisation).
 pub(crate) fn ambient_graph(g: &PlanarPoseGraph, rotations_only: bool) -> FactorGraph {
     let mut fg = FactorGraph::new();
-    for (e, (kappa, tau, r, t)) in g.edges().iter().zip(g.weights()) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (&(i, j), (kappa, tau, r, t)) in g.ends().iter().zip(g.weights()) {
         fg.add(AmbientRotation {
             keys: [c_key(i), c_key(j)],
             w: 2.0 * kappa.sqrt(),

@@ -12,8 +12,7 @@ use flatsam_factors::{Key, Values, VectorVar};
 /// Normal components `λ_i = ⟨Y_i, ∇_{Y_i} f⟩` of the Euclidean gradient at columns `ys`, `xs`.
 fn normal_components(g: &PlanarPoseGraph, ys: &Columns, xs: &Columns) -> Vec<f64> {
     let mut lambda = vec![0.0; g.len()];
-    for (e, (kappa, tau, r, t)) in g.edges().iter().zip(g.weights()) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (&(i, j), (kappa, tau, r, t)) in g.ends().iter().zip(g.weights()) {
         let (wr2, wt2) = (4.0 * kappa, 2.0 * tau);
         for (y, x) in ys.iter().zip(xs) {
             let ry = r * y[i];

@@ -24,7 +24,6 @@ use flatsam_factors::nalgebra::{DMatrix, DVector, Matrix2, Matrix3, SVector};
 use flatsam_factors::{
     Factor, FactorError, FactorGraph, Key, LinearizedFactor, Pose2, Values, VectorVar,
 };
-use std::collections::BTreeMap;
 
 /// A relative-pose measurement between two poses, with its information over `(x, y, θ)`.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,8 +42,9 @@ pub struct PlanarEdge {
 #[derive(Clone, Debug)]
 pub struct PlanarPoseGraph {
     keys: Vec<Key>,
-    index: BTreeMap<Key, usize>,
     edges: Vec<PlanarEdge>,
+    /// Per edge: the node indices of its two poses (looked up once, not per use).
+    ends: Vec<(usize, usize)>,
     /// Per edge: `(κ, τ, rotation R̃, T(t̃))`.
     weights: Vec<(f64, f64, Matrix2<f64>, Matrix2<f64>)>,
 }
@@ -58,11 +58,11 @@ impl PlanarPoseGraph {
                 "the pose graph has no edges".into(),
             ));
         }
-        // the keys sorted at once, the map built from them in bulk (not inserted one by one)
+        // the keys sorted at once; each edge's ends found among them by bisection
         let mut keys: Vec<Key> = edges.iter().flat_map(|e| [e.i, e.j]).collect();
         keys.sort_unstable();
         keys.dedup();
-        let index: BTreeMap<Key, usize> = keys.iter().enumerate().map(|(n, &k)| (k, n)).collect();
+        let node = |k: &Key| keys.binary_search(k).expect("every end is among the keys");
         let mut weights = Vec::with_capacity(edges.len());
         for (n, e) in edges.iter().enumerate() {
             let kappa = e.information[(2, 2)] / 4.0;
@@ -86,11 +86,9 @@ impl PlanarPoseGraph {
             }
             i
         }
-        for e in &edges {
-            let (a, b) = (
-                find(&mut parent, index[&e.i]),
-                find(&mut parent, index[&e.j]),
-            );
+        let ends: Vec<(usize, usize)> = edges.iter().map(|e| (node(&e.i), node(&e.j))).collect();
+        for &(i, j) in &ends {
+            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
             parent[a.max(b)] = a.min(b);
         }
         let roots = (0..keys.len())
@@ -103,8 +101,8 @@ impl PlanarPoseGraph {
         }
         Ok(PlanarPoseGraph {
             keys,
-            index,
             edges,
+            ends,
             weights,
         })
     }
@@ -124,8 +122,9 @@ impl PlanarPoseGraph {
     pub fn is_empty(&self) -> bool {
         self.keys.is_empty()
     }
-    pub(crate) fn index(&self, k: Key) -> usize {
-        self.index[&k]
+    /// The node indices ([`PlanarPoseGraph::keys`]) of each edge's two poses, in edge order.
+    pub(crate) fn ends(&self) -> &[(usize, usize)] {
+        &self.ends
     }
     /// `(κ, τ)` of edge `e`.
     pub fn edge_weights(&self, e: usize) -> (f64, f64) {
@@ -265,8 +264,7 @@ impl<const N: usize> Factor for TranslationTerm<N> {
 /// The rank-`N/2` factor graph whose error is the relaxed cost `f` (each term `½‖r‖²`).
 pub(crate) fn rank_graph<const N: usize>(g: &PlanarPoseGraph) -> FactorGraph {
     let mut fg = FactorGraph::new();
-    for (e, (kappa, tau, r, t)) in g.edges.iter().zip(&g.weights) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (&(i, j), (kappa, tau, r, t)) in g.ends.iter().zip(&g.weights) {
         fg.add(RotationTerm::<N> {
             keys: [y_key(i), y_key(j)],
             w: 2.0 * kappa.sqrt(),

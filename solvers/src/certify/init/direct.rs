@@ -37,11 +37,10 @@ pub(super) fn chordal_on(
     let c0 = Vector2::new(anchor.r.cos(), anchor.r.sin());
     let fixed = |n: usize| if n == 0 { c0 } else { Vector2::zeros() };
     let terms = g
-        .edges()
+        .ends()
         .iter()
         .zip(g.weights())
-        .map(|(e, (kappa, _, r, _))| {
-            let (i, j) = (g.index(e.i), g.index(e.j));
+        .map(|(&(i, j), (kappa, _, r, _))| {
             let w = 2.0 * kappa.sqrt();
             Term {
                 i,
@@ -88,8 +87,7 @@ pub(super) fn lago(g: &PlanarPoseGraph, anchor: &Pose2) -> Result<(Values, Vec<u
     let tree = super::tree_angles(g, anchor.theta());
     let at = |n: usize| if n == 0 { anchor.theta() } else { 0.0 };
     let mut terms = Vec::with_capacity(g.edges().len());
-    for e in g.edges() {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (e, &(i, j)) in g.edges().iter().zip(g.ends()) {
         let weight = e.information[(2, 2)];
         if weight.is_nan() || weight <= 0.0 {
             return Err(SolverError::Factorization(format!(
@@ -170,16 +168,16 @@ pub(super) fn isotropic(
     let d: Vec<Vector2<f64>> = g
         .edges()
         .iter()
-        .map(|e| rot[g.index(e.i)].matrix() * e.measured.t)
+        .zip(g.ends())
+        .map(|(e, &(i, _))| rot[i].matrix() * e.measured.t)
         .collect();
     let terms = |axis: usize| {
         let at = move |n: usize| if n == 0 { anchor.t[axis] } else { 0.0 };
-        g.edges()
+        g.ends()
             .iter()
             .zip(weights)
             .zip(&d)
-            .map(move |((e, &l), d)| {
-                let (i, j) = (g.index(e.i), g.index(e.j));
+            .map(move |((&(i, j), &l), d)| {
                 let s = l.sqrt();
                 Term {
                     i,
@@ -206,8 +204,7 @@ pub(super) fn coupled(
 ) -> Result<Vec<Vector2<f64>>, SolverError> {
     let at = |n: usize| if n == 0 { anchor.t } else { Vector2::zeros() };
     let mut terms = Vec::with_capacity(g.edges().len());
-    for e in g.edges() {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (e, &(i, j)) in g.edges().iter().zip(g.ends()) {
         let info: Matrix2<f64> = e.information.fixed_view::<2, 2>(0, 0).into_owned();
         let info = 0.5 * (info + info.transpose());
         let Some(l) = info.cholesky() else {

@@ -108,14 +108,10 @@ fn on_nodes(
 
 /// Each node's heading unwrapped along a breadth-first spanning tree from node 0 at `theta0`.
 pub(super) fn tree_angles(g: &PlanarPoseGraph, theta0: f64) -> Vec<f64> {
-    let pairs: Vec<(usize, usize)> = g
-        .edges()
-        .iter()
-        .map(|e| (g.index(e.i), g.index(e.j)))
-        .collect();
+    let pairs = g.ends();
     let mut tree = vec![f64::NAN; g.len()];
     tree[0] = theta0;
-    for s in crate::tree::spanning_forest(g.len(), &pairs).1 {
+    for s in crate::tree::spanning_forest(g.len(), pairs).1 {
         let th = g.edges()[s.edge].measured.theta();
         tree[s.node] = tree[s.parent] + if s.forward { th } else { -th };
     }

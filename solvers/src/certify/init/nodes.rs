@@ -72,9 +72,9 @@ impl NodePattern {
     ) -> Result<Self, SolverError> {
         let n = g.len();
         let links: Vec<(usize, usize)> = g
-            .edges()
+            .ends()
             .iter()
-            .map(|e| (g.index(e.i), g.index(e.j)))
+            .copied()
             .filter(|&(i, j)| i != 0 && j != 0 && i != j)
             .map(|(i, j)| (i - 1, j - 1))
             .collect();

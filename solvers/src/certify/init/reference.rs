@@ -95,8 +95,7 @@ pub(super) fn isotropic_positions(
     let key = |n: usize| Key::symbol('T', n as u64);
     let mut fg = FactorGraph::new();
     let mut d = Vec::with_capacity(g.edges().len());
-    for (e, &w) in g.edges().iter().zip(weights) {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for ((e, &w), &(i, j)) in g.edges().iter().zip(weights).zip(g.ends()) {
         let dij = rot[i].matrix() * e.measured.t;
         let noise = NoiseModel::from_information(DMatrix::from_element(1, 1, w)).map_err(err)?;
         fg.add(Factor2::new(key(i), key(j), noise, Difference(dij.x)).map_err(err)?);
@@ -150,8 +149,7 @@ pub(super) fn coupled_positions(
     order: Option<&[u64]>,
 ) -> Result<Values, SolverError> {
     let mut fg = FactorGraph::new();
-    for e in g.edges() {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (e, &(i, j)) in g.edges().iter().zip(g.ends()) {
         let info = e.information.fixed_view::<2, 2>(0, 0).into_owned();
         let noise = NoiseModel::from_information(DMatrix::from_column_slice(2, 2, info.as_slice()))
             .map_err(err)?;
@@ -309,8 +307,7 @@ pub(super) fn factor_graph_lago(
     let n = g.len();
     let tree = tree_angles(g, anchor.theta());
     let mut fg = FactorGraph::new();
-    for e in g.edges() {
-        let (i, j) = (g.index(e.i), g.index(e.j));
+    for (e, &(i, j)) in g.edges().iter().zip(g.ends()) {
         let th = e.measured.theta();
         let k = ((tree[j] - tree[i] - th) / (2.0 * PI)).round();
         let noise =

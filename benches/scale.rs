@@ -1,13 +1,14 @@
 //! Large pose graphs: a synthetic city (a seeded random walk on a street grid, a loop closure at
-//! nearly every pose), solved by Levenberg-Marquardt from `solve`'s default start
+//! nearly every pose), solved by `solve`'s default optimizer (or Levenberg-Marquardt) from its
+//! default start
 //! ([`Init::Best`], here the chordal estimate, whose linear systems follow
 //! [`LinearSolver::Auto`]) by sparse Cholesky under each elimination ordering and by
 //! multigrid-preconditioned conjugate gradients, one after the other in one run: factor (or
 //! hierarchy) non-zeros, iterations, conjugate-gradient iterations, time (the start's and the
 //! factorisation's or hierarchies' shares) and final error.
 //!
-//! `cargo bench --bench scale [-- N ...] [amd|nd|auto|multigrid ...]` (default 10000 100000,
-//! the three orderings and multigrid). `SCALE_WRITE=DIR` also writes each graph as
+//! `cargo bench --bench scale [-- N ...] [amd|nd|auto|multigrid ...] [hybrid|lm ...]` (default
+//! 10000 100000, the three orderings and multigrid, `solve`'s default optimizer: hybrid). `SCALE_WRITE=DIR` also writes each graph as
 //! `DIR/city-N.g2o` for `benches/gtsam` to run the same files.
 
 use flatsam::io::{write_g2o, Edge, EdgeKind, GraphFile};
@@ -98,7 +99,7 @@ fn city(n: usize, rng: &mut Rng) -> GraphFile {
 
 /// One solve as `flatsam solve` runs it, by Cholesky under `ordering` or by multigrid (`None`):
 /// the row of the table after the size.
-fn solve(doc: &GraphFile, ordering: Option<Ordering>) -> String {
+fn solve(doc: &GraphFile, ordering: Option<Ordering>, method: Method) -> String {
     let t = Instant::now();
     let mut opts = ProblemOptions::default();
     opts.init = Init::Best;
@@ -120,7 +121,7 @@ fn solve(doc: &GraphFile, ordering: Option<Ordering>) -> String {
     }
     let t_solve = Instant::now();
     // as `flatsam solve` runs it: the start's order reused under `Auto`
-    let r = solve_problem(&problem, Method::LevenbergMarquardt, params, |_| {})
+    let r = solve_problem(&problem, method, params, |_| {})
         .expect("the solve runs")
         .report;
     let name = ordering.map_or("multigrid".to_string(), |o| format!("cholesky, {o:?}"));
@@ -129,7 +130,8 @@ fn solve(doc: &GraphFile, ordering: Option<Ordering>) -> String {
         .as_ref()
         .map_or("–".to_string(), |it| it.iterations.to_string());
     format!(
-        "{name} | {} | {} | {cg} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.10e} |",
+        "{name} | {} | {} | {} | {cg} | {:.2} | {start:.2} | {order_secs:.2} | {:.2} | {:.10e} |",
+        method.as_str(),
         r.factor_nnz,
         r.iterations,
         start + t_solve.elapsed().as_secs_f64(),
@@ -162,8 +164,19 @@ fn main() {
             None,
         ];
     }
-    println!("| poses | edges | linear solver | factor / hierarchy non-zeros | iterations | CG iterations | total (s) | start (s) | ordering (s) | factorize / hierarchies (s) | final error |");
-    println!("|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let mut methods: Vec<Method> = args
+        .iter()
+        .filter_map(|a| match a.as_str() {
+            "hybrid" => Some(Method::Auto),
+            "lm" => Some(Method::LevenbergMarquardt),
+            _ => None,
+        })
+        .collect();
+    if methods.is_empty() {
+        methods = vec![Method::Auto];
+    }
+    println!("| poses | edges | linear solver | optimizer | factor / hierarchy non-zeros | iterations | CG iterations | total (s) | start (s) | ordering (s) | factorize / hierarchies (s) | final error |");
+    println!("|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for n in sizes {
         let doc = city(n, &mut Rng::new(n as u64));
         if let Ok(dir) = std::env::var("SCALE_WRITE") {
@@ -173,11 +186,13 @@ fn main() {
             write_g2o(&mut f, &doc, &problem.values).expect("written");
         }
         for solver in &solvers {
-            println!(
-                "| {n} | {} | {}",
-                doc.edges.len(),
-                solve(&doc, solver.clone())
-            );
+            for &method in &methods {
+                println!(
+                    "| {n} | {} | {}",
+                    doc.edges.len(),
+                    solve(&doc, solver.clone(), method)
+                );
+            }
         }
     }
 }

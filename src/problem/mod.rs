@@ -230,6 +230,13 @@ pub enum ProblemError {
 /// 0.91–0.94 of the time.
 pub const PARALLEL_START_MIN_EDGES: usize = 4096;
 
+/// Edges from which [`build_problem`] computes the chordal start on the calling thread again.
+/// The second thread's allocator arena keeps the memory the start freed, which the solve after
+/// it cannot reuse: on the 1M-pose city (1.9M edges) the solve's peak resident memory was
+/// 4.11M KiB with the start alongside against 3.67M KiB after it, for 2.4 s of load saved
+/// (10.3 s against 12.7 s). On graphs this large the memory is the scarcer resource.
+pub const PARALLEL_START_MAX_EDGES: usize = 1 << 18;
+
 /// Build the factor graph, initial values and gauge for `doc`.
 pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, ProblemError> {
     let pose_ids = doc.pose_ids();
@@ -252,7 +259,8 @@ pub fn build_problem(doc: &GraphFile, opts: &ProblemOptions) -> Result<Problem, 
     // the factors (it needs the edges alone; the factors, which the solve reads next, stay in
     // this core's cache)
     let compares = start::compares_starts(doc, opts);
-    let parallel = compares && doc.edges.len() >= PARALLEL_START_MIN_EDGES;
+    let parallel =
+        compares && (PARALLEL_START_MIN_EDGES..PARALLEL_START_MAX_EDGES).contains(&doc.edges.len());
     let build = || {
         let mut uf = gauge::UnionFind((0..verts.len()).collect());
         let mut has_edge = vec![false; verts.len()];

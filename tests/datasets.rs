@@ -28,6 +28,13 @@ fn intel_matches_gtsam() {
     assert!(r.stop_reason.converged());
     let (_, _, _, r) = solve("intel.g2o", Method::GaussNewton);
     assert_rel(r.final_error, gtsam_error("intel", "gn"), 1e-6, "intel gn");
+    let (_, _, _, r) = solve("intel.g2o", Method::Auto);
+    assert_rel(
+        r.final_error,
+        gtsam_error("intel", "lm"),
+        1e-6,
+        "intel auto",
+    );
     let (_, _, _, r) = solve("intel.g2o", Method::Dogleg);
     assert_rel(
         r.final_error,
@@ -172,7 +179,7 @@ fn pose_landmark_graph() {
         .unwrap();
     assert_rel(r.final_error, gtsam, 1e-6, "pose-landmark lm");
     // Gauss-Newton and dogleg reach the same minimum
-    for m in [Method::GaussNewton, Method::Dogleg] {
+    for m in [Method::GaussNewton, Method::Dogleg, Method::Auto] {
         let (_, _, _, other) = solve("simulation-pose-landmark.g2o", m);
         assert_rel(other.final_error, r.final_error, 1e-6, m.as_str());
     }

@@ -6,7 +6,7 @@ use flatsam_factors::{
     BetweenFactor, FactorGraph, Key, NoiseModel, Point2, Pose2, PriorFactor, Values,
 };
 use flatsam_solvers::{
-    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, LevenbergMarquardt,
+    Dogleg, DoglegParams, GaussNewton, GaussNewtonParams, Hybrid, HybridParams, LevenbergMarquardt,
     LevenbergMarquardtParams, LinearSystem, Marginals, NonlinearParams, Optimizer, Ordering,
     StopReason,
 };
@@ -136,6 +136,13 @@ fn every_optimizer_and_ordering_agrees() {
         let mut dl = Dogleg::new(&g, v.clone(), p).unwrap();
         dl.optimize().unwrap();
         check_solution(dl.values(), &x);
+        let mut p = HybridParams::default();
+        p.common = common.clone();
+        let mut hy = Hybrid::new(&g, v.clone(), p).unwrap();
+        let report = hy.optimize().unwrap();
+        check_solution(hy.values(), &x);
+        // a linear problem: the full step is exact, no damping ever needed
+        assert!(!hy.is_damped() && report.iterations <= 2, "{ord:?}");
     }
     let mut bad = NonlinearParams::default();
     bad.ordering = Ordering::Custom(vec![Key::landmark(0)]);

@@ -88,11 +88,13 @@ impl<'g> Hybrid<'g> {
         params: HybridParams,
         previous: Option<LinearSystem>,
     ) -> Result<Self, SolverError> {
-        let mut lm = LevenbergMarquardtParams::default();
-        lm.damping = params.damping;
-        lm.lambda_initial = params.lambda_initial;
-        lm.lambda_max = params.lambda_max;
-        lm.lambda_min = params.lambda_min;
+        let lm = LevenbergMarquardtParams {
+            damping: params.damping,
+            lambda_initial: params.lambda_initial,
+            lambda_max: params.lambda_max,
+            lambda_min: params.lambda_min,
+            ..Default::default()
+        };
         Ok(Hybrid {
             engine: Engine::new(graph, initial, params.common, previous)?,
             walk: Walk::new(params.max_uphill, false),

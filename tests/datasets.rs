@@ -167,6 +167,34 @@ fn default_method_takes_gauss_newton_steps_and_recovers_by_levenberg_marquardt()
 }
 
 #[test]
+fn dogleg_reaches_the_minimum_from_a_poor_start() {
+    // ring from its vertices (a dead-reckoned chain): the scaled region opened to the first
+    // Gauss-Newton step reaches Levenberg-Marquardt's minimum; the plain unit region (GTSAM's)
+    // creeps along its boundary and stops far above it
+    let (_, problem, _, lm) = solve("ring.g2o", Method::LevenbergMarquardt);
+    assert_eq!(problem.init, Init::Vertices);
+    let run = |p: flatsam_solvers::DoglegParams| {
+        let mut o =
+            flatsam_solvers::Dogleg::new(&problem.graph, problem.values.clone(), p).unwrap();
+        o.optimize().unwrap()
+    };
+    let mut p = flatsam_solvers::DoglegParams::default();
+    p.common.fixed = problem.fixed.clone();
+    let scaled = run(p.clone());
+    assert!(scaled.stop_reason.converged(), "{}", scaled.stop_reason);
+    assert_rel(scaled.final_error, lm.final_error, 1e-6, "ring dogleg");
+    p.scaled = false;
+    p.radius_initial = 1.0;
+    let plain = run(p);
+    assert!(
+        plain.final_error > 2.0 * lm.final_error,
+        "the plain region reached {} (lm {})",
+        plain.final_error,
+        lm.final_error
+    );
+}
+
+#[test]
 fn pose_landmark_graph() {
     let (doc, _, values, r) = solve("simulation-pose-landmark.g2o", Method::LevenbergMarquardt);
     assert!(doc.point_edge_count() > 0);

@@ -5,6 +5,22 @@
 //! even that leaves the region, and otherwise the point where the segment `δ_sd → δ_gn` crosses the
 //! boundary. The gain ratio against the model decrease `−gᵀδ − ½ δᵀHδ` grows (`ϱ > ¾`) or shrinks
 //! (`ϱ < ¼`) the radius; a rejected step shrinks it and reuses the factorisation.
+//!
+//! By default ([`DoglegParams::scaled`]) the region is a scaled one, `‖D δ‖ ≤ Δ` with
+//! `D² = diag(H)` (Moré's scaling, as MINPACK's dogleg has it): the method runs in the
+//! variables `y = D δ`, where the Cauchy point is `δ_sd = −α D⁻² g`, `α = gᵀD⁻²g / (D⁻²g)ᵀ H
+//! (D⁻²g)`, a Jacobi-preconditioned steepest descent. In a pose graph the diagonal spans orders
+//! of magnitude (headings against positions, a well-closed loop against a dangling chain), and
+//! the plain Cauchy point follows the stiffest directions: from a dead-reckoned start of a
+//! 3,000-pose grid graph the unscaled method crept along the region's boundary at a fixed
+//! radius (3.2e6 after 100 iterations, as GTSAM's dogleg does under a loose gauge prior),
+//! where the scaled one, like Levenberg-Marquardt, reaches a minimum (about 5.2e3).
+//!
+//! The first region is as wide as the first Gauss-Newton step ([`DoglegParams::radius_initial`]
+//! infinite): from a good start the full steps go through and the method converges as
+//! Gauss-Newton does (kitti_00 in 4 iterations where a unit first radius took 11, growing it
+//! threefold per step); from a poor one the first rejections shrink the region to what the
+//! model supports.
 
 use crate::optimizer::{dot, impl_optimizer_accessors, stopped_record, Engine};
 use crate::{IterationRecord, LinearSystem, NonlinearParams, Optimizer, SolverError, StopReason};
@@ -16,18 +32,23 @@ use flatsam_factors::{FactorGraph, Values};
 pub struct DoglegParams {
     /// Iteration limits, stopping rule, ordering and fixed variables, shared by the optimizers.
     pub common: NonlinearParams,
-    /// Initial trust-region radius (tangent-space norm).
+    /// Initial trust-region radius, in the region's norm; infinite (the default) for the
+    /// length of the first Gauss-Newton step, so that the first step tried is that step.
     pub radius_initial: f64,
     /// Give up when the radius falls below this.
     pub radius_min: f64,
+    /// Measure the region in the scaled norm `‖D δ‖`, `D² = diag(H)` (see the module docs);
+    /// `false` is the plain norm `‖δ‖`, GTSAM's.
+    pub scaled: bool,
 }
 
 impl Default for DoglegParams {
     fn default() -> Self {
         DoglegParams {
             common: NonlinearParams::default(),
-            radius_initial: 1.0,
+            radius_initial: f64::INFINITY,
             radius_min: 1e-10,
+            scaled: true,
         }
     }
 }
@@ -37,6 +58,7 @@ pub struct Dogleg<'g> {
     engine: Engine<'g>,
     radius: f64,
     radius_min: f64,
+    scaled: bool,
 }
 
 impl<'g> Dogleg<'g> {
@@ -60,9 +82,10 @@ impl<'g> Dogleg<'g> {
             engine: Engine::new(graph, initial, params.common, previous)?,
             radius: params.radius_initial,
             radius_min: params.radius_min,
+            scaled: params.scaled,
         })
     }
-    /// Current trust-region radius (tangent-space norm).
+    /// Current trust-region radius (in the region's norm: scaled or plain).
     pub fn radius(&self) -> f64 {
         self.radius
     }
@@ -106,22 +129,40 @@ impl Optimizer for Dogleg<'_> {
         let gn = e.system.solve();
         e.note_step(&gn);
         let g = e.system.gradient().to_vec();
-        let hg = e.system.multiply(&g);
-        let ghg = dot(&g, &hg);
-        let gg = dot(&g, &g);
-        let alpha = if ghg > 0.0 { gg / ghg } else { 0.0 };
-        let sd: Vec<f64> = g.iter().map(|v| -alpha * v).collect();
-        let n_gn = dot(&gn, &gn).sqrt();
+        // the region's scale `D` (ones when plain); everything below in `y = D δ`
+        let scale: Vec<f64> = if self.scaled {
+            e.system.damping_diagonal().map(f64::sqrt).collect()
+        } else {
+            vec![1.0; g.len()]
+        };
+        // the Cauchy point along −D⁻²g, the steepest descent in `y`
+        let p: Vec<f64> = g.iter().zip(&scale).map(|(v, d)| v / (d * d)).collect();
+        let hp = e.system.multiply(&p);
+        let php = dot(&p, &hp);
+        let alpha = if php > 0.0 { dot(&g, &p) / php } else { 0.0 };
+        let sd: Vec<f64> = p.iter().zip(&scale).map(|(v, d)| -alpha * v * d).collect();
+        let gn_y: Vec<f64> = gn.iter().zip(&scale).map(|(v, d)| v * d).collect();
+        let n_gn = dot(&gn_y, &gn_y).sqrt();
+        if !self.radius.is_finite() {
+            // the first region: the Gauss-Newton step's own length (a unit one if that step
+            // is empty or not finite, which the halving below then ends)
+            self.radius = if n_gn.is_finite() && n_gn > 0.0 {
+                n_gn
+            } else {
+                1.0
+            };
+        }
         let mut inner = 0;
         let mut limited = false;
         let mut model = None;
         let stop = loop {
             inner += 1;
-            let step = blend(&sd, &gn, self.radius);
+            let y = blend(&sd, &gn_y, self.radius);
+            let norm = dot(&y, &y).sqrt();
+            let step: Vec<f64> = y.iter().zip(&scale).map(|(v, d)| v / d).collect();
             let hs = e.system.multiply(&step);
             let predicted = -dot(&g, &step) - 0.5 * dot(&step, &hs);
             let new = e.evaluate_step(&step)?;
-            let norm = dot(&step, &step).sqrt();
             let rho = if predicted > 0.0 {
                 (old - new) / predicted
             } else {

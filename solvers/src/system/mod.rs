@@ -390,11 +390,13 @@ impl LinearSystem {
 
     /// The damping term `D` of [`LinearSystem::factorize`] applied to `x`: `Σ D_i x_i²`.
     pub fn damping_norm(&self, x: &[f64]) -> f64 {
-        self.diag
-            .iter()
-            .zip(x)
-            .map(|(d, v)| d.max(MIN_DIAGONAL) * v * v)
-            .sum()
+        self.damping_diagonal().zip(x).map(|(d, v)| d * v * v).sum()
+    }
+
+    /// The diagonal of `H` as the damping and the dogleg's scaling use it: each entry at least
+    /// `10⁻⁶`, so that a variable nothing constrains is scaled, not divided by zero.
+    pub fn damping_diagonal(&self) -> impl Iterator<Item = f64> + '_ {
+        self.diag.iter().map(|d| d.max(MIN_DIAGONAL))
     }
 
     /// Solve `(H + λD) δ = −g` with the last factorisation.

@@ -115,14 +115,25 @@ impl Walk {
         let walking = self.best.is_some();
         // while walking uphill the decrease says nothing about convergence
         let stop = e.finish_iteration_if(old, stop, !walking, model);
-        if let (Some(_), Some((values, error))) = (stop, self.best.take()) {
-            e.values = values;
-            e.error = error;
-            if let Some(last) = e.errors.last_mut() {
-                *last = error;
+        if stop.is_some() {
+            if let Some(error) = self.restore_best(e) {
+                // this iteration ends where the walk started
+                if let Some(last) = e.errors.last_mut() {
+                    *last = error;
+                }
             }
         }
         Ok(stop)
+    }
+
+    /// Put the best estimate the walk kept while going uphill, if it is walking, back in `e`;
+    /// returns its error.
+    pub(crate) fn restore_best(&mut self, e: &mut Engine<'_>) -> Option<f64> {
+        let (values, error) = self.best.take()?;
+        self.uphill = 0;
+        e.values = values;
+        e.error = error;
+        Some(error)
     }
 }
 

@@ -146,8 +146,10 @@ impl Optimizer for Hybrid<'_> {
                     (e.stop, 1)
                 }
                 Ok(stop) => (stop, 1),
-                // an `H` Gauss-Newton cannot factorise: damping regularises it
+                // an `H` Gauss-Newton cannot factorise: damping regularises it, from the
+                // best estimate if the walk was going uphill
                 Err(SolverError::Factorization(_)) => {
+                    self.walk.restore_best(e);
                     self.damped = true;
                     self.damper.iterate(e)?
                 }

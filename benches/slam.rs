@@ -149,8 +149,30 @@ fn closures(slam: &Slam) -> Vec<ClosureCheck> {
             current_stamp: stamp(c.closure.current),
             measured: c.closure.measured,
             in_graph: c.added && !c.pruned,
+            source: Some(c.closure.source),
         })
         .collect()
+}
+
+/// Hess et al.'s test after the optimisation: all closures in the graph, then per source.
+fn against_map(s: &flatsam::reference::ClosureScores) -> String {
+    let share = |right: usize, judged: usize| match judged {
+        0 => "–".to_string(),
+        _ => format!(
+            "{:.1}% ({right} of {judged})",
+            100.0 * right as f64 / judged as f64
+        ),
+    };
+    let sources: Vec<String> = s
+        .by_source
+        .iter()
+        .map(|t| share(t.map_correct, t.map_judged))
+        .collect();
+    format!(
+        "{}; {}",
+        share(s.map_correct, s.map_judged),
+        sources.join(" / ")
+    )
 }
 
 fn main() {
@@ -172,8 +194,8 @@ fn main() {
     let mut appearance = true;
     overrides(&mut params, &mut appearance, &args);
     let voc = flatsam::slam::builtin_vocabulary();
-    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | of those outside, the scans agree better at the estimate / at the reference: closures; consecutive keyframes | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
-    println!("|---|---:|---|---|---|---|---:|---|---|---:|---:|---|---:|---:|");
+    println!("| log | keyframes | closures geo / app / both | relations (m, deg) | span 1 s / 20 s / 300 s (m) | revisits (m, deg) | precision 0.2 m 1° | of those outside, the scans agree better at the estimate / at the reference: closures; consecutive keyframes | same test on the map: closures' pairs / consecutive keyframes | precision 0.5 m 5° | against the final map: all; geometric / appearance / both | recall | χ² scan match / closure (mean, median) | time (s) | × real time |");
+    println!("|---|---:|---|---|---|---|---:|---|---|---:|---|---:|---|---:|---:|");
     let opts = LogOptions { lenient: true };
     let read_corrected = |file: &str| {
         read_laser_log(&data.join("corrected").join(file), &opts).expect("corrected log")
@@ -235,7 +257,7 @@ fn main() {
         let r = &slam.report;
         let l = &r.loops;
         println!(
-            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {} / {}; {} / {} | {:.1}% / {:.1}% | {:.1}% | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
+            "| {name} | {} | {} / {} / {} | {relations} | {:.3} / {:.3} / {:.3} | {:.3}, {:.2} | {:.1}% ({} of {}) | {} / {}; {} / {} | {:.1}% / {:.1}% | {:.1}% | {} | {:.1}% ({} of {}) | {:.2}, {:.2} / {:.2}, {:.2} | {:.1} | {:.0} |",
             r.keyframes,
             l.geometric.accepted,
             l.appearance.accepted,
@@ -255,6 +277,7 @@ fn main() {
             100.0 * strict.estimate_precision,
             100.0 * strict.sequential_precision,
             100.0 * loose.precision,
+            against_map(&strict),
             100.0 * strict.recall,
             strict.revisits_closed,
             strict.revisits,

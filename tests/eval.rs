@@ -265,26 +265,44 @@ fn eval_cli_text_and_g2o_trajectories() {
 #[test]
 fn closures_are_judged_against_the_reference_and_the_wrong_ones_listed() {
     use flatsam::reference::ClosureCheck;
+    use flatsam_factors::loop_closure::CandidateSource::{Appearance, Both, Geometric};
     let stamps: Vec<f64> = (0..100).map(|k| k as f64).collect();
     let reference = circle_reference(&stamps);
     let estimate = sampled(&stamps, circle);
     let truth = |a: f64, b: f64| circle(a).between(&circle(b));
     let off =
         |p: Pose2, dx: f64, dth_deg: f64| p.compose(&Pose2::new(dx, 0.0, dth_deg.to_radians()));
-    let check = |a: f64, b: f64, measured: Pose2| ClosureCheck {
+    let check = |a: f64, b: f64, measured: Pose2, source| ClosureCheck {
         reference_stamp: a,
         current_stamp: b,
         measured,
         in_graph: true,
+        source: Some(source),
     };
     let closures = [
-        check(3.0, 50.0, truth(3.0, 50.0)),
-        check(10.0, 60.0, off(truth(10.0, 60.0), 0.05, -1.5)),
-        check(20.0, 70.0, off(truth(20.0, 70.0), 0.3, 0.0)),
-        check(30.0, 80.0, off(truth(30.0, 80.0), 0.1, 0.6)),
+        check(3.0, 50.0, truth(3.0, 50.0), Geometric),
+        check(10.0, 60.0, off(truth(10.0, 60.0), 0.05, -1.5), Appearance),
+        check(20.0, 70.0, off(truth(20.0, 70.0), 0.3, 0.0), Both),
+        check(30.0, 80.0, off(truth(30.0, 80.0), 0.1, 0.6), Geometric),
     ];
     let s = hess_scores(&reference, &estimate, &stamps, &closures);
     assert_eq!((s.judged, s.correct), (4, 2));
+    // per source: both geometric closures right, the appearance and the both one wrong; the
+    // estimate is the reference, so the test against the map says the same
+    let tallies: Vec<(&str, usize, usize, usize, usize)> = s
+        .by_source
+        .iter()
+        .map(|t| (t.source, t.judged, t.correct, t.map_judged, t.map_correct))
+        .collect();
+    assert_eq!(
+        tallies,
+        [
+            ("geometric", 2, 2, 2, 2),
+            ("appearance", 1, 0, 1, 0),
+            ("both", 1, 0, 1, 0)
+        ]
+    );
+    assert_eq!((s.map_judged, s.map_correct), (4, 2));
     assert!((s.precision - 0.5).abs() < 1e-12);
     assert_eq!(s.wrong.len(), 2);
     assert_eq!(s.wrong_in_rotation_only, 1);
@@ -329,11 +347,17 @@ fn the_same_test_on_the_map_tells_a_kinked_estimate_from_wrong_closures() {
             current_stamp: b,
             measured: circle(a).between(&circle(b)),
             in_graph: true,
+            source: None,
         })
         .collect();
     let s = hess_scores(&reference, &estimate, &stamps, &closures);
     assert_eq!((s.judged, s.correct), (4, 4));
     assert!((s.estimate_precision - 0.5).abs() < 1e-12, "{s:?}");
+    // against the map (Hess et al.'s own test) the two across the kink fail, though right; the
+    // closures of unknown source are in no source's tally
+    assert_eq!((s.map_judged, s.map_correct), (4, 2));
+    assert!((s.map_precision - 0.5).abs() < 1e-12, "{s:?}");
+    assert!(s.by_source.iter().all(|t| t.judged + t.map_judged == 0));
     assert_eq!(s.sequential_judged, 99);
     assert!(
         (s.sequential_precision - 98.0 / 99.0).abs() < 1e-12,

@@ -7,8 +7,9 @@ use flatsam::eval::{
 };
 use flatsam::reference::{
     arbitrate, closure_scores, Arbitration, ClosureCheck, ClosureScores, PairErrors, Reference,
-    SpanErrors, AGREEMENT_RADIUS,
+    SourceScores, SpanErrors, AGREEMENT_RADIUS,
 };
+use flatsam_factors::loop_closure::CandidateSource;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `flatsam eval`.
@@ -111,6 +112,8 @@ struct ReferenceReport {
     spans: Vec<SpanErrors>,
     revisits: PairErrors,
     closures: Option<ClosureScores>,
+    /// The same closures at the looser tolerances of a place recognised (0.5 m, 5°).
+    places: Option<ClosureScores>,
     /// The closures outside the tolerances, arbitrated by their scans.
     arbitration: Option<Arbitration>,
     /// The consecutive keyframe pairs outside the tolerances, arbitrated alike.
@@ -126,6 +129,11 @@ struct Report<'a> {
     relations: Option<RelationsReport<'a>>,
     reference: Option<ReferenceReport>,
 }
+
+/// A closure is right within 0.2 m and 1° (Hess et al.'s test of a metric constraint) ...
+const HESS_TOLERANCE: (f64, f64) = (0.2, 1.0);
+/// ... and a place is recognised within 0.5 m and 5°, beyond any corrected log's own error.
+const PLACE_TOLERANCE: (f64, f64) = (0.5, 5.0);
 
 /// Spans (seconds) of the reference errors.
 const SPANS: [f64; 5] = [1.0, 5.0, 20.0, 60.0, 300.0];
@@ -167,18 +175,22 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
             let stamp_of = |k: u64| stamps.get(&k).map(|x| x.0);
             let checks = read_closures(&path, &stamp_of)?;
             let keyframe_stamps: Vec<f64> = by_vertex.iter().map(|x| x.1).collect();
-            Some(closure_scores(
-                &reference,
-                trajectory,
-                &keyframe_stamps,
-                &checks,
-                (0.2, 1.0),
-                30.0,
-                1.0,
-            ))
+            let score = |tolerance| {
+                closure_scores(
+                    &reference,
+                    trajectory,
+                    &keyframe_stamps,
+                    &checks,
+                    tolerance,
+                    30.0,
+                    1.0,
+                )
+            };
+            Some((score(HESS_TOLERANCE), score(PLACE_TOLERANCE)))
         }
         None => None,
     };
+    let (closures, places) = closures.unzip();
     let arbitration = closures.as_ref().map(|c| arbitrate(&raw, &c.wrong));
     let sequential_arbitration = closures
         .as_ref()
@@ -192,6 +204,7 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
         spans: reference.span_errors(trajectory, &SPANS),
         revisits: reference.revisit_errors(trajectory, 30.0, 1.0),
         closures,
+        places,
     }))
 }
 
@@ -235,9 +248,25 @@ fn read_closures(
             current_stamp: ts_c,
             measured: flatsam_factors::Pose2::new(num(t[6])?, num(t[7])?, num(t[8])?),
             in_graph: t[3] == "1",
+            source: Some(
+                source(t[2]).ok_or_else(|| {
+                    bad("a closure's source is not geometric, appearance or both")
+                })?,
+            ),
         });
     }
     Ok(out)
+}
+
+/// A closure's source as `slam` writes it.
+fn source(name: &str) -> Option<CandidateSource> {
+    [
+        CandidateSource::Geometric,
+        CandidateSource::Appearance,
+        CandidateSource::Both,
+    ]
+    .into_iter()
+    .find(|s| s.as_str() == name)
 }
 
 fn evaluate_trajectory(a: &EvalArgs) -> CliResult {
@@ -336,6 +365,19 @@ fn print_text(r: &Report) {
                 "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
                 100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
             );
+            print_by_source("by source", c, |t| (t.correct, t.judged));
+            println!(
+                "             against the final map (Hess et al.'s test after optimisation, no reference): {:.1}% ({} of {})",
+                100.0 * c.map_precision, c.map_correct, c.map_judged
+            );
+            print_by_source("by source", c, |t| (t.map_correct, t.map_judged));
+        }
+        if let Some(p) = &f.places {
+            println!(
+                "             places recognised (within 0.5 m and 5° of the reference): {:.1}% ({} of {})",
+                100.0 * p.precision, p.correct, p.judged
+            );
+            print_by_source("by source", p, |t| (t.correct, t.judged));
         }
         for (what, arbitration) in [
             ("closures outside", &f.arbitration),
@@ -348,5 +390,27 @@ fn print_text(r: &Report) {
                 );
             }
         }
+    }
+}
+
+/// One line of a closure test per source of the candidates, `tally` picking its counts (right,
+/// judged); the sources with no closure left out.
+fn print_by_source(what: &str, c: &ClosureScores, tally: impl Fn(&SourceScores) -> (usize, usize)) {
+    let parts: Vec<String> = c
+        .by_source
+        .iter()
+        .filter_map(|t| {
+            let (right, judged) = tally(t);
+            (judged > 0).then(|| {
+                format!(
+                    "{} {:.1}% ({right} of {judged})",
+                    t.source,
+                    100.0 * right as f64 / judged as f64
+                )
+            })
+        })
+        .collect();
+    if !parts.is_empty() {
+        println!("               {what}: {}", parts.join(", "));
     }
 }

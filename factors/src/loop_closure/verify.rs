@@ -100,6 +100,19 @@ pub struct VerifyParams {
     /// along its sequential edges, leaves out their systematic errors, so after a long drift the
     /// true closures lie well beyond the χ² quantiles (on ACES a tenth of them beyond 500).
     pub max_prediction_chi2: f64,
+    /// The same bound for a closure whose candidate came from appearance alone (its search window
+    /// set by the interest points' alignment, not by the prediction, so that nothing else bounds
+    /// it). In a building of identical offices only the prediction tells a place from its
+    /// look-alike: on the simulated floors of `cargo bench --bench closures`, where every block
+    /// is a copy of one, appearance closures a block's pitch off (10–16 m, χ² 240–500 with the
+    /// estimate right to 0.2 m) entered in pairs and folded the map, 81.6% of 7,508 closures
+    /// right; bounded at 100 (the 99.9% quantile of χ²₃, 16.3, with standard deviations up to
+    /// 2.5 times too small) all 9,520 were. On the logs rebuilt from corrected logs the
+    /// prediction is more overconfident than that: right appearance closures at χ² 185–197 close
+    /// Freiburg campus's and Intel's large loops (revisits 0.34 → 1.04 m and 0.054 → 0.25 m
+    /// without them). The default keeps `max_prediction_chi2`'s bound; 100 suits a building whose
+    /// places repeat.
+    pub max_appearance_prediction_chi2: f64,
 }
 
 impl Default for VerifyParams {
@@ -118,6 +131,7 @@ impl Default for VerifyParams {
             max_refinement: (0.15, 2f64.to_radians()),
             min_overlap: 0.4,
             max_prediction_chi2: 1000.0,
+            max_appearance_prediction_chi2: 1000.0,
         }
     }
 }
@@ -347,7 +361,11 @@ impl Verifier {
             covariance: candidate.prior.covariance + covariance,
         };
         let d2 = innovation.mahalanobis2();
-        if d2 > p.max_prediction_chi2 {
+        let bound = match candidate.source {
+            CandidateSource::Appearance => p.max_appearance_prediction_chi2,
+            _ => p.max_prediction_chi2,
+        };
+        if d2 > bound {
             return Err(Rejection::Inconsistent(d2));
         }
         Ok(Verification {
@@ -450,5 +468,54 @@ mod tests {
             "mean error with the local map {mapped} against {plain}"
         );
         assert!(mapped < 0.015, "{mapped}");
+    }
+
+    #[test]
+    fn an_appearance_closure_far_from_the_prediction_meets_its_own_bound() {
+        let room = Room::office();
+        let sensor = Sensor::lms().with_surface_error(0.01);
+        let (noise, surface) = (RangeBearingNoise::default(), SurfaceParams::default());
+        let mut rng = Rng::new(9);
+        let mut prepare = |p: &Pose2| {
+            PreparedScan::try_new(&room.scan(p, &sensor, &mut rng), &noise, &surface, 30).unwrap()
+        };
+        let params = VerifyParams {
+            max_appearance_prediction_chi2: 100.0,
+            ..VerifyParams::default()
+        };
+        let verifier = Verifier::try_new(params, Box::new(Wlsm::default())).unwrap();
+        let a = Pose2::new(-1.0, 0.5, 0.3);
+        let b = a.compose(&Pose2::new(0.4, -0.2, 0.2));
+        let (reference, current) = (prepare(&a), prepare(&b));
+        let grid = verifier
+            .grid(&Verifier::polylines(&reference, &Pose2::identity()))
+            .unwrap();
+        let points = verifier.search_points(current.points().iter().copied());
+        let truth = a.between(&b);
+        // the scans agree at the truth, which the alignment of interest points found; the
+        // prediction is 3 m off it with σ = 0.2 m (χ² about 225)
+        let candidate = |source| Candidate {
+            reference: 0,
+            current: 1,
+            prior: Uncertain {
+                pose: truth.compose(&Pose2::new(3.0, 0.0, 0.0)),
+                covariance: Matrix3::from_diagonal(&nalgebra::Vector3::new(0.04, 0.04, 0.01)),
+            },
+            initial: Some((truth, 0.3, 0.1)),
+            source,
+        };
+        let id = Pose2::identity();
+        let verify = |c: &Candidate| verifier.verify(c, &grid, &reference, &points, &current, &id);
+        let both = verify(&candidate(CandidateSource::Both)).expect("within the general bound");
+        assert!(
+            (100.0..1000.0).contains(&both.prediction_chi2),
+            "{}",
+            both.prediction_chi2
+        );
+        assert!(truth.between(&both.closure.measured).t.norm() < 0.05);
+        match verify(&candidate(CandidateSource::Appearance)) {
+            Err(Rejection::Inconsistent(d2)) => assert_eq!(d2, both.prediction_chi2),
+            other => panic!("appearance alone must meet its own bound: {other:?}"),
+        }
     }
 }

@@ -397,3 +397,47 @@ fn hess_scores(
 ) -> flatsam::reference::ClosureScores {
     flatsam::reference::closure_scores(reference, estimate, stamps, closures, (0.2, 1.0), 30.0, 1.0)
 }
+
+#[test]
+fn revisits_are_split_by_the_passes_headings() {
+    // a corridor driven east (t 0–10), back west (t 40–50) and east again (t 80–90), one sample
+    // a second; the estimate is the reference but for the westward pass, 0.3 m to the side
+    let pass = |t: f64| -> Pose2 {
+        match t {
+            t if t < 20.0 => Pose2::new(t, 0.0, 0.0),
+            t if t < 60.0 => Pose2::new(50.0 - t, 0.0, std::f64::consts::PI),
+            t => Pose2::new(t - 80.0, 0.0, 0.0),
+        }
+    };
+    let stamps: Vec<f64> = (0..=10)
+        .chain(40..=50)
+        .chain(80..=90)
+        .map(f64::from)
+        .collect();
+    let reference = flatsam::reference::Reference {
+        samples: stamps
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| (k, t, pass(t)))
+            .collect(),
+        unlinked: 0,
+    };
+    let estimate = sampled(&stamps, |t| {
+        let p = pass(t);
+        match (40.0..=50.0).contains(&t) {
+            true => Pose2::new(p.x(), 0.3, p.theta()),
+            false => p,
+        }
+    });
+    let all = reference.revisit_errors(&estimate, 30.0, 0.5);
+    let h = reference.revisit_errors_by_heading(&estimate, 30.0, 0.5);
+    // each sample of a pass has one of every other pass within 0.5 m: 11 pairs per two passes
+    assert_eq!(
+        (h.same_way.pairs, h.across.pairs, h.opposite.pairs),
+        (11, 0, 22)
+    );
+    assert_eq!(all.pairs, 33);
+    assert!(h.same_way.translation.mean < 1e-12, "{h:?}");
+    assert!((h.opposite.translation.mean - 0.3).abs() < 1e-9, "{h:?}");
+    assert!((all.translation.mean - 0.2).abs() < 1e-9, "{all:?}");
+}

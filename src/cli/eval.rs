@@ -7,7 +7,7 @@ use flatsam::eval::{
 };
 use flatsam::reference::{
     arbitrate, closure_scores, Arbitration, ClosureCheck, ClosureScores, PairErrors, Reference,
-    SourceScores, SpanErrors, AGREEMENT_RADIUS,
+    RevisitsByHeading, SourceScores, SpanErrors, AGREEMENT_RADIUS,
 };
 use flatsam_factors::loop_closure::CandidateSource;
 use std::path::{Path, PathBuf};
@@ -111,6 +111,7 @@ struct ReferenceReport {
     unlinked: usize,
     spans: Vec<SpanErrors>,
     revisits: PairErrors,
+    revisits_by_heading: RevisitsByHeading,
     closures: Option<ClosureScores>,
     /// The same closures at the looser tolerances of a place recognised (0.5 m, 5°).
     places: Option<ClosureScores>,
@@ -203,6 +204,7 @@ fn reference_report(a: &EvalArgs, trajectory: &Trajectory) -> CliResult<Option<R
         unlinked: reference.unlinked,
         spans: reference.span_errors(trajectory, &SPANS),
         revisits: reference.revisit_errors(trajectory, 30.0, 1.0),
+        revisits_by_heading: reference.revisit_errors_by_heading(trajectory, 30.0, 1.0),
         closures,
         places,
     }))
@@ -351,6 +353,17 @@ fn print_text(r: &Report) {
         println!(
             "revisits     {} pairs (> 30 s apart, within 1 m): translation mean {:.4} m (max {:.3}), rotation mean {:.3} deg",
             v.pairs, v.translation.mean, v.translation.max, v.rotation_deg.mean
+        );
+        let h = &f.revisits_by_heading;
+        let part = |what: &str, e: &PairErrors| match e.pairs {
+            0 => format!("{what} none"),
+            n => format!("{what} {n} pairs {:.4} m", e.translation.mean),
+        };
+        println!(
+            "             by heading: {}, {}, {}",
+            part("the same way (within 60°)", &h.same_way),
+            part("across", &h.across),
+            part("opposite (beyond 120°)", &h.opposite)
         );
         if let Some(c) = &f.closures {
             println!(

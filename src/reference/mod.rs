@@ -136,6 +136,17 @@ fn pair_error(
     ))
 }
 
+/// Revisit errors by the passes' headings ([`Reference::revisit_errors_by_heading`]).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RevisitsByHeading {
+    /// The two passes within 60° of each other.
+    pub same_way: PairErrors,
+    /// Between 60° and 120°.
+    pub across: PairErrors,
+    /// Beyond 120°.
+    pub opposite: PairErrors,
+}
+
 /// The errors at one span of time.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SpanErrors {
@@ -175,19 +186,56 @@ impl Reference {
     /// Errors on revisits: pairs of reference samples at least `min_gap` seconds apart whose
     /// reference positions are within `radius` metres (the same place, seen again).
     pub fn revisit_errors(&self, estimate: &Trajectory, min_gap: f64, radius: f64) -> PairErrors {
-        let s = &self.samples;
-        let mut errors = Vec::new();
-        for a in 0..s.len() {
-            for b in a + 1..s.len() {
-                if s[b].1 - s[a].1 < min_gap || (s[b].2.t - s[a].2.t).norm() > radius {
-                    continue;
-                }
-                if let Some(e) = pair_error(estimate, &s[a].2, &s[b].2, s[a].1, s[b].1) {
-                    errors.push(e);
-                }
-            }
-        }
+        let errors: Vec<(f64, f64)> = self
+            .revisits(estimate, min_gap, radius)
+            .map(|(_, e)| e)
+            .collect();
         PairErrors::of(&errors)
+    }
+
+    /// [`Reference::revisit_errors`] by the two passes' headings in the reference: the same way
+    /// (within 60°), across (60° to 120°) and opposite (beyond 120°). A scanner that sees 180°
+    /// shares little of a place with itself passing the other way, so the opposite passes are
+    /// joined through the rest of the map rather than by a closure of their own.
+    pub fn revisit_errors_by_heading(
+        &self,
+        estimate: &Trajectory,
+        min_gap: f64,
+        radius: f64,
+    ) -> RevisitsByHeading {
+        let mut by: [Vec<(f64, f64)>; 3] = Default::default();
+        for (turn, e) in self.revisits(estimate, min_gap, radius) {
+            let third = std::f64::consts::FRAC_PI_3;
+            by[((turn / third) as usize).min(2)].push(e);
+        }
+        RevisitsByHeading {
+            same_way: PairErrors::of(&by[0]),
+            across: PairErrors::of(&by[1]),
+            opposite: PairErrors::of(&by[2]),
+        }
+    }
+
+    /// The revisit pairs (see [`Reference::revisit_errors`]): the absolute heading change between
+    /// the two passes in the reference (radians) and the estimate's error.
+    fn revisits<'a>(
+        &'a self,
+        estimate: &'a Trajectory,
+        min_gap: f64,
+        radius: f64,
+    ) -> impl Iterator<Item = (f64, (f64, f64))> + 'a {
+        let s = &self.samples;
+        (0..s.len()).flat_map(move |a| {
+            (a + 1..s.len()).filter_map(move |b| {
+                if s[b].1 - s[a].1 < min_gap || (s[b].2.t - s[a].2.t).norm() > radius {
+                    return None;
+                }
+                let turn = flatsam_factors::wrap_angle(s[b].2.theta() - s[a].2.theta()).abs();
+                Some((
+                    turn,
+                    pair_error(estimate, &s[a].2, &s[b].2, s[a].1, s[b].1)?,
+                ))
+            })
+        })
     }
 
     /// The reference pose at stamp `t`: the nearest reference sample within `max_gap` seconds,

@@ -339,69 +339,79 @@ fn print_text(r: &Report) {
         );
     }
     if let Some(f) = &r.reference {
+        print_reference(f);
+    }
+}
+
+/// The scores against a reference trajectory.
+fn print_reference(f: &ReferenceReport) {
+    println!(
+        "reference    {} ({} scans linked, {} not)",
+        f.reference_file, f.linked, f.unlinked
+    );
+    for s in &f.spans {
         println!(
-            "reference    {} ({} scans linked, {} not)",
-            f.reference_file, f.linked, f.unlinked
+            "span {:>5.0} s {:>5} pairs: translation mean {:.4} m (max {:.3}), rotation mean {:.3} deg",
+            s.span, s.errors.pairs, s.errors.translation.mean, s.errors.translation.max, s.errors.rotation_deg.mean
         );
-        for s in &f.spans {
-            println!(
-                "span {:>5.0} s {:>5} pairs: translation mean {:.4} m (max {:.3}), rotation mean {:.3} deg",
-                s.span, s.errors.pairs, s.errors.translation.mean, s.errors.translation.max, s.errors.rotation_deg.mean
-            );
-        }
-        let v = &f.revisits;
+    }
+    let v = &f.revisits;
+    println!(
+        "revisits     {} pairs (> 30 s apart, within 1 m): translation mean {:.4} m (max {:.3}), rotation mean {:.3} deg",
+        v.pairs, v.translation.mean, v.translation.max, v.rotation_deg.mean
+    );
+    let h = &f.revisits_by_heading;
+    let part = |what: &str, e: &PairErrors| match e.pairs {
+        0 => format!("{what} none"),
+        n => format!("{what} {n} pairs {:.4} m", e.translation.mean),
+    };
+    println!(
+        "             by heading: {}, {}, {}",
+        part("the same way (within 60°)", &h.same_way),
+        part("across", &h.across),
+        part("opposite (beyond 120°)", &h.opposite)
+    );
+    print_closures(f);
+}
+
+/// The closures' scores and the arbitration of those outside the tolerances.
+fn print_closures(f: &ReferenceReport) {
+    if let Some(c) = &f.closures {
         println!(
-            "revisits     {} pairs (> 30 s apart, within 1 m): translation mean {:.4} m (max {:.3}), rotation mean {:.3} deg",
-            v.pairs, v.translation.mean, v.translation.max, v.rotation_deg.mean
+            "closures     precision {:.1}% ({} of {} within 0.2 m and 1°), recall {:.1}% ({} of {} revisiting keyframes closed)",
+            100.0 * c.precision, c.correct, c.judged, 100.0 * c.recall, c.revisits_closed, c.revisits
         );
-        let h = &f.revisits_by_heading;
-        let part = |what: &str, e: &PairErrors| match e.pairs {
-            0 => format!("{what} none"),
-            n => format!("{what} {n} pairs {:.4} m", e.translation.mean),
-        };
         println!(
-            "             by heading: {}, {}, {}",
-            part("the same way (within 60°)", &h.same_way),
-            part("across", &h.across),
-            part("opposite (beyond 120°)", &h.opposite)
+            "             rotation error mean {:+.3} deg, mean absolute {:.3} deg; {} outside, {} in rotation alone",
+            c.mean_rotation_error_deg, c.mean_abs_rotation_error_deg, c.wrong.len(), c.wrong_in_rotation_only
         );
-        if let Some(c) = &f.closures {
+        println!(
+            "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
+            100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
+        );
+        print_by_source("by source", c, |t| (t.correct, t.judged));
+        println!(
+            "             against the final map (Hess et al.'s test after optimisation, no reference): {:.1}% ({} of {})",
+            100.0 * c.map_precision, c.map_correct, c.map_judged
+        );
+        print_by_source("by source", c, |t| (t.map_correct, t.map_judged));
+    }
+    if let Some(p) = &f.places {
+        println!(
+            "             places recognised (within 0.5 m and 5° of the reference): {:.1}% ({} of {})",
+            100.0 * p.precision, p.correct, p.judged
+        );
+        print_by_source("by source", p, |t| (t.correct, t.judged));
+    }
+    for (what, arbitration) in [
+        ("closures outside", &f.arbitration),
+        ("consecutive pairs outside", &f.sequential_arbitration),
+    ] {
+        if let Some(a) = arbitration.filter(|a| a.judged > 0) {
             println!(
-                "closures     precision {:.1}% ({} of {} within 0.2 m and 1°), recall {:.1}% ({} of {} revisiting keyframes closed)",
-                100.0 * c.precision, c.correct, c.judged, 100.0 * c.recall, c.revisits_closed, c.revisits
+                "             the scans of the {} {what}: {} agree better at the estimate's pose, {} at the reference's (points within {:.0} cm of the other scan: {:.1}% vs {:.1}%)",
+                a.judged, a.measurement_favoured, a.reference_favoured, 100.0 * AGREEMENT_RADIUS, 100.0 * a.mean_measurement_agreement, 100.0 * a.mean_reference_agreement
             );
-            println!(
-                "             rotation error mean {:+.3} deg, mean absolute {:.3} deg; {} outside, {} in rotation alone",
-                c.mean_rotation_error_deg, c.mean_abs_rotation_error_deg, c.wrong.len(), c.wrong_in_rotation_only
-            );
-            println!(
-                "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
-                100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
-            );
-            print_by_source("by source", c, |t| (t.correct, t.judged));
-            println!(
-                "             against the final map (Hess et al.'s test after optimisation, no reference): {:.1}% ({} of {})",
-                100.0 * c.map_precision, c.map_correct, c.map_judged
-            );
-            print_by_source("by source", c, |t| (t.map_correct, t.map_judged));
-        }
-        if let Some(p) = &f.places {
-            println!(
-                "             places recognised (within 0.5 m and 5° of the reference): {:.1}% ({} of {})",
-                100.0 * p.precision, p.correct, p.judged
-            );
-            print_by_source("by source", p, |t| (t.correct, t.judged));
-        }
-        for (what, arbitration) in [
-            ("closures outside", &f.arbitration),
-            ("consecutive pairs outside", &f.sequential_arbitration),
-        ] {
-            if let Some(a) = arbitration.filter(|a| a.judged > 0) {
-                println!(
-                    "             the scans of the {} {what}: {} agree better at the estimate's pose, {} at the reference's (points within {:.0} cm of the other scan: {:.1}% vs {:.1}%)",
-                    a.judged, a.measurement_favoured, a.reference_favoured, 100.0 * AGREEMENT_RADIUS, 100.0 * a.mean_measurement_agreement, 100.0 * a.mean_reference_agreement
-                );
-            }
         }
     }
 }

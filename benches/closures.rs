@@ -24,6 +24,7 @@
 //! runs seed `N` alone, `CLOSURES_DEBUG=1` prints the first wrong closures of each floor.
 
 use flatsam::io::{LaserLog, StampedScan};
+use flatsam::reference::within;
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam_factors::loop_closure::CandidateSource;
 use flatsam_factors::testing::scan::{Rng, Room, Sensor};
@@ -249,22 +250,12 @@ impl Tally {
     }
 }
 
-const SOURCES: [CandidateSource; 3] = [
-    CandidateSource::Geometric,
-    CandidateSource::Appearance,
-    CandidateSource::Both,
-];
-
-fn within(e: &Pose2, t: f64, r_deg: f64) -> bool {
-    e.t.norm() <= t && flatsam_factors::wrap_angle(e.theta()).to_degrees().abs() <= r_deg
-}
-
 /// The closures of `slam` against the truth, per source.
 fn judge(slam: &Slam, truth: &[Pose2]) -> [Tally; 3] {
     let mut out = [Tally::default(); 3];
     let pose = |k: usize| truth[slam.front.keyframes[k].scan];
     for c in &slam.closures {
-        let s = SOURCES
+        let s = CandidateSource::ALL
             .iter()
             .position(|&s| s == c.closure.source)
             .expect("a source");
@@ -274,13 +265,13 @@ fn judge(slam: &Slam, truth: &[Pose2]) -> [Tally; 3] {
             .between(&pose(z.current))
             .inverse()
             .compose(&z.measured);
-        let right = within(&e, 0.2, 1.0);
+        let right = within(&e, (0.2, 1.0));
         t.verified += 1;
         t.verified_right += right as usize;
         if c.added && !c.pruned {
             t.judged += 1;
             t.right += right as usize;
-            t.right_loose += within(&e, 0.5, 5.0) as usize;
+            t.right_loose += within(&e, (0.5, 5.0)) as usize;
         }
     }
     out
@@ -330,7 +321,7 @@ fn debug(slam: &Slam, truth: &[Pose2]) {
         let z = &c.closure;
         let t = truth[kf[z.reference].scan].between(&truth[kf[z.current].scan]);
         let e = t.inverse().compose(&z.measured);
-        if within(&e, 0.2, 1.0) || shown >= 6 {
+        if within(&e, (0.2, 1.0)) || shown >= 6 {
             continue;
         }
         shown += 1;

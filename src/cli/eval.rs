@@ -251,24 +251,13 @@ fn read_closures(
             measured: flatsam_factors::Pose2::new(num(t[6])?, num(t[7])?, num(t[8])?),
             in_graph: t[3] == "1",
             source: Some(
-                source(t[2]).ok_or_else(|| {
+                CandidateSource::from_name(t[2]).ok_or_else(|| {
                     bad("a closure's source is not geometric, appearance or both")
                 })?,
             ),
         });
     }
     Ok(out)
-}
-
-/// A closure's source as `slam` writes it.
-fn source(name: &str) -> Option<CandidateSource> {
-    [
-        CandidateSource::Geometric,
-        CandidateSource::Appearance,
-        CandidateSource::Both,
-    ]
-    .into_iter()
-    .find(|s| s.as_str() == name)
 }
 
 fn evaluate_trajectory(a: &EvalArgs) -> CliResult {
@@ -389,19 +378,19 @@ fn print_closures(f: &ReferenceReport) {
             "             the same test on the map's relative poses: {:.1}% of the closures' pairs, {:.1}% of {} consecutive keyframe pairs",
             100.0 * c.estimate_precision, 100.0 * c.sequential_precision, c.sequential_judged
         );
-        print_by_source("by source", c, |t| (t.correct, t.judged));
+        print_by_source(c, |t| (t.correct, t.judged));
         println!(
             "             against the final map (Hess et al.'s test after optimisation, no reference): {:.1}% ({} of {})",
             100.0 * c.map_precision, c.map_correct, c.map_judged
         );
-        print_by_source("by source", c, |t| (t.map_correct, t.map_judged));
+        print_by_source(c, |t| (t.map_correct, t.map_judged));
     }
     if let Some(p) = &f.places {
         println!(
             "             places recognised (within 0.5 m and 5° of the reference): {:.1}% ({} of {})",
             100.0 * p.precision, p.correct, p.judged
         );
-        print_by_source("by source", p, |t| (t.correct, t.judged));
+        print_by_source(p, |t| (t.correct, t.judged));
     }
     for (what, arbitration) in [
         ("closures outside", &f.arbitration),
@@ -418,7 +407,7 @@ fn print_closures(f: &ReferenceReport) {
 
 /// One line of a closure test per source of the candidates, `tally` picking its counts (right,
 /// judged); the sources with no closure left out.
-fn print_by_source(what: &str, c: &ClosureScores, tally: impl Fn(&SourceScores) -> (usize, usize)) {
+fn print_by_source(c: &ClosureScores, tally: impl Fn(&SourceScores) -> (usize, usize)) {
     let parts: Vec<String> = c
         .by_source
         .iter()
@@ -434,6 +423,6 @@ fn print_by_source(what: &str, c: &ClosureScores, tally: impl Fn(&SourceScores) 
         })
         .collect();
     if !parts.is_empty() {
-        println!("               {what}: {}", parts.join(", "));
+        println!("               by source: {}", parts.join(", "));
     }
 }

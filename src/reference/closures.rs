@@ -144,21 +144,14 @@ impl WrongClosure {
     }
 }
 
-/// Whether `e` lies within `tolerance` (metres, degrees).
-fn within(e: &Pose2, tolerance: (f64, f64)) -> bool {
+/// Whether the error `e` lies within `tolerance` (metres, degrees).
+pub fn within(e: &Pose2, tolerance: (f64, f64)) -> bool {
     e.t.norm() <= tolerance.0
         && flatsam_factors::wrap_angle(e.theta()).to_degrees().abs() <= tolerance.1
 }
 
 /// A reference pose is read at most this far (seconds) from a reference sample.
 const MAX_GAP: f64 = 2.0;
-
-/// The candidates' sources in the order of [`ClosureScores::by_source`].
-const SOURCES: [CandidateSource; 3] = [
-    CandidateSource::Geometric,
-    CandidateSource::Appearance,
-    CandidateSource::Both,
-];
 
 /// Score `closures` of the keyframes stamped `stamps` with the estimate `estimate`: a closure is
 /// correct when it agrees with the reference within `tolerance` (metres, degrees), and agrees
@@ -173,7 +166,7 @@ pub fn closure_scores(
     revisit_radius: f64,
 ) -> ClosureScores {
     let mut out = ClosureScores {
-        by_source: SOURCES
+        by_source: CandidateSource::ALL
             .iter()
             .map(|s| SourceScores {
                 source: s.as_str(),
@@ -222,7 +215,7 @@ fn judge_closures(
     for c in closures.iter().filter(|c| c.in_graph) {
         let mut tally = c
             .source
-            .and_then(|s| SOURCES.iter().position(|&x| x == s))
+            .and_then(|s| CandidateSource::ALL.iter().position(|&x| x == s))
             .map(|i| &mut out.by_source[i]);
         let by_estimate = relative(estimate, c.reference_stamp, c.current_stamp);
         if let Some(z) = by_estimate {

@@ -16,7 +16,9 @@ mod closures;
 pub use agreement::{
     arbitrate, scan_agreement, Arbitration, ScanAgreement, AGREEMENT_RADIUS, AGREEMENT_RANGE,
 };
-pub use closures::{closure_scores, ClosureCheck, ClosureScores, SourceScores, WrongClosure};
+pub use closures::{
+    closure_scores, within, ClosureCheck, ClosureScores, SourceScores, WrongClosure,
+};
 
 /// A scan's ranges rounded to centimetres (the key two copies of one scan share).
 fn range_key(scan: &LaserScan) -> Vec<i64> {

@@ -57,6 +57,16 @@ pub enum CandidateSource {
 }
 
 impl CandidateSource {
+    /// Every source, in the order reports list them.
+    pub const ALL: [CandidateSource; 3] = [
+        CandidateSource::Geometric,
+        CandidateSource::Appearance,
+        CandidateSource::Both,
+    ];
+    /// The source named `name` ([`CandidateSource::as_str`]), if any.
+    pub fn from_name(name: &str) -> Option<CandidateSource> {
+        Self::ALL.into_iter().find(|s| s.as_str() == name)
+    }
     /// The name used in reports.
     pub fn as_str(&self) -> &'static str {
         match self {

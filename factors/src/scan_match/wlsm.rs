@@ -179,6 +179,110 @@ impl Wlsm {
     }
 }
 
+/// One step of the alternation: the closed-form position for the current rotation, then a
+/// series-expansion orientation step about it: `(p, Δφ)`.
+fn step(pairs: &[Pair]) -> Result<(Vector2<f64>, f64), ScanMatchError> {
+    let mut sw = Matrix2::zeros();
+    let mut swb = Vector2::zeros();
+    for pr in pairs {
+        sw += pr.w;
+        swb += pr.w * (pr.reference - pr.q);
+    }
+    let Some(p) = sw.try_inverse().map(|m| m * swb) else {
+        return Err(ScanMatchError::Degenerate([0.0; 3]));
+    };
+    // The position follows the rotation (it is re-solved in closed form), so the curvature is
+    // that of the reduced cost: `Σ qᵀJᵀWJq − bᵀ (ΣW)⁻¹ b`, `b = Σ W J q`.
+    let (mut num, mut den) = (0.0, 0.0);
+    let mut b = Vector2::zeros();
+    for pr in pairs {
+        let jq = perp(&pr.q);
+        let e = pr.reference - p - pr.q;
+        let wjq = pr.w * jq;
+        num += e.dot(&wjq);
+        den += jq.dot(&wjq);
+        b += wjq;
+    }
+    if let Some(inv) = sw.try_inverse() {
+        den -= b.dot(&(inv * b));
+    }
+    let dphi = if den > 0.0 {
+        (num / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
+    Ok((p, dphi))
+}
+
+/// The pose's information and the cost at `p` from the final pairs, with the surface errors
+/// the pairs of one run share (weighted matching only).
+fn information(
+    pairs: &[Pair],
+    reference: &PreparedScan,
+    current: &PreparedScan,
+    p: &Vector2<f64>,
+    weighted: bool,
+) -> (Matrix3<f64>, f64) {
+    let mut info = Matrix3::zeros();
+    let mut cost = 0.0;
+    let mut shared = SharedSurfaceError::default();
+    for pr in pairs {
+        if weighted {
+            if let (Some(s), Some(run)) =
+                (reference.surface(pr.index), reference.surface_run(pr.index))
+            {
+                // the surface's error (in both scans) moves the pair along its normal
+                let wn = pr.w * s.normal;
+                let cwa = RowVector3::new(wn.x, wn.y, wn.dot(&perp(&pr.q)));
+                shared.add(run, cwa);
+            }
+        }
+        let e = pr.reference - p - pr.q;
+        cost += e.dot(&(pr.w * e));
+        let jq = perp(&pr.q);
+        // A = [I  Jq] (the derivative of R u + p); AᵀWA block by block.
+        let wjq = pr.w * jq;
+        let mut a = Matrix3::zeros();
+        a.fixed_view_mut::<2, 2>(0, 0).copy_from(&pr.w);
+        a.fixed_view_mut::<2, 1>(0, 2).copy_from(&wjq);
+        a.fixed_view_mut::<1, 2>(2, 0).copy_from(&wjq.transpose());
+        a[(2, 2)] = jq.dot(&wjq);
+        info += a;
+    }
+    // the surface's error, in both scans
+    let info = shared.information(
+        &info,
+        reference.surface_variance() + current.surface_variance(),
+    );
+    (info, cost)
+}
+
+impl Wlsm {
+    /// Errors shared between pairs count once: a reference point paired with several current
+    /// points lends each the same noise, and (with `correlated_correspondence`) the pairs of one
+    /// run share their correspondence error.
+    fn share_errors(&self, reference: &PreparedScan, pairs: &mut [Pair]) {
+        let mut uses = vec![0u32; reference.len()];
+        // runs are numbered in beam order, so the last point's is the largest
+        let mut runs = vec![0.0; reference.segment(reference.len() - 1) as usize + 1];
+        for pr in pairs.iter() {
+            uses[pr.index] += 1;
+            runs[pr.segment as usize] += 1.0;
+        }
+        for pr in pairs.iter_mut() {
+            let n = if self.params.correlated_correspondence {
+                runs[pr.segment as usize]
+            } else {
+                1.0
+            };
+            let shared = reference.noise_covariance(pr.index) * (uses[pr.index] - 1) as f64;
+            if let Some(w) = (pr.noise + shared + pr.correspondence * n).try_inverse() {
+                pr.w = w;
+            }
+        }
+    }
+}
+
 impl ScanMatcher for Wlsm {
     fn match_scans(
         &self,
@@ -197,37 +301,7 @@ impl ScanMatcher for Wlsm {
             let rot = Rot2::from_angle(phi);
             self.pairs(reference, current, &rot, &p, gate, &mut pairs);
             mp.enough_pairs(pairs.len())?;
-            // Closed-form position for the current rotation.
-            let mut sw = Matrix2::zeros();
-            let mut swb = Vector2::zeros();
-            for pr in &pairs {
-                sw += pr.w;
-                swb += pr.w * (pr.reference - pr.q);
-            }
-            let Some(p_new) = sw.try_inverse().map(|m| m * swb) else {
-                return Err(ScanMatchError::Degenerate([0.0; 3]));
-            };
-            // Series-expansion orientation step about the new position. The position follows the
-            // rotation (it is re-solved in closed form), so the curvature is that of the reduced
-            // cost: `Σ qᵀJᵀWJq − bᵀ (ΣW)⁻¹ b`, `b = Σ W J q`.
-            let (mut num, mut den) = (0.0, 0.0);
-            let mut b = Vector2::zeros();
-            for pr in &pairs {
-                let jq = perp(&pr.q);
-                let e = pr.reference - p_new - pr.q;
-                let wjq = pr.w * jq;
-                num += e.dot(&wjq);
-                den += jq.dot(&wjq);
-                b += wjq;
-            }
-            if let Some(inv) = sw.try_inverse() {
-                den -= b.dot(&(inv * b));
-            }
-            let dphi = if den > 0.0 {
-                (num / den).clamp(-0.5, 0.5)
-            } else {
-                0.0
-            };
+            let (p_new, dphi) = step(&pairs)?;
             let dp = (p_new - p).norm();
             p = p_new;
             phi += dphi;
@@ -241,59 +315,9 @@ impl ScanMatcher for Wlsm {
         self.pairs(reference, current, &rot, &p, mp.final_gate, &mut pairs);
         mp.enough_pairs(pairs.len())?;
         if self.params.weighted {
-            // Errors shared between pairs count once: a reference point paired with several
-            // current points lends each the same noise, and (with `correlated_correspondence`)
-            // the pairs of one run share their correspondence error.
-            let mut uses = vec![0u32; reference.len()];
-            // runs are numbered in beam order, so the last point's is the largest
-            let mut runs = vec![0.0; reference.segment(reference.len() - 1) as usize + 1];
-            for pr in &pairs {
-                uses[pr.index] += 1;
-                runs[pr.segment as usize] += 1.0;
-            }
-            for pr in &mut pairs {
-                let n = if self.params.correlated_correspondence {
-                    runs[pr.segment as usize]
-                } else {
-                    1.0
-                };
-                let shared = reference.noise_covariance(pr.index) * (uses[pr.index] - 1) as f64;
-                if let Some(w) = (pr.noise + shared + pr.correspondence * n).try_inverse() {
-                    pr.w = w;
-                }
-            }
+            self.share_errors(reference, &mut pairs);
         }
-        let mut info = Matrix3::zeros();
-        let mut cost = 0.0;
-        let mut shared = SharedSurfaceError::default();
-        for pr in &pairs {
-            if self.params.weighted {
-                if let (Some(s), Some(run)) =
-                    (reference.surface(pr.index), reference.surface_run(pr.index))
-                {
-                    // the surface's error (in both scans) moves the pair along its normal
-                    let wn = pr.w * s.normal;
-                    let cwa = RowVector3::new(wn.x, wn.y, wn.dot(&perp(&pr.q)));
-                    shared.add(run, cwa);
-                }
-            }
-            let e = pr.reference - p - pr.q;
-            cost += e.dot(&(pr.w * e));
-            let jq = perp(&pr.q);
-            // A = [I  Jq] (the derivative of R u + p); AᵀWA block by block.
-            let wjq = pr.w * jq;
-            let mut a = Matrix3::zeros();
-            a.fixed_view_mut::<2, 2>(0, 0).copy_from(&pr.w);
-            a.fixed_view_mut::<2, 1>(0, 2).copy_from(&wjq);
-            a.fixed_view_mut::<1, 2>(2, 0).copy_from(&wjq.transpose());
-            a[(2, 2)] = jq.dot(&wjq);
-            info += a;
-        }
-        // the surface's error, in both scans
-        let mut info = shared.information(
-            &info,
-            reference.surface_variance() + current.surface_variance(),
-        );
+        let (mut info, cost) = information(&pairs, reference, current, &p, self.params.weighted);
         if !self.params.weighted {
             // Unit weights: the residual variance per coordinate sets the scale.
             let dof = (2 * pairs.len()).saturating_sub(3).max(1) as f64;

@@ -133,6 +133,125 @@ struct Node {
     bound: f64,
 }
 
+/// Each point's cell per level at rotation `rot` with the window's centre translation, offset
+/// by `−wx` so that translation offsets run over `0 ..= 2 wx` (and padded per level).
+fn fill_cells(
+    cells: &mut [Vec<(i64, i64)>],
+    grid: &LikelihoodGrid,
+    points: &[Point2],
+    rot: &Rot2,
+    center: &Point2,
+    wx: i64,
+) {
+    for (k, p) in points.iter().enumerate() {
+        let q = rot.rotate(p) + center;
+        let (x, y) = grid.cell(&q);
+        for (h, level) in cells.iter_mut().enumerate() {
+            let pad = (1i64 << h) - 1;
+            level[k] = (x - wx + pad, y - wx + pad);
+        }
+    }
+}
+
+/// The search's tree at one rotation.
+struct Slice<'a> {
+    grid: &'a LikelihoodGrid,
+    /// per level, each point's cell ([`fill_cells`])
+    cells: &'a [Vec<(i64, i64)>],
+    points: f64,
+    wx: i64,
+    center: Point2,
+    rot: Rot2,
+    /// the excluded neighbourhood's centre and radius, when this rotation is within the
+    /// excluded one
+    exclude: Option<(Point2, f64)>,
+}
+
+impl Slice<'_> {
+    /// The bound of the block of `2^h × 2^h` translations at `(x, y)` (the score at `h = 0`).
+    fn score(&self, x: i64, y: i64, h: usize) -> f64 {
+        let (data, w, hh) = self.grid.level(h);
+        let (w, hh) = (w as i64, hh as i64);
+        let mut sum = 0u64;
+        for &(cx, cy) in &self.cells[h] {
+            let (ix, iy) = (cx + x, cy + y);
+            if (0..w).contains(&ix) && (0..hh).contains(&iy) {
+                sum += data[(iy * w + ix) as usize] as u64;
+            }
+        }
+        sum as f64 / (self.points * super::grid::QUANTUM as f64)
+    }
+
+    fn to_pose(&self, x: i64, y: i64) -> Pose2 {
+        let r = self.grid.resolution();
+        Pose2::from_parts(
+            self.center + Point2::new((x - self.wx) as f64, (y - self.wx) as f64) * r,
+            self.rot,
+        )
+    }
+
+    /// Does the excluded neighbourhood hold the whole block of `node` (and, at the finest
+    /// level, its pose)?
+    fn excluded(&self, node: &Node) -> bool {
+        let Some((e, lin)) = self.exclude else {
+            return false;
+        };
+        let size = ((1i64 << node.h) - 1) as f64 * self.grid.resolution();
+        let corner = self.to_pose(node.x, node.y).t - e;
+        let far = Point2::new(
+            corner.x.abs().max((corner.x + size).abs()),
+            corner.y.abs().max((corner.y + size).abs()),
+        );
+        far.norm() <= lin || (node.h == 0 && corner.norm() <= lin)
+    }
+
+    /// The roots: blocks of `2^top` translations covering `0 ..= 2 wx`, the best last.
+    fn roots(&self, top: usize, nodes: &mut usize) -> Vec<Node> {
+        let block = 1i64 << top;
+        let mut roots = Vec::new();
+        let mut y = 0;
+        while y <= 2 * self.wx {
+            let mut x = 0;
+            while x <= 2 * self.wx {
+                *nodes += 1;
+                roots.push(Node {
+                    x,
+                    y,
+                    h: top,
+                    bound: self.score(x, y, top),
+                });
+                x += block;
+            }
+            y += block;
+        }
+        roots.sort_by(|a, b| b.bound.total_cmp(&a.bound));
+        roots.reverse();
+        roots
+    }
+
+    /// The four children of `node` within the window, the best last.
+    fn children(&self, node: &Node, nodes: &mut usize) -> Vec<Node> {
+        let h = node.h - 1;
+        let half = 1i64 << h;
+        let mut children = Vec::with_capacity(4);
+        for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
+            let (x, y) = (node.x + dx, node.y + dy);
+            if x > 2 * self.wx || y > 2 * self.wx {
+                continue;
+            }
+            *nodes += 1;
+            children.push(Node {
+                x,
+                y,
+                h,
+                bound: self.score(x, y, h),
+            });
+        }
+        children.sort_by(|a, b| a.bound.total_cmp(&b.bound));
+        children
+    }
+}
+
 /// Search `window` for the pose of `points` (in the scan's frame) in `grid` that scores best,
 /// above `min_score`. `exclude`, when given, is a pose and a translation / rotation radius whose
 /// neighbourhood is left out (to find the best *other* pose, for an ambiguity test).
@@ -152,117 +271,42 @@ pub fn branch_and_bound(
     let wx = (window.linear / r).ceil() as i64;
     let nth = (window.angular / dtheta).ceil() as i64;
     let top = grid.depth() - 1;
-    let n = points.len() as f64;
     let mut best: Option<SearchResult> = None;
     let mut best_score = min_score;
     let mut nodes = 0usize;
-    // per level, each point's cell in the level's stored array
     let mut cells = vec![vec![(0i64, 0i64); points.len()]; grid.depth()];
     for j in -nth..=nth {
         let theta = window.center.theta() + j as f64 * dtheta;
         let rot = Rot2::from_angle(theta);
-        // cell of each rotated point with the window's centre translation, offset by −wx so that
-        // translation offsets run over 0 ..= 2 wx
-        for (k, p) in points.iter().enumerate() {
-            let q = rot.rotate(p) + window.center.t;
-            let (x, y) = grid.cell(&q);
-            for (h, level) in cells.iter_mut().enumerate() {
-                let pad = (1i64 << h) - 1;
-                level[k] = (x - wx + pad, y - wx + pad);
-            }
-        }
-        let score = |x: i64, y: i64, h: usize| -> f64 {
-            let (data, w, hh) = grid.level(h);
-            let (w, hh) = (w as i64, hh as i64);
-            let mut sum = 0u64;
-            for &(cx, cy) in &cells[h] {
-                let (ix, iy) = (cx + x, cy + y);
-                if (0..w).contains(&ix) && (0..hh).contains(&iy) {
-                    sum += data[(iy * w + ix) as usize] as u64;
-                }
-            }
-            sum as f64 / (n * super::grid::QUANTUM as f64)
+        fill_cells(&mut cells, grid, points, &rot, &window.center.t, wx);
+        let slice = Slice {
+            grid,
+            cells: &cells,
+            points: points.len() as f64,
+            wx,
+            center: window.center.t,
+            rot,
+            exclude: exclude
+                .filter(|(e, _, ang)| crate::wrap_angle(theta - e.theta()).abs() <= *ang)
+                .map(|(e, lin, _)| (e.t, lin)),
         };
-        let excluded_rotation =
-            exclude.is_some_and(|(e, _, ang)| crate::wrap_angle(theta - e.theta()).abs() <= ang);
-        // roots: blocks of 2^top translations covering 0 ..= 2 wx
-        let block = 1i64 << top;
-        let mut roots = Vec::new();
-        let mut y = 0;
-        while y <= 2 * wx {
-            let mut x = 0;
-            while x <= 2 * wx {
-                nodes += 1;
-                roots.push(Node {
-                    x,
-                    y,
-                    h: top,
-                    bound: score(x, y, top),
-                });
-                x += block;
-            }
-            y += block;
-        }
-        roots.sort_by(|a, b| b.bound.total_cmp(&a.bound));
-        let mut stack: Vec<Node> = roots.into_iter().rev().collect();
+        // depth first, the best child on top of the stack
+        let mut stack = slice.roots(top, &mut nodes);
         while let Some(node) = stack.pop() {
-            if node.bound <= best_score {
+            if node.bound <= best_score || slice.excluded(&node) {
                 continue;
             }
-            let to_pose = |x: i64, y: i64| {
-                Pose2::from_parts(
-                    window.center.t + Point2::new((x - wx) as f64, (y - wx) as f64) * r,
-                    rot,
-                )
-            };
-            if let Some((e, lin, _)) = exclude {
-                if excluded_rotation {
-                    // the whole block lies within the excluded translation radius: skip it
-                    let size = ((1i64 << node.h) - 1) as f64 * r;
-                    let corner = to_pose(node.x, node.y).t - e.t;
-                    let far = Point2::new(
-                        corner.x.abs().max((corner.x + size).abs()),
-                        corner.y.abs().max((corner.y + size).abs()),
-                    );
-                    if far.norm() <= lin {
-                        continue;
-                    }
-                }
-            }
             if node.h == 0 {
-                if let Some((e, lin, _)) = exclude {
-                    if excluded_rotation && (to_pose(node.x, node.y).t - e.t).norm() <= lin {
-                        continue;
-                    }
-                }
                 best_score = node.bound;
                 best = Some(SearchResult {
-                    pose: to_pose(node.x, node.y),
+                    pose: slice.to_pose(node.x, node.y),
                     score: node.bound,
                     steps: (r, dtheta),
                     nodes: 0,
                 });
                 continue;
             }
-            let h = node.h - 1;
-            let half = 1i64 << h;
-            let mut children = Vec::with_capacity(4);
-            for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
-                let (x, y) = (node.x + dx, node.y + dy);
-                if x > 2 * wx || y > 2 * wx {
-                    continue;
-                }
-                nodes += 1;
-                children.push(Node {
-                    x,
-                    y,
-                    h,
-                    bound: score(x, y, h),
-                });
-            }
-            // best child on top of the stack
-            children.sort_by(|a, b| a.bound.total_cmp(&b.bound));
-            stack.extend(children);
+            stack.extend(slice.children(&node, &mut nodes));
         }
     }
     best.map(|b| SearchResult { nodes, ..b })

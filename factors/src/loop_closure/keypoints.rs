@@ -139,129 +139,169 @@ fn segments(scan: &LaserScan, p: &KeypointParams) -> Vec<Vec<(usize, Point2)>> {
     out
 }
 
-/// Detection candidates of one segment: `(index in segment, scale, |R|, orientation)`.
-fn detect_segment(seg: &[(usize, Point2)], p: &KeypointParams) -> Vec<(usize, f64, f64, f64)> {
-    let n = seg.len();
-    let pts: Vec<Point2> = seg.iter().map(|s| s.1).collect();
-    let mut s = vec![0.0; n];
-    for k in 1..n {
-        s[k] = s[k - 1] + (pts[k] - pts[k - 1]).norm();
-    }
-    // tangent direction at each point, unwrapped along the segment
-    let mut psi = vec![0.0; n];
-    for k in 0..n {
-        let (a, b) = (pts[k.saturating_sub(1)], pts[(k + 1).min(n - 1)]);
-        let d = b - a;
-        psi[k] = d.y.atan2(d.x);
-        if k > 0 {
-            let step = crate::wrap_angle(psi[k] - psi[k - 1]);
-            psi[k] = psi[k - 1] + step;
+/// A segment's tangent direction smoothed at several scales, and its curvature response.
+struct Responses {
+    /// arc length at each point
+    s: Vec<f64>,
+    /// the scales (arc length)
+    scales: Vec<f64>,
+    /// per scale, `σ dψ/ds` of the smoothed tangent direction at each point
+    resp: Vec<Vec<f64>>,
+    /// per scale, the smoothed tangent direction at each point
+    smoothed: Vec<Vec<f64>>,
+}
+
+impl Responses {
+    fn new(pts: &[Point2], p: &KeypointParams) -> Self {
+        let n = pts.len();
+        let mut s = vec![0.0; n];
+        for k in 1..n {
+            s[k] = s[k - 1] + (pts[k] - pts[k - 1]).norm();
         }
-    }
-    let total = s[n - 1];
-    // responses per scale
-    let scales: Vec<f64> = (0..p.scales)
-        .map(|i| p.base_scale * 1.4f64.powi(i as i32))
-        .collect();
-    let mut resp = vec![vec![0.0; n]; scales.len()];
-    let mut smoothed = vec![vec![0.0; n]; scales.len()];
-    for (i, &sigma) in scales.iter().enumerate() {
-        let smooth: Vec<f64> = (0..n)
-            .map(|k| {
-                let (mut w, mut acc) = (0.0, 0.0);
-                for l in 0..n {
-                    let ds = s[l] - s[k];
-                    if ds.abs() > 3.0 * sigma {
-                        continue;
-                    }
-                    let g = (-ds * ds / (2.0 * sigma * sigma)).exp();
-                    w += g;
-                    acc += g * psi[l];
-                }
-                acc / w
-            })
+        // tangent direction at each point, unwrapped along the segment
+        let mut psi = vec![0.0; n];
+        for k in 0..n {
+            let (a, b) = (pts[k.saturating_sub(1)], pts[(k + 1).min(n - 1)]);
+            let d = b - a;
+            psi[k] = d.y.atan2(d.x);
+            if k > 0 {
+                let step = crate::wrap_angle(psi[k] - psi[k - 1]);
+                psi[k] = psi[k - 1] + step;
+            }
+        }
+        let total = s[n - 1];
+        let scales: Vec<f64> = (0..p.scales)
+            .map(|i| p.base_scale * 1.4f64.powi(i as i32))
             .collect();
-        for k in 0..n {
-            let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
-            let ds = s[b] - s[a];
-            if ds > 0.0 {
-                resp[i][k] = sigma * (smooth[b] - smooth[a]) / ds;
-            }
-            smoothed[i][k] = smooth[k];
-        }
-    }
-    // scales too large for the point's distance to the segment's ends do not compete
-    for (i, &sigma) in scales.iter().enumerate() {
-        for k in 0..n {
-            if s[k] < sigma || total - s[k] < sigma {
-                resp[i][k] = 0.0;
+        let mut resp = vec![vec![0.0; n]; scales.len()];
+        let mut smoothed = vec![vec![0.0; n]; scales.len()];
+        for (i, &sigma) in scales.iter().enumerate() {
+            let smooth: Vec<f64> = (0..n).map(|k| gaussian_at(&s, &psi, k, sigma)).collect();
+            for k in 0..n {
+                let (a, b) = (k.saturating_sub(1), (k + 1).min(n - 1));
+                let ds = s[b] - s[a];
+                if ds > 0.0 {
+                    resp[i][k] = sigma * (smooth[b] - smooth[a]) / ds;
+                }
+                smoothed[i][k] = smooth[k];
             }
         }
+        // scales too large for the point's distance to the segment's ends do not compete
+        for (i, &sigma) in scales.iter().enumerate() {
+            for k in 0..n {
+                if s[k] < sigma || total - s[k] < sigma {
+                    resp[i][k] = 0.0;
+                }
+            }
+        }
+        Responses {
+            s,
+            scales,
+            resp,
+            smoothed,
+        }
     }
-    let mut found = Vec::new();
-    for (i, &sigma) in scales.iter().enumerate() {
-        for k in 0..n {
-            let r = resp[i][k].abs();
-            if r < p.min_response {
+
+    /// Is the response at scale `i`, point `k` a maximum over the neighbouring points at this
+    /// scale and the neighbouring scales? An ideal corner responds alike at every scale, so
+    /// another scale must beat it by 2% (the smallest scale that sees it wins near-ties), the
+    /// same scale by anything.
+    fn is_max(&self, i: usize, k: usize) -> bool {
+        let r = self.resp[i][k].abs();
+        let n = self.s.len() as i64;
+        for di in [-1i64, 0, 1] {
+            let ii = i as i64 + di;
+            if ii < 0 || ii >= self.scales.len() as i64 {
                 continue;
             }
-            // a maximum over the neighbouring points at this scale and the neighbouring scales;
-            // an ideal corner responds alike at every scale, so another scale must beat it by
-            // 2% (the smallest scale that sees it wins near-ties), the same scale by anything
-            let mut is_max = true;
-            'around: for di in [-1i64, 0, 1] {
-                let ii = i as i64 + di;
-                if ii < 0 || ii >= scales.len() as i64 {
+            for dk in [-1i64, 0, 1] {
+                let kk = k as i64 + dk;
+                if (di, dk) == (0, 0) || kk < 0 || kk >= n {
                     continue;
                 }
-                for dk in [-1i64, 0, 1] {
-                    let kk = k as i64 + dk;
-                    if (di, dk) == (0, 0) || kk < 0 || kk >= n as i64 {
-                        continue;
-                    }
-                    let other = resp[ii as usize][kk as usize].abs();
-                    let beaten = match di {
-                        0 => other > r || (other == r && dk < 0),
-                        -1 => other * 1.02 >= r,
-                        _ => other > r * 1.02,
-                    };
-                    if beaten {
-                        is_max = false;
-                        break 'around;
-                    }
-                }
-            }
-            if is_max {
-                // the place: the strongest response of the same sign at the finest scale within
-                // the detection's reach (coarse scales blur a corner's position)
-                let sign = resp[i][k].signum();
-                let mut at = k;
-                for fine in 0..=i {
-                    let reach = scales[fine].max(sigma * 0.5);
-                    let (mut best, mut best_r) = (at, 0.0);
-                    for (kk, rr) in resp[fine].iter().enumerate() {
-                        if (s[kk] - s[k]).abs() <= reach && rr * sign > best_r {
-                            best = kk;
-                            best_r = rr * sign;
-                        }
-                    }
-                    if best_r >= p.min_response {
-                        at = best;
-                        break;
-                    }
-                }
-                // orientation: the bisector of the tangents a scale before and after, on the
-                // concave side (the side the curve turns to)
-                let near = |target: f64| {
-                    (0..n)
-                        .min_by(|&x, &y| (s[x] - target).abs().total_cmp(&(s[y] - target).abs()))
-                        .unwrap_or(at)
+                let other = self.resp[ii as usize][kk as usize].abs();
+                let beaten = match di {
+                    0 => other > r || (other == r && dk < 0),
+                    -1 => other * 1.02 >= r,
+                    _ => other > r * 1.02,
                 };
-                let (before, after) = (near(s[at] - sigma), near(s[at] + sigma));
-                let (psi1, psi2) = (smoothed[0][before], smoothed[0][after]);
-                let orientation = 0.5 * (psi1 + psi2) + sign * std::f64::consts::FRAC_PI_2;
-                found.push((at, sigma, r, crate::wrap_angle(orientation)));
+                if beaten {
+                    return false;
+                }
             }
+        }
+        true
+    }
+
+    /// The place of the maximum at scale `i`, point `k`: the strongest response of the same
+    /// sign at the finest scale within the detection's reach (coarse scales blur a corner's
+    /// position).
+    fn place(&self, i: usize, k: usize, min_response: f64) -> usize {
+        let (s, sigma) = (&self.s, self.scales[i]);
+        let sign = self.resp[i][k].signum();
+        let mut at = k;
+        for fine in 0..=i {
+            let reach = self.scales[fine].max(sigma * 0.5);
+            let (mut best, mut best_r) = (at, 0.0);
+            for (kk, rr) in self.resp[fine].iter().enumerate() {
+                if (s[kk] - s[k]).abs() <= reach && rr * sign > best_r {
+                    best = kk;
+                    best_r = rr * sign;
+                }
+            }
+            if best_r >= min_response {
+                at = best;
+                break;
+            }
+        }
+        at
+    }
+
+    /// The orientation at `at` of a detection of scale `sigma` and curvature sign `sign`: the
+    /// bisector of the tangents a scale before and after, on the concave side (the side the
+    /// curve turns to).
+    fn orientation(&self, at: usize, sigma: f64, sign: f64) -> f64 {
+        let s = &self.s;
+        let near = |target: f64| {
+            (0..s.len())
+                .min_by(|&x, &y| (s[x] - target).abs().total_cmp(&(s[y] - target).abs()))
+                .unwrap_or(at)
+        };
+        let (before, after) = (near(s[at] - sigma), near(s[at] + sigma));
+        let (psi1, psi2) = (self.smoothed[0][before], self.smoothed[0][after]);
+        crate::wrap_angle(0.5 * (psi1 + psi2) + sign * std::f64::consts::FRAC_PI_2)
+    }
+}
+
+/// `psi` smoothed by a Gaussian of `sigma` in arc length `s` at point `k` (cut at 3σ).
+fn gaussian_at(s: &[f64], psi: &[f64], k: usize, sigma: f64) -> f64 {
+    let (mut w, mut acc) = (0.0, 0.0);
+    for l in 0..s.len() {
+        let ds = s[l] - s[k];
+        if ds.abs() > 3.0 * sigma {
+            continue;
+        }
+        let g = (-ds * ds / (2.0 * sigma * sigma)).exp();
+        w += g;
+        acc += g * psi[l];
+    }
+    acc / w
+}
+
+/// Detection candidates of one segment: `(index in segment, scale, |R|, orientation)`.
+fn detect_segment(seg: &[(usize, Point2)], p: &KeypointParams) -> Vec<(usize, f64, f64, f64)> {
+    let pts: Vec<Point2> = seg.iter().map(|s| s.1).collect();
+    let rs = Responses::new(&pts, p);
+    let mut found = Vec::new();
+    for (i, &sigma) in rs.scales.iter().enumerate() {
+        for k in 0..pts.len() {
+            let r = rs.resp[i][k].abs();
+            if r < p.min_response || !rs.is_max(i, k) {
+                continue;
+            }
+            let at = rs.place(i, k, p.min_response);
+            let orientation = rs.orientation(at, sigma, rs.resp[i][k].signum());
+            found.push((at, sigma, r, orientation));
         }
     }
     found

@@ -56,128 +56,204 @@ fn local_solve_n<const N: usize>(
     tolerance: f64,
 ) -> Result<(Columns, Columns, f64, usize), SolverError> {
     let n = g.len();
-    let graph = rank_graph::<N>(g);
-    let mut values = rank_values::<N>(&to_blocks(ys, n), &to_blocks(xs, n));
-    let pinned = N == 2 && n > 1;
-    let mut fixed: std::collections::BTreeSet<Key> = [x_key(0)].into_iter().collect();
-    if pinned {
-        fixed.insert(y_key(0));
-    }
-    let mu_floor = if pinned { 1e-16 } else { 1e-11 };
-    let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Auto, 1)?;
-    let layout_y: Vec<(usize, usize)> = sys
-        .layout()
-        .key_offsets()
-        .filter(|(k, _)| k.chr() == 'Y')
-        .map(|(k, off)| (k.index() as usize, off))
-        .collect();
-    let dim = sys.layout().dim();
-    let mut f = sys.evaluate(&graph, &values)?;
-    let mut mu: f64 = 1e-10;
+    let mut local = Local::<N>::new(g, ys, xs, tolerance)?;
     let mut it = 0;
     let mut converged = false;
-    let mut newton_shift = vec![0.0; dim];
-    let mut gn_shift = vec![0.0; dim];
     while it < max_iterations && !converged {
         it += 1;
-        let (yc, xc) = read_rank_values::<N>(&values, n)?;
-        let (ycol, xcol) = (to_columns(&yc), to_columns(&xc));
-        let lambda = normal_components(g, &ycol, &xcol);
-        sys.linearize(&graph, &values)?;
-        let scale = sys
+        match local.iterate()? {
+            Some(c) => converged = c,
+            None => break,
+        }
+    }
+    let (yb, xb) = read_rank_values::<N>(&local.values, n)?;
+    Ok((to_columns(&yb), to_columns(&xb), local.f, it))
+}
+
+/// The state of [`local_solve_n`]: the rank-`N/2` problem, its estimate and the damping.
+struct Local<'g, const N: usize> {
+    g: &'g PlanarPoseGraph,
+    graph: flatsam_factors::FactorGraph,
+    values: Values,
+    sys: LinearSystem,
+    /// each pose's rotation block: its index and offset in the layout
+    layout_y: Vec<(usize, usize)>,
+    /// `Y_0` held fixed (rank 1), the gauge turn added back to each step
+    pinned: bool,
+    mu: f64,
+    mu_floor: f64,
+    f: f64,
+    tolerance: f64,
+    newton_shift: Vec<f64>,
+    gn_shift: Vec<f64>,
+}
+
+/// What the undamped model of the matrix just factorised says of a step.
+struct Model {
+    /// the decrease it predicts
+    predicted: f64,
+    /// the damping (relative to the scale) equal to the step's curvature, which roughly halves it
+    halving: f64,
+}
+
+impl<'g, const N: usize> Local<'g, N> {
+    fn new(
+        g: &'g PlanarPoseGraph,
+        ys: &Columns,
+        xs: &Columns,
+        tolerance: f64,
+    ) -> Result<Self, SolverError> {
+        let n = g.len();
+        let graph = rank_graph::<N>(g);
+        let values = rank_values::<N>(&to_blocks(ys, n), &to_blocks(xs, n));
+        let pinned = N == 2 && n > 1;
+        let mut fixed: std::collections::BTreeSet<Key> = [x_key(0)].into_iter().collect();
+        if pinned {
+            fixed.insert(y_key(0));
+        }
+        let mut sys = LinearSystem::new(&graph, &values, &fixed, &crate::Ordering::Auto, 1)?;
+        let layout_y: Vec<(usize, usize)> = sys
+            .layout()
+            .key_offsets()
+            .filter(|(k, _)| k.chr() == 'Y')
+            .map(|(k, off)| (k.index() as usize, off))
+            .collect();
+        let dim = sys.layout().dim();
+        let f = sys.evaluate(&graph, &values)?;
+        Ok(Local {
+            g,
+            graph,
+            values,
+            sys,
+            layout_y,
+            pinned,
+            mu: 1e-10,
+            mu_floor: if pinned { 1e-16 } else { 1e-11 },
+            f,
+            tolerance,
+            newton_shift: vec![0.0; dim],
+            gn_shift: vec![0.0; dim],
+        })
+    }
+
+    /// One iteration: damped steps until one is accepted. `Some(converged)`, or `None` when no
+    /// damping gave an acceptable step.
+    fn iterate(&mut self) -> Result<Option<bool>, SolverError> {
+        let n = self.g.len();
+        let (yc, xc) = read_rank_values::<N>(&self.values, n)?;
+        let lambda = normal_components(self.g, &to_columns(&yc), &to_columns(&xc));
+        self.sys.linearize(&self.graph, &self.values)?;
+        let scale = self
+            .sys
             .hessian_values()
             .iter()
             .fold(0.0f64, |a, b| a.max(b.abs()))
             .max(1e-300);
-        let mut accepted = false;
         let mut growth = 10.0;
         for _ in 0..40 {
             // Newton's matrix where it is positive definite (near a minimum); Gauss-Newton's,
             // always a descent direction, elsewhere (it leaves saddles, Newton would approach them)
-            let damping = mu * scale;
-            newton_shift.iter_mut().for_each(|s| *s = damping);
-            gn_shift.iter_mut().for_each(|s| *s = damping);
-            for &(i, off) in &layout_y {
-                for s in &mut newton_shift[off..off + N - 1] {
-                    *s -= lambda[i];
-                }
-            }
-            let newton = sys.factorize_shifted(&newton_shift)?;
-            if !newton && !sys.factorize_shifted(&gn_shift)? {
-                mu = (mu * growth).max(mu_floor);
+            let damping = self.mu * scale;
+            self.fill_shifts(damping, &lambda);
+            let newton = self.sys.factorize_shifted(&self.newton_shift)?;
+            if !newton && !self.sys.factorize_shifted(&self.gn_shift)? {
+                self.mu = (self.mu * growth).max(self.mu_floor);
                 growth *= 2.0;
                 continue;
             }
-            let mut delta = sys.solve();
-            // the decrease predicted by the undamped model of the matrix just factorised, and the
-            // step's curvature under it
-            let shift = if newton { &newton_shift } else { &gn_shift };
-            let hd = sys.multiply(&delta);
-            let (mut predicted, mut curvature, mut length2) = (0.0, 0.0, 0.0);
-            for (k, d) in delta.iter().enumerate() {
-                let hk = hd[k] + (shift[k] - damping) * d;
-                predicted -= d * (sys.gradient()[k] + 0.5 * hk);
-                curvature += d * hk;
-                length2 += d * d;
-            }
-            // the damping equal to that curvature roughly halves the step
-            let halving = if length2 > 0.0 {
-                (curvature / length2).max(0.0) / scale
-            } else {
-                0.0
-            };
+            let mut delta = self.sys.solve();
+            let model = self.model(&delta, newton, damping, scale);
             // Newton's decrement: with barely any damping, the model's decrease measures the
             // distance to a critical point, accurately where a difference of costs is noise
-            let critical = newton && mu <= 1e-7 && predicted <= tolerance * f;
-            let turn = if pinned {
-                add_gauge_turn::<N>(&values, sys.layout(), &mut delta)?
-            } else {
-                0.0
-            };
-            let mut cand = retract_exp::<N>(&values, sys.layout(), &delta)?;
-            if turn != 0.0 {
-                let y0 = cand.get_mut::<SphereVec<N>>(y_key(0)).map_err(err)?;
-                y0.0 = (y0.0 * turn.cos() + left_turn(&y0.0) * turn.sin()).normalize();
-            }
-            let fc = sys.evaluate(&graph, &cand)?;
-            if fc <= f {
-                let decrease = f - fc;
-                values = cand;
-                f = fc;
-                converged = critical
-                    || (decrease <= tolerance * f
-                        && mu <= 1e-7
-                        && (newton || decrease <= 1e-15 * f));
-                let rho = if predicted > 0.0 {
-                    decrease / predicted
+            let critical = newton && self.mu <= 1e-7 && model.predicted <= self.tolerance * self.f;
+            let cand = self.candidate(&mut delta)?;
+            let fc = self.sys.evaluate(&self.graph, &cand)?;
+            if fc <= self.f {
+                let decrease = self.f - fc;
+                self.values = cand;
+                self.f = fc;
+                let converged = critical
+                    || (decrease <= self.tolerance * self.f
+                        && self.mu <= 1e-7
+                        && (newton || decrease <= 1e-15 * self.f));
+                let rho = if model.predicted > 0.0 {
+                    decrease / model.predicted
                 } else {
                     0.0
                 };
-                if rho > 0.9 {
-                    mu = (mu * 1e-3).max(mu_floor);
-                } else if rho > 0.75 {
-                    mu = (mu * 0.1).max(mu_floor);
-                } else if rho < 0.25 {
-                    mu = (mu * 4.0).max(0.25 * halving);
-                }
-                accepted = true;
-                break;
+                self.update_damping(rho, model.halving);
+                return Ok(Some(converged));
             }
             if critical {
                 // the step is below the cost's rounding: this is the critical point
-                converged = true;
-                accepted = true;
-                break;
+                return Ok(Some(true));
             }
-            mu = (mu * growth).max(mu_floor).max(halving);
+            self.mu = (self.mu * growth).max(self.mu_floor).max(model.halving);
             growth *= 2.0;
         }
-        if !accepted {
-            break;
+        Ok(None)
+    }
+
+    /// The diagonal shifts: the damping, less `λ_i` on the rotation blocks for Newton's matrix.
+    fn fill_shifts(&mut self, damping: f64, lambda: &[f64]) {
+        self.newton_shift.iter_mut().for_each(|s| *s = damping);
+        self.gn_shift.iter_mut().for_each(|s| *s = damping);
+        for &(i, off) in &self.layout_y {
+            for s in &mut self.newton_shift[off..off + N - 1] {
+                *s -= lambda[i];
+            }
         }
     }
-    let (yb, xb) = read_rank_values::<N>(&values, n)?;
-    Ok((to_columns(&yb), to_columns(&xb), f, it))
+
+    /// The model of step `delta` under the matrix just factorised (Newton's or Gauss-Newton's),
+    /// without its damping.
+    fn model(&self, delta: &[f64], newton: bool, damping: f64, scale: f64) -> Model {
+        let shift = if newton {
+            &self.newton_shift
+        } else {
+            &self.gn_shift
+        };
+        let hd = self.sys.multiply(delta);
+        let (mut predicted, mut curvature, mut length2) = (0.0, 0.0, 0.0);
+        for (k, d) in delta.iter().enumerate() {
+            let hk = hd[k] + (shift[k] - damping) * d;
+            predicted -= d * (self.sys.gradient()[k] + 0.5 * hk);
+            curvature += d * hk;
+            length2 += d * d;
+        }
+        let halving = if length2 > 0.0 {
+            (curvature / length2).max(0.0) / scale
+        } else {
+            0.0
+        };
+        Model { predicted, halving }
+    }
+
+    /// The estimate moved by `delta`, with the gauge turn added back when `Y_0` is pinned.
+    fn candidate(&self, delta: &mut [f64]) -> Result<Values, SolverError> {
+        let turn = if self.pinned {
+            add_gauge_turn::<N>(&self.values, self.sys.layout(), delta)?
+        } else {
+            0.0
+        };
+        let mut cand = retract_exp::<N>(&self.values, self.sys.layout(), delta)?;
+        if turn != 0.0 {
+            let y0 = cand.get_mut::<SphereVec<N>>(y_key(0)).map_err(err)?;
+            y0.0 = (y0.0 * turn.cos() + left_turn(&y0.0) * turn.sin()).normalize();
+        }
+        Ok(cand)
+    }
+
+    /// The damping after an accepted step of gain ratio `rho`.
+    fn update_damping(&mut self, rho: f64, halving: f64) {
+        if rho > 0.9 {
+            self.mu = (self.mu * 1e-3).max(self.mu_floor);
+        } else if rho > 0.75 {
+            self.mu = (self.mu * 0.1).max(self.mu_floor);
+        } else if rho < 0.25 {
+            self.mu = (self.mu * 4.0).max(0.25 * halving);
+        }
+    }
 }
 
 /// `values` moved by the tangent step `delta` (layout coordinates), each sphere block along its

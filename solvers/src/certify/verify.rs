@@ -106,27 +106,9 @@ impl Verifier {
     ) -> Result<Certificate, SolverError> {
         let t0 = Instant::now();
         let n = self.n;
-        let mut lambda = vec![0.0; n];
-        let mut f = 0.0;
-        for (y, x) in ys.iter().zip(xs) {
-            let (gx, gc) = gradient_parts(&mut self.system, &self.graph, y, x)?;
-            for i in 0..n {
-                lambda[i] += y[i].dot(&gc[i]);
-                f += 0.5 * (x[i].dot(&gx[i]) + y[i].dot(&gc[i]));
-            }
-        }
+        let (lambda, f) = self.multipliers(ys, xs)?;
         let dual = 0.5 * lambda.iter().sum::<f64>();
-        // shift vector in layout coordinates: −λ_i on the rotation coordinates of pose i
-        let layout = self.system.layout();
-        let dim = layout.dim();
-        let mut base = vec![0.0; dim];
-        for (k, off) in layout.key_offsets() {
-            if k.chr() == 'C' {
-                let l = lambda[k.index() as usize];
-                base[off] = -l;
-                base[off + 1] = -l;
-            }
-        }
+        let base = self.rotation_shift(&lambda);
         let scale = self.diagonal_scale();
         let tol = params.relative_gap_tolerance * f.abs().max(f64::MIN_POSITIVE);
         // At a critical point S has exact null directions: each column of the candidate and its
@@ -134,52 +116,8 @@ impl Verifier {
         // the block on those directions, the rest (deflated shift-invert Lanczos) and their
         // coupling: λ_min(S) ≥ min(λ_min(S_NN), λ_min(S_⊥)) − ‖S_N⊥‖ (Weyl).
         let null = self.null_directions(ys, xs);
-        let apply_s = |system: &LinearSystem, w: &[f64]| -> Vec<f64> {
-            let mut y = system.multiply(w);
-            y.iter_mut()
-                .zip(w)
-                .zip(&base)
-                .for_each(|((yi, wi), bi)| *yi += bi * wi);
-            y
-        };
-        let sw: Vec<Vec<f64>> = null.iter().map(|w| apply_s(&self.system, w)).collect();
-        let k = null.len();
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let snn = DMatrix::from_fn(k, k, |i, j| {
-            0.5 * (dot(&null[i], &sw[j]) + dot(&null[j], &sw[i]))
-        });
-        let l_nn = if k > 0 {
-            snn.symmetric_eigenvalues().min()
-        } else {
-            f64::INFINITY
-        };
-        let coupling = sw
-            .iter()
-            .map(|v| {
-                let mut r = v.clone();
-                for w in &null {
-                    let c = dot(w, &r);
-                    r.iter_mut().zip(w).for_each(|(a, b)| *a -= c * b);
-                }
-                dot(&r, &r)
-            })
-            .sum::<f64>()
-            .sqrt();
-        let shifted = |s: f64| -> Vec<f64> { base.iter().map(|b| b + s).collect() };
-        let mut sigma = 1e-10 * scale;
-        let mut ok = false;
-        for _ in 0..60 {
-            if self.system.factorize_shifted(&shifted(sigma))? {
-                ok = true;
-                break;
-            }
-            sigma *= 4.0;
-        }
-        if !ok {
-            return Err(SolverError::Certification(
-                "could not find a shift making the certificate matrix positive definite".into(),
-            ));
-        }
+        let (l_nn, coupling) = self.null_block(&base, &null);
+        let sigma = self.shift_to_definite(&base, scale)?;
         let dim = self.system.layout().dim();
         let system = &mut self.system;
         let (theta, vec) = lanczos_largest(dim, params.lanczos_steps, &null, |v| {
@@ -189,18 +127,7 @@ impl Verifier {
         });
         let l_perp = 1.0 / theta - sigma;
         let min_eig = l_nn.min(l_perp) - coupling;
-        let eigvec = if l_perp < 0.0 {
-            let layout = self.system.layout();
-            let mut ev = vec![Vector2::zeros(); n];
-            for (k, off) in layout.key_offsets() {
-                if k.chr() == 'C' {
-                    ev[k.index() as usize] = Vector2::new(vec[off], vec[off + 1]);
-                }
-            }
-            Some(ev)
-        } else {
-            None
-        };
+        let eigvec = (l_perp < 0.0).then(|| self.rotation_blocks(&vec));
         let mu = (-min_eig).max(0.0);
         let lower = dual - 0.5 * n as f64 * mu;
         let gap = f - lower;
@@ -217,6 +144,104 @@ impl Verifier {
             rank: ys.len(),
             time: t0.elapsed(),
         })
+    }
+
+    /// The multipliers `λ_i = ⟨Y_i, ∇_{Y_i} f⟩` of the rotation blocks and the relaxed cost `f`
+    /// at columns `ys`, `xs`.
+    fn multipliers(
+        &mut self,
+        ys: &[Vec<Vector2<f64>>],
+        xs: &[Vec<Vector2<f64>>],
+    ) -> Result<(Vec<f64>, f64), SolverError> {
+        let n = self.n;
+        let mut lambda = vec![0.0; n];
+        let mut f = 0.0;
+        for (y, x) in ys.iter().zip(xs) {
+            let (gx, gc) = gradient_parts(&mut self.system, &self.graph, y, x)?;
+            for i in 0..n {
+                lambda[i] += y[i].dot(&gc[i]);
+                f += 0.5 * (x[i].dot(&gx[i]) + y[i].dot(&gc[i]));
+            }
+        }
+        Ok((lambda, f))
+    }
+
+    /// The shift vector in layout coordinates: `−λ_i` on the rotation coordinates of pose `i`.
+    fn rotation_shift(&self, lambda: &[f64]) -> Vec<f64> {
+        let layout = self.system.layout();
+        let mut base = vec![0.0; layout.dim()];
+        for (k, off) in layout.key_offsets() {
+            if k.chr() == 'C' {
+                let l = lambda[k.index() as usize];
+                base[off] = -l;
+                base[off + 1] = -l;
+            }
+        }
+        base
+    }
+
+    /// `S = H + diag(base)` on the `null` directions: its smallest eigenvalue there and the
+    /// norm of its coupling to the rest, `‖S_N⊥‖` (Frobenius, an upper bound of the spectral).
+    fn null_block(&self, base: &[f64], null: &[Vec<f64>]) -> (f64, f64) {
+        let apply_s = |w: &[f64]| -> Vec<f64> {
+            let mut y = self.system.multiply(w);
+            y.iter_mut()
+                .zip(w)
+                .zip(base)
+                .for_each(|((yi, wi), bi)| *yi += bi * wi);
+            y
+        };
+        let sw: Vec<Vec<f64>> = null.iter().map(|w| apply_s(w)).collect();
+        let k = null.len();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let snn = DMatrix::from_fn(k, k, |i, j| {
+            0.5 * (dot(&null[i], &sw[j]) + dot(&null[j], &sw[i]))
+        });
+        let l_nn = if k > 0 {
+            snn.symmetric_eigenvalues().min()
+        } else {
+            f64::INFINITY
+        };
+        let coupling = sw
+            .iter()
+            .map(|v| {
+                let mut r = v.clone();
+                for w in null {
+                    let c = dot(w, &r);
+                    r.iter_mut().zip(w).for_each(|(a, b)| *a -= c * b);
+                }
+                dot(&r, &r)
+            })
+            .sum::<f64>()
+            .sqrt();
+        (l_nn, coupling)
+    }
+
+    /// The smallest shift `σ` of the sequence `1e-10 · scale · 4^k` that makes `S + σ I`
+    /// positive definite; the system holds its factorisation.
+    fn shift_to_definite(&mut self, base: &[f64], scale: f64) -> Result<f64, SolverError> {
+        let mut sigma = 1e-10 * scale;
+        for _ in 0..60 {
+            let shifted: Vec<f64> = base.iter().map(|b| b + sigma).collect();
+            if self.system.factorize_shifted(&shifted)? {
+                return Ok(sigma);
+            }
+            sigma *= 4.0;
+        }
+        Err(SolverError::Certification(
+            "could not find a shift making the certificate matrix positive definite".into(),
+        ))
+    }
+
+    /// The rotation blocks of a vector in layout coordinates, one per pose.
+    fn rotation_blocks(&self, v: &[f64]) -> Vec<Vector2<f64>> {
+        let mut ev = vec![Vector2::zeros(); self.n];
+        for (k, off) in self.system.layout().key_offsets() {
+            if k.chr() == 'C' {
+                ev[k.index() as usize] = Vector2::new(v[off], v[off + 1]);
+            }
+        }
+        ev
     }
 
     /// Orthonormal null directions of `S` at a critical point, in layout coordinates.

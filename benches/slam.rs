@@ -12,6 +12,8 @@
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
+//! `SLAM_BENCH_REJECTIONS=1` the verified candidates by outcome, with how far the online
+//! estimate's prediction of each pair was from the reference;
 //! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png` (a rebuilt log's to
 //! `DIR/<log>-rebuilt.png`).
 
@@ -176,6 +178,59 @@ fn against_map(s: &flatsam::reference::ClosureScores) -> String {
     )
 }
 
+/// The verified candidates of `slam` by outcome (each rejection's reason, and the closures), and
+/// of those whose keyframes the reference puts within 3 m of each other, how far the online
+/// estimate's prediction of their relative pose (laser frames) was from the reference's: what
+/// tells a closure missed for want of a window wide enough from one missed by the matcher.
+fn print_rejections(name: &str, raw: &LaserLog, reference: &Reference, slam: &Slam) {
+    use flatsam_factors::Pose2;
+    use std::collections::BTreeMap;
+    let truth: BTreeMap<usize, Pose2> = reference.samples.iter().map(|&(i, _, p)| (i, p)).collect();
+    let kf = &slam.front.keyframes;
+    let laser = |k: usize| {
+        slam.online[k]
+            .1
+            .compose(&raw.scans[kf[k].scan].laser_offset)
+    };
+    // per outcome: (true distance, prediction's translation error, its heading error in degrees)
+    let mut rows: BTreeMap<&str, Vec<(f64, f64, f64)>> = BTreeMap::new();
+    let pairs = slam
+        .rejections
+        .iter()
+        .map(|r| (r.reason, r.reference, r.current));
+    let closures = slam
+        .closures
+        .iter()
+        .map(|c| ("closure", c.closure.reference, c.closure.current));
+    for (outcome, r, c) in pairs.chain(closures) {
+        let (Some(tr), Some(tc)) = (truth.get(&kf[r].scan), truth.get(&kf[c].scan)) else {
+            continue;
+        };
+        let t = tr.between(tc);
+        let d = t.inverse().compose(&laser(r).between(&laser(c)));
+        rows.entry(outcome).or_default().push((
+            t.t.norm(),
+            d.t.norm(),
+            d.theta().abs().to_degrees(),
+        ));
+    }
+    for (outcome, v) in &rows {
+        let near: Vec<_> = v.iter().filter(|x| x.0 < 3.0).collect();
+        let count = |f: &dyn Fn(&(f64, f64, f64)) -> bool| near.iter().filter(|x| f(x)).count();
+        println!(
+            "{name} {outcome}: {} ({} within 3 m by the reference; predicted off by > 5° {}, > 10° {}, > 20° {}; by > 0.5 m {}, > 1 m {}, > 2 m {})",
+            v.len(),
+            near.len(),
+            count(&|x| x.2 > 5.0),
+            count(&|x| x.2 > 10.0),
+            count(&|x| x.2 > 20.0),
+            count(&|x| x.1 > 0.5),
+            count(&|x| x.1 > 1.0),
+            count(&|x| x.1 > 2.0),
+        );
+    }
+}
+
 fn main() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/laser");
     if !data.exists() {
@@ -307,6 +362,9 @@ fn main() {
                 f.refine.chi2_bias,
                 f.refine.chi2_pose_edge,
             );
+        }
+        if std::env::var_os("SLAM_BENCH_REJECTIONS").is_some() {
+            print_rejections(name, raw, &reference, &slam);
         }
         if std::env::var_os("SLAM_BENCH_COUNTS").is_some() {
             println!("{}", serde_json::to_string(&r.loops).expect("counts"));

@@ -182,11 +182,17 @@ fn against_map(s: &flatsam::reference::ClosureScores) -> String {
 /// of those whose keyframes the reference puts within 3 m of each other, how far the online
 /// estimate's prediction of their relative pose (laser frames) was from the reference's: what
 /// tells a closure missed for want of a window wide enough from one missed by the matcher.
-fn print_rejections(name: &str, raw: &LaserLog, reference: &Reference, slam: &Slam) {
-    use flatsam_factors::Pose2;
+fn print_rejections(
+    name: &str,
+    raw: &LaserLog,
+    reference: &Reference,
+    trajectory: &Trajectory,
+    slam: &Slam,
+) {
     use std::collections::BTreeMap;
-    let truth: BTreeMap<usize, Pose2> = reference.samples.iter().map(|&(i, _, p)| (i, p)).collect();
     let kf = &slam.front.keyframes;
+    // the reference's laser pose of keyframe k (the nearest sample within a second)
+    let truth = |k: usize| reference.pose_at(trajectory, kf[k].stamp, 1.0);
     let laser = |k: usize| {
         slam.online[k]
             .1
@@ -203,10 +209,10 @@ fn print_rejections(name: &str, raw: &LaserLog, reference: &Reference, slam: &Sl
         .iter()
         .map(|c| ("closure", c.closure.reference, c.closure.current));
     for (outcome, r, c) in pairs.chain(closures) {
-        let (Some(tr), Some(tc)) = (truth.get(&kf[r].scan), truth.get(&kf[c].scan)) else {
+        let (Some(tr), Some(tc)) = (truth(r), truth(c)) else {
             continue;
         };
-        let t = tr.between(tc);
+        let t = tr.between(&tc);
         let d = t.inverse().compose(&laser(r).between(&laser(c)));
         rows.entry(outcome).or_default().push((
             t.t.norm(),
@@ -364,7 +370,7 @@ fn main() {
             );
         }
         if std::env::var_os("SLAM_BENCH_REJECTIONS").is_some() {
-            print_rejections(name, raw, &reference, &slam);
+            print_rejections(name, raw, &reference, &trajectory, &slam);
         }
         if std::env::var_os("SLAM_BENCH_COUNTS").is_some() {
             println!("{}", serde_json::to_string(&r.loops).expect("counts"));

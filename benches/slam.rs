@@ -16,6 +16,14 @@
 //! estimate's prediction of each pair was from the reference;
 //! `SLAM_BENCH_MAPS=DIR` writes each map to `DIR/<log>.png` (a rebuilt log's to
 //! `DIR/<log>-rebuilt.png`).
+//!
+//! One run of a log is one draw: the closures found early decide the drift the later candidates'
+//! windows must cover, so a small change anywhere can move a log across a cliff. With the
+//! defaults, `surface=0.0147` (the surface error 2% below its default) leaves the rebuilt
+//! Acapulco log with 7 closures instead of 19 (revisits 0.12 → 0.98 m: its first revisit
+//! predicted 5–10° off, outside the verification's window) and the rebuilt Intel log at 0.26 m
+//! instead of 0.05 m, while `surface=0.0153` changes neither. Judge a change to the front end or
+//! the closures by runs under a few such perturbations, not by one.
 
 use flatsam::corrected::raw_from_corrected;
 use flatsam::eval::{evaluate, read_relations};

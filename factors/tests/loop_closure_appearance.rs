@@ -251,5 +251,14 @@ fn vocabulary_trains_quantizes_and_round_trips() {
         let e = Vocabulary::from_text(bad, "v.voc").unwrap_err().to_string();
         assert!(e.contains("v.voc:"), "{what}: {e}");
     }
+    // the line named is the file's, blank lines counted: after a blank line the root (made its
+    // own child) stands on line 3
+    let lines: Vec<&str> = text.lines().collect();
+    let (_, rest) = lines[1].split_once(' ').unwrap();
+    let bad = format!("{}\n\n0 {rest}\n{}\n", lines[0], lines[2..].join("\n"));
+    let e = Vocabulary::from_text(&bad, "v.voc")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("v.voc:3: node 0 is neither"), "{e}");
     let _ = CandidateSource::Both;
 }

@@ -296,88 +296,32 @@ impl Vocabulary {
         let mut lines = text
             .lines()
             .enumerate()
+            .map(|(i, l)| (i + 1, l))
             .filter(|(_, l)| !l.trim().is_empty());
-        let (_, head) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
-        let h: Vec<&str> = head.split_ascii_whitespace().collect();
-        if h.len() != 6 || h[0] != "flatsam-vocabulary" {
-            return Err(err(
-                1,
-                "not a flatsam vocabulary (no `flatsam-vocabulary` header)".into(),
-            ));
-        }
-        if h[1] != "1" {
-            return Err(err(
-                1,
-                format!("format version {} is not supported (1 is)", h[1]),
-            ));
-        }
-        let num = |s: &str, what: &str| -> Result<usize, LoopClosureError> {
-            s.parse()
-                .map_err(|_| err(1, format!("{what} '{s}' is not a count")))
-        };
-        let (dimension, branching, depth, count) = (
-            num(h[2], "dimension")?,
-            num(h[3], "branching")?,
-            num(h[4], "depth")?,
-            num(h[5], "nodes")?,
-        );
-        if dimension == 0 || count == 0 || count > 10_000_000 {
-            return Err(err(1, format!("{count} nodes of dimension {dimension}")));
-        }
+        let (head_line, head) = lines.next().ok_or_else(|| err(1, "empty file".into()))?;
+        let (dimension, branching, depth, count) =
+            parse_header(head).map_err(|m| err(head_line, m))?;
         let mut nodes = Vec::with_capacity(count);
-        for (i, line) in lines {
-            let line_no = i + 1;
-            let t: Vec<&str> = line.split_ascii_whitespace().collect();
-            if t.len() != 3 + dimension {
-                return Err(err(
-                    line_no,
-                    format!("expected {} fields, found {}", 3 + dimension, t.len()),
-                ));
-            }
-            let int = |s: &str| {
-                s.parse::<i64>()
-                    .map_err(|_| err(line_no, format!("'{s}' is not an integer")))
-            };
-            let (first, children, word) = (int(t[0])?, int(t[1])?, int(t[2])?);
-            let centre = t[3..]
-                .iter()
-                .map(|s| {
-                    s.parse::<f32>()
-                        .ok()
-                        .filter(|v| v.is_finite())
-                        .ok_or_else(|| err(line_no, format!("'{s}' is not a finite number")))
-                })
-                .collect::<Result<Vec<f32>, _>>()?;
-            nodes.push(Node {
-                first_child: (first >= 0).then_some(first as usize),
-                children: children.max(0) as usize,
-                word: (word >= 0).then_some(word as usize),
-                centre,
-            });
+        let mut line_of = Vec::with_capacity(count);
+        for (line_no, line) in lines {
+            nodes.push(parse_node(line, dimension).map_err(|m| err(line_no, m))?);
+            line_of.push(line_no);
         }
         if nodes.len() != count {
             return Err(err(
-                1,
+                head_line,
                 format!(
                     "the header says {count} nodes, the file has {}",
                     nodes.len()
                 ),
             ));
         }
-        // structure: children in range and after their parent, leaves numbered 0.. in order
-        let mut words = 0;
-        for (i, n) in nodes.iter().enumerate() {
-            match (n.first_child, n.word) {
-                (Some(f), None) if f > i && n.children > 0 && f + n.children <= count => {}
-                (None, Some(w)) if w == words => words += 1,
-                _ => {
-                    return Err(err(
-                        i + 2,
-                        format!("node {i} is neither a proper inner node nor the next leaf"),
-                    ))
-                }
-            }
-        }
+        let words = leaves(&nodes).map_err(|i| {
+            err(
+                line_of[i],
+                format!("node {i} is neither a proper inner node nor the next leaf"),
+            )
+        })?;
         Ok(Vocabulary {
             dimension,
             branching,
@@ -386,4 +330,75 @@ impl Vocabulary {
             words,
         })
     }
+}
+
+/// The header `flatsam-vocabulary 1 DIMENSION BRANCHING DEPTH NODES`: its four counts.
+fn parse_header(head: &str) -> Result<(usize, usize, usize, usize), String> {
+    let h: Vec<&str> = head.split_ascii_whitespace().collect();
+    if h.len() != 6 || h[0] != "flatsam-vocabulary" {
+        return Err("not a flatsam vocabulary (no `flatsam-vocabulary` header)".into());
+    }
+    if h[1] != "1" {
+        return Err(format!("format version {} is not supported (1 is)", h[1]));
+    }
+    let num = |s: &str, what: &str| -> Result<usize, String> {
+        s.parse()
+            .map_err(|_| format!("{what} '{s}' is not a count"))
+    };
+    let (dimension, branching, depth, count) = (
+        num(h[2], "dimension")?,
+        num(h[3], "branching")?,
+        num(h[4], "depth")?,
+        num(h[5], "nodes")?,
+    );
+    if dimension == 0 || count == 0 || count > 10_000_000 {
+        return Err(format!("{count} nodes of dimension {dimension}"));
+    }
+    Ok((dimension, branching, depth, count))
+}
+
+/// A node's line: `FIRST_CHILD CHILDREN WORD` (−1 for none) and its centre's `dimension` values.
+fn parse_node(line: &str, dimension: usize) -> Result<Node, String> {
+    let t: Vec<&str> = line.split_ascii_whitespace().collect();
+    if t.len() != 3 + dimension {
+        return Err(format!(
+            "expected {} fields, found {}",
+            3 + dimension,
+            t.len()
+        ));
+    }
+    let int = |s: &str| {
+        s.parse::<i64>()
+            .map_err(|_| format!("'{s}' is not an integer"))
+    };
+    let (first, children, word) = (int(t[0])?, int(t[1])?, int(t[2])?);
+    let centre = t[3..]
+        .iter()
+        .map(|s| {
+            s.parse::<f32>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("'{s}' is not a finite number"))
+        })
+        .collect::<Result<Vec<f32>, _>>()?;
+    Ok(Node {
+        first_child: (first >= 0).then_some(first as usize),
+        children: children.max(0) as usize,
+        word: (word >= 0).then_some(word as usize),
+        centre,
+    })
+}
+
+/// The number of leaves when the tree is well formed (children in range and after their
+/// parent, leaves numbered 0.. in order); else the first node that is not.
+fn leaves(nodes: &[Node]) -> Result<usize, usize> {
+    let mut words = 0;
+    for (i, n) in nodes.iter().enumerate() {
+        match (n.first_child, n.word) {
+            (Some(f), None) if f > i && n.children > 0 && f + n.children <= nodes.len() => {}
+            (None, Some(w)) if w == words => words += 1,
+            _ => return Err(i),
+        }
+    }
+    Ok(words)
 }

@@ -27,7 +27,7 @@ use flatsam::io::{LaserLog, StampedScan};
 use flatsam::reference::within;
 use flatsam::slam::{run, Slam, SlamParams};
 use flatsam_factors::loop_closure::CandidateSource;
-use flatsam_factors::testing::scan::{Rng, Room, Sensor};
+use flatsam_factors::testing::scan::{polygon, Rng, Room, Sensor};
 use flatsam_factors::{Point2, Pose2};
 
 /// Block size (metres) and the corridors' width.
@@ -52,15 +52,7 @@ fn clutter(rng: &mut Rng) -> Clutter {
 }
 
 fn rectangle(walls: &mut Vec<(Point2, Point2)>, x0: f64, y0: f64, x1: f64, y1: f64) {
-    let p = [
-        Point2::new(x0, y0),
-        Point2::new(x1, y0),
-        Point2::new(x1, y1),
-        Point2::new(x0, y1),
-    ];
-    for i in 0..4 {
-        walls.push((p[i], p[(i + 1) % 4]));
-    }
+    walls.extend(polygon(&[(x0, y0), (x1, y0), (x1, y1), (x0, y1)]));
 }
 
 /// How the blocks' walls are cluttered.

@@ -9,6 +9,7 @@ use flatsam_factors::lines::{
 };
 use flatsam_factors::nalgebra::Vector2;
 use flatsam_factors::scan_match::RangeBearingNoise;
+use flatsam_factors::testing::scan::polygon;
 use flatsam_factors::testing::Rng;
 use flatsam_factors::{LaserScan, Line2, Point2, Pose2};
 use std::f64::consts::PI;
@@ -20,15 +21,6 @@ type World = (&'static str, Vec<Wall>, (f64, f64, f64, f64));
 
 fn p(x: f64, y: f64) -> Point2 {
     Point2::new(x, y)
-}
-
-fn polygon(pts: &[(f64, f64)]) -> Vec<Wall> {
-    (0..pts.len())
-        .map(|i| {
-            let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
-            (p(a.0, a.1), p(b.0, b.1))
-        })
-        .collect()
 }
 
 fn boxes(walls: &mut Vec<Wall>, at: &[(f64, f64)], half: (f64, f64)) {

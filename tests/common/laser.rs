@@ -1,8 +1,9 @@
 //! A simulated laser log with known ground truth.
 
 use flatsam::io::{LaserLog, LogOptions, StampedScan};
+pub use flatsam_factors::testing::scan::polygon;
 use flatsam_factors::testing::scan::{Rng, Room, Sensor};
-use flatsam_factors::{Point2, Pose2};
+use flatsam_factors::Pose2;
 use std::path::PathBuf;
 
 /// A bundled excerpt in `tests/data/laser/`.
@@ -109,16 +110,6 @@ pub fn drive(
         r.step(Pose2::new(v, 0.0, w), 0.002, 0.003);
     }
     (r.log, r.poses)
-}
-
-/// The walls of the polygon `pts` (closed).
-pub fn polygon(pts: &[(f64, f64)]) -> Vec<(Point2, Point2)> {
-    (0..pts.len())
-        .map(|i| {
-            let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
-            (Point2::new(a.0, a.1), Point2::new(b.0, b.1))
-        })
-        .collect()
 }
 
 /// A block of offices with a corridor 2 m wide around it, boxes along its walls.

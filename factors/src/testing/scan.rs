@@ -61,28 +61,45 @@ pub struct Room {
     pub walls: Vec<(Point2, Point2)>,
 }
 
+/// The walls of the closed polygon through `corners` `(x, y)`, in order (the last joined to the
+/// first).
+pub fn polygon(corners: &[(f64, f64)]) -> Vec<(Point2, Point2)> {
+    let p = |(x, y): (f64, f64)| Point2::new(x, y);
+    (0..corners.len())
+        .map(|i| (p(corners[i]), p(corners[(i + 1) % corners.len()])))
+        .collect()
+}
+
 impl Room {
     /// A 12 m × 8 m room with an L-shaped alcove, two pillars and a slanted cabinet: enough
     /// structure in every direction for the displacement to be observable from anywhere inside.
     pub fn office() -> Room {
-        let p = Point2::new;
-        let mut walls = Vec::new();
-        let mut poly = |pts: &[Point2]| {
-            for i in 0..pts.len() {
-                walls.push((pts[i], pts[(i + 1) % pts.len()]));
-            }
-        };
-        poly(&[
-            p(-6.0, -4.0),
-            p(6.0, -4.0),
-            p(6.0, 1.5),
-            p(4.5, 1.5),
-            p(4.5, 4.0),
-            p(-6.0, 4.0),
+        let mut walls = polygon(&[
+            (-6.0, -4.0),
+            (6.0, -4.0),
+            (6.0, 1.5),
+            (4.5, 1.5),
+            (4.5, 4.0),
+            (-6.0, 4.0),
         ]);
-        poly(&[p(-2.0, 1.0), p(-1.4, 1.0), p(-1.4, 1.6), p(-2.0, 1.6)]);
-        poly(&[p(2.0, -2.2), p(2.5, -2.2), p(2.5, -1.7), p(2.0, -1.7)]);
-        poly(&[p(-5.0, -3.0), p(-3.8, -3.6), p(-3.5, -3.0), p(-4.7, -2.4)]);
+        walls.extend(polygon(&[
+            (-2.0, 1.0),
+            (-1.4, 1.0),
+            (-1.4, 1.6),
+            (-2.0, 1.6),
+        ]));
+        walls.extend(polygon(&[
+            (2.0, -2.2),
+            (2.5, -2.2),
+            (2.5, -1.7),
+            (2.0, -1.7),
+        ]));
+        walls.extend(polygon(&[
+            (-5.0, -3.0),
+            (-3.8, -3.6),
+            (-3.5, -3.0),
+            (-4.7, -2.4),
+        ]));
         Room { walls }
     }
 

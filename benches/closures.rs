@@ -20,7 +20,9 @@
 //! an earlier one more than 30 s before, with a closure in the graph), and the revisit error of
 //! the final map against the truth. `CLOSURES_APPEARANCE_PREDICTION=X` and
 //! `CLOSURES_PREDICTION=X` set the prediction bounds of appearance closures and of the others
-//! (`VerifyParams::max_appearance_prediction_chi2`, `max_prediction_chi2`), `CLOSURES_SEED=N`
+//! (`VerifyParams::max_appearance_prediction_chi2`, `max_prediction_chi2`),
+//! `CLOSURES_APPEARANCE_MARGINAL=X` the bound under the joint marginal
+//! (`LoopParams::max_appearance_marginal_chi2`, `inf` for none), `CLOSURES_SEED=N`
 //! runs seed `N` alone, `CLOSURES_DEBUG=1` prints the first wrong closures of each floor.
 
 use flatsam::io::{LaserLog, StampedScan};
@@ -368,6 +370,12 @@ fn main() {
         .and_then(|v| v.parse().ok())
     {
         params.loops.verify.max_appearance_prediction_chi2 = v;
+    }
+    if let Some(v) = std::env::var("CLOSURES_APPEARANCE_MARGINAL")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        params.loops.max_appearance_marginal_chi2 = v;
     }
     println!("| floor | scans | keyframes | geometric: in the graph within 0.2 m 1°, 0.5 m 5° | appearance | both | recall | revisits (m) | time (s) |");
     println!("|---|---:|---:|---|---|---|---:|---:|---:|");

@@ -8,7 +8,7 @@
 //! by [`raw_from_corrected`] and read back through a CARMEN file, as the command line maps
 //! them; `NAME*` one of them, e.g. `fhw*`; a log stamped by index then runs at one second a
 //! scan, so its real-time factor means nothing) and parameter overrides for
-//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
+//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `appearance_marginal`, `candidates`, `extra`, `keyframe`, `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
@@ -88,6 +88,7 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "overlap" => l.verify.min_overlap = f,
             "prediction" => l.verify.max_prediction_chi2 = f,
             "appearance_prediction" => l.verify.max_appearance_prediction_chi2 = f,
+            "appearance_marginal" => l.max_appearance_marginal_chi2 = f,
             "candidates" => l.max_candidates = f as usize,
             "min_angle" => l.verify.min_window.1 = f.to_radians(),
             "min_linear" => l.verify.min_window.0 = f,

@@ -163,6 +163,77 @@ fn uncertain_composition_matches_monte_carlo() {
 }
 
 #[test]
+fn relative_of_a_joint_estimate_recovers_the_link_and_matches_monte_carlo() {
+    use flatsam_factors::nalgebra::{Matrix6, Vector3};
+    // b = a · z with a and z independent: the joint covariance of (a, b) in their right
+    // tangents, from which the relative pose's covariance must come back as z's exactly
+    let a = Uncertain {
+        pose: Pose2::new(1.0, 0.5, 0.4),
+        covariance: Matrix3::from_diagonal(&Vector3::new(0.04, 0.01, 0.003)),
+    };
+    let z = Uncertain {
+        pose: Pose2::new(2.0, -1.0, 0.9),
+        covariance: Matrix3::from_diagonal(&Vector3::new(0.002, 0.005, 0.0004)),
+    };
+    let b = a.compose(&z);
+    let m = z.pose.inverse().adjoint();
+    let mut joint = Matrix6::zeros();
+    joint.fixed_view_mut::<3, 3>(0, 0).copy_from(&a.covariance);
+    joint
+        .fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(a.covariance * m.transpose()));
+    joint
+        .fixed_view_mut::<3, 3>(3, 0)
+        .copy_from(&(m * a.covariance));
+    joint.fixed_view_mut::<3, 3>(3, 3).copy_from(&b.covariance);
+    let r = Uncertain::relative(&a.pose, &b.pose, &joint);
+    assert!(r.pose.local(&z.pose).norm() < 1e-12);
+    let err = (r.covariance - z.covariance).abs().max();
+    assert!(err < 1e-12, "{} vs {}", r.covariance, z.covariance);
+    // the single path through a's own uncertainty twice would be far larger
+    let path = a.inverse().compose(&b);
+    assert!(path.covariance[(0, 0)] > 10.0 * z.covariance[(0, 0)]);
+
+    // a general joint covariance (correlated blocks): against sampled pairs
+    let mut rng = Rng::new(23);
+    let mut l = Matrix6::zeros();
+    for i in 0..6 {
+        for j in 0..=i {
+            l[(i, j)] = if i == j {
+                0.1 + 0.05 * i as f64
+            } else {
+                0.03 * rng.normal()
+            };
+        }
+    }
+    let joint = l * l.transpose();
+    let r = Uncertain::relative(&a.pose, &b.pose, &joint);
+    let (n, mut acc) = (40000, Matrix3::zeros());
+    for _ in 0..n {
+        let w: flatsam_factors::nalgebra::Vector6<f64> =
+            l * flatsam_factors::nalgebra::Vector6::from_fn(|_, _| rng.normal());
+        let xa = a.pose.retract(&w.fixed_rows::<3>(0).into_owned());
+        let xb = b.pose.retract(&w.fixed_rows::<3>(3).into_owned());
+        let e = r.pose.local(&xa.between(&xb));
+        acc += e * e.transpose();
+    }
+    acc /= n as f64;
+    let rel = (acc - r.covariance).abs().max() / r.covariance.abs().max();
+    assert!(rel < 0.05, "{acc} vs {}", r.covariance);
+    // the innovation of the link's own measurement is zero; √2 σ_x off along x (the two
+    // covariances added), at least 1 (exactly 1 were x uncorrelated)
+    assert!(r.innovation2(&r) < 1e-18);
+    let off = Uncertain {
+        pose: r
+            .pose
+            .retract(&Vector3::new((r.covariance[(0, 0)] * 2.0).sqrt(), 0.0, 0.0)),
+        covariance: r.covariance,
+    };
+    let d2 = r.innovation2(&off);
+    assert!((1.0 - 1e-9..10.0).contains(&d2), "{d2}");
+}
+
+#[test]
 fn pairwise_consistency_keeps_the_inliers_of_a_square() {
     // a square path of sequential steps; closures are relative poses between corners. Three are
     // right, one is off by 2 m: the clique is the three.

@@ -493,3 +493,64 @@ fn global_solves_on_another_thread_reach_the_map_and_keep_rotations_unit() {
         );
     }
 }
+
+#[test]
+fn the_global_snapshot_gives_the_joint_marginal_of_old_and_active_poses() {
+    // a ring of 12 poses closed by a loop, in a window of 3: the first poses have left the
+    // window, the last are active; the snapshot's joint covariance of one of each must be the
+    // batch graph's at the same values, the loop's information included
+    fn add<F: Factor + Clone + 'static>(f: F, g: &mut FactorGraph, w: &mut Window) {
+        g.add(f.clone());
+        w.add_factor(f).unwrap();
+    }
+    let mut w = Window::new(gn(3)).unwrap();
+    let (mut graph, mut open) = (FactorGraph::new(), FactorGraph::new());
+    let step = Pose2::new(1.0, 0.0, std::f64::consts::TAU / 12.0);
+    let mut x = Pose2::identity();
+    for i in 0..12u64 {
+        let k = Key::pose(i);
+        w.add_pose(k, x, None).unwrap();
+        if i == 0 {
+            let f = PriorFactor::new(k, x, noise()).unwrap();
+            open.add(f.clone());
+            add(f, &mut graph, &mut w);
+        } else {
+            let f = BetweenFactor::new(Key::pose(i - 1), k, step, noise()).unwrap();
+            open.add(f.clone());
+            add(f, &mut graph, &mut w);
+        }
+        if i == 11 {
+            let f = BetweenFactor::new(k, Key::pose(0), step, noise()).unwrap();
+            add(f, &mut graph, &mut w);
+        }
+        w.update().unwrap();
+        x = x.compose(&step);
+    }
+    let (old, active) = (Key::pose(2), Key::pose(11));
+    assert!(!w.is_active(old) && w.is_active(active));
+    let joint = w
+        .global_job()
+        .marginals()
+        .unwrap()
+        .joint_marginal_covariance(&[old, active])
+        .unwrap();
+    let at = w.estimate();
+    let none = BTreeSet::new();
+    let expected = Marginals::new(&graph, &at, &none)
+        .unwrap()
+        .joint_marginal_covariance(&[old, active])
+        .unwrap();
+    let err = (&joint - &expected).abs().max() / expected.abs().max();
+    assert!(err < 1e-9, "{joint} vs {expected}");
+    // without the loop, pose 11 is eleven steps from the prior: the loop pins it far tighter
+    let chain = Marginals::new(&open, &at, &none)
+        .unwrap()
+        .marginal_covariance(active)
+        .unwrap();
+    assert!(
+        joint[(3, 3)] < 0.5 * chain[(0, 0)],
+        "{} vs {}",
+        joint[(3, 3)],
+        chain[(0, 0)]
+    );
+}

@@ -10,7 +10,8 @@ use crate::io::LaserLog;
 use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::scan_odometry::ScanOdometry;
-use flatsam_factors::loop_closure::LoopClosure;
+use flatsam_factors::loop_closure::{LoopClosure, Uncertain};
+use flatsam_factors::nalgebra::Matrix6;
 use flatsam_factors::{Pose2, RobustKernel};
 use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
 use flatsam_solvers::{GlobalSolution, Lag, SolverError, Window, WindowParams};
@@ -183,7 +184,8 @@ impl Backend {
                 .copied()
                 .unwrap_or_default()
         };
-        let found = detector.query(k, &estimate, &self.projection);
+        let marginal = |pairs: &[(usize, usize)]| joint_relatives(w, pairs, &estimate);
+        let found = detector.query(k, &estimate, &self.projection, &marginal);
         let accepted = detector.judge(found, &self.chain);
         for c in &accepted {
             self.add_edge(closure_edge(c), true)?;
@@ -262,6 +264,26 @@ impl Backend {
 }
 
 /// A closure as a graph edge.
+/// The relative poses of keyframe pairs `(a, b)` at `estimate` with their covariance from the
+/// joint marginal of the whole graph (the window's and the global graph's factors), one sparse
+/// factorisation for all; `None` for every pair when it fails (a variable the graph leaves free).
+fn joint_relatives(
+    w: &Window,
+    pairs: &[(usize, usize)],
+    estimate: &dyn Fn(usize) -> Pose2,
+) -> Vec<Option<Uncertain>> {
+    let mut marginals = w.global_job().marginals().ok();
+    pairs
+        .iter()
+        .map(|&(a, b)| {
+            let keys = [pose_key(a as u64), pose_key(b as u64)];
+            let c = marginals.as_mut()?.joint_marginal_covariance(&keys).ok()?;
+            let joint = Matrix6::from_fn(|r, q| c[(r, q)]);
+            Some(Uncertain::relative(&estimate(a), &estimate(b), &joint))
+        })
+        .collect()
+}
+
 fn closure_edge(c: &LoopClosure) -> PoseEdge {
     PoseEdge {
         i: pose_key(c.reference as u64),

@@ -30,6 +30,9 @@ pub struct LoopCounts {
     pub rejected: BTreeMap<&'static str, usize>,
     /// Keyframes whose scan had too few words to look up.
     pub few_words: usize,
+    /// Appearance closures the joint marginal could not judge (the graph's factorisation
+    /// failed), kept on the prediction's test alone.
+    pub marginal_unavailable: usize,
     /// Seconds spent finding candidates (projection, gate, database, word order).
     pub candidate_seconds: f64,
     /// Seconds spent building likelihood fields.
@@ -58,6 +61,7 @@ pub(crate) fn rejection_name(r: &Rejection) -> &'static str {
         Rejection::Diverged => "diverged",
         Rejection::LowOverlap(_) => "low_overlap",
         Rejection::Inconsistent(_) => "inconsistent_with_graph",
+        Rejection::InconsistentWithMarginal(_) => "inconsistent_with_marginal",
     }
 }
 

@@ -18,7 +18,7 @@
 //! neighbours.
 
 use crate::Pose2;
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Matrix3x6, Matrix6};
 
 /// A relative pose with its covariance in the right tangent.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +45,39 @@ impl Uncertain {
             pose: self.pose.inverse(),
             covariance: a * self.covariance * a.transpose(),
         }
+    }
+    /// The relative pose `a⁻¹ b` of two poses estimated jointly, `joint` their 6 × 6 covariance
+    /// (`a`'s right tangent first): with right perturbations `a Exp(δa)` and `b Exp(δb)`,
+    /// `a⁻¹ b` moves by `−Ad((a⁻¹ b)⁻¹) δa + δb`, so
+    ///
+    /// ```text
+    /// Σ_ab = J Σ Jᵀ,      J = [ −Ad((a⁻¹ b)⁻¹)   I ]
+    /// ```
+    ///
+    /// Unlike [`Uncertain::compose`] along one path, this keeps every correlation the joint
+    /// estimate has (the loops of a graph that pin `b` to `a` more tightly than any one path).
+    pub fn relative(a: &Pose2, b: &Pose2, joint: &Matrix6<f64>) -> Uncertain {
+        let pose = a.between(b);
+        let ad = pose.inverse().adjoint();
+        let mut j = Matrix3x6::zeros();
+        j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-ad));
+        j.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&Matrix3::identity());
+        let c = j * joint * j.transpose();
+        Uncertain {
+            pose,
+            covariance: (c + c.transpose()) * 0.5,
+        }
+    }
+    /// The squared Mahalanobis distance of `measured` from `self` as a prediction of the same
+    /// relative pose, under both covariances (independent): `Log(self⁻¹ measured)` against
+    /// `Σ_self + Σ_measured`.
+    pub fn innovation2(&self, measured: &Uncertain) -> f64 {
+        Uncertain {
+            pose: self.pose.between(&measured.pose),
+            covariance: self.covariance + measured.covariance,
+        }
+        .mahalanobis2()
     }
     /// `Log(pose)ᵀ Σ⁻¹ Log(pose)`: how far from the identity (∞ for a singular covariance).
     pub fn mahalanobis2(&self) -> f64 {

@@ -110,8 +110,10 @@ pub struct VerifyParams {
     /// 2.5 times too small) all 9,520 were. On the logs rebuilt from corrected logs the
     /// prediction is more overconfident than that: right appearance closures at χ² 185–197 close
     /// Freiburg campus's and Intel's large loops (revisits 0.34 → 1.04 m and 0.054 → 0.25 m
-    /// without them). The default keeps `max_prediction_chi2`'s bound; 100 suits a building whose
-    /// places repeat.
+    /// without them). The default keeps `max_prediction_chi2`'s bound: the look-alikes are told
+    /// apart after the verification, against the joint marginal of the whole graph, which
+    /// counts the loops this single-path prediction leaves out (`flatsam`'s
+    /// `LoopParams::max_appearance_marginal_chi2`, with [`Uncertain::relative`]).
     pub max_appearance_prediction_chi2: f64,
 }
 
@@ -218,6 +220,9 @@ pub enum Rejection {
     LowOverlap(f64),
     /// The measurement disagrees with the prediction (squared Mahalanobis distance).
     Inconsistent(f64),
+    /// The measurement disagrees with the joint estimate of its two keyframes, every loop of
+    /// the graph counted (squared Mahalanobis distance; see [`Uncertain::relative`]).
+    InconsistentWithMarginal(f64),
 }
 
 /// A verified candidate.
@@ -356,11 +361,10 @@ impl Verifier {
             .filter(|r| p.within_refinement(&m.delta.between(&r.delta)))
             .unwrap_or(m);
         let (measured, covariance) = ScanMatchFactor::robot_motion(&m, offset);
-        let innovation = Uncertain {
-            pose: candidate.prior.pose.between(&measured),
-            covariance: candidate.prior.covariance + covariance,
-        };
-        let d2 = innovation.mahalanobis2();
+        let d2 = candidate.prior.innovation2(&Uncertain {
+            pose: measured,
+            covariance,
+        });
         let bound = match candidate.source {
             CandidateSource::Appearance => p.max_appearance_prediction_chi2,
             _ => p.max_prediction_chi2,

@@ -104,6 +104,12 @@ impl GlobalJob {
     pub fn variables(&self) -> usize {
         self.values.len()
     }
+    /// Marginal covariances of the whole graph at the snapshot's values, the window's fixed
+    /// variables held: the joint uncertainty of any poses, old or active, with every loop the
+    /// graph holds (one sparse factorisation; see [`crate::Marginals`]).
+    pub fn marginals(&self) -> Result<crate::Marginals, SolverError> {
+        crate::Marginals::new(&self.graph, &self.values, &self.params.common.fixed)
+    }
     /// Warm-started Levenberg-Marquardt on the whole graph.
     pub fn solve(self) -> Result<GlobalSolution, SolverError> {
         let t0 = Instant::now();

@@ -38,6 +38,11 @@ fn prior(xk: &Pose2, xi: &Pose2, c: &Matrix3<f64>) -> Uncertain {
     }
 }
 
+/// The joint estimate of keyframe pairs `(reference, current)`: the relative pose
+/// `x_reference⁻¹ x_current` with its covariance from the whole graph's marginal
+/// ([`Uncertain::relative`]), `None` where it cannot be had.
+pub type Marginal<'a> = &'a dyn Fn(&[(usize, usize)]) -> Vec<Option<Uncertain>>;
+
 /// Finds loop closures keyframe by keyframe.
 pub struct LoopDetector {
     params: LoopParams,
@@ -225,12 +230,15 @@ impl LoopDetector {
         out
     }
 
-    /// Look for closures of keyframe `k` and verify the best candidates (in parallel).
+    /// Look for closures of keyframe `k` and verify the best candidates (in parallel); the
+    /// appearance closures are judged once more against `marginal`
+    /// ([`LoopParams::max_appearance_marginal_chi2`]).
     pub fn query(
         &mut self,
         k: usize,
         estimate: Estimate,
         projection: &ProjectionGraph,
+        marginal: Marginal,
     ) -> Vec<Verification> {
         let Some(current) = self.scans.get(k).cloned().flatten() else {
             return Vec::new();
@@ -266,8 +274,48 @@ impl LoopDetector {
                 (c, r)
             })
             .collect();
+        let results = self.against_marginals(results, marginal);
         self.counts.verify_seconds += t.elapsed().as_secs_f64();
         self.record(results)
+    }
+
+    /// The appearance closures among `results` refused where they disagree with the joint
+    /// marginal of their two keyframes (see [`LoopParams::max_appearance_marginal_chi2`]).
+    fn against_marginals<'c>(
+        &mut self,
+        mut results: Vec<(&'c Candidate, Result<Verification, Rejection>)>,
+        marginal: Marginal,
+    ) -> Vec<(&'c Candidate, Result<Verification, Rejection>)> {
+        let bound = self.params.max_appearance_marginal_chi2;
+        let judged = |c: &Candidate, r: &Result<Verification, Rejection>| {
+            c.source == CandidateSource::Appearance && r.is_ok() && bound.is_finite()
+        };
+        let pairs: Vec<(usize, usize)> = results
+            .iter()
+            .filter(|(c, r)| judged(c, r))
+            .map(|(c, _)| (c.reference, c.current))
+            .collect();
+        if pairs.is_empty() {
+            return results;
+        }
+        let mut exact = marginal(&pairs).into_iter();
+        for (c, r) in &mut results {
+            if !judged(c, r) {
+                continue;
+            }
+            let (Some(Some(rel)), Ok(v)) = (exact.next(), &*r) else {
+                self.counts.marginal_unavailable += 1;
+                continue;
+            };
+            let d2 = rel.innovation2(&Uncertain {
+                pose: v.closure.measured,
+                covariance: v.closure.covariance,
+            });
+            if d2 > bound {
+                *r = Err(Rejection::InconsistentWithMarginal(d2));
+            }
+        }
+        results
     }
 
     /// One candidate per reference keyframe (found by both, it keeps the geometric prior's window

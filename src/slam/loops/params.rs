@@ -69,6 +69,22 @@ pub struct LoopParams {
     pub min_consistent: usize,
     /// A closure is judged against this many closures before it.
     pub consistency_window: usize,
+    /// A closure whose candidate came from appearance alone is refused when its measurement's
+    /// squared Mahalanobis distance from the joint estimate of its two keyframes exceeds this
+    /// (∞: no such test). The verification's prediction
+    /// ([`VerifyParams::max_appearance_prediction_chi2`](flatsam_factors::loop_closure::VerifyParams::max_appearance_prediction_chi2))
+    /// compounds the covariance along the graph's most certain path alone, which is
+    /// conservative: in a graph with loops the two keyframes are pinned to each other far more
+    /// tightly. The joint marginal of the whole graph, `J Σ Jᵀ` over the two poses' 6 × 6 block
+    /// of `H⁻¹` ([`Uncertain::relative`](flatsam_factors::loop_closure::Uncertain::relative)),
+    /// counts every loop. Measured: on the simulated floors of `cargo bench --bench closures`
+    /// the appearance closures a block's pitch off (which folded the twin and bare floors) lie at
+    /// 19,000–102,000 under the marginal (240–880 under the projection, σ 5–15 cm and 0.3–0.5°
+    /// with the estimate right to 0.05–0.2 m); the right appearance closures of the logs rebuilt
+    /// from corrected logs lie at most at 1,283 (Intel's large loop: the chain before it holds
+    /// consecutive matches 10–18° wrong, which no covariance of a consecutive match accounts
+    /// for). The bound sits at the geometric middle of that gap.
+    pub max_appearance_marginal_chi2: f64,
     /// Paths of the covariance projection stop past this uncertainty (trace of the
     /// translational block, m²).
     pub max_projection: f64,
@@ -94,6 +110,7 @@ impl Default for LoopParams {
             consistency_chi2: 11.34,
             min_consistent: 2,
             consistency_window: 50,
+            max_appearance_marginal_chi2: 5000.0,
             max_projection: 400.0,
             cache: 48,
             query_keyframes: 2,

@@ -216,6 +216,21 @@ fn twin_rooms() -> Room {
 
 #[test]
 fn identical_rooms_are_not_taken_for_one_another() {
+    twins_kept_apart(&SlamParams::default(), "inconsistent_with_graph");
+}
+
+#[test]
+fn the_joint_marginal_alone_keeps_identical_rooms_apart() {
+    // the verification's prediction test off for appearance closures: the look-alikes pass
+    // it, and the joint marginal of the whole graph must refuse them
+    let mut params = SlamParams::default();
+    params.loops.verify.max_appearance_prediction_chi2 = f64::INFINITY;
+    twins_kept_apart(&params, "inconsistent_with_marginal");
+}
+
+/// Round one room, along the corridor, round its twin: the look-alike candidates are proposed
+/// and refused (some for `reason`), and no closure joins the two rooms.
+fn twins_kept_apart(params: &SlamParams, reason: &str) {
     let room = twin_rooms();
     // round the first room, along the corridor, round the second the same way
     let lap = [
@@ -235,17 +250,22 @@ fn identical_rooms_are_not_taken_for_one_another() {
         &waypoints,
         11,
     );
-    let s = slam(&log);
+    let s = run(&log, params, Some(builtin_vocabulary()), &|_| {}).unwrap();
     let kf = &s.front.keyframes;
     let in_second = |k: usize| truth[kf[k].scan].x() > 20.0;
     let in_first = |k: usize| truth[kf[k].scan].x() < 10.0 && truth[kf[k].scan].y() < 8.0;
     // the look-alikes were proposed (the shipped vocabulary finds them) and refused
-    let look_alikes = s
+    let look_alikes: Vec<&str> = s
         .rejections
         .iter()
         .filter(|r| in_first(r.reference) && in_second(r.current))
-        .count();
-    assert!(look_alikes > 0, "no look-alike place was proposed");
+        .map(|r| r.reason)
+        .collect();
+    assert!(!look_alikes.is_empty(), "no look-alike place was proposed");
+    assert!(
+        look_alikes.contains(&reason),
+        "none refused as {reason}: {look_alikes:?}"
+    );
     let wrong: Vec<_> = s
         .closures
         .iter()

@@ -351,6 +351,11 @@ fn debug(slam: &Slam, truth: &[Pose2]) {
     }
 }
 
+/// The environment variable `name`, parsed (None when unset or malformed).
+fn env<T: std::str::FromStr>(name: &str) -> Option<T> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -359,33 +364,30 @@ fn main() {
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(3);
     let voc = flatsam::slam::builtin_vocabulary();
     let mut params = SlamParams::default();
-    if let Some(v) = std::env::var("CLOSURES_PREDICTION")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.loops.verify.max_prediction_chi2 = v;
-    }
-    if let Some(v) = std::env::var("CLOSURES_APPEARANCE_PREDICTION")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.loops.verify.max_appearance_prediction_chi2 = v;
-    }
-    if let Some(v) = std::env::var("CLOSURES_APPEARANCE_MARGINAL")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        params.loops.max_appearance_marginal_chi2 = v;
+    let bounds: [(&str, &mut f64); 3] = [
+        (
+            "CLOSURES_PREDICTION",
+            &mut params.loops.verify.max_prediction_chi2,
+        ),
+        (
+            "CLOSURES_APPEARANCE_PREDICTION",
+            &mut params.loops.verify.max_appearance_prediction_chi2,
+        ),
+        (
+            "CLOSURES_APPEARANCE_MARGINAL",
+            &mut params.loops.max_appearance_marginal_chi2,
+        ),
+    ];
+    for (name, bound) in bounds {
+        if let Some(v) = env(name) {
+            *bound = v;
+        }
     }
     println!("| floor | scans | keyframes | geometric: in the graph within 0.2 m 1°, 0.5 m 5° | appearance | both | recall | revisits (m) | time (s) |");
     println!("|---|---:|---:|---|---|---|---:|---:|---:|");
     let mut total = [Tally::default(); 3];
     let (mut rev, mut rev_closed) = (0, 0);
-    for seed in std::env::var("CLOSURES_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .map_or(1..=seeds, |s: u64| s..=s)
-    {
+    for seed in env("CLOSURES_SEED").map_or(1..=seeds, |s: u64| s..=s) {
         for kind in [Kind::Plain, Kind::Twins, Kind::Bare] {
             let (nx, ny) = (4, 3);
             let (room, crossings) = floor(nx, ny, seed, kind);

@@ -263,7 +263,6 @@ impl Backend {
     }
 }
 
-/// A closure as a graph edge.
 /// The relative poses of keyframe pairs `(a, b)` at `estimate` with their covariance from the
 /// joint marginal of the whole graph (the window's and the global graph's factors), one sparse
 /// factorisation for all; `None` for every pair when it fails (a variable the graph leaves free).
@@ -284,6 +283,7 @@ fn joint_relatives(
         .collect()
 }
 
+/// A closure as a graph edge.
 fn closure_edge(c: &LoopClosure) -> PoseEdge {
     PoseEdge {
         i: pose_key(c.reference as u64),

@@ -111,6 +111,16 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "refine_map" => params.loops.refine_local_map = f as usize,
             "disagreement" => params.front.max_disagreement = f,
             "extra_disagreement" => params.front.max_extra_disagreement = f,
+            "lost_keyframe" => {
+                if let Some(r) = params
+                    .front
+                    .search
+                    .as_mut()
+                    .and_then(|s| s.recovery.as_mut())
+                {
+                    r.lost_guess_score = f
+                }
+            }
             "surface" => {
                 params.front.sensor_noise = params
                     .front

@@ -3,8 +3,9 @@
 //! methods over every edge, and the revisit matches (the command line: `slam_cli.rs`).
 
 mod common;
-use common::laser::{block, drive, polygon};
+use common::laser::{block, drive, polygon, unread_turn_log};
 use flatsam::io::LaserLog;
+use flatsam::keyframes::EdgeSource;
 use flatsam::keys::pose_key;
 use flatsam::slam::{builtin_vocabulary, run, Slam, SlamParams};
 use flatsam_factors::testing::scan::Room;
@@ -318,4 +319,54 @@ fn revisit_matches_join_the_passes_the_closures_missed() {
     );
     assert!(pairs > 20);
     assert!(a.0 < 0.5 * b.0, "with {:.4} m, without {:.4} m", a.0, b.0);
+}
+
+/// The odometry misses an 80° turn in place (its readings stand still through it), and the robot
+/// drives on: nothing in the odometry is due, so the next keyframe would fall after the turn and
+/// the travel that follows it, and that step is lost (its match dropped, the heading 78° off).
+/// The scans say otherwise: where the odometry puts the scan just after the turn, the last
+/// keyframe's scan explains almost none of it (3%), so it becomes a keyframe of its own; the
+/// window's best match there turns 10° and explains only 36% of it, the wide search's turns 80°
+/// and explains 52%, so the wide search overrules it; and the odometry's edge, which says the
+/// robot stood still, is left out of that step.
+#[test]
+fn a_turn_the_odometry_missed_is_a_step_of_its_own() {
+    let (log, truth) = unread_turn_log(80.0);
+    let run_with = |params: &SlamParams| {
+        let s = run(&log, params, None, &|_| {}).unwrap();
+        let last = s.front.keyframes.len() - 1;
+        let (first_scan, last_scan) = (s.front.keyframes[0].scan, s.front.keyframes[last].scan);
+        let t = truth[first_scan].between(&truth[last_scan]);
+        let (dt, dr) = error(&t, &pose(&s, 0).between(&pose(&s, last)));
+        let odometry = s
+            .graph
+            .edges
+            .iter()
+            .filter(|e| e.source == EdgeSource::Odometry);
+        assert_eq!(
+            odometry.count() + s.front.recoveries(),
+            last,
+            "odometry edges"
+        );
+        (s.front.keyframes.len(), s.front.recoveries(), dt, dr)
+    };
+    let params = SlamParams::default();
+    let (keyframes, recovered, dt, dr) = run_with(&params);
+    assert_eq!(recovered, 1, "steps recovered");
+    assert!(dt < 0.1 && dr < 1.0, "end pose off by {dt:.3} m, {dr:.2}°");
+    // a score of 0 turns off both the trigger and the overrule
+    let mut off = params.clone();
+    if let Some(r) = off.front.search.as_mut().and_then(|s| s.recovery.as_mut()) {
+        r.lost_guess_score = 0.0;
+    }
+    let (fewer, _, dt_off, dr_off) = run_with(&off);
+    assert_eq!(
+        fewer + 1,
+        keyframes,
+        "keyframes without the trigger, and with it"
+    );
+    assert!(
+        dr_off > 20.0,
+        "without the trigger: end pose off by {dt_off:.3} m, {dr_off:.2}°"
+    );
 }

@@ -34,6 +34,14 @@
 //! pose farther than `ambiguity_radius` from it scores `ambiguity` times as much, and the local
 //! matcher refines it without moving far and pairs `min_overlap` of the scan
 //! ([`SearchedMatch::recovered`]).
+//!
+//! The window's best pose can fit passably in a wrong basin even so: in a room of square walls, a
+//! scan turned 80° from a guess that explains 3% of it found a pose turned 10° that explained
+//! 36%. So where the guess alone explains less than [`RecoveryParams::lost_guess_score`] of the
+//! scan (the odometry has lost the step whatever the window found), the wide search runs too,
+//! and overrules the window's match when its pose lies beyond the ambiguity radius from it and
+//! the window's match explains less than `ambiguity` times what it does (80° and 52% there). In
+//! `slam`, a recovered step has no odometry edge: the odometry missed it.
 
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, mean_field_at, search_points, Window,
@@ -79,18 +87,26 @@ pub struct RecoveryParams {
     /// `ambiguity`, `max_refinement` and `min_overlap` (the rest of the struct sets the
     /// closures' windows and field, and is not read here).
     pub tests: VerifyParams,
+    /// The odometry's guess alone is lost when the reference explains less than this of the scan
+    /// there (mean field value). Then the wide search runs too, and may overrule the window's
+    /// match (module notes); and a scan that the last keyframe's scan explains below this where
+    /// the odometry puts it becomes a keyframe, so that a motion the odometry missed is a step
+    /// of its own (see `select_keyframes`'s notes in the module source).
+    pub lost_guess_score: f64,
 }
 
 impl Default for RecoveryParams {
     /// Lost below 0.3; a window of ±1 m and ±180°; the loop closures' tests (score 0.45,
     /// ambiguity 0.85 beyond 0.5 m or 10°, refinement within 0.15 m and 2°, overlap 0.4).
     /// On the bundled logs 1 (ACES), 5 (Intel) and 9 (MIT-CSAIL) of the consecutive matches
-    /// fit below 0.3, so the wide search costs little.
+    /// fit below 0.3, so the wide search costs little. A guess lost below 0.1 added 6, 7 and 25
+    /// keyframes to those logs' 700, 1707 and 675.
     fn default() -> Self {
         RecoveryParams {
             lost_score: 0.3,
             window: (1.0, std::f64::consts::PI),
             tests: VerifyParams::default(),
+            lost_guess_score: 0.1,
         }
     }
 }
@@ -193,8 +209,20 @@ pub fn match_with_search(
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
     let fit = |pose: &Pose2| mean_field_at(&grid, &points, pose);
     if let Some(recovery) = &params.recovery {
-        if fit(&result.delta).max(fit(guess)) < recovery.lost_score {
-            if let Some(m) = recover(matcher, recovery, &grid, &points, reference, current, guess) {
+        let (found, at) = (fit(&result.delta), fit(guess));
+        let lost = found.max(at) < recovery.lost_score;
+        if lost || at < recovery.lost_guess_score {
+            let m = recover(matcher, recovery, &grid, &points, reference, current, guess);
+            // where only the guess is lost, the wide search overrules the window's match only
+            // with another pose that explains clearly more of the scan
+            let t = &recovery.tests;
+            let overrules = |m: &MatchResult| {
+                let apart = result.delta.between(&m.delta);
+                let far = apart.t.norm() > t.ambiguity_radius.0
+                    || apart.theta().abs() > t.ambiguity_radius.1;
+                lost || (far && found < t.ambiguity * fit(&m.delta))
+            };
+            if let Some(m) = m.filter(overrules) {
                 let gain = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor);
                 return Ok(SearchedMatch {
                     evidence: Some(gain - at_guess),

@@ -139,8 +139,12 @@ impl Backend {
                 covariance,
                 source,
             };
-            let o = &link.odometry;
-            edges.push(edge(k - 1, o.delta, o.covariance, EdgeSource::Odometry));
+            // where the odometry missed the step (the wide search of a lost step found it), the
+            // match stands alone: the odometry's edge would pull the step back to what it missed
+            if !link.recovered {
+                let o = &link.odometry;
+                edges.push(edge(k - 1, o.delta, o.covariance, EdgeSource::Odometry));
+            }
             if let Ok((z, c, _)) = &link.scan_match {
                 edges.push(edge(k - 1, *z, *c, EdgeSource::ScanMatch));
             }

@@ -58,6 +58,15 @@ impl<'a> Recorder<'a> {
             step.theta() + bias + sigma * rng.normal(),
         );
         self.odom = self.odom.compose(&noisy);
+        self.scan();
+    }
+    /// Move by `step` without the odometry reading it (its readings stand still); then scan.
+    fn unread_step(&mut self, step: Pose2) {
+        self.truth = self.truth.compose(&step);
+        self.scan();
+    }
+    fn scan(&mut self) {
+        let rng = &mut self.rng;
         let k = self.poses.len();
         self.log.scans.push(StampedScan {
             stamp: 0.1 * k as f64,
@@ -80,6 +89,21 @@ pub fn simulated_log() -> (LaserLog, Vec<Pose2>) {
         // rectangle inside the room.
         let w = if k >= 100 && k % 100 < 32 { 0.05 } else { 0.0 };
         r.step(Pose2::new(0.05, 0.0, w), 0.004, 0.004);
+    }
+    (r.log, r.poses)
+}
+
+/// A robot driving 3 m east through the office at 0.5 m/s, turning `degrees` in place between two
+/// scans without the odometry reading the turn (its readings stand still, as where a log has a
+/// gap in its odometry), then driving 3 m on: the log and the true pose of every scan.
+pub fn unread_turn_log(degrees: f64) -> (LaserLog, Vec<Pose2>) {
+    let room = Room::office();
+    let mut r = Recorder::new(&room, Pose2::new(-4.0, -2.5, 0.0), 5);
+    for k in 0..120 {
+        if k == 64 {
+            r.unread_step(Pose2::new(0.0, 0.0, degrees.to_radians()));
+        }
+        r.step(Pose2::new(0.05, 0.0, 0.0), 0.004, 0.004);
     }
     (r.log, r.poses)
 }

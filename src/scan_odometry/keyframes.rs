@@ -1,27 +1,38 @@
 //! Which scans become keyframes: the dense ones, each when the odometry since the last is due
-//! (or its stamp is forced), or, with the lost-step search on
-//! ([`super::RecoveryParams::lost_guess_score`]), when the last keyframe's scan no longer explains
-//! the scan where the odometry puts it.
+//! (or its stamp is forced), or, with the lost-step search on, when the odometry has lost the
+//! scan: where the odometry puts it, the last keyframe's scan explains less than
+//! [`super::RecoveryParams::lost_guess_score`] of it, and somewhere in the lost step's wide window
+//! it explains at least the closures' `min_score`.
 //!
-//! The last trigger is for the odometry that misses a motion. A robot that turns in place while
-//! its wheel readings stand still (or stop coming) leaves the odometry's increment at zero, so no
-//! threshold on it is due, and the next keyframe falls after the missed turn *and* whatever motion
-//! follows it: on the log rebuilt from Seattle's corrected log, an 80° turn with no odometry, then
-//! a scan later half a metre of travel that the odometry read, left the next keyframe's scan
-//! turned 101° where the odometry said 21°, and explaining too little of the reference for the
-//! lost step's wide search to accept (0.34 of it against 0.45). The scan just after the turn, made a keyframe of its own, still explains half of it at
-//! the right pose (0.49), and the wide search recovers the step. Inside a step the odometry sees,
-//! a scan at its guess explains most of the keyframe's scan (the field's kernel is the matcher's
-//! scale), so a scan that explains less than `lost_guess_score` of it there is one the odometry has
-//! lost.
+//! This is for the odometry that misses a motion. A robot that turns in place while its wheel
+//! readings stand still (or stop coming) leaves the odometry's increment at zero. No threshold on
+//! it is due, so the next keyframe falls after the missed turn *and* whatever motion follows it.
+//! On the log rebuilt from Seattle's corrected log, an 80° turn with no odometry was followed a
+//! scan later by half a metre of travel that the odometry did read. The next keyframe's scan was
+//! turned 101° where the odometry said 21°, and explained too little of the reference for the
+//! lost step's wide search to accept (0.34 of it against 0.45). Made a keyframe of its own, the
+//! scan just after the turn still explains half of it at the right pose (0.49), and the wide
+//! search recovers the step.
+//!
+//! Both conditions are needed. Inside a step the odometry sees, a scan at its guess explains most
+//! of the keyframe's scan (the field's kernel is the matcher's scale). But a scan can also
+//! explain little of it anywhere: a sparse scan down a long corridor, or one that looks where the
+//! keyframe did not. Such a scan makes a poor keyframe. With the first condition alone, the raw
+//! MIT-CSAIL log got 25 more keyframes (675 → 700). Its map was right at the default surface error
+//! and wrong at 2% above or below it (revisits 2.4 m). The wide search keeps 24 of the 25, and the
+//! map holds at all three (0.046–0.047 m). The wide search runs only on scans that fail the first
+//! condition, and builds the keyframe's branch-and-bound stack on the first of them.
 
+use super::{FrontSearchParams, RecoveryParams};
 use super::{ScanOdometryError, ScanOdometryParams};
 use crate::io::LaserLog;
-use flatsam_factors::loop_closure::search::{mean_field_at, search_points};
+use flatsam_factors::loop_closure::search::{
+    branch_and_bound, mean_field_at, search_points, Window,
+};
 use flatsam_factors::loop_closure::{LikelihoodGrid, Verifier};
 use flatsam_factors::odometry::{OdometryIncrement, OdometryPreintegrator, PoseOdometryModel};
 use flatsam_factors::scan_match::PreparedScan;
-use flatsam_factors::Pose2;
+use flatsam_factors::{Point2, Pose2};
 
 /// The keyframes (indices of scans dense enough to match) and the odometry increments between
 /// consecutive ones, and how many scans were too sparse.
@@ -64,7 +75,7 @@ pub(super) fn select_keyframes(
         last_scan = Some(i);
         let due = params.keyframes.is_due_for(&pre) || is_forced(log.scans[i].stamp);
         let anchor = chosen[chosen.len() - 1];
-        let lost_here = || match (&lost, &field) {
+        let mut lost_here = || match (&lost, &mut field) {
             (Some(l), Some(f)) => l.is_lost(f, anchor, i, pre.delta()),
             _ => false,
         };
@@ -91,15 +102,22 @@ pub(super) fn select_keyframes(
     Ok((chosen, increments, sparse_scans))
 }
 
-/// The scan-content trigger (module notes): the last keyframe's scan as a likelihood field, and
-/// the fit below which a scan at the odometry's guess is lost.
+/// The scan-content trigger (module notes): the last keyframe's scan as a likelihood field, the
+/// fit below which a scan at the odometry's guess is lost, and the wide search that tells a lost
+/// guess from a scan that explains little anywhere.
 struct LostStep<'a> {
     log: &'a LaserLog,
     params: &'a ScanOdometryParams,
-    resolution: f64,
-    kernel_width: f64,
-    max_range: f64,
-    score: f64,
+    search: &'a FrontSearchParams,
+    recovery: &'a RecoveryParams,
+}
+
+/// The last keyframe's scan: its field at the finest level, and the branch-and-bound stack built
+/// when a scan first needs the wide search.
+struct KeyframeField {
+    polylines: Vec<Vec<Point2>>,
+    fine: LikelihoodGrid,
+    deep: Option<Option<LikelihoodGrid>>,
 }
 
 impl<'a> LostStep<'a> {
@@ -110,15 +128,13 @@ impl<'a> LostStep<'a> {
         Some(LostStep {
             log,
             params,
-            resolution: search.resolution,
-            kernel_width: search.kernel_width,
-            max_range: search.max_range,
-            score: recovery.lost_guess_score,
+            search,
+            recovery,
         })
     }
 
     /// Scan `i`'s surfaces as a field in its sensor frame (`None` when it has none).
-    fn field(&self, i: usize) -> Option<LikelihoodGrid> {
+    fn field(&self, i: usize) -> Option<KeyframeField> {
         let p = self.params;
         let scan = PreparedScan::try_new(
             &self.log.scans[i].scan,
@@ -128,20 +144,49 @@ impl<'a> LostStep<'a> {
         )
         .ok()?;
         let polylines = Verifier::polylines(&scan, &Pose2::identity());
-        LikelihoodGrid::from_polylines(&polylines, self.resolution, self.kernel_width, 1.0, 1)
+        let s = self.search;
+        let fine =
+            LikelihoodGrid::from_polylines(&polylines, s.resolution, s.kernel_width, 1.0, 1)?;
+        Some(KeyframeField {
+            polylines,
+            fine,
+            deep: None,
+        })
     }
 
     /// Scan `i`, where the odometry since keyframe `anchor` (`delta`, robot frame) puts it,
-    /// explains less than the score of the keyframe's field.
-    fn is_lost(&self, field: &LikelihoodGrid, anchor: usize, i: usize, delta: &Pose2) -> bool {
+    /// explains less than `lost_guess_score` of the keyframe's field, and the wide search of a
+    /// lost step finds a pose where it explains at least the closures' `min_score`.
+    fn is_lost(&self, field: &mut KeyframeField, anchor: usize, i: usize, delta: &Pose2) -> bool {
+        let (s, r) = (self.search, self.recovery);
         let l = self.log.scans[anchor].laser_offset;
         let guess = l.inverse().compose(delta).compose(&l);
         let scan = &self.log.scans[i].scan;
         let points = search_points(
             scan.valid_points().into_iter().map(|(_, p)| p),
-            self.resolution,
-            self.max_range,
+            s.resolution,
+            s.max_range,
         );
-        mean_field_at(field, &points, &guess) < self.score
+        if mean_field_at(&field.fine, &points, &guess) >= r.lost_guess_score {
+            return false;
+        }
+        let deep = field.deep.get_or_insert_with(|| {
+            let margin = r.window.0;
+            LikelihoodGrid::from_polylines(
+                &field.polylines,
+                s.resolution,
+                s.kernel_width,
+                margin,
+                s.depth.max(1),
+            )
+        });
+        let window = Window {
+            center: guess,
+            linear: r.window.0,
+            angular: r.window.1,
+        };
+        deep.as_ref().is_some_and(|g| {
+            branch_and_bound(g, &points, &window, r.tests.min_score, None).is_some()
+        })
     }
 }

@@ -99,8 +99,8 @@ impl Default for RecoveryParams {
     /// Lost below 0.3; a window of ±1 m and ±180°; the loop closures' tests (score 0.45,
     /// ambiguity 0.85 beyond 0.5 m or 10°, refinement within 0.15 m and 2°, overlap 0.4).
     /// On the bundled logs 1 (ACES), 5 (Intel) and 9 (MIT-CSAIL) of the consecutive matches
-    /// fit below 0.3, so the wide search costs little. A guess lost below 0.1 added 6, 7 and 25
-    /// keyframes to those logs' 700, 1707 and 675.
+    /// fit below 0.3, so the wide search costs little. Scans lost below 0.1 at the guess (and found
+    /// by the wide search) added 6, 7 and 24 keyframes to those logs' 700, 1707 and 675.
     fn default() -> Self {
         RecoveryParams {
             lost_score: 0.3,

@@ -440,3 +440,44 @@ fn a_slipping_odometry_is_overruled_by_the_scans() {
         "heading error with the match dropped: {dropped}°"
     );
 }
+
+/// The keyframe trigger of a lost guess (`RecoveryParams::lost_guess_score`) tells a motion the
+/// odometry missed from a scan that explains little anywhere. In one log, the odometry misses an
+/// 80° turn in place at scan 64, and scan 34 is replaced by a scan of another building. Where the
+/// odometry puts them, the last keyframe's scan explains almost none of either. The turned scan
+/// fits well somewhere in the lost step's window, so it becomes a keyframe. The foreign one fits
+/// nowhere, so it does not, and the scans around it keep their keyframes.
+#[test]
+fn a_missed_turn_makes_a_keyframe_and_a_foreign_scan_does_not() {
+    use common::laser::{block, unread_turn_log};
+    use flatsam::scan_odometry::FrontSearchParams;
+    use flatsam_factors::testing::scan::{Rng, Sensor};
+    let (mut log, _) = unread_turn_log(80.0);
+    let elsewhere = block().scan(&Pose2::new(5.0, 5.0, 0.3), &Sensor::lms(), &mut Rng::new(3));
+    log.scans[34].scan = elsewhere;
+    let chosen = |params: &ScanOdometryParams| -> Vec<usize> {
+        let so = scan_odometry(&log, params).unwrap();
+        so.keyframes.iter().map(|k| k.scan).collect()
+    };
+    let params = ScanOdometryParams {
+        search: Some(FrontSearchParams::default()),
+        ..ScanOdometryParams::default()
+    };
+    let with = chosen(&params);
+    assert!(
+        with.contains(&64),
+        "the turned scan is a keyframe: {with:?}"
+    );
+    assert!(!with.contains(&34), "the foreign scan is not: {with:?}");
+    // without the trigger, neither is
+    let mut off = params.clone();
+    if let Some(r) = off.search.as_mut().and_then(|s| s.recovery.as_mut()) {
+        r.lost_guess_score = 0.0;
+    }
+    let without = chosen(&off);
+    assert!(
+        !without.contains(&64) && !without.contains(&34),
+        "{without:?}"
+    );
+    assert_eq!(with.len(), without.len() + 1);
+}

@@ -207,36 +207,49 @@ pub fn match_with_search(
         (Err(e), _) => return Err(e),
     };
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
-    let fit = |pose: &Pose2| mean_field_at(&grid, &points, pose);
-    if let Some(recovery) = &params.recovery {
-        let (found, at) = (fit(&result.delta), fit(guess));
-        let lost = found.max(at) < recovery.lost_score;
-        if lost || at < recovery.lost_guess_score {
-            let m = recover(matcher, recovery, &grid, &points, reference, current, guess);
-            // where only the guess is lost, the wide search overrules the window's match only
-            // with another pose that explains clearly more of the scan
-            let t = &recovery.tests;
-            let overrules = |m: &MatchResult| {
-                let apart = result.delta.between(&m.delta);
-                let far = apart.t.norm() > t.ambiguity_radius.0
-                    || apart.theta().abs() > t.ambiguity_radius.1;
-                lost || (far && found < t.ambiguity * fit(&m.delta))
-            };
-            if let Some(m) = m.filter(overrules) {
-                let gain = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor);
-                return Ok(SearchedMatch {
-                    evidence: Some(gain - at_guess),
-                    result: m,
-                    recovered: true,
-                });
-            }
-        }
+    let scans = (reference, current);
+    let found = params
+        .recovery
+        .as_ref()
+        .and_then(|recovery| recovered(matcher, recovery, (&grid, &points), scans, guess, &result));
+    if let Some(m) = found {
+        let gain = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor);
+        return Ok(SearchedMatch {
+            evidence: Some(gain - at_guess),
+            result: m,
+            recovered: true,
+        });
     }
     Ok(SearchedMatch {
         evidence: Some(log_posterior - at_guess),
         result,
         recovered: false,
     })
+}
+
+/// The match of a lost step (module notes, **Lost**), or `None`: where the guess and the
+/// window's match both fit badly, the wide search's match when its tests pass; where only the
+/// guess does, that match only when it lies beyond the ambiguity radius from the window's and
+/// explains clearly more of the scan.
+fn recovered(
+    matcher: &dyn ScanMatcher,
+    recovery: &RecoveryParams,
+    (grid, points): (&LikelihoodGrid, &[Point2]),
+    (reference, current): (&PreparedScan, &PreparedScan),
+    guess: &Pose2,
+    window_match: &MatchResult,
+) -> Option<MatchResult> {
+    let fit = |pose: &Pose2| mean_field_at(grid, points, pose);
+    let (found, at) = (fit(&window_match.delta), fit(guess));
+    let lost = found.max(at) < recovery.lost_score;
+    if !lost && at >= recovery.lost_guess_score {
+        return None;
+    }
+    let m = recover(matcher, recovery, grid, points, reference, current, guess)?;
+    let t = &recovery.tests;
+    let apart = window_match.delta.between(&m.delta);
+    let far = apart.t.norm() > t.ambiguity_radius.0 || apart.theta().abs() > t.ambiguity_radius.1;
+    (lost || (far && found < t.ambiguity * fit(&m.delta))).then_some(m)
 }
 
 /// The wide search of a lost step and its tests (module notes, **Lost**): the refined match, or

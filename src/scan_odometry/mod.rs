@@ -208,9 +208,17 @@ pub struct Link {
     /// scans' evidence outweighs the odometry's ([`ScanOdometryParams::slip_evidence`]): the
     /// odometry slipped.
     pub slip: bool,
-    /// The step was lost (the odometry's guess and the search window's best fit the scans
-    /// badly) and the wide search found the match ([`SearchedMatch::recovered`]).
+    /// The step was lost and the wide search found the match ([`SearchedMatch::recovered`]):
+    /// the odometry missed it.
     pub recovered: bool,
+}
+
+impl Link {
+    /// The odometry's edge of the step: none where the odometry missed it (a recovered step),
+    /// since the edge would pull the step back to what the odometry read.
+    pub fn odometry_edge(&self) -> Option<&OdometryIncrement> {
+        (!self.recovered).then_some(&self.odometry)
+    }
 }
 
 /// A match between keyframes `from` and `to > from + 1` (robot frame).
@@ -317,7 +325,8 @@ impl ScanOdometry {
     }
 
     /// The keyframes as a pose graph: pose `k` at the chained estimate, and per consecutive pair
-    /// an odometry edge and (when used) a scan-match edge, then the matches to earlier keyframes.
+    /// an odometry edge ([`Link::odometry_edge`]) and (when used) a scan-match edge, then the
+    /// matches to earlier keyframes.
     pub fn pose_graph(&self) -> KeyframeGraph {
         let mut g = KeyframeGraph::default();
         for (k, kf) in self.keyframes.iter().enumerate() {
@@ -332,9 +341,10 @@ impl ScanOdometry {
                 source,
             };
         for (k, link) in self.links.iter().enumerate() {
-            let o = &link.odometry;
-            g.edges
-                .push(edge(k, k + 1, o.delta, &o.covariance, EdgeSource::Odometry));
+            if let Some(o) = link.odometry_edge() {
+                g.edges
+                    .push(edge(k, k + 1, o.delta, &o.covariance, EdgeSource::Odometry));
+            }
             if let Ok((z, cov, _)) = &link.scan_match {
                 g.edges.push(edge(k, k + 1, *z, cov, EdgeSource::ScanMatch));
             }

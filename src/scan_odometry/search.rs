@@ -40,8 +40,9 @@
 //! 36%. So where the guess alone explains less than [`RecoveryParams::lost_guess_score`] of the
 //! scan (the odometry has lost the step whatever the window found), the wide search runs too,
 //! and overrules the window's match when its pose lies beyond the ambiguity radius from it and
-//! the window's match explains less than `ambiguity` times what it does (80° and 52% there). In
-//! `slam`, a recovered step has no odometry edge: the odometry missed it.
+//! the window's match explains less than `ambiguity` times what it does (80° and 52% there). A
+//! recovered step has no odometry edge in the graphs ([`super::Link::odometry_edge`]): the
+//! odometry missed it.
 
 use flatsam_factors::loop_closure::search::{
     branch_and_bound, log_likelihood_at, mean_field_at, search_points, Window,

@@ -139,10 +139,7 @@ impl Backend {
                 covariance,
                 source,
             };
-            // where the odometry missed the step (the wide search of a lost step found it), the
-            // match stands alone: the odometry's edge would pull the step back to what it missed
-            if !link.recovered {
-                let o = &link.odometry;
+            if let Some(o) = link.odometry_edge() {
                 edges.push(edge(k - 1, o.delta, o.covariance, EdgeSource::Odometry));
             }
             if let Ok((z, c, _)) = &link.scan_match {

@@ -22,6 +22,11 @@ impl<'a> CountedMatcher<'a> {
         }
     }
 
+    fn counted(&self) {
+        let n = self.count.fetch_add(1, Ordering::Relaxed) + 1;
+        (self.on_match)(n);
+    }
+
     /// The matches made so far.
     pub fn count(&self) -> usize {
         self.count.load(Ordering::Relaxed)
@@ -36,8 +41,18 @@ impl ScanMatcher for CountedMatcher<'_> {
         initial: &Pose2,
     ) -> Result<MatchResult, ScanMatchError> {
         let r = self.inner.match_scans(reference, current, initial);
-        let n = self.count.fetch_add(1, Ordering::Relaxed) + 1;
-        (self.on_match)(n);
+        self.counted();
+        r
+    }
+
+    fn refine_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        let r = self.inner.refine_scans(reference, current, initial);
+        self.counted();
         r
     }
 }

@@ -74,6 +74,17 @@ pub struct FrontSearchParams {
     /// The wide search where the odometry's guess and the window's best both fit badly (see the
     /// module notes); `None`: never.
     pub recovery: Option<RecoveryParams>,
+    /// Also refine the search's best pose as a near start ([`ScanMatcher::refine_scans`]: the
+    /// gate at its final size, no rotation search), a third candidate for the posterior. Off by
+    /// default. On the log rebuilt from MIT-CSAIL's corrected log (a scan a metre), the wide
+    /// refinement moved search poses that were right to within 0.05 m and 1° by 0.4–1.8 m or
+    /// 10–60°; with this on, every such consecutive link came out right and none was dropped
+    /// (13 were). Over the eleven rebuilt logs (`cargo bench --bench slam -- derived near=1`)
+    /// the revisits improve on five (ACES 0.064 → 0.047 m, Freiburg campus 0.170 → 0.077,
+    /// infinite corridor 0.108 → 0.097, Intel 0.055 → 0.040, Acapulco 0.120 → 0.099) but fail on
+    /// two (MIT-CSAIL 0.100 → 1.11 m: its last loop is no longer closed, the online estimate
+    /// 15° and 2.5 m off where the verification's window is 5°; fhw 0.061 → 0.61 m).
+    pub near_refinement: bool,
 }
 
 /// The wide search of a lost step (module notes, **Lost**).
@@ -126,6 +137,7 @@ impl Default for FrontSearchParams {
             max_range: 15.0,
             outlier_floor: 0.1,
             recovery: Some(RecoveryParams::default()),
+            near_refinement: false,
         }
     }
 }
@@ -149,7 +161,7 @@ pub struct SearchedMatch {
 
 /// Match `current` against `reference` from `guess` (sensor frames, with covariance `cov`), and
 /// from the best pose of a global search around it; the more probable refined match (see the
-/// module notes), with its evidence over the guess. Fails only when both refinements fail.
+/// module notes), with its evidence over the guess. Fails only when every refinement fails.
 pub fn match_with_search(
     matcher: &dyn ScanMatcher,
     params: &FrontSearchParams,
@@ -185,8 +197,7 @@ pub fn match_with_search(
         params.min_window,
         params.max_window,
     );
-    let searched = branch_and_bound(&grid, &points, &window, 0.0, None)
-        .map(|best| matcher.match_scans(reference, current, &best.pose));
+    let best = branch_and_bound(&grid, &points, &window, 0.0, None).map(|b| b.pose);
     let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
     let scored = |m: MatchResult| {
         let e = guess.between(&m.delta).log();
@@ -194,19 +205,14 @@ pub fn match_with_search(
             - 0.5 * e.dot(&(info * e));
         (m, log_posterior)
     };
-    let (result, log_posterior) = match (local, searched) {
-        (Ok(a), Some(Ok(b))) => {
-            let (a, b) = (scored(a), scored(b));
-            if b.1 > a.1 {
-                b
-            } else {
-                a
-            }
+    let mut tries = vec![local];
+    if let Some(b) = &best {
+        tries.push(matcher.match_scans(reference, current, b));
+        if params.near_refinement {
+            tries.push(matcher.refine_scans(reference, current, b));
         }
-        (Ok(a), _) => scored(a),
-        (Err(_), Some(Ok(b))) => scored(b),
-        (Err(e), _) => return Err(e),
-    };
+    }
+    let (result, log_posterior) = most_probable(tries, scored)?;
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
     let scans = (reference, current);
     let found = params
@@ -226,6 +232,36 @@ pub fn match_with_search(
         result,
         recovered: false,
     })
+}
+
+/// The most probable of the refined matches `tries` under `scored` (the first of equals), or the
+/// first one's error when they all failed.
+fn most_probable(
+    tries: Vec<Result<MatchResult, ScanMatchError>>,
+    scored: impl Fn(MatchResult) -> (MatchResult, f64),
+) -> Result<(MatchResult, f64), ScanMatchError> {
+    let mut chosen: Option<(MatchResult, f64)> = None;
+    let mut first_error = None;
+    for t in tries {
+        match t {
+            Ok(m) => {
+                let c = scored(m);
+                if chosen.as_ref().is_none_or(|b| c.1 > b.1) {
+                    chosen = Some(c);
+                }
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    match (chosen, first_error) {
+        (Some(c), _) => Ok(c),
+        (None, Some(e)) => Err(e),
+        (None, None) => Err(ScanMatchError::InvalidParameter(
+            "no match was tried".into(),
+        )),
+    }
 }
 
 /// The match of a lost step (module notes, **Lost**), or `None`: where the guess and the

@@ -130,6 +130,19 @@ impl PointToLineIcp {
 }
 
 impl ScanMatcher for PointToLineIcp {
+    fn refine_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        let near = IcpParams {
+            matching: self.params.matching.near(),
+            ..self.params.clone()
+        };
+        PointToLineIcp { params: near }.match_scans(reference, current, initial)
+    }
+
     fn match_scans(
         &self,
         reference: &PreparedScan,

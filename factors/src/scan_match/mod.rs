@@ -193,6 +193,22 @@ impl Default for MatchParams {
 }
 
 impl MatchParams {
+    /// The same for a start already near the answer (the best pose of a correlative search, off
+    /// by about a cell and an angular step): the gate at its final size from the first iteration
+    /// and no rotation search. A wide first gate exists to pull a poor guess in; from a near
+    /// start it pairs points with the wrong surfaces and can pull a right pose away. On the log
+    /// rebuilt from MIT-CSAIL's corrected log (a scan a metre), eight consecutive steps whose
+    /// search poses fit the reference scan at 0.28–0.65 (mean field value) were refined 0.4–1.8 m
+    /// or 10–60° away, to fits of 0.04–0.18; from the final gate all eight stayed within 0.05 m
+    /// and 1° of the search's pose.
+    pub fn near(&self) -> MatchParams {
+        MatchParams {
+            initial_gate: self.final_gate,
+            rotation_search: 0.0,
+            ..self.clone()
+        }
+    }
+
     pub(crate) fn validate(&self) -> Result<(), ScanMatchError> {
         let ok = self.max_iterations > 0
             && self.initial_gate > 0.0
@@ -283,6 +299,20 @@ pub trait ScanMatcher: Send + Sync {
         current: &PreparedScan,
         initial: &Pose2,
     ) -> Result<MatchResult, ScanMatchError>;
+
+    /// The same from a start already near the answer: the best pose of a correlative search
+    /// (branch and bound over a likelihood field), off by about a cell and an angular step. A
+    /// matcher that widens its search for poor guesses (a wide first correspondence gate, a
+    /// rotation search) should narrow it here ([`MatchParams::near`]); the default is
+    /// [`match_scans`](Self::match_scans).
+    fn refine_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        self.match_scans(reference, current, initial)
+    }
 }
 
 /// What can go wrong in scan matching.

@@ -284,6 +284,19 @@ impl Wlsm {
 }
 
 impl ScanMatcher for Wlsm {
+    fn refine_scans(
+        &self,
+        reference: &PreparedScan,
+        current: &PreparedScan,
+        initial: &Pose2,
+    ) -> Result<MatchResult, ScanMatchError> {
+        let near = WlsmParams {
+            matching: self.params.matching.near(),
+            ..self.params.clone()
+        };
+        Wlsm { params: near }.match_scans(reference, current, initial)
+    }
+
     fn match_scans(
         &self,
         reference: &PreparedScan,

@@ -75,15 +75,17 @@ pub struct FrontSearchParams {
     /// module notes); `None`: never.
     pub recovery: Option<RecoveryParams>,
     /// Also refine the search's best pose as a near start ([`ScanMatcher::refine_scans`]: the
-    /// gate at its final size, no rotation search), a third candidate for the posterior. Off by
-    /// default. On the log rebuilt from MIT-CSAIL's corrected log (a scan a metre), the wide
-    /// refinement moved search poses that were right to within 0.05 m and 1° by 0.4–1.8 m or
-    /// 10–60°; with this on, every such consecutive link came out right and none was dropped
-    /// (13 were). Over the eleven rebuilt logs (`cargo bench --bench slam -- derived near=1`)
-    /// the revisits improve on five (ACES 0.064 → 0.047 m, Freiburg campus 0.170 → 0.077,
-    /// infinite corridor 0.108 → 0.097, Intel 0.055 → 0.040, Acapulco 0.120 → 0.099) but fail on
-    /// two (MIT-CSAIL 0.100 → 1.11 m: its last loop is no longer closed, the online estimate
-    /// 15° and 2.5 m off where the verification's window is 5°; fhw 0.061 → 0.61 m).
+    /// gate at its final size, no rotation search), a third candidate for the posterior where
+    /// the scans prefer it to the odometry's own pose. Off by default. On the log rebuilt from
+    /// MIT-CSAIL's corrected log (a scan a metre), the wide refinements moved search poses that
+    /// were right to within 0.05 m and 1° by 0.4–1.8 m or 10–60° (13 of its consecutive
+    /// matches were dropped, several more kept wrong); with this on, the consecutive matches
+    /// come out right. Over the logs rebuilt from the corrected logs (`cargo bench --bench slam
+    /// -- derived near=1`) the revisits improve on Acapulco (0.120 → 0.099 m, and 0.976 → 0.097
+    /// at `surface=0.0147`), ACES (0.064 → 0.047), Intel (0.055 → 0.040; 0.253 → 0.040) and the
+    /// infinite corridor (0.108 → 0.083), the raw ACES relations 0.0361 → 0.0347 m; but
+    /// MIT-CSAIL fails, rebuilt (0.100 → 1.16 m) and raw (0.047 → 0.062 m, 5° on average):
+    /// its last loop is no longer closed.
     pub near_refinement: bool,
 }
 
@@ -199,21 +201,21 @@ pub fn match_with_search(
     );
     let best = branch_and_bound(&grid, &points, &window, 0.0, None).map(|b| b.pose);
     let info = cov.try_inverse().unwrap_or_else(Matrix3::zeros);
-    let scored = |m: MatchResult| {
+    let posterior = |m: &MatchResult| {
         let e = guess.between(&m.delta).log();
-        let log_posterior = log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor)
-            - 0.5 * e.dot(&(info * e));
-        (m, log_posterior)
+        log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor) - 0.5 * e.dot(&(info * e))
     };
+    let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
     let mut tries = vec![local];
     if let Some(b) = &best {
         tries.push(matcher.match_scans(reference, current, b));
         if params.near_refinement {
-            tries.push(matcher.refine_scans(reference, current, b));
+            // a candidate only where the scans prefer it to the odometry's own pose
+            let near = matcher.refine_scans(reference, current, b).ok();
+            tries.extend(near.filter(|m| posterior(m) > at_guess).map(Ok));
         }
     }
-    let (result, log_posterior) = most_probable(tries, scored)?;
-    let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
+    let (result, log_posterior) = most_probable(tries, posterior)?;
     let scans = (reference, current);
     let found = params
         .recovery
@@ -234,20 +236,20 @@ pub fn match_with_search(
     })
 }
 
-/// The most probable of the refined matches `tries` under `scored` (the first of equals), or the
+/// The most probable of the refined matches `tries` under `posterior` (the first of equals), or the
 /// first one's error when they all failed.
 fn most_probable(
     tries: Vec<Result<MatchResult, ScanMatchError>>,
-    scored: impl Fn(MatchResult) -> (MatchResult, f64),
+    posterior: impl Fn(&MatchResult) -> f64,
 ) -> Result<(MatchResult, f64), ScanMatchError> {
     let mut chosen: Option<(MatchResult, f64)> = None;
     let mut first_error = None;
     for t in tries {
         match t {
             Ok(m) => {
-                let c = scored(m);
-                if chosen.as_ref().is_none_or(|b| c.1 > b.1) {
-                    chosen = Some(c);
+                let p = posterior(&m);
+                if chosen.as_ref().is_none_or(|b| p > b.1) {
+                    chosen = Some((m, p));
                 }
             }
             Err(e) => {

@@ -8,7 +8,7 @@
 //! by [`raw_from_corrected`] and read back through a CARMEN file, as the command line maps
 //! them; `NAME*` one of them, e.g. `fhw*`; a log stamped by index then runs at one second a
 //! scan, so its real-time factor means nothing) and parameter overrides for
-//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `appearance_marginal`, `candidates`, `extra`, `keyframe`, `lost_keyframe` (`RecoveryParams::lost_guess_score`; 0: off), `near=1` (`FrontSearchParams::near_refinement`), `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
+//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `appearance_marginal`, `candidates`, `extra`, `keyframe`, `lost_keyframe` (`RecoveryParams::lost_guess_score`; 0: off), `near=1` (`FrontSearchParams::near_refinement`), `doubt` (`LoopParams::doubt_chi2`), `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
@@ -111,6 +111,7 @@ fn overrides(params: &mut SlamParams, appearance: &mut bool, args: &[String]) {
             "refine_map" => params.loops.refine_local_map = f as usize,
             "disagreement" => params.front.max_disagreement = f,
             "extra_disagreement" => params.front.max_extra_disagreement = f,
+            "doubt" => l.doubt_chi2 = f,
             "near" => {
                 if let Some(s) = params.front.search.as_mut() {
                     s.near_refinement = f != 0.0

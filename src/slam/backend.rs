@@ -2,6 +2,7 @@
 //! and the global solves in the background.
 
 use super::chain::Chain;
+use super::doubt::link_doubt;
 use super::lines::LineMapper;
 use super::loops::LoopDetector;
 use super::multiscan::MultiScan;
@@ -11,7 +12,7 @@ use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::scan_odometry::ScanOdometry;
 use flatsam_factors::loop_closure::{LoopClosure, Uncertain};
-use flatsam_factors::nalgebra::Matrix6;
+use flatsam_factors::nalgebra::{Matrix3, Matrix6, Vector3};
 use flatsam_factors::{Pose2, RobustKernel};
 use flatsam_solvers::projection::{ProjectionEdge, ProjectionGraph};
 use flatsam_solvers::{GlobalSolution, Lag, SolverError, Window, WindowParams};
@@ -43,6 +44,12 @@ pub(super) struct Backend {
     pub multi: Option<MultiScan>,
     /// Each keyframe's stamp and pose when it was the newest (after its update and closures).
     pub online: Vec<(f64, Pose2)>,
+    /// The keyframes whose links are in doubt ([`link_doubt`]), with the doubt.
+    doubts: std::collections::BTreeMap<usize, Vector3<f64>>,
+    /// The projection graph with the doubts added to the edges across them.
+    doubted: ProjectionGraph,
+    /// [`super::LoopParams::doubt_chi2`].
+    doubt_chi2: f64,
 }
 
 impl Backend {
@@ -77,6 +84,9 @@ impl Backend {
             global_solves: 0,
             multi,
             online: Vec::with_capacity(front.keyframes.len()),
+            doubts: Default::default(),
+            doubted: ProjectionGraph::new(),
+            doubt_chi2: params.loops.doubt_chi2,
         })
     }
 
@@ -142,6 +152,9 @@ impl Backend {
             if let Some(o) = link.odometry_edge() {
                 edges.push(edge(k - 1, o.delta, o.covariance, EdgeSource::Odometry));
             }
+            if let Some(d) = link_doubt(link, self.doubt_chi2) {
+                self.doubts.insert(k, d);
+            }
             if let Ok((z, c, _)) = &link.scan_match {
                 edges.push(edge(k - 1, *z, *c, EdgeSource::ScanMatch));
             }
@@ -168,7 +181,8 @@ impl Backend {
                 e.source == EdgeSource::ScanMatch
                     && m.replaces(e.i.index() as usize, e.j.index() as usize)
             });
-            self.add_edge(e, !replaced)?;
+            let d = self.doubt_across(front, e.i.index() as usize, k);
+            self.add_edge(e, !replaced, d)?;
         }
         self.w.update()?;
         if let Some(m) = &mut self.multi {
@@ -186,10 +200,11 @@ impl Backend {
                 .unwrap_or_default()
         };
         let marginal = |pairs: &[(usize, usize)]| joint_relatives(w, pairs, &estimate);
-        let found = detector.query(k, &estimate, &self.projection, &marginal);
+        let doubted = (!self.doubts.is_empty()).then_some(&self.doubted);
+        let found = detector.query(k, &estimate, (&self.projection, doubted), &marginal);
         let accepted = detector.judge(found, &self.chain);
         for c in &accepted {
-            self.add_edge(closure_edge(c), true)?;
+            self.add_edge(closure_edge(c), true, None)?;
         }
         if !accepted.is_empty() {
             self.w.update()?;
@@ -235,9 +250,26 @@ impl Backend {
         Ok(())
     }
 
+    /// The doubt of the links an edge from keyframe `i` to `k` spans, in `k`'s frame: each
+    /// `δ` at keyframe `m` carried to `k` by `Ad(z_mk⁻¹)` (the front end's chained poses).
+    fn doubt_across(&self, front: &ScanOdometry, i: usize, k: usize) -> Option<Matrix3<f64>> {
+        let mut sum: Option<Matrix3<f64>> = None;
+        for (&m, d) in self.doubts.range(i + 1..=k) {
+            let z = front.keyframes[m].pose.between(&front.keyframes[k].pose);
+            let v = z.inverse().adjoint() * d;
+            *sum.get_or_insert_with(Matrix3::zeros) += v * v.transpose();
+        }
+        sum
+    }
+
     /// Put `e` into the window (a scan match robust; the global graph alone unless `window`), the
     /// graph and the projection graph.
-    fn add_edge(&mut self, e: PoseEdge, window: bool) -> Result<(), SlamError> {
+    fn add_edge(
+        &mut self,
+        e: PoseEdge,
+        window: bool,
+        doubt: Option<Matrix3<f64>>,
+    ) -> Result<(), SlamError> {
         let Some(_) = e.information() else {
             return Ok(());
         };
@@ -253,12 +285,19 @@ impl Backend {
                 m.report.global_only_matches += 1;
             }
         }
-        self.projection.add(ProjectionEdge {
+        let edge = ProjectionEdge {
             from: e.i.index() as usize,
             to: e.j.index() as usize,
             measured: e.measured,
             covariance: e.covariance,
-        });
+        };
+        self.projection.add(edge);
+        if self.doubt_chi2.is_finite() {
+            self.doubted.add(ProjectionEdge {
+                covariance: edge.covariance + doubt.unwrap_or_else(Matrix3::zeros),
+                ..edge
+            });
+        }
         self.graph.edges.push(e);
         Ok(())
     }

@@ -27,6 +27,7 @@
 
 mod backend;
 pub mod chain;
+mod doubt;
 pub mod lines;
 pub mod loops;
 pub mod multiscan;

@@ -21,6 +21,7 @@ use std::sync::Arc;
 use super::records::rejection_name;
 use neighbourhood::Neighbourhood;
 
+mod doubt;
 mod neighbourhood;
 mod params;
 pub use super::records::{ClosureRecord, LoopCounts, RejectionRecord, SourceCounts};
@@ -237,7 +238,7 @@ impl LoopDetector {
         &mut self,
         k: usize,
         estimate: Estimate,
-        projection: &ProjectionGraph,
+        (projection, doubted): (&ProjectionGraph, Option<&ProjectionGraph>),
         marginal: Marginal,
     ) -> Vec<Verification> {
         let Some(current) = self.scans.get(k).cloned().flatten() else {
@@ -274,6 +275,10 @@ impl LoopDetector {
                 (c, r)
             })
             .collect();
+        let results = match doubted {
+            Some(d) => self.retry_doubted(k, estimate, d, results, &jobs, &points, &current),
+            None => results,
+        };
         let results = self.against_marginals(results, marginal);
         self.counts.verify_seconds += t.elapsed().as_secs_f64();
         self.record(results)

@@ -206,16 +206,17 @@ pub fn match_with_search(
         log_likelihood_at(&grid, &points, &m.delta, params.outlier_floor) - 0.5 * e.dot(&(info * e))
     };
     let at_guess = log_likelihood_at(&grid, &points, guess, params.outlier_floor);
-    let mut tries = vec![local];
+    let scored = |r: Result<MatchResult, ScanMatchError>| r.map(|m| (posterior(&m), m));
+    let mut tries = vec![scored(local)];
     if let Some(b) = &best {
-        tries.push(matcher.match_scans(reference, current, b));
+        tries.push(scored(matcher.match_scans(reference, current, b)));
         if params.near_refinement {
             // a candidate only where the scans prefer it to the odometry's own pose
-            let near = matcher.refine_scans(reference, current, b).ok();
-            tries.extend(near.filter(|m| posterior(m) > at_guess).map(Ok));
+            let near = scored(matcher.refine_scans(reference, current, b)).ok();
+            tries.extend(near.filter(|(p, _)| *p > at_guess).map(Ok));
         }
     }
-    let (result, log_posterior) = most_probable(tries, posterior)?;
+    let (log_posterior, result) = most_probable(tries)?;
     let scans = (reference, current);
     let found = params
         .recovery
@@ -236,22 +237,17 @@ pub fn match_with_search(
     })
 }
 
-/// The most probable of the refined matches `tries` under `posterior` (the first of equals), or the
-/// first one's error when they all failed.
+/// The most probable of the refined matches `tries` (each with its log-posterior; the first of
+/// equals), or the first one's error when they all failed.
 fn most_probable(
-    tries: Vec<Result<MatchResult, ScanMatchError>>,
-    posterior: impl Fn(&MatchResult) -> f64,
-) -> Result<(MatchResult, f64), ScanMatchError> {
-    let mut chosen: Option<(MatchResult, f64)> = None;
+    tries: Vec<Result<(f64, MatchResult), ScanMatchError>>,
+) -> Result<(f64, MatchResult), ScanMatchError> {
+    let mut chosen: Option<(f64, MatchResult)> = None;
     let mut first_error = None;
     for t in tries {
         match t {
-            Ok(m) => {
-                let p = posterior(&m);
-                if chosen.as_ref().is_none_or(|b| p > b.1) {
-                    chosen = Some((m, p));
-                }
-            }
+            Ok(c) if chosen.as_ref().is_none_or(|b| c.0 > b.0) => chosen = Some(c),
+            Ok(_) => {}
             Err(e) => {
                 first_error.get_or_insert(e);
             }

@@ -44,7 +44,8 @@ impl LoopDetector {
                     prior: prior(&xk, &estimate(c.reference), &d),
                     ..(*c).clone()
                 };
-                if wide.prior.covariance.trace() <= c.prior.covariance.trace() * 1.0001 {
+                // the same window where no doubtful link lies on the path
+                if wide.prior.covariance.trace() <= c.prior.covariance.trace() {
                     return None;
                 }
                 Some(self.verifier.verify_with_map(

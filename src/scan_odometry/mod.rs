@@ -4,8 +4,10 @@
 //! 1. **Odometry at each scan**: the odometry stream interpolated at the scan's stamp, shifted by
 //!    the offset between the two clocks estimated from the matches, where the log's stamps are in
 //!    order; else the pose the scan record carries (CARMEN); else the stream at the scan's stamp
-//!    (ROS 2). Increments between scans get a covariance from [`PoseOdometryModel`] and are
-//!    preintegrated.
+//!    (ROS 2). A reading that repeats the one before it bit for bit is stale (the odometry
+//!    stalled), and the run of repeats is bridged at constant velocity between the fresh readings
+//!    on either side (`stale` in the source). Increments between scans get a covariance from
+//!    [`PoseOdometryModel`] and are preintegrated.
 //! 2. **Keyframes**: a scan becomes a keyframe when the preintegrated motion since the last one
 //!    passes the [`KeyframeSelector`]'s thresholds, or when its stamp is one the caller asked for
 //!    (e.g. the stamps of an evaluation's relations).
@@ -46,6 +48,7 @@ mod keyframes;
 mod links;
 mod matching;
 mod search;
+mod stale;
 mod ticks;
 mod timing;
 pub use calibration::OdometryCalibration;
@@ -148,6 +151,15 @@ pub struct ScanOdometryParams {
     pub estimate_time_offset: bool,
     /// The largest offset searched (seconds).
     pub max_time_offset: f64,
+    /// Read an odometry reading that repeats the one before it bit for bit as no reading, and
+    /// bridge the run of repeats at constant velocity between the fresh readings on either side
+    /// (`stale` in the module source): an odometry stream that stalls while the robot moves
+    /// otherwise says the robot stood still, then jumped. The raw MIT-CSAIL log stalls three
+    /// times for 0.86 s and jumps by 49.7°, 7.6° and 85.5°: held, the scan matches of the stalls
+    /// disagree with the odometry's zero motion (d² 10⁴–10⁵) and are dropped; bridged, they are
+    /// kept (`tests/stale_odometry.rs`), and with `FrontSearchParams::near_refinement` the map's
+    /// revisit error falls from 0.062 m to 0.051 m. On.
+    pub bridge_stale_odometry: bool,
 }
 
 impl Default for ScanOdometryParams {
@@ -171,6 +183,7 @@ impl Default for ScanOdometryParams {
             dense_local_map: 1,
             estimate_time_offset: true,
             max_time_offset: 0.5,
+            bridge_stale_odometry: true,
         }
     }
 }
@@ -387,8 +400,10 @@ pub fn scan_odometry_with(
     let from_ticks = ticks::ticks_odometry(log, params)?;
     let stream: &[StampedOdometry] = from_ticks.as_deref().unwrap_or(&log.odometry);
     let usable = timing::stream_usable(log);
-    let trajectory = timing::stream_trajectory(stream);
-    let mut odom = timing::odometry_at_scans(log, &trajectory, usable, 0.0)?;
+    let bridge = params.bridge_stale_odometry;
+    let trajectory = timing::stream_trajectory(stream, bridge);
+    let records = timing::record_odometry(log, bridge);
+    let mut odom = timing::odometry_at_scans(log, &trajectory, &records, usable, 0.0)?;
     let (chosen, mut increments, sparse_scans) =
         keyframes::select_keyframes(log, params, &model, &odom)?;
 
@@ -412,7 +427,7 @@ pub fn scan_odometry_with(
         time_offset =
             timing::estimate_offset(log, &trajectory, params, &chosen, &matched, &increments);
         if time_offset != 0.0 {
-            odom = timing::odometry_at_scans(log, &trajectory, usable, time_offset)?;
+            odom = timing::odometry_at_scans(log, &trajectory, &records, usable, time_offset)?;
             increments = timing::increments_between(log, params, &model, &odom, &chosen)?;
         }
     }

@@ -33,6 +33,7 @@
 //!
 //! [`ScanOdometryParams::max_time_offset`]: super::ScanOdometryParams::max_time_offset
 
+use super::stale::bridge_stale;
 use super::{ScanOdometryError, ScanOdometryParams};
 use crate::io::{LaserLog, StampedOdometry};
 use crate::trajectory::Trajectory;
@@ -56,27 +57,52 @@ pub(super) fn stream_usable(log: &LaserLog) -> bool {
     !log.odometry.is_empty() && a.odometry_out_of_order == 0 && a.scans_out_of_order == 0
 }
 
-/// The odometry stream as a trajectory to read poses from.
-pub(super) fn stream_trajectory(stream: &[StampedOdometry]) -> Trajectory {
-    Trajectory::new(stream.iter().map(|o| (o.stamp, o.pose)).collect())
+/// The odometry stream as a trajectory to read poses from, its stale records bridged when
+/// `bridge` (see `stale`).
+pub(super) fn stream_trajectory(stream: &[StampedOdometry], bridge: bool) -> Trajectory {
+    let mut readings: Vec<(f64, Option<Pose2>)> =
+        stream.iter().map(|o| (o.stamp, Some(o.pose))).collect();
+    if bridge {
+        bridge_stale(&mut readings);
+    }
+    Trajectory::new(
+        readings
+            .into_iter()
+            .filter_map(|(t, p)| Some((t, p?)))
+            .collect(),
+    )
 }
 
-/// Odometry pose at every scan: the stream (as [`stream_trajectory`]) read at the scan's stamp plus `offset` when `usable`,
-/// else the scan record's own pose, else the stream interpolated (held at the stream's ends
-/// outside its span).
+/// The scan records' own odometry poses, in log order, their stale readings bridged when
+/// `bridge` (see `stale`).
+pub(super) fn record_odometry(log: &LaserLog, bridge: bool) -> Vec<Option<Pose2>> {
+    let mut readings: Vec<(f64, Option<Pose2>)> =
+        log.scans.iter().map(|s| (s.stamp, s.odom)).collect();
+    if bridge {
+        bridge_stale(&mut readings);
+    }
+    readings.into_iter().map(|r| r.1).collect()
+}
+
+/// Odometry pose at every scan: the stream (as [`stream_trajectory`]) read at the scan's stamp
+/// plus `offset` when `usable`, else the scan record's own pose (`records`, as
+/// [`record_odometry`]), else the stream interpolated (held at the stream's ends outside its
+/// span).
 pub(super) fn odometry_at_scans(
     log: &LaserLog,
     trajectory: &Trajectory,
+    records: &[Option<Pose2>],
     usable: bool,
     offset: f64,
 ) -> Result<Vec<Pose2>, ScanOdometryError> {
     log.scans
         .iter()
-        .map(|s| {
+        .zip(records)
+        .map(|(s, record)| {
             usable
                 .then(|| trajectory.pose_at(s.stamp + offset).pose())
                 .flatten()
-                .or(s.odom)
+                .or(*record)
                 .or_else(|| trajectory.pose_at_clamped(s.stamp))
                 .ok_or_else(|| ScanOdometryError::NoOdometry(log.source.clone()))
         })

@@ -76,16 +76,18 @@ pub struct FrontSearchParams {
     pub recovery: Option<RecoveryParams>,
     /// Also refine the search's best pose as a near start ([`ScanMatcher::refine_scans`]: the
     /// gate at its final size, no rotation search), a third candidate for the posterior where
-    /// the scans prefer it to the odometry's own pose. Off by default. On the log rebuilt from
+    /// the scans prefer it to the odometry's own pose. On by default. On the log rebuilt from
     /// MIT-CSAIL's corrected log (a scan a metre), the wide refinements moved search poses that
     /// were right to within 0.05 m and 1° by 0.4–1.8 m or 10–60° (13 of its consecutive
     /// matches were dropped, several more kept wrong); with this on, the consecutive matches
     /// come out right. Over the logs rebuilt from the corrected logs (`cargo bench --bench slam
-    /// -- derived near=1`) the revisits improve on Acapulco (0.120 → 0.099 m, and 0.976 → 0.097
-    /// at `surface=0.0147`), ACES (0.064 → 0.047), Intel (0.055 → 0.040; 0.253 → 0.040) and the
-    /// infinite corridor (0.108 → 0.083), the raw ACES relations 0.0361 → 0.0347 m; but
-    /// MIT-CSAIL fails, rebuilt (0.100 → 1.16 m) and raw (0.047 → 0.062 m, 5° on average):
-    /// its last loop is no longer closed.
+    /// -- derived`, with `LoopParams::doubt_chi2` at 11.34 against both off) the revisits improve
+    /// on Acapulco (0.120 → 0.099 m, and 0.976 → 0.097 at `surface=0.0147`), ACES (0.064 →
+    /// 0.047), MIT-CSAIL (0.100 → 0.057), Intel (0.055 → 0.040; 0.253 → 0.040) and the infinite
+    /// corridor (0.108 → 0.083), and worsen on Freiburg campus (0.170 → 0.419; over three
+    /// surface errors 0.192 → 0.212 on average, unsteady either way); the raw ACES relations go
+    /// 0.0360 → 0.0347 m, Intel and MIT-CSAIL stay (0.039, 0.052 → 0.051 m; MIT-CSAIL got worse,
+    /// 0.047 → 0.062, until `ScanOdometryParams::bridge_stale_odometry` kept its stalls' matches).
     pub near_refinement: bool,
 }
 
@@ -139,7 +141,7 @@ impl Default for FrontSearchParams {
             max_range: 15.0,
             outlier_floor: 0.1,
             recovery: Some(RecoveryParams::default()),
-            near_refinement: false,
+            near_refinement: true,
         }
     }
 }

@@ -2,7 +2,7 @@
 //! and the global solves in the background.
 
 use super::chain::Chain;
-use super::doubt::link_doubt;
+use super::doubt::{doubt_across, link_doubt};
 use super::lines::LineMapper;
 use super::loops::LoopDetector;
 use super::multiscan::MultiScan;
@@ -250,16 +250,10 @@ impl Backend {
         Ok(())
     }
 
-    /// The doubt of the links an edge from keyframe `i` to `k` spans, in `k`'s frame: each
-    /// `δ` at keyframe `m` carried to `k` by `Ad(z_mk⁻¹)` (the front end's chained poses).
+    /// The doubt of the links an edge from keyframe `i` to `k` spans ([`doubt_across`]), on the
+    /// front end's chained poses.
     fn doubt_across(&self, front: &ScanOdometry, i: usize, k: usize) -> Option<Matrix3<f64>> {
-        let mut sum: Option<Matrix3<f64>> = None;
-        for (&m, d) in self.doubts.range(i + 1..=k) {
-            let z = front.keyframes[m].pose.between(&front.keyframes[k].pose);
-            let v = z.inverse().adjoint() * d;
-            *sum.get_or_insert_with(Matrix3::zeros) += v * v.transpose();
-        }
-        sum
+        doubt_across(&self.doubts, |m| front.keyframes[m].pose, i, k)
     }
 
     /// Put `e` into the window (a scan match robust; the global graph alone unless `window`), the

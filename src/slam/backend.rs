@@ -181,7 +181,12 @@ impl Backend {
                 e.source == EdgeSource::ScanMatch
                     && m.replaces(e.i.index() as usize, e.j.index() as usize)
             });
-            let d = self.doubt_across(front, e.i.index() as usize, k);
+            let d = doubt_across(
+                &self.doubts,
+                |m| front.keyframes[m].pose,
+                e.i.index() as usize,
+                k,
+            );
             self.add_edge(e, !replaced, d)?;
         }
         self.w.update()?;
@@ -248,12 +253,6 @@ impl Backend {
         self.w.apply_global(solution)?;
         self.global_solves += 1;
         Ok(())
-    }
-
-    /// The doubt of the links an edge from keyframe `i` to `k` spans ([`doubt_across`]), on the
-    /// front end's chained poses.
-    fn doubt_across(&self, front: &ScanOdometry, i: usize, k: usize) -> Option<Matrix3<f64>> {
-        doubt_across(&self.doubts, |m| front.keyframes[m].pose, i, k)
     }
 
     /// Put `e` into the window (a scan match robust; the global graph alone unless `window`), the

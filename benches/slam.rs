@@ -8,7 +8,7 @@
 //! by [`raw_from_corrected`] and read back through a CARMEN file, as the command line maps
 //! them; `NAME*` one of them, e.g. `fhw*`; a log stamped by index then runs at one second a
 //! scan, so its real-time factor means nothing) and parameter overrides for
-//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `appearance_marginal`, `candidates`, `extra`, `keyframe`, `lost_keyframe` (`RecoveryParams::lost_guess_score`; 0: off), `near=0` (`FrontSearchParams::near_refinement`), `doubt` (`LoopParams::doubt_chi2`; `inf`: off), `bridge=0` (`ScanOdometryParams::bridge_stale_odometry`), `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
+//! studies (`score`, `ambiguity`, `overlap`, `prediction`, `appearance_prediction`, `appearance_marginal`, `candidates`, `extra`, `keyframe`, `lost_keyframe` (`RecoveryParams::lost_guess_score`; 0: off), `near=1` (`FrontSearchParams::near_refinement`), `doubt` (`LoopParams::doubt_chi2`), `bridge=0` (`ScanOdometryParams::bridge_stale_odometry`), `appearance=0`, `geometric=0`, `lines=0`: no line landmarks,
 //! `refine=N`: refined readings over `N`-keyframe windows, with the walls' thickness and the grid's
 //! entropy before and after); the defaults are what
 //! `flatsam slam` runs. `SLAM_BENCH_COUNTS=1` also prints the loop counts as JSON;
@@ -18,13 +18,13 @@
 //! `DIR/<log>-rebuilt.png`).
 //!
 //! One run of a log is one draw: the closures found early decide the drift the later candidates'
-//! windows must cover, so a small change anywhere can move a log across a cliff. Before the
-//! front search's near refinement and the doubted retry were on, `surface=0.0147` (the surface
-//! error 2% below its default) left the rebuilt Acapulco log with 7 closures instead of 19
-//! (revisits 0.12 → 0.98 m: its first revisit predicted 5–10° off, outside the verification's
-//! window) and the rebuilt Intel log at 0.25 m instead of 0.05 m; with them the two hold at
-//! 0.10 and 0.04 m, and the rebuilt Freiburg campus log moves instead (0.09, 0.42, 0.13 m at
-//! `surface=` 0.0147, 0.0150, 0.0153). Judge a change to the front end or
+//! windows must cover, so a small change anywhere can move a log across a cliff. With the
+//! defaults, `surface=0.0147` (the surface error 2% below its default) leaves the rebuilt
+//! Acapulco log with 7 closures instead of 19 (revisits 0.12 → 0.98 m: its first revisit
+//! predicted 5–10° off, outside the verification's window) and the rebuilt Intel log at 0.25 m
+//! instead of 0.05 m; with `near=1 doubt=11.34` the two hold at 0.10 and 0.04 m, and the rebuilt
+//! Freiburg campus log moves instead (0.09, 0.42, 0.13 m at `surface=` 0.0147, 0.0150, 0.0153).
+//! Judge a change to the front end or
 //! the closures by runs under a few such perturbations, not by one.
 
 use flatsam::corrected::raw_from_corrected;

@@ -76,7 +76,7 @@ pub struct FrontSearchParams {
     pub recovery: Option<RecoveryParams>,
     /// Also refine the search's best pose as a near start ([`ScanMatcher::refine_scans`]: the
     /// gate at its final size, no rotation search), a third candidate for the posterior where
-    /// the scans prefer it to the odometry's own pose. On by default. On the log rebuilt from
+    /// the scans prefer it to the odometry's own pose. Off by default. On the log rebuilt from
     /// MIT-CSAIL's corrected log (a scan a metre), the wide refinements moved search poses that
     /// were right to within 0.05 m and 1° by 0.4–1.8 m or 10–60° (13 of its consecutive
     /// matches were dropped, several more kept wrong); with this on, the consecutive matches
@@ -88,6 +88,9 @@ pub struct FrontSearchParams {
     /// surface errors 0.192 → 0.212 on average, unsteady either way); the raw ACES relations go
     /// 0.0360 → 0.0347 m, Intel and MIT-CSAIL stay (0.039, 0.052 → 0.051 m; MIT-CSAIL got worse,
     /// 0.047 → 0.062, until `ScanOdometryParams::bridge_stale_odometry` kept its stalls' matches).
+    /// Off because of a log with no reference: on the DP-SLAM `loop5` log, 7 of its 113
+    /// consecutive matches are then dropped (none without), and its loop (keyframes 6 and
+    /// 109–111) is no longer closed.
     pub near_refinement: bool,
 }
 
@@ -141,7 +144,7 @@ impl Default for FrontSearchParams {
             max_range: 15.0,
             outlier_floor: 0.1,
             recovery: Some(RecoveryParams::default()),
-            near_refinement: true,
+            near_refinement: false,
         }
     }
 }

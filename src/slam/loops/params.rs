@@ -92,8 +92,9 @@ pub struct LoopParams {
     /// under both covariances) is in doubt: one of the two is wrong. A geometric candidate
     /// whose window found no pose is then verified again over the window of a second projection,
     /// in which every edge across a doubtful link carries `δ δᵀ` on its covariance (`δ` the
-    /// disagreement). The first verification is unchanged. 11.34 (χ²₃ at 99%) by default;
-    /// infinite: off. With `FrontSearchParams::near_refinement`, the log rebuilt from
+    /// disagreement). The first verification is unchanged. Off (infinite) by default, with
+    /// `FrontSearchParams::near_refinement`, which it serves. With that on, at 11.34 (χ²₃ at
+    /// 99%), the log rebuilt from
     /// MIT-CSAIL's corrected log closes its last loop again (revisits 1.16 → 0.057 m; 0.100
     /// with neither), after one consecutive match confidently 20° off the corrected log; the
     /// other rebuilt logs are unchanged.
@@ -122,7 +123,7 @@ impl Default for LoopParams {
             consistency_window: 50,
             max_appearance_marginal_chi2: 5000.0,
             max_projection: 400.0,
-            doubt_chi2: 11.34,
+            doubt_chi2: f64::INFINITY,
             cache: 48,
             query_keyframes: 2,
         }

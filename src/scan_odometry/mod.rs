@@ -158,7 +158,10 @@ pub struct ScanOdometryParams {
     /// times for 0.86 s and jumps by 49.7°, 7.6° and 85.5°: held, the scan matches of the stalls
     /// disagree with the odometry's zero motion (d² 10⁴–10⁵) and are dropped; bridged, they are
     /// kept (`tests/stale_odometry.rs`), and with `FrontSearchParams::near_refinement` the map's
-    /// revisit error falls from 0.062 m to 0.051 m. On.
+    /// revisit error falls from 0.062 m to 0.051 m. A position repeated while the heading is
+    /// read is bridged too where the step after it catches up with a stall (three times on
+    /// MIT-CSAIL, 0.66–0.83 m in 0.21 s): `slam`'s revisit error there falls from 0.052 m to
+    /// 0.044 m. On.
     pub bridge_stale_odometry: bool,
 }
 

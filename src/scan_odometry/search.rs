@@ -86,11 +86,21 @@ pub struct FrontSearchParams {
     /// 0.047), MIT-CSAIL (0.100 → 0.057), Intel (0.055 → 0.040; 0.253 → 0.040) and the infinite
     /// corridor (0.108 → 0.083), and worsen on Freiburg campus (0.170 → 0.419; over three
     /// surface errors 0.192 → 0.212 on average, unsteady either way); the raw ACES relations go
-    /// 0.0360 → 0.0347 m, Intel and MIT-CSAIL stay (0.039, 0.052 → 0.051 m; MIT-CSAIL got worse,
+    /// 0.0360 → 0.0346 m, Intel and MIT-CSAIL stay (0.039, 0.044 → 0.043 m; MIT-CSAIL got worse,
     /// 0.047 → 0.062, until `ScanOdometryParams::bridge_stale_odometry` kept its stalls' matches).
     /// Off because of a log with no reference: on the DP-SLAM `loop5` log, 7 of its 113
     /// consecutive matches are then dropped (none without), and its loop (keyframes 6 and
-    /// 109–111) is no longer closed.
+    /// 109–111) is no longer closed. The cause is the odometry calibration: with the near
+    /// matches its translation scale falls from 38.9 to 0.48 (a median over pairs of which many
+    /// are turns in place, whose χ² hardly depends on it). The gate, which takes the scales
+    /// alone (`OdometryCalibration::scales_only`), then drops the matches of six turns in place
+    /// (odometry translation 0, 18–35°; d² 110–371), and the keyframe graph's covariance
+    /// shrinks until the start (keyframes 0–6) is no longer a geometric candidate of the end
+    /// (keyframes 100–113) at all; without the option the closures there are found at a
+    /// prediction χ² of 48–56. Keeping the per-turn translation deviation in the gate keeps
+    /// those matches but not the candidates; fitting the scales on the straighter half of the
+    /// pairs, or estimating the laser's mounting from the matches, loses the loop without the
+    /// option too.
     pub near_refinement: bool,
 }
 

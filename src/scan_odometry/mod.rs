@@ -6,7 +6,8 @@
 //!    order; else the pose the scan record carries (CARMEN); else the stream at the scan's stamp
 //!    (ROS 2). A reading that repeats the one before it bit for bit is stale (the odometry
 //!    stalled), and the run of repeats is bridged at constant velocity between the fresh readings
-//!    on either side (`stale` in the source). Increments between scans get a covariance from
+//!    on either side; a position repeated while the heading is read is bridged along the chord
+//!    where the step after it catches up with a stall (`stale` in the source). Increments between scans get a covariance from
 //!    [`PoseOdometryModel`] and are preintegrated.
 //! 2. **Keyframes**: a scan becomes a keyframe when the preintegrated motion since the last one
 //!    passes the [`KeyframeSelector`]'s thresholds, or when its stamp is one the caller asked for

@@ -272,6 +272,48 @@ fn mean_nees_surface(
     nees
 }
 
+/// The residuals tell a sensor noisier than its model: with every wall of each scan off by
+/// `N(0, 0.045²)` (three times the model's σ_s), the surface runs' mean errors over their modelled
+/// variances are several times larger than with none.
+#[test]
+fn the_residuals_tell_a_sensor_noisier_than_its_model() {
+    let model = noise().with_surface_error(0.015).unwrap();
+    let prep =
+        |s: &LaserScan| PreparedScan::try_new(s, &model, &SurfaceParams::default(), 20).unwrap();
+    let room = Room::office();
+    for (name, m) in matchers().into_iter().filter(|m| m.0 != "wlsm-unweighted") {
+        let mean_s2 = |sigma_s: f64| {
+            let mut rng = Rng::new(5);
+            let sensor = Sensor::lms().with_surface_error(sigma_s);
+            let (mut s2, mut n) = (0.0, 0);
+            for _ in 0..40 {
+                let (a, b) = room.free_pair(5.0, 3.5, 0.8, 0.3, 0.2, &mut rng);
+                let (sa, sb) = (
+                    room.scan(&a, &sensor, &mut rng),
+                    room.scan(&b, &sensor, &mut rng),
+                );
+                let r = m
+                    .match_scans(&prep(&sa), &prep(&sb), &Pose2::identity())
+                    .unwrap();
+                if r.residual_dof > 0 {
+                    s2 += r.residual_chi2 / r.residual_dof as f64;
+                    n += 1;
+                }
+            }
+            assert!(
+                n >= 30,
+                "{name}: {n} of 40 matches with more than three runs"
+            );
+            s2 / n as f64
+        };
+        let (clean, noisy) = (mean_s2(0.0), mean_s2(0.045));
+        assert!(
+            noisy > 3.0 * clean && clean < 1.0,
+            "{name}: {clean} → {noisy}"
+        );
+    }
+}
+
 /// A surface error shared by a wall's readings does not average out: modelled, the covariance
 /// stays consistent (a little confident still: pieces of one wall split by an occlusion count as
 /// separate surfaces, while the simulation moves them together); left out, it is two orders of

@@ -164,6 +164,13 @@ pub struct ScanOdometryParams {
     /// MIT-CSAIL, 0.66–0.83 m in 0.21 s): `slam`'s revisit error there falls from 0.052 m to
     /// 0.044 m. On.
     pub bridge_stale_odometry: bool,
+    /// Weight each kept scan match by its covariance times its residual variance factor
+    /// ([`MatchResult::residual_variance_factor`]): matches are tested against the odometry and
+    /// the chain under the sensor's noise model, then one whose own residuals scatter more than
+    /// the model allows enters the graph that much less certain. On the raw SICK logs the factor
+    /// is 1 for 94–100% of the consecutive matches; on the tinySLAM logs (a Hokuyo URG-04LX) for
+    /// about half, and `slam`'s χ² per scan-match edge falls from 7.3 and 6.8 to 4.9 and 5.3. On.
+    pub residual_variance: bool,
 }
 
 impl Default for ScanOdometryParams {
@@ -188,6 +195,7 @@ impl Default for ScanOdometryParams {
             estimate_time_offset: true,
             max_time_offset: 0.5,
             bridge_stale_odometry: true,
+            residual_variance: true,
         }
     }
 }

@@ -94,6 +94,8 @@ mod tests {
             delta: matched,
             covariance: cov,
             cost: 0.0,
+            residual_chi2: 0.0,
+            residual_dof: 0,
             correspondences: 100,
             overlap: 1.0,
             iterations: 1,

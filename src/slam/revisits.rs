@@ -30,7 +30,9 @@ pub struct RevisitCounts {
     pub kept: usize,
 }
 
-/// The revisit matches of the keyframes of `front` at `values` (see the module docs).
+/// The revisit matches of the keyframes of `front` at `values` (see the module docs), each
+/// weighted by its residual variance factor when `weigh` (as scan odometry weighs its matches:
+/// [`ScanOdometryParams::residual_variance`](crate::scan_odometry::ScanOdometryParams::residual_variance)).
 pub(super) fn revisit_matches(
     log: &LaserLog,
     front: &ScanOdometry,
@@ -38,6 +40,7 @@ pub(super) fn revisit_matches(
     values: &Values,
     overlap: &Overlap,
     matcher: &dyn ScanMatcher,
+    weigh: bool,
 ) -> (Vec<PoseEdge>, RevisitCounts) {
     let kf = &front.keyframes;
     let pose = |k: usize| {
@@ -87,6 +90,11 @@ pub(super) fn revisit_matches(
                 return None;
             }
             let (measured, covariance) = ScanMatchFactor::robot_motion(&r, &l);
+            let covariance = if weigh {
+                covariance * r.residual_variance_factor()
+            } else {
+                covariance
+            };
             covariance
                 .iter()
                 .all(|v| v.is_finite())

@@ -203,19 +203,20 @@ impl ScanMatcher for PointToLineIcp {
         let mut shared = SharedSurfaceError::default();
         for pr in &pairs {
             if let Some(run) = reference.surface_run(pr.m) {
-                shared.add(run, pr.a.transpose() / pr.v);
+                shared.add(run, pr.a.transpose() / pr.v, pr.e, pr.v);
             }
         }
         // the surface's error in both scans
-        let info = shared.information(
-            &info,
-            reference.surface_variance() + current.surface_variance(),
-        );
+        let surface = reference.surface_variance() + current.surface_variance();
+        let info = shared.information(&info, surface);
+        let (residual_chi2, residual_dof) = shared.residual_chi2(surface);
         let covariance = pose_covariance(&info, phi)?;
         Ok(MatchResult {
             delta: Pose2::new(p.x, p.y, phi),
             covariance,
             cost,
+            residual_chi2,
+            residual_dof,
             correspondences: pairs.len(),
             overlap: pairs.len() as f64 / current.len() as f64,
             iterations,

@@ -60,6 +60,32 @@
 //! `a_k = (n, nᵀ J q_k)`; pairs farther than a shrinking gate, or whose error exceeds a multiple of
 //! the robust (median-absolute-deviation) scale, are rejected. The covariance is the closed form
 //! `(Σ a_k a_kᵀ / v_k)⁻¹` at the solution.
+//!
+//! ## What the residuals say of the noise model
+//!
+//! Both covariances are as honest as the noise model, and the readings of one surface share an
+//! error that does not average out (σ_s of [`RangeBearingNoise`], counted once per run of readings
+//! on one surface). The residuals show whether the model holds. The mean error along the normal
+//! of run `s`'s `n_s` pairs, `ē_s`, has under the model the variance
+//! `π_s = Σ_k v_k / n_s² + σ_s,ref² + σ_s,cur²`, so over the `S` runs of a match, of which the
+//! pose took three degrees of freedom,
+//!
+//! ```text
+//! s² = Σ_s ē_s² / π_s / (S − 3)
+//! ```
+//!
+//! is about 1 ([`MatchResult::residual_chi2`] and [`residual_dof`](MatchResult::residual_dof)).
+//! Larger, the match's errors are larger than its covariance says: the scanner is noisier than
+//! the model (a short-range scanner whose error grows with range), or the scene is (glass,
+//! clutter, people), or the match is off. [`MatchResult::residual_variance_factor`] is
+//! `max(1, s²)`, the a posteriori variance factor of least squares floored at the model, which is
+//! the sensor's least noise (a run's mean carries the other scan's error at another place too,
+//! which the pose partly absorbs, so `s²` runs below 1 on a sensor as good as its model).
+//!
+//! The matchers report the factor and leave their covariance as the model makes it: a caller
+//! that tests a match against other evidence (odometry, a chain of matches, the graph) should test
+//! under the model, since a wrong match's residuals scatter too and it must not pass a test by
+//! being made uncertain; a match that passed is then weighted by its covariance times the factor.
 
 mod factor;
 mod histogram;
@@ -280,6 +306,12 @@ pub struct MatchResult {
     pub covariance: Matrix3<f64>,
     /// The matcher's cost at the solution (its weighted squared errors over the final pairs).
     pub cost: f64,
+    /// The surface runs' mean residuals against the noise model, `Σ_s ē_s² / π_s` (see the
+    /// module notes): about a χ² of [`residual_dof`](Self::residual_dof) degrees of freedom when
+    /// the model holds; 0 from a matcher without a noise model.
+    pub residual_chi2: f64,
+    /// The degrees of freedom of `residual_chi2`: the runs less the pose's three (0: none).
+    pub residual_dof: usize,
     /// Pairs used at the solution.
     pub correspondences: usize,
     /// Pairs used over the current scan's points.
@@ -288,6 +320,17 @@ pub struct MatchResult {
     pub iterations: usize,
     /// The step vanished before `max_iterations`.
     pub converged: bool,
+}
+
+impl MatchResult {
+    /// `max(1, residual_chi2 / residual_dof)` (1 without degrees of freedom): the factor by which
+    /// this match's residuals say its covariance is too small.
+    pub fn residual_variance_factor(&self) -> f64 {
+        if self.residual_dof == 0 {
+            return 1.0;
+        }
+        (self.residual_chi2 / self.residual_dof as f64).max(1.0)
+    }
 }
 
 /// A scan matcher (object safe).
@@ -388,7 +431,7 @@ pub(crate) fn pose_covariance(
     Ok((out + out.transpose()) * 0.5)
 }
 
-/// What the surface errors add to a matcher's covariance.
+/// What the surface errors add to a matcher's covariance, and what the residuals say of them.
 ///
 /// The matchers weigh each pair by its own noise, `W_k = P_k⁻¹`, so their estimate has, to first
 /// order, the covariance `H⁻¹` with `H = Σ_k A_kᵀ W_k A_k` when the pairs' errors are independent.
@@ -402,19 +445,48 @@ pub(crate) fn pose_covariance(
 ///
 /// So a run of many readings moves the estimate as one reading of variance σ² would, weighted by
 /// all its pairs: it does not average out.
+///
+/// ## What the residuals say of the noise
+///
+/// The mean normal error of run `s`'s `n_s` pairs, `ē_s = Σ_k e_k / n_s` (`e_k` the pair's error
+/// along the surface's normal), has under the model the variance `π_s = Σ_k v_k / n_s² + σ²`
+/// (`v_k` the pair's reading variance along the normal). Over `S` runs the pose took three degrees
+/// of freedom, so `Σ_s ē_s² / π_s` is about a `χ²_{S−3}` when the model holds
+/// ([`MatchResult::residual_chi2`], and its `residual_variance_factor`).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct SharedSurfaceError {
-    /// Per run: `g_s`.
-    runs: std::collections::BTreeMap<u32, nalgebra::RowVector3<f64>>,
+    runs: std::collections::BTreeMap<u32, SurfaceRun>,
+}
+
+/// One run's share: `g_s`, and its pairs' count, summed normal error and summed reading variance.
+#[derive(Clone, Debug)]
+struct SurfaceRun {
+    g: nalgebra::RowVector3<f64>,
+    pairs: f64,
+    error: f64,
+    variance: f64,
 }
 
 impl SharedSurfaceError {
-    /// Add pair `k` of run `run`: its `c_kᵀ W_k A_k` (1 × 3).
-    pub(crate) fn add(&mut self, run: u32, cwa: nalgebra::RowVector3<f64>) {
-        *self
-            .runs
-            .entry(run)
-            .or_insert(nalgebra::RowVector3::zeros()) += cwa;
+    /// Add a pair of run `run`: its `c_kᵀ W_k A_k` (1 × 3), its error along the surface's normal
+    /// and that error's variance from the readings' noise.
+    pub(crate) fn add(
+        &mut self,
+        run: u32,
+        cwa: nalgebra::RowVector3<f64>,
+        normal_error: f64,
+        normal_variance: f64,
+    ) {
+        let r = self.runs.entry(run).or_insert(SurfaceRun {
+            g: nalgebra::RowVector3::zeros(),
+            pairs: 0.0,
+            error: 0.0,
+            variance: 0.0,
+        });
+        r.g += cwa;
+        r.pairs += 1.0;
+        r.error += normal_error;
+        r.variance += normal_variance;
     }
     /// The information whose inverse is the covariance above, for `H` and the surface errors'
     /// variance `variance` (`H` itself when the variance is 0 or `H` is singular).
@@ -426,11 +498,33 @@ impl SharedSurfaceError {
             return *h;
         };
         let mut g = Matrix3::zeros();
-        for gs in self.runs.values() {
-            g += gs.transpose() * gs;
+        for r in self.runs.values() {
+            g += r.g.transpose() * r.g;
         }
         let cov = hi + hi * g * hi * variance;
         let cov = (cov + cov.transpose()) * 0.5;
         cov.try_inverse().unwrap_or(*h)
+    }
+    /// `(Σ_s ē_s² / π_s, S − 3)` (see above) for the surface errors' variance `variance`; `(0, 0)`
+    /// with three runs or fewer.
+    pub(crate) fn residual_chi2(&self, variance: f64) -> (f64, usize) {
+        let dof = self.runs.len().saturating_sub(3);
+        if dof == 0 {
+            return (0.0, 0);
+        }
+        let chi2 = self
+            .runs
+            .values()
+            .map(|r| {
+                let mean = r.error / r.pairs;
+                let predicted = r.variance / (r.pairs * r.pairs) + variance;
+                if predicted > 0.0 {
+                    mean * mean / predicted
+                } else {
+                    0.0
+                }
+            })
+            .sum();
+        (chi2, dof)
     }
 }

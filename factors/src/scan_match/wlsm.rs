@@ -222,7 +222,7 @@ fn information(
     current: &PreparedScan,
     p: &Vector2<f64>,
     weighted: bool,
-) -> (Matrix3<f64>, f64) {
+) -> (Matrix3<f64>, f64, (f64, usize)) {
     let mut info = Matrix3::zeros();
     let mut cost = 0.0;
     let mut shared = SharedSurfaceError::default();
@@ -234,7 +234,8 @@ fn information(
                 // the surface's error (in both scans) moves the pair along its normal
                 let wn = pr.w * s.normal;
                 let cwa = RowVector3::new(wn.x, wn.y, wn.dot(&perp(&pr.q)));
-                shared.add(run, cwa);
+                let e = s.normal.dot(&(pr.reference - p - pr.q));
+                shared.add(run, cwa, e, s.normal.dot(&(pr.noise * s.normal)));
             }
         }
         let e = pr.reference - p - pr.q;
@@ -250,11 +251,9 @@ fn information(
         info += a;
     }
     // the surface's error, in both scans
-    let info = shared.information(
-        &info,
-        reference.surface_variance() + current.surface_variance(),
-    );
-    (info, cost)
+    let surface = reference.surface_variance() + current.surface_variance();
+    let info = shared.information(&info, surface);
+    (info, cost, shared.residual_chi2(surface))
 }
 
 impl Wlsm {
@@ -330,7 +329,8 @@ impl ScanMatcher for Wlsm {
         if self.params.weighted {
             self.share_errors(reference, &mut pairs);
         }
-        let (mut info, cost) = information(&pairs, reference, current, &p, self.params.weighted);
+        let (mut info, cost, (residual_chi2, residual_dof)) =
+            information(&pairs, reference, current, &p, self.params.weighted);
         if !self.params.weighted {
             // Unit weights: the residual variance per coordinate sets the scale.
             let dof = (2 * pairs.len()).saturating_sub(3).max(1) as f64;
@@ -341,6 +341,8 @@ impl ScanMatcher for Wlsm {
             delta: Pose2::new(p.x, p.y, phi),
             covariance,
             cost,
+            residual_chi2,
+            residual_dof,
             correspondences: pairs.len(),
             overlap: pairs.len() as f64 / current.len() as f64,
             iterations,

@@ -167,9 +167,15 @@ pub struct ScanOdometryParams {
     /// Weight each kept scan match by its covariance times its residual variance factor
     /// ([`MatchResult::residual_variance_factor`]): matches are tested against the odometry and
     /// the chain under the sensor's noise model, then one whose own residuals scatter more than
-    /// the model allows enters the graph that much less certain. On the raw SICK logs the factor
-    /// is 1 for 94–100% of the consecutive matches; on the tinySLAM logs (a Hokuyo URG-04LX) for
-    /// about half, and `slam`'s χ² per scan-match edge falls from 7.3 and 6.8 to 4.9 and 5.3. On.
+    /// the model allows enters the graph that much less certain (`slam` weighs its revisit
+    /// matches the same way). On the raw SICK logs (ACES, Intel, MIT-CSAIL, DP-SLAM's loop5) the
+    /// factor is 1 for 94–98% of the consecutive matches; with the tinySLAM logs' Hokuyo URG-04LX
+    /// for 45–47%, and `slam`'s χ² per scan-match edge there falls from 7.33 and 6.84 to 4.91 and
+    /// 5.30. The ACES relations go from 0.0360 to 0.0358 m, the revisit errors of the raw logs stay
+    /// within a millimetre; of the logs rebuilt from corrected logs, Freiburg campus's from 0.170
+    /// to 0.078 m and CSAIL's from 0.100 to 0.063 m, while Intel's goes from 0.055 to 0.239 m (a
+    /// closure at its end loses its verification to another candidate, as it does without the
+    /// weights at a surface error of 0.0147). On.
     pub residual_variance: bool,
 }
 

@@ -446,13 +446,8 @@ pub(crate) fn pose_covariance(
 /// So a run of many readings moves the estimate as one reading of variance σ² would, weighted by
 /// all its pairs: it does not average out.
 ///
-/// ## What the residuals say of the noise
-///
-/// The mean normal error of run `s`'s `n_s` pairs, `ē_s = Σ_k e_k / n_s` (`e_k` the pair's error
-/// along the surface's normal), has under the model the variance `π_s = Σ_k v_k / n_s² + σ²`
-/// (`v_k` the pair's reading variance along the normal). Over `S` runs the pose took three degrees
-/// of freedom, so `Σ_s ē_s² / π_s` is about a `χ²_{S−3}` when the model holds
-/// ([`MatchResult::residual_chi2`], and its `residual_variance_factor`).
+/// The same runs give the residual test of the module notes, "What the residuals say of the noise
+/// model" ([`residual_chi2`](Self::residual_chi2)).
 #[derive(Clone, Debug, Default)]
 pub(crate) struct SharedSurfaceError {
     runs: std::collections::BTreeMap<u32, SurfaceRun>,

@@ -1,7 +1,7 @@
 //! The links between consecutive keyframes, from the matches and the odometry, and the
 //! keyframe poses chained along them.
 
-use super::matching::{robot_frame, step_with_covariance, weight};
+use super::matching::{robot_frame, step_with_covariance};
 use super::{Dropped, Keyframe, Link, OdometryCalibration, ScanOdometryParams};
 use crate::io::LaserLog;
 use flatsam_factors::nalgebra::Matrix3;
@@ -92,7 +92,7 @@ fn links_of(
                     }
                     other => other,
                 }
-                .map(|(z, cov, r)| (z, cov * weight(params, &r), r))
+                .map(|(z, cov, r)| (z, cov * params.match_weight(&r), r))
             });
             Link {
                 odometry: *inc,

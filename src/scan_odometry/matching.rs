@@ -146,20 +146,10 @@ pub(super) fn extra_matches(
                 from: a,
                 to: b,
                 measured,
-                covariance: covariance * weight(params, &r),
+                covariance: covariance * params.match_weight(&r),
             })
         })
         .collect()
-}
-
-/// What a kept match's covariance is scaled by in the graph: its residual variance factor, when
-/// [`ScanOdometryParams::residual_variance`] asks for it (tested, the covariance is the model's).
-pub(super) fn weight(params: &ScanOdometryParams, r: &MatchResult) -> f64 {
-    if params.residual_variance {
-        r.residual_variance_factor()
-    } else {
-        1.0
-    }
 }
 
 /// The match as a robot-frame measurement, or why it is dropped.

@@ -179,6 +179,19 @@ pub struct ScanOdometryParams {
     pub residual_variance: bool,
 }
 
+impl ScanOdometryParams {
+    /// What a kept match's covariance is scaled by in the graph: its residual variance factor
+    /// when [`residual_variance`](Self::residual_variance) asks for it, else 1 (tested, the
+    /// covariance is the model's).
+    pub fn match_weight(&self, r: &MatchResult) -> f64 {
+        if self.residual_variance {
+            r.residual_variance_factor()
+        } else {
+            1.0
+        }
+    }
+}
+
 impl Default for ScanOdometryParams {
     fn default() -> Self {
         ScanOdometryParams {

@@ -292,15 +292,7 @@ pub fn run(
     let t = Instant::now();
     graph.set_values(&w.estimate());
     let revisits = |g: &KeyframeGraph, v: &flatsam_factors::Values| match &params.revisit_matches {
-        Some(o) => revisits::revisit_matches(
-            log,
-            &front,
-            g,
-            v,
-            o,
-            matcher.as_ref(),
-            params.front.residual_variance,
-        ),
+        Some(o) => revisits::revisit_matches(log, &front, g, v, o, matcher.as_ref(), &params.front),
         None => (Vec::new(), RevisitCounts::default()),
     };
     let (values, final_solve, pruned, revisit_counts) = final_solve(

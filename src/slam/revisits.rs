@@ -15,7 +15,7 @@ use crate::keyframes::{EdgeSource, KeyframeGraph, PoseEdge};
 use crate::keys::pose_key;
 use crate::refine::pairs::SAMPLE;
 use crate::refine::{overlapping, Overlap};
-use crate::scan_odometry::ScanOdometry;
+use crate::scan_odometry::{ScanOdometry, ScanOdometryParams};
 use flatsam_factors::scan_match::{PreparedScan, ScanMatchFactor, ScanMatcher};
 use flatsam_factors::{Point2, Pose2, Values};
 use rayon::prelude::*;
@@ -31,8 +31,8 @@ pub struct RevisitCounts {
 }
 
 /// The revisit matches of the keyframes of `front` at `values` (see the module docs), each
-/// weighted by its residual variance factor when `weigh` (as scan odometry weighs its matches:
-/// [`ScanOdometryParams::residual_variance`](crate::scan_odometry::ScanOdometryParams::residual_variance)).
+/// weighted as scan odometry under `params` weighs its matches
+/// ([`ScanOdometryParams::match_weight`]).
 pub(super) fn revisit_matches(
     log: &LaserLog,
     front: &ScanOdometry,
@@ -40,7 +40,7 @@ pub(super) fn revisit_matches(
     values: &Values,
     overlap: &Overlap,
     matcher: &dyn ScanMatcher,
-    weigh: bool,
+    params: &ScanOdometryParams,
 ) -> (Vec<PoseEdge>, RevisitCounts) {
     let kf = &front.keyframes;
     let pose = |k: usize| {
@@ -90,11 +90,7 @@ pub(super) fn revisit_matches(
                 return None;
             }
             let (measured, covariance) = ScanMatchFactor::robot_motion(&r, &l);
-            let covariance = if weigh {
-                covariance * r.residual_variance_factor()
-            } else {
-                covariance
-            };
+            let covariance = covariance * params.match_weight(&r);
             covariance
                 .iter()
                 .all(|v| v.is_finite())
